@@ -1,0 +1,190 @@
+"""6-DOF rigid-body quadrotor dynamics in NED: pure functions on a packed float tuple.
+
+Packed state x (17 floats, SI):
+    0-2   position_ned (m, origin at home on the ground)
+    3-5   velocity_ned (m/s)
+    6-9   quaternion (w, x, y, z), body FRD -> NED
+    10-12 rate_frd (p, q, r) body rates (rad/s)
+    13-16 rotor speeds (rad/s), PX4 motor order
+
+Equations (departures from the seeds are marked):
+    m dv/dt = m g e_down + R (F_rotor + F_drag + F_ext)         001 eq 37, with thrust
+        F_rotor = (0, 0, -sum k_f w_i^2) along body -Z. 001 eqs 47/52 make the thrust
+        negative and eq 39 then subtracts it again; physically the magnitude
+        sum(K_a w_i^2) >= 0 acts along -Z, so hover is sum(K_a w_i^2) = m g.
+    I dw/dt = tau - w x (I w)                                    000 eq 6b / 11d, with a
+        full 3x3 inertia. 001 eq 43 prints the middle term of w x (I w) as
+        (Iyy - Izz) r p; it is (Ixx - Izz) r p. 001 eq 45's pitch row cancels itself;
+        it is Iyy dq/dt = tau_y - (Ixx - Izz) r p. Both are correct here because the
+        cross product is computed, not transcribed.
+    dq/dt = 1/2 q (x) (0, p, q, r)                               (quaternion kinematics;
+        001 section 4.2.2 equates p, q, r with Euler-angle rates, a slip: they are
+        body rates, mapped by 001 eq 33 in the Euler reference model.)
+    dw_i/dt = (w_cmd_i - w_i) / tau_up|down                      first-order motor lag,
+        integrated exactly (w_cmd - w stays one sign, so the exponential is the solution);
+        RK4 then sees the exact rotor speeds at t, t + h/2 and t + h.
+    tau = M w^2 + tau_ext, M from the airframe geometry (001 eqs 49-51 for '+').
+
+Drag acts on the air-relative velocity v_air = v - wind, in FRD per axis:
+F = -(c1 v_air + rho/rho0 c2 |v_air| v_air), plus rotor drag -k_rd sum(w_i) v_air_xy.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import NamedTuple
+
+from .airframe import Airframe
+
+N_STATE = 17
+SEA_LEVEL_DENSITY_KG_M3 = 1.225
+
+
+class Inputs(NamedTuple):
+    """What is held constant over one physics step (a NamedTuple: built every step, cheaply)."""
+
+    wind_ned_m_s: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    force_ext_frd_n: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    moment_ext_frd_nm: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    density_ratio: float = 1.0  # air density over sea-level ISA density
+
+
+def make_derivative(af: Airframe, gravity_m_s2: float):
+    """Return f(x, w, inputs) -> dx/dt of the 13 rigid-body states at rotor speeds w.
+
+    The closure binds the airframe's constants once, keeping the hot path free of
+    attribute look-ups; it is still a pure function of its arguments.
+    """
+    inv_m = 1.0 / af.mass_kg
+    g = gravity_m_s2
+    (i00, i01, i02), (i10, i11, i12), (i20, i21, i22) = af.inertia_kg_m2
+    (j00, j01, j02), (j10, j11, j12), (j20, j21, j22) = af.inertia_inverse
+    (ax0, ax1, ax2, ax3), (ay0, ay1, ay2, ay3), (az0, az1, az2, az3) = af.moment_matrix
+    kf = af.thrust_coefficient_n_s2_rad2
+    cl0, cl1, cl2 = af.drag_linear_n_s_m
+    cq0, cq1, cq2 = af.drag_quadratic_n_s2_m2
+    krd = af.rotor_drag_n_s_m_rad
+    has_drag = any(af.drag_linear_n_s_m) or any(af.drag_quadratic_n_s2_m2) or krd > 0
+
+    def derivative(x, w, inp: Inputs, k=None, h=0.0):
+        """dx/dt at the state x + h k (the RK4 stage point, formed here to save a pass)."""
+        _, _, _, vn, ve, vd, qw, qx, qy, qz, p, q, r = x
+        if k is not None:
+            _, _, _, a3, a4, a5, a6, a7, a8, a9, a10, a11, a12 = k
+            vn, ve, vd = vn + h * a3, ve + h * a4, vd + h * a5
+            qw, qx, qy, qz = qw + h * a6, qx + h * a7, qy + h * a8, qz + h * a9
+            p, q, r = p + h * a10, q + h * a11, r + h * a12
+        w0, w1, w2, w3 = w
+        s0, s1, s2, s3 = w0 * w0, w1 * w1, w2 * w2, w3 * w3
+        # rotation matrix FRD -> NED
+        xx, yy, zz = qx * qx, qy * qy, qz * qz
+        xy, xz, yz = qx * qy, qx * qz, qy * qz
+        wx, wy, wz = qw * qx, qw * qy, qw * qz
+        r00, r01, r02 = 1 - 2 * (yy + zz), 2 * (xy - wz), 2 * (xz + wy)
+        r10, r11, r12 = 2 * (xy + wz), 1 - 2 * (xx + zz), 2 * (yz - wx)
+        r20, r21, r22 = 2 * (xz - wy), 2 * (yz + wx), 1 - 2 * (xx + yy)
+        fx, fy, fz = inp.force_ext_frd_n
+        fz -= kf * (s0 + s1 + s2 + s3)
+        if has_drag:
+            wn, we, wd = inp.wind_ned_m_s
+            an, ae, ad = vn - wn, ve - we, vd - wd
+            bu = r00 * an + r10 * ae + r20 * ad  # air velocity in FRD = R^T v_air
+            bv = r01 * an + r11 * ae + r21 * ad
+            bw = r02 * an + r12 * ae + r22 * ad
+            rho = inp.density_ratio
+            rd = krd * (w0 + w1 + w2 + w3)
+            fx -= (cl0 + rd) * bu + rho * cq0 * abs(bu) * bu
+            fy -= (cl1 + rd) * bv + rho * cq1 * abs(bv) * bv
+            fz -= cl2 * bw + rho * cq2 * abs(bw) * bw
+        mx, my, mz = inp.moment_ext_frd_nm
+        tx = ax0 * s0 + ax1 * s1 + ax2 * s2 + ax3 * s3 + mx
+        ty = ay0 * s0 + ay1 * s1 + ay2 * s2 + ay3 * s3 + my
+        tz = az0 * s0 + az1 * s1 + az2 * s2 + az3 * s3 + mz
+        # I w, then tau - w x (I w), then I^-1 (...)
+        hx = i00 * p + i01 * q + i02 * r
+        hy = i10 * p + i11 * q + i12 * r
+        hz = i20 * p + i21 * q + i22 * r
+        ex = tx - (q * hz - r * hy)
+        ey = ty - (r * hx - p * hz)
+        ez = tz - (p * hy - q * hx)
+        return (
+            vn, ve, vd,
+            (r00 * fx + r01 * fy + r02 * fz) * inv_m,
+            (r10 * fx + r11 * fy + r12 * fz) * inv_m,
+            (r20 * fx + r21 * fy + r22 * fz) * inv_m + g,
+            0.5 * (-qx * p - qy * q - qz * r),
+            0.5 * (qw * p + qy * r - qz * q),
+            0.5 * (qw * q - qx * r + qz * p),
+            0.5 * (qw * r + qx * q - qy * p),
+            j00 * ex + j01 * ey + j02 * ez,
+            j10 * ex + j11 * ey + j12 * ez,
+            j20 * ex + j21 * ey + j22 * ez,
+        )
+
+    return derivative
+
+
+def motor_decay(af: Airframe, dt_s: float) -> tuple[float, float, float, float]:
+    """exp(-h/tau) for h = dt/2 and dt, up and down: (up_half, up_full, down_half, down_full).
+
+    A time constant of 0 is an ideal motor (the speed jumps to the command): factor 0.
+    """
+    def f(tau: float, h: float) -> float:
+        return math.exp(-h / tau) if tau > 0 else 0.0
+    up, dn = af.time_constant_up_s, af.time_constant_down_s
+    return f(up, dt_s / 2), f(up, dt_s), f(dn, dt_s / 2), f(dn, dt_s)
+
+
+def step_state(f, x, speed_cmd, inp: Inputs, dt: float, decay):
+    """Advance the 17-float packed state by dt with inputs held.
+
+    Rotor speeds follow their first-order lag exactly; the 13 rigid-body states take
+    one classical RK4 step, fed the exact rotor speeds at t, t + dt/2 and t + dt.
+    """
+    uh, uf, dh, df = decay
+    wa = x[13:17]
+    wm = []
+    wb = []
+    for w, c in zip(wa, speed_cmd):
+        kh, kf = (uh, uf) if c > w else (dh, df)
+        wm.append(c + (w - c) * kh)
+        wb.append(c + (w - c) * kf)
+    y = x[:13]
+    h2 = 0.5 * dt
+    k1 = f(y, wa, inp)
+    k2 = f(y, wm, inp, k1, h2)
+    k3 = f(y, wm, inp, k2, h2)
+    k4 = f(y, wb, inp, k3, dt)
+    h6 = dt / 6.0
+    y0, y1, y2, y3, y4, y5, y6, y7, y8, y9, y10, y11, y12 = y
+    a0, a1, a2, a3, a4, a5, a6, a7, a8, a9, a10, a11, a12 = k1
+    b0, b1, b2, b3, b4, b5, b6, b7, b8, b9, b10, b11, b12 = k2
+    c0, c1, c2, c3, c4, c5, c6, c7, c8, c9, c10, c11, c12 = k3
+    d0, d1, d2, d3, d4, d5, d6, d7, d8, d9, d10, d11, d12 = k4
+    qw = y6 + h6 * (a6 + 2.0 * (b6 + c6) + d6)
+    qx = y7 + h6 * (a7 + 2.0 * (b7 + c7) + d7)
+    qy = y8 + h6 * (a8 + 2.0 * (b8 + c8) + d8)
+    qz = y9 + h6 * (a9 + 2.0 * (b9 + c9) + d9)
+    n = 1.0 / math.sqrt(qw * qw + qx * qx + qy * qy + qz * qz)  # renormalise the quaternion
+    return (
+        y0 + h6 * (a0 + 2.0 * (b0 + c0) + d0),
+        y1 + h6 * (a1 + 2.0 * (b1 + c1) + d1),
+        y2 + h6 * (a2 + 2.0 * (b2 + c2) + d2),
+        y3 + h6 * (a3 + 2.0 * (b3 + c3) + d3),
+        y4 + h6 * (a4 + 2.0 * (b4 + c4) + d4),
+        y5 + h6 * (a5 + 2.0 * (b5 + c5) + d5),
+        qw * n, qx * n, qy * n, qz * n,
+        y10 + h6 * (a10 + 2.0 * (b10 + c10) + d10),
+        y11 + h6 * (a11 + 2.0 * (b11 + c11) + d11),
+        y12 + h6 * (a12 + 2.0 * (b12 + c12) + d12),
+        *wb,
+    )
+
+
+def normalize_quaternion(x):
+    """Renormalize the attitude quaternion of a packed state (after each step)."""
+    qw, qx, qy, qz = x[6], x[7], x[8], x[9]
+    n = math.sqrt(qw * qw + qx * qx + qy * qy + qz * qz)
+    if n == 1.0:
+        return x
+    return x[:6] + (qw / n, qx / n, qy / n, qz / n) + x[10:]

@@ -1,0 +1,199 @@
+"""One quadrotor in its environment: motor commands in, rigid-body state out.
+
+Each step runs the fixed pipeline: commands -> rotor speed targets -> wind and air
+(refreshed at 100 Hz) -> RK4 of the packed state (dynamics.py) -> quaternion
+renormalisation -> ground contact (ground.py). Time is integer microseconds.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Sequence
+
+from .airframe import Airframe
+from .atmosphere import isa
+from .dynamics import SEA_LEVEL_DENSITY_KG_M3, Inputs, make_derivative, motor_decay, normalize_quaternion, step_state
+from .environment import Environment
+from .ground import GROUND_DOWN_M, resolve_ground
+from .noise import RunRandom
+from .rotation import Quat, Vec3, euler_to_quat, mat_t_vec, quat_to_euler, quat_to_matrix
+from .wind import WindModel
+
+WIND_UPDATE_US = 10_000  # wind, turbulence and air density refresh at 100 Hz
+CRASH_IMPACT_SPEED_M_S = 4.0  # a touchdown faster than this is a crash
+CRASH_TILT_COS = 0.5  # ... and so is one tilted more than 60 degrees
+
+
+@dataclass(frozen=True)
+class VehicleState:
+    """A snapshot of the true state (NED world, FRD body, SI)."""
+
+    t_us: int
+    position_ned: Vec3
+    velocity_ned: Vec3
+    quaternion: Quat  # (w, x, y, z), FRD -> NED
+    rate_frd: Vec3
+    rotor_speeds: tuple[float, float, float, float]  # rad/s, PX4 motor order
+    on_ground: bool
+
+    @property
+    def euler(self) -> Vec3:
+        """(roll, pitch, yaw) in radians, Z-Y-X."""
+        return quat_to_euler(self.quaternion)
+
+    @property
+    def t_s(self) -> float:
+        return self.t_us * 1e-6
+
+
+@dataclass(frozen=True)
+class Contact:
+    """What the ground did: the land detector and crash reports read this."""
+
+    on_ground: bool
+    touchdowns: int
+    last_impact_speed_m_s: float
+    crashed: bool
+
+
+class Vehicle:
+    """A quadrotor stepped with normalized motor commands (see airframe.py for the mapping)."""
+
+    def __init__(
+        self,
+        airframe: Airframe,
+        environment: Environment | None = None,
+        *,
+        position_ned: Sequence[float] = (0.0, 0.0, 0.0),
+        velocity_ned: Sequence[float] = (0.0, 0.0, 0.0),
+        euler: Sequence[float] | None = None,
+        quaternion: Sequence[float] | None = None,
+        rate_frd: Sequence[float] = (0.0, 0.0, 0.0),
+        rotor_speeds: Sequence[float] | None = None,
+        seed: int = 0,
+        random: RunRandom | None = None,
+    ):
+        self.airframe = airframe
+        self.environment = environment if environment is not None else Environment()
+        if quaternion is None:
+            quaternion = euler_to_quat(*euler) if euler is not None else (1.0, 0.0, 0.0, 0.0)
+        if rotor_speeds is None:
+            rotor_speeds = (0.0,) * 4
+        values = [*position_ned, *velocity_ned, *quaternion, *rate_frd, *rotor_speeds]
+        if len(values) != 17 or not all(math.isfinite(float(v)) for v in values):
+            raise ValueError("initial state needs 3+3+4+3+4 finite numbers")
+        if not all(0.0 <= w <= airframe.speed_max_rad_s for w in rotor_speeds):
+            raise ValueError(f"rotor_speeds must lie in [0, {airframe.speed_max_rad_s}] rad/s")
+        if position_ned[2] > GROUND_DOWN_M:
+            raise ValueError(f"position_ned down = {position_ned[2]} m is below the ground (down <= 0)")
+        self._x = normalize_quaternion(tuple(float(v) for v in values))
+        self._f = make_derivative(airframe, self.environment.gravity_m_s2)
+        self._ideal_motors = airframe.time_constant_up_s == 0 or airframe.time_constant_down_s == 0
+        self._random = random if random is not None else RunRandom(seed)
+        self._wind_model = WindModel(self.environment.wind, self._random.generator("wind"))
+        self.t_us = 0
+        self._next_wind_us = 0
+        self._wind_ned: Vec3 = tuple(self.environment.wind.steady_ned_m_s)  # type: ignore[assignment]
+        self._density_ratio = 1.0
+        self._inputs = Inputs(self._wind_ned)
+        self._decay: dict[int, tuple] = {}  # motor lag factors per step length
+        self.motor_failed = [False] * 4
+        self.force_ext_frd_n: Vec3 = (0.0, 0.0, 0.0)
+        self.moment_ext_frd_nm: Vec3 = (0.0, 0.0, 0.0)
+        self._on_ground = self._x[2] >= GROUND_DOWN_M
+        self._supported = self._on_ground and self._x[5] >= 0
+        self._touchdowns = 0
+        self._last_impact = 0.0
+        self._crashed = False
+
+    # ---- stepping ----
+    def step(self, dt_s: float, commands: Sequence[float]) -> None:
+        """Advance dt_s seconds holding the normalized motor commands (NaN = stopped)."""
+        dt_us = round(dt_s * 1e6)
+        if dt_us <= 0:
+            raise ValueError(f"dt_s must be at least 1 us, got {dt_s}")
+        af = self.airframe
+        wmin, span = af.speed_min_rad_s, af.speed_max_rad_s - af.speed_min_rad_s
+        cmd = []
+        for i in range(4):
+            u = commands[i]
+            if u != u or self.motor_failed[i]:
+                cmd.append(0.0)
+            else:
+                cmd.append(wmin + (0.0 if u < 0.0 else 1.0 if u > 1.0 else u) * span)
+        if self.t_us >= self._next_wind_us:
+            self._update_air()
+        x = self._x
+        if self._ideal_motors:
+            x = x[:13] + tuple(cmd)
+        inp = Inputs(self._wind_ned, self.force_ext_frd_n, self.moment_ext_frd_nm, self._density_ratio)
+        self._inputs = inp
+        decay = self._decay.get(dt_us)
+        if decay is None:
+            decay = self._decay[dt_us] = motor_decay(af, dt_us * 1e-6)
+        x_new = step_state(self._f, x, cmd, inp, dt_us * 1e-6, decay)
+        if x_new[2] >= GROUND_DOWN_M:
+            self._contact(x, x_new, dt_us * 1e-6)
+        else:
+            self._x = x_new
+            self._on_ground = self._supported = False
+        self.t_us += dt_us
+
+    def _contact(self, x_prev: tuple, x_new: tuple, dt: float) -> None:
+        env = self.environment
+        res = resolve_ground(x_prev, x_new, dt, env.ground_friction, env.gravity_m_s2)
+        if not self._on_ground:  # touchdown
+            self._touchdowns += 1
+            self._last_impact = res.impact_speed_m_s
+            r22 = 1 - 2 * (x_new[7] ** 2 + x_new[8] ** 2)  # cos(tilt)
+            if res.impact_speed_m_s > CRASH_IMPACT_SPEED_M_S or r22 < CRASH_TILT_COS:
+                self._crashed = True
+        self._x = res.state
+        self._on_ground, self._supported = True, res.supported
+
+    def _update_air(self) -> None:
+        x = self._x
+        w0 = self._wind_ned
+        airspeed = math.sqrt((x[3] - w0[0]) ** 2 + (x[4] - w0[1]) ** 2 + (x[5] - w0[2]) ** 2)
+        self._wind_ned = self._wind_model.sample(self.t_us * 1e-6, WIND_UPDATE_US * 1e-6, -x[2], airspeed)
+        self._density_ratio = isa(self.environment.home.alt_m - x[2])[2] / SEA_LEVEL_DENSITY_KG_M3
+        self._next_wind_us = self.t_us + WIND_UPDATE_US
+
+    # ---- what the world sees ----
+    @property
+    def state(self) -> VehicleState:
+        x = self._x
+        return VehicleState(self.t_us, x[0:3], x[3:6], x[6:10], x[10:13], x[13:17], self._on_ground)
+
+    @property
+    def packed_state(self) -> tuple:
+        """The 17-float packed state (layout in dynamics.py), for tests and logging."""
+        return self._x
+
+    @property
+    def contact(self) -> Contact:
+        return Contact(self._on_ground, self._touchdowns, self._last_impact, self._crashed)
+
+    @property
+    def wind_ned_m_s(self) -> Vec3:
+        return self._wind_ned
+
+    def specific_force_frd(self) -> Vec3:
+        """Non-gravitational acceleration in FRD (m/s^2): what an ideal accelerometer reads.
+
+        Airborne it is the dynamics' acceleration minus gravity at the current state;
+        resting on the ground the ground carries the weight, so it is -g along NED down.
+        """
+        x = self._x
+        g = self.environment.gravity_m_s2
+        m = quat_to_matrix(x[6:10])
+        if self._supported:
+            return mat_t_vec(m, (0.0, 0.0, -g))
+        d = self._f(x[:13], x[13:], self._inputs)
+        return mat_t_vec(m, (d[3], d[4], d[5] - g))
+
+    def thrust_n(self) -> float:
+        """Total rotor thrust (N) at the current rotor speeds."""
+        kf = self.airframe.thrust_coefficient_n_s2_rad2
+        return kf * sum(w * w for w in self._x[13:17])
