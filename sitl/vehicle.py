@@ -97,6 +97,8 @@ class Vehicle:
         self._wind_ned: Vec3 = tuple(self.environment.wind.steady_ned_m_s)  # type: ignore[assignment]
         self._density_ratio = 1.0
         self._inputs = Inputs(self._wind_ned)
+        self._x_prev: tuple | None = None
+        self._dt_prev_s = 0.0
         self._decay: dict[int, tuple] = {}  # motor lag factors per step length
         self.motor_failed = [False] * 4
         self.force_ext_frd_n: Vec3 = (0.0, 0.0, 0.0)
@@ -133,6 +135,7 @@ class Vehicle:
         if decay is None:
             decay = self._decay[dt_us] = motor_decay(af, dt_us * 1e-6)
         x_new = step_state(self._f, x, cmd, inp, dt_us * 1e-6, decay)
+        self._x_prev, self._dt_prev_s = x, dt_us * 1e-6
         if x_new[2] >= GROUND_DOWN_M:
             self._contact(x, x_new, dt_us * 1e-6)
         else:
@@ -182,16 +185,21 @@ class Vehicle:
     def specific_force_frd(self) -> Vec3:
         """Non-gravitational acceleration in FRD (m/s^2): what an ideal accelerometer reads.
 
-        Airborne it is the dynamics' acceleration minus gravity at the current state;
-        resting on the ground the ground carries the weight, so it is -g along NED down.
+        Airborne it is the mean acceleration over the last step (the RK4 velocity change
+        over dt, what a band-limited IMU integrates) minus gravity; resting on the ground
+        the ground carries the weight, so it is -g along NED down.
         """
         x = self._x
         g = self.environment.gravity_m_s2
         m = quat_to_matrix(x[6:10])
         if self._supported:
             return mat_t_vec(m, (0.0, 0.0, -g))
-        d = self._f(x[:13], x[13:], self._inputs)
-        return mat_t_vec(m, (d[3], d[4], d[5] - g))
+        x0 = self._x_prev
+        if x0 is None:  # before the first step: the dynamics at the current state
+            d = self._f(x[:13], x[13:], self._inputs)
+            return mat_t_vec(m, (d[3], d[4], d[5] - g))
+        k = 1.0 / self._dt_prev_s
+        return mat_t_vec(m, ((x[3] - x0[3]) * k, (x[4] - x0[4]) * k, (x[5] - x0[5]) * k - g))
 
     def thrust_n(self) -> float:
         """Total rotor thrust (N) at the current rotor speeds."""
