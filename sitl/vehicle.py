@@ -13,6 +13,7 @@ from typing import Sequence
 
 from .airframe import Airframe
 from .atmosphere import isa
+from .battery import Battery, BatteryConfig, rotor_power_coefficient
 from .dynamics import SEA_LEVEL_DENSITY_KG_M3, Inputs, make_derivative, motor_decay, normalize_quaternion, step_state
 from .environment import Environment
 from .ground import GROUND_DOWN_M, resolve_ground
@@ -58,7 +59,11 @@ class Contact:
 
 
 class Vehicle:
-    """A quadrotor stepped with normalized motor commands (see airframe.py for the mapping)."""
+    """A quadrotor stepped with normalized motor commands (see airframe.py for the mapping).
+
+    battery=None is an ideal supply; a BatteryConfig (or a Battery, e.g. part-charged) is
+    drained by the rotors' power and scales the motors' speed span (battery.py).
+    """
 
     def __init__(
         self,
@@ -73,6 +78,7 @@ class Vehicle:
         rotor_speeds: Sequence[float] | None = None,
         seed: int = 0,
         random: RunRandom | None = None,
+        battery: BatteryConfig | Battery | None = None,
     ):
         self.airframe = airframe
         self.environment = environment if environment is not None else Environment()
@@ -108,6 +114,12 @@ class Vehicle:
         self._touchdowns = 0
         self._last_impact = 0.0
         self._crashed = False
+        # Supply: None is ideal (no sag, no drain); a battery is drained and sags at 100 Hz.
+        self.battery = Battery(battery) if isinstance(battery, BatteryConfig) else battery
+        self._power_coeff = rotor_power_coefficient(airframe, self.battery.config) if self.battery is not None else 0.0
+        self._battery_t_us = 0
+        self._speed_min = airframe.speed_min_rad_s
+        self._speed_span = airframe.speed_max_rad_s - airframe.speed_min_rad_s
 
     # ---- stepping ----
     def step(self, dt_s: float, commands: Sequence[float]) -> None:
@@ -116,7 +128,9 @@ class Vehicle:
         if dt_us <= 0:
             raise ValueError(f"dt_s must be at least 1 us, got {dt_s}")
         af = self.airframe
-        wmin, span = af.speed_min_rad_s, af.speed_max_rad_s - af.speed_min_rad_s
+        if self.t_us >= self._next_wind_us:
+            self._update_air()
+        wmin, span = self._speed_min, self._speed_span
         cmd = []
         for i in range(4):
             u = commands[i]
@@ -124,8 +138,6 @@ class Vehicle:
                 cmd.append(0.0)
             else:
                 cmd.append(wmin + (0.0 if u < 0.0 else 1.0 if u > 1.0 else u) * span)
-        if self.t_us >= self._next_wind_us:
-            self._update_air()
         x = self._x
         if self._ideal_motors:
             x = x[:13] + tuple(cmd)
@@ -162,6 +174,19 @@ class Vehicle:
         self._wind_ned = self._wind_model.sample(self.t_us * 1e-6, WIND_UPDATE_US * 1e-6, -x[2], airspeed)
         self._density_ratio = isa(self.environment.home.alt_m - x[2])[2] / SEA_LEVEL_DENSITY_KG_M3
         self._next_wind_us = self.t_us + WIND_UPDATE_US
+        if self.battery is not None:
+            self._update_battery()
+
+    def _update_battery(self) -> None:
+        """Drain the pack for the time since the last update at the rotors' power; rescale the motors."""
+        b, af = self.battery, self.airframe
+        w0, w1, w2, w3 = self._x[13:17]
+        power_w = self._power_coeff * (w0 * w0 * w0 + w1 * w1 * w1 + w2 * w2 * w2 + w3 * w3 * w3)
+        b.draw((self.t_us - self._battery_t_us) * 1e-6, power_w)
+        self._battery_t_us = self.t_us
+        scale = b.speed_scale  # sag lowers the top speed; an empty pack stops the motors
+        self._speed_min = af.speed_min_rad_s if scale > 0.0 else 0.0
+        self._speed_span = (af.speed_max_rad_s - af.speed_min_rad_s) * scale
 
     # ---- what the world sees ----
     @property
