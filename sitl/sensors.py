@@ -139,9 +139,9 @@ class GpsConfig:
     rate_hz: float = 10.0
     latency_s: float = 0.1
     horizontal_noise_m: float = _noise(0.1)
-    horizontal_bias_m: float = _noise(0.5)
+    horizontal_bias_m: float = _noise(0.05)
     vertical_noise_m: float = _noise(0.2)
-    vertical_bias_m: float = _noise(0.8)
+    vertical_bias_m: float = _noise(0.1)
     bias_time_constant_s: float = 60.0
     velocity_horizontal_noise_m_s: float = _noise(0.05)
     velocity_vertical_noise_m_s: float = _noise(0.08)
@@ -217,7 +217,17 @@ class GpsReading:
     measured_t_us: int
 
 
-Reading = ImuReading | MagReading | BaroReading | GpsReading
+@dataclass(frozen=True, slots=True)
+class BatteryReading:
+    """The power module: pack voltage (V), current (A) and charge drawn so far (mAh)."""
+
+    t_us: int
+    voltage_v: float
+    current_a: float
+    consumed_mah: float
+
+
+Reading = ImuReading | MagReading | BaroReading | GpsReading | BatteryReading
 
 
 # --------------------------------------------------------------------------- suite

@@ -15,8 +15,12 @@ from typing import Sequence
 from .airframe import Airframe
 from .environment import Environment
 from .noise import RunRandom
-from .sensors import Reading, SensorConfig, SensorSuite, Truth
+from .firmware import Firmware
+from .sensors import BatteryReading, Reading, SensorConfig, SensorSuite, Truth
 from .vehicle import Vehicle
+
+
+BATTERY_PERIOD_US = 100_000  # battery status at 10 Hz, as PX4's battery_status
 
 
 def ticks_per(rate_hz: float, physics_dt_us: int, what: str = "rate") -> int:
@@ -52,6 +56,15 @@ class Simulation:
                                    self.environment.home, self.environment.magnetic,
                                    self.random, self.physics_dt_us)
         self.commands: list[float] = [math.nan] * 4
+        self.firmware: Firmware | None = None
+        self._control_period_us = 0
+        self._pending: list[Reading] = []
+
+    def attach(self, firmware: Firmware, control_rate_hz: float = 250.0) -> None:
+        """Let firmware fly: it is ticked every control period with the readings since the last."""
+        self._control_period_us = ticks_per(control_rate_hz, self.physics_dt_us, "control rate") * self.physics_dt_us
+        self.firmware = firmware
+        self._pending = []
 
     @property
     def t_us(self) -> int:
@@ -63,10 +76,34 @@ class Simulation:
         return Truth(s.t_us, s.position_ned, s.velocity_ned, s.quaternion, s.rate_frd, v.specific_force_frd())
 
     def step(self, commands: Sequence[float] | None = None) -> list[Reading]:
-        """One physics tick. Returns the sensor readings taken at its start (often none)."""
+        """One physics tick. Returns the sensor readings taken at its start (often none).
+
+        With firmware attached, a control tick at time t hands it the readings up to and
+        including t; the commands it returns drive the motors from t on.
+        """
         if commands is not None:
             self.commands = list(commands)
         t = self.vehicle.t_us
         readings = self.sensors.sample(t, self.truth) if t >= self.sensors.next_due_us else []
+        fw = self.firmware
+        if fw is not None:
+            if readings:
+                self._pending.extend(readings)
+            if t % self._control_period_us == 0:
+                battery = self.vehicle.battery
+                if battery is not None and t % BATTERY_PERIOD_US == 0:
+                    self._pending.append(BatteryReading(t, battery.voltage_v, battery.current_a,
+                                                        battery.consumed_mah))
+                out = fw.tick(t, self._pending, self.truth)
+                self._pending = []
+                if out is not None:
+                    self.commands = list(out)
         self.vehicle.step(self.physics_dt_s, self.commands)
         return readings
+
+    def advance(self, duration_s: float) -> None:
+        """Run the attached firmware and the physics for duration_s of simulated time."""
+        end = self.vehicle.t_us + round(duration_s * 1e6)
+        step = self.step
+        while self.vehicle.t_us < end:
+            step()
