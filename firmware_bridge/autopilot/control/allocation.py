@@ -1,0 +1,309 @@
+"""Control allocation: normalized torque and thrust -> per-motor thrust -> motor command.
+
+As PX4's control_allocator with ActuatorEffectivenessRotors and the sequential-desaturation
+allocator. Controls are (roll, pitch, yaw) torque in body FRD, normalized to [-1, 1], and the
+collective thrust as a fraction of full thrust (1.0 = all motors at full speed).
+
+1. Effectiveness. Rotor i at p_i = (CA_ROTORi_PX, _PY, _PZ) m (FRD), thrust axis a = (0, 0, -1),
+   thrust coefficient ct = CA_ROTORi_CT and moment ratio km = CA_ROTORi_KM gives the column
+   moment = ct p_i x a - ct km a = ct (-py, px, km), thrust = ct a, exactly as PX4 computes it.
+   The parameter values are used, not the airframe's true geometry (PX4 cannot know it either;
+   the x500 parameters differ from the Gazebo model, and the loops close the difference).
+2. Pseudo-inverse and PX4's normalization (ControlAllocationPseudoInverse): roll and pitch
+   columns share one scale, yaw is scaled by its largest entry, thrust by the mean row norm,
+   so thrust 1 puts every motor at 1 and entries below 1e-3 are zeroed.
+3. Sequential desaturation (ControlAllocationSequentialDesaturation) by MC_AIRMODE; 0 (the
+   default, airmode off) never raises thrust to unsaturate, trades roll/pitch only if lowering
+   thrust is not enough, then mixes yaw last with a 15 % headroom above full and gives yaw up
+   first. Outputs are clipped to [0, 1]; the torque actually allocated is reported, so the
+   rate controller can stop its integrators winding up in a saturated direction.
+4. Thrust curve. The simulated motor turns command u into speed w = w_min + u (w_max - w_min)
+   and thrust k_f w^2, so a motor thrust fraction t (of k_f w_max^2) needs
+   u = (w_max sqrt(t) - w_min) / (w_max - w_min), inverted exactly from the Airframe. This
+   replaces PX4's THR_MDL_FAC (which only approximates t = (1 - f) u + f u^2 and cannot model
+   the idle speed w_min); THR_MDL_FAC is therefore not read. Below t = (w_min / w_max)^2 the
+   motor idles at u = 0.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from sitl.airframe import Airframe
+
+from ...params import ParamStore
+
+logger = logging.getLogger(__name__)
+
+MAX_ROTORS = 4  # a quadrotor: four motor outputs
+FLT_EPSILON = 1.1920929e-07
+MIN_DESATURATION_ENTRY = 0.2  # PX4: weak actuators are not used to desaturate
+MINIMUM_YAW_MARGIN = 0.15  # PX4 mixYaw: yaw may push motors 15 % above full before thrust drops
+TORQUE_ACHIEVED_TOL_SQ = 1e-6  # PX4 torque_setpoint_achieved: |unallocated torque|^2 below this
+
+
+@dataclass(frozen=True)
+class RotorGeometry:
+    """One rotor as PX4's CA_ROTORi_* parameters give it (position FRD in m, ct, km)."""
+
+    position_frd_m: tuple[float, float, float]
+    thrust_coef: float
+    moment_ratio: float  # + for a CCW rotor: its reaction moment is +Z (FRD)
+
+
+@dataclass(frozen=True)
+class AllocationConfig:
+    """Rotor geometry and PX4's airmode (0 off, 1 roll/pitch, 2 roll/pitch/yaw)."""
+
+    rotors: tuple[RotorGeometry, ...]
+    airmode: int = 0
+
+
+def allocation_param_names() -> tuple[str, ...]:
+    """Every parameter `allocation_config` reads."""
+    names = ["CA_ROTOR_COUNT", "MC_AIRMODE"]
+    for i in range(MAX_ROTORS):
+        names += [f"CA_ROTOR{i}_{s}" for s in ("PX", "PY", "PZ", "CT", "KM")]
+    return tuple(names)
+
+
+def allocation_config(store: ParamStore) -> AllocationConfig:
+    """AllocationConfig from one consistent snapshot of the store (CA_ROTOR_COUNT rotors, at most 4)."""
+    v = store.snapshot(allocation_param_names())
+    count = int(v["CA_ROTOR_COUNT"])
+    if count != MAX_ROTORS:
+        logger.warning("CA_ROTOR_COUNT = %d: this quadrotor allocates %d of 4 motors", count,
+                       min(max(count, 0), MAX_ROTORS))
+    rotors = tuple(
+        RotorGeometry((v[f"CA_ROTOR{i}_PX"], v[f"CA_ROTOR{i}_PY"], v[f"CA_ROTOR{i}_PZ"]),
+                      v[f"CA_ROTOR{i}_CT"], v[f"CA_ROTOR{i}_KM"])
+        for i in range(min(max(count, 0), MAX_ROTORS)))
+    return AllocationConfig(rotors, int(v["MC_AIRMODE"]))
+
+
+def effectiveness_matrix(rotors: tuple[RotorGeometry, ...]) -> np.ndarray:
+    """PX4's 6 x n effectiveness (rows: roll, pitch, yaw torque, thrust x, y, z; FRD)."""
+    b = np.zeros((6, len(rotors)))
+    axis = np.array([0.0, 0.0, -1.0])
+    for i, r in enumerate(rotors):
+        ct, km = r.thrust_coef, r.moment_ratio
+        if abs(ct) < FLT_EPSILON:
+            continue
+        p = np.array(r.position_frd_m, dtype=float)
+        b[0:3, i] = ct * np.cross(p, axis) - ct * km * axis
+        b[3:6, i] = ct * axis
+    return b
+
+
+def normalized_mix(b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(mix n x 6, scale 6): PX4's normalized pseudo-inverse and the per-axis scale it divided out."""
+    n = b.shape[1]
+    mix = np.linalg.pinv(b)
+    scale = np.ones(6)
+    nz_roll = int(np.sum(np.abs(mix[:, 0]) > 1e-3))
+    nz_pitch = int(np.sum(np.abs(mix[:, 1]) > 1e-3))
+    roll_s = math.sqrt(float(mix[:, 0] @ mix[:, 0]) / (nz_roll / 2)) if nz_roll else 1.0
+    pitch_s = math.sqrt(float(mix[:, 1] @ mix[:, 1]) / (nz_pitch / 2)) if nz_pitch else 1.0
+    scale[0] = scale[1] = max(roll_s, pitch_s)
+    scale[2] = float(mix[:, 2].max()) if n else 1.0
+    norms = np.linalg.norm(mix[:, 3:6], axis=1)
+    nz_thrust = int(np.sum(norms > FLT_EPSILON))
+    scale[3:6] = float(norms.sum()) / nz_thrust if nz_thrust else 1.0
+    for j in range(6):
+        if scale[j] > FLT_EPSILON:
+            mix[:, j] /= scale[j]
+    mix[np.abs(mix) < 1e-3] = 0.0
+    return mix, scale
+
+
+class ControlAllocator:
+    """Sequential-desaturation allocator for up to four rotors, in plain floats.
+
+    `allocate(torque, thrust)` returns four motor thrust fractions in [0, 1] (NaN for a
+    motor with no rotor configured); `allocated_torque`, `unallocated_torque` and the
+    saturation flags describe the last call.
+    """
+
+    def __init__(self, config: AllocationConfig):
+        self.config = config
+        n = len(config.rotors)
+        self.num_rotors = n
+        self.effectiveness = effectiveness_matrix(config.rotors)
+        if n:
+            mix, scale = normalized_mix(self.effectiveness)
+        else:
+            mix, scale = np.zeros((0, 6)), np.ones(6)
+        self.mix = mix
+        self.scale = scale
+        # the four controlled axes in plain floats: roll, pitch, yaw, thrust z
+        self._mr = tuple(float(x) for x in mix[:, 0])
+        self._mp = tuple(float(x) for x in mix[:, 1])
+        self._my = tuple(float(x) for x in mix[:, 2])
+        self._mt = tuple(float(x) for x in mix[:, 5])
+        # normalized effectiveness: allocated control = scale * (B @ u)
+        self._br = tuple(float(x) * scale[0] for x in self.effectiveness[0])
+        self._bp = tuple(float(x) * scale[1] for x in self.effectiveness[1])
+        self._by = tuple(float(x) * scale[2] for x in self.effectiveness[2])
+        self._bt = tuple(float(x) * scale[5] for x in self.effectiveness[5])
+        self.motor_thrust: tuple[float, ...] = (0.0,) * n
+        self.allocated_torque: tuple[float, float, float] = (0.0, 0.0, 0.0)
+        self.allocated_thrust = 0.0
+        self.unallocated_torque: tuple[float, float, float] = (0.0, 0.0, 0.0)
+        self.saturation_positive: tuple[bool, bool, bool] = (False, False, False)
+        self.saturation_negative: tuple[bool, bool, bool] = (False, False, False)
+        self.torque_achieved = True
+        self.motor_saturated = False
+        self._warned_nonfinite = False
+
+    # ---- the desaturation steps of PX4 ----
+    @staticmethod
+    def _gain(vec, u, lo, hi) -> float:
+        """PX4 computeDesaturationGain: the scale of vec that best brings u inside [lo, hi]."""
+        k_min = 0.0
+        k_max = 0.0
+        for vi, ui in zip(vec, u):
+            if -MIN_DESATURATION_ENTRY < vi < MIN_DESATURATION_ENTRY:
+                continue
+            if ui < lo:
+                k = (lo - ui) / vi
+            elif ui > hi:
+                k = (hi - ui) / vi
+            else:
+                continue
+            if k < k_min:
+                k_min = k
+            if k > k_max:
+                k_max = k
+        return k_min + k_max
+
+    def _desaturate(self, u: list, vec, increase_only: bool = False, hi: float = 1.0) -> None:
+        """PX4 desaturateActuators: move u along vec by the gain, then by half the residual gain."""
+        if not u or (min(u) >= 0.0 and max(u) <= hi):
+            return  # nothing saturated: the gain would be 0
+        g = self._gain(vec, u, 0.0, hi)
+        if g == 0.0 or (increase_only and g < 0.0):
+            return
+        for i in range(len(u)):
+            u[i] += g * vec[i]
+        g = 0.5 * self._gain(vec, u, 0.0, hi)
+        if g != 0.0:
+            for i in range(len(u)):
+                u[i] += g * vec[i]
+
+    def _mix_yaw(self, u: list, yaw: float) -> None:
+        my = self._my
+        for i in range(len(u)):
+            u[i] += my[i] * yaw
+        self._desaturate(u, my, hi=1.0 + MINIMUM_YAW_MARGIN)
+        self._desaturate(u, self._mt, increase_only=True)
+
+    def allocate(self, torque: tuple[float, float, float],
+                 thrust: float) -> tuple[float, float, float, float]:
+        """Per-motor thrust fractions [0, 1] for normalized torque (FRD) and collective thrust [0, 1]."""
+        r, p, y = torque
+        s = r + p + y + thrust
+        if s - s != 0.0:  # a NaN or an infinity somewhere
+            if not self._warned_nonfinite:
+                logger.warning("allocator got a non-finite control (%r, %r); using 0 for it", torque, thrust)
+                self._warned_nonfinite = True
+            r, p, y, thrust = (v if math.isfinite(v) else 0.0 for v in (r, p, y, thrust))
+        tz = -thrust
+        n = self.num_rotors
+        mr, mp, mt = self._mr, self._mp, self._mt
+        airmode = self.config.airmode
+        if airmode == 2:
+            my = self._my
+            u = [mr[i] * r + mp[i] * p + my[i] * y + mt[i] * tz for i in range(n)]
+            self._desaturate(u, mt)
+            self._desaturate(u, my)
+        else:
+            u = [mr[i] * r + mp[i] * p + mt[i] * tz for i in range(n)]
+            if airmode == 1:
+                self._desaturate(u, mt)
+            else:
+                self._desaturate(u, mt, increase_only=True)  # only reduce thrust
+                self._desaturate(u, mr)
+                self._desaturate(u, mp)
+            self._mix_yaw(u, y)
+        sat = False
+        for i in range(n):
+            ui = u[i]
+            if ui <= FLT_EPSILON:
+                u[i] = 0.0 if ui < 0.0 else ui
+                sat = True
+            elif ui >= 1.0 - FLT_EPSILON:
+                u[i] = 1.0 if ui > 1.0 else ui
+                sat = True
+        self.motor_saturated = sat
+        br, bp, by, bt = self._br, self._bp, self._by, self._bt
+        ar = ap = ay = at = 0.0
+        for i in range(n):
+            ui = u[i]
+            ar += br[i] * ui
+            ap += bp[i] * ui
+            ay += by[i] * ui
+            at += bt[i] * ui
+        self.allocated_torque = (ar, ap, ay)
+        self.allocated_thrust = -at
+        dr, dp, dy = r - ar, p - ap, y - ay
+        self.unallocated_torque = (dr, dp, dy)
+        achieved = dr * dr + dp * dp + dy * dy < TORQUE_ACHIEVED_TOL_SQ
+        self.torque_achieved = achieved
+        if achieved:
+            self.saturation_positive = self.saturation_negative = (False, False, False)
+        else:
+            self.saturation_positive = (dr > FLT_EPSILON, dp > FLT_EPSILON, dy > FLT_EPSILON)
+            self.saturation_negative = (dr < -FLT_EPSILON, dp < -FLT_EPSILON, dy < -FLT_EPSILON)
+        out = tuple(u) + (math.nan,) * (MAX_ROTORS - n)
+        self.motor_thrust = out
+        return out  # type: ignore[return-value]
+
+    def reset(self) -> None:
+        """Forget the last allocation (saturation flags cleared)."""
+        self.saturation_positive = self.saturation_negative = (False, False, False)
+        self.torque_achieved = True
+        self.motor_saturated = False
+
+
+class ThrustCurve:
+    """Motor thrust fraction -> normalized motor command for the simulated motor (exact inverse).
+
+    The motor asks for speed w_min + u (w_max - w_min) and makes thrust k_f w^2, so
+    u = (w_max sqrt(t) - w_min) / (w_max - w_min), clipped to [0, 1]; NaN (motor stopped) stays
+    NaN. Replaces PX4's THR_MDL_FAC.
+    """
+
+    def __init__(self, airframe: Airframe):
+        self.speed_min_rad_s = airframe.speed_min_rad_s
+        self.speed_max_rad_s = airframe.speed_max_rad_s
+        self._a = airframe.speed_max_rad_s / (airframe.speed_max_rad_s - airframe.speed_min_rad_s)
+        self._b = airframe.speed_min_rad_s / (airframe.speed_max_rad_s - airframe.speed_min_rad_s)
+
+    def command(self, thrust_fraction: float) -> float:
+        """Normalized command in [0, 1] for one motor's thrust fraction of k_f w_max^2."""
+        t = thrust_fraction
+        if t != t:
+            return t
+        u = self._a * math.sqrt(t) - self._b if t > 0.0 else 0.0
+        return 0.0 if u < 0.0 else 1.0 if u > 1.0 else u
+
+    def commands(self, thrust_fractions) -> tuple[float, float, float, float]:
+        a, b = self._a, self._b
+        out = []
+        for t in thrust_fractions:
+            if t != t:
+                out.append(t)
+                continue
+            u = a * math.sqrt(t) - b if t > 0.0 else 0.0
+            out.append(0.0 if u < 0.0 else 1.0 if u > 1.0 else u)
+        return tuple(out)  # type: ignore[return-value]
+
+    def thrust_fraction(self, command: float) -> float:
+        """Inverse: the thrust fraction a command produces at steady speed."""
+        u = 0.0 if command < 0.0 else 1.0 if command > 1.0 else command
+        w = self.speed_min_rad_s + u * (self.speed_max_rad_s - self.speed_min_rad_s)
+        return (w / self.speed_max_rad_s) ** 2

@@ -1,0 +1,212 @@
+"""The built-in autopilot's multicopter control cascade, as PX4 runs it:
+
+    TrajectorySetpoint -> PositionControl (mc_pos_control)  -> AttitudeSetpoint
+    AttitudeSetpoint   -> AttitudeControl (mc_att_control)  -> RateSetpoint
+    RateSetpoint       -> RateControl     (mc_rate_control) -> normalized torque + thrust
+    torque + thrust    -> ControlAllocator (control_allocator) -> motor thrust -> ThrustCurve -> command
+
+A setpoint enters the cascade at its own level (an ActuatorSetpoint passes straight through).
+NED world, FRD body, SI units and radians; thrust is a fraction of full thrust (1.0 = all four
+motors at full speed). Parameters come from the store in PX4's units, are converted once per
+change (a subscription marks them stale; the next update rebuilds them), and so take effect
+at the next control step.
+
+Defaults: the x500 flies well with PX4's default gains on this physics, so no default is
+overridden; `X500_CONTROL_DEFAULTS` is where an override would go (merge it into the
+definitions: load_definitions({**X500_DEFAULTS, **X500_CONTROL_DEFAULTS})).
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from collections.abc import Mapping
+from types import MappingProxyType
+
+from sitl.airframe import Airframe
+
+from ...params import ParamStore, Value, bind, param_names
+from ..types import (ActuatorSetpoint, AttitudeSetpoint, EstimatedState, RateSetpoint, Setpoint,
+                     TrajectorySetpoint, Vec3)
+from .allocation import ControlAllocator, ThrustCurve, allocation_config, allocation_param_names
+from .attitude import ATTITUDE_PARAMS, AttitudeControl, AttitudeControlConfig
+from .position import POSITION_PARAMS, PositionControl, PositionControlConfig
+from .rate import RATE_PARAMS, RateControl, RateControlConfig
+
+logger = logging.getLogger(__name__)
+
+# PX4 defaults this simulator changes for the x500 (none needed; see the module docstring).
+X500_CONTROL_DEFAULTS: Mapping[str, Value] = MappingProxyType({})
+
+_NAN3 = (math.nan, math.nan, math.nan)
+
+
+class MulticopterControl:
+    """Setpoint + estimate -> four normalized motor commands, once per control period (250 Hz).
+
+    After each update: `attitude_setpoint`, `rate_setpoint`, `torque_setpoint` (normalized FRD),
+    `thrust_setpoint` (collective fraction), `motor_thrust` (per-motor fractions) and
+    `saturated` / `unallocated_torque` describe that step, for logging.
+    """
+
+    def __init__(self, airframe: Airframe, params: ParamStore):
+        self.airframe = airframe
+        self.params = params
+        self._thrust_curve = ThrustCurve(airframe)
+        self._stale = True
+        names = set(param_names(POSITION_PARAMS)) | set(param_names(ATTITUDE_PARAMS))
+        names |= set(param_names(RATE_PARAMS)) | set(allocation_param_names())
+        self._unsubscribe = params.subscribe(self._on_param, sorted(names))
+        self._position = PositionControl(bind(params, PositionControlConfig, POSITION_PARAMS))
+        self._attitude = AttitudeControl(bind(params, AttitudeControlConfig, ATTITUDE_PARAMS))
+        self._rate = RateControl(bind(params, RateControlConfig, RATE_PARAMS))
+        self._allocator = ControlAllocator(allocation_config(params))
+        self._stale = False
+        self._att_sp: AttitudeSetpoint | None = None
+        self._rate_sp: Vec3 = _NAN3
+        self._thrust = math.nan
+        self._torque: Vec3 = _NAN3
+        self._motors: tuple[float, float, float, float] = (math.nan,) * 4
+        self._passthrough = False
+        self._ran_position = False  # whether the previous step ran the position controller
+
+    # ---- parameters ----
+    def _on_param(self, name: str, value: Value) -> None:
+        self._stale = True  # may run on a MAVLink thread: only flag it
+
+    def _refresh(self) -> None:
+        self._stale = False
+        p = self.params
+        self._position.set_config(bind(p, PositionControlConfig, POSITION_PARAMS))
+        self._attitude.set_config(bind(p, AttitudeControlConfig, ATTITUDE_PARAMS))
+        self._rate.set_config(bind(p, RateControlConfig, RATE_PARAMS))
+        alloc = allocation_config(p)
+        if alloc != self._allocator.config:
+            self._allocator = ControlAllocator(alloc)
+        logger.debug("control parameters refreshed")
+
+    def close(self) -> None:
+        """Stop following the parameter store."""
+        self._unsubscribe()
+
+    # ---- control ----
+    def reset(self) -> None:
+        """Clear every integrator and filter (e.g. at arming)."""
+        self._position.reset()
+        self._rate.reset()
+        self._allocator.reset()
+        self._ran_position = False
+
+    def update(self, dt_s: float, est: EstimatedState, sp: Setpoint,
+               landed: bool = False) -> tuple[float, float, float, float]:
+        """Normalized motor commands in [0, 1] (PX4 motor order; NaN = stopped) for one step of dt_s."""
+        if self._stale:
+            self._refresh()
+        if isinstance(sp, ActuatorSetpoint):
+            self._passthrough = True
+            self._ran_position = False
+            self._att_sp = None
+            self._rate_sp, self._thrust, self._torque = _NAN3, math.nan, _NAN3
+            m = sp.motors
+            self._motors = (m[0], m[1], m[2], m[3])
+            return self._motors
+        if self._passthrough:  # back from passthrough: the rate filters hold stale samples
+            self._rate.restart()
+            self._passthrough = False
+        q = est.quaternion
+        ran_position = isinstance(sp, TrajectorySetpoint)
+        if ran_position and not self._ran_position:
+            self._position.restart()  # its velocity derivative would span the gap
+        self._ran_position = ran_position
+        if ran_position:
+            pos, vel = est.position_ned, est.velocity_ned
+            if not est.local_position_valid:
+                pos, vel = (math.nan, math.nan, pos[2]), (math.nan, math.nan, vel[2])
+            if not est.altitude_valid:
+                pos, vel = (pos[0], pos[1], math.nan), (vel[0], vel[1], math.nan)
+            sp = self._position.update(dt_s, pos, vel, est.yaw_rad, sp, landed)
+        if isinstance(sp, AttitudeSetpoint):
+            self._att_sp = sp
+            rate_sp = self._attitude.update(q, sp.quaternion, sp.yaw_rate_ff_rad_s)
+            thrust = sp.thrust
+        elif isinstance(sp, RateSetpoint):
+            self._att_sp = None
+            rate_sp, thrust = sp.rate_frd, sp.thrust
+        else:
+            raise TypeError(f"not a setpoint: {sp!r}")
+        alloc = self._allocator
+        torque = self._rate.update(dt_s, est.rate_frd, rate_sp, landed,
+                                   alloc.saturation_positive, alloc.saturation_negative)
+        motor_thrust = alloc.allocate(torque, thrust)
+        self._rate_sp, self._thrust, self._torque = rate_sp, thrust, torque
+        self._motors = self._thrust_curve.commands(motor_thrust)
+        return self._motors
+
+    # ---- what the last step did (for logging) ----
+    @property
+    def attitude_setpoint(self) -> AttitudeSetpoint | None:
+        """The attitude setpoint flown (from the position controller or given); None below it."""
+        return self._att_sp
+
+    @property
+    def rate_setpoint(self) -> RateSetpoint | None:
+        """Body-rate setpoint (FRD, rad/s) and collective thrust; None for a passthrough."""
+        return None if self._passthrough else RateSetpoint(self._rate_sp, self._thrust)
+
+    @property
+    def thrust_setpoint(self) -> float:
+        """Collective thrust fraction asked of the allocator (NaN for a passthrough)."""
+        return self._thrust
+
+    @property
+    def torque_setpoint(self) -> Vec3:
+        """Normalized torque (FRD, [-1, 1]) from the rate controller."""
+        return self._torque
+
+    @property
+    def velocity_setpoint_ned(self) -> Vec3:
+        """The position controller's last velocity setpoint (m/s, NaN where not controlled)."""
+        return self._position.vel_sp_ned
+
+    @property
+    def acceleration_setpoint_ned(self) -> Vec3:
+        """The position controller's last acceleration setpoint (m/s^2)."""
+        return self._position.acc_sp_ned
+
+    @property
+    def thrust_vector_ned(self) -> Vec3:
+        """The position controller's last thrust vector (NED, fractions of full thrust)."""
+        return self._position.thrust_ned
+
+    @property
+    def position_failsafe(self) -> bool:
+        """Whether the last trajectory setpoint was unusable and PX4's failsafe setpoint was flown."""
+        return self._position.failsafe
+
+    @property
+    def motor_thrust(self) -> tuple[float, ...]:
+        """Per-motor thrust fractions the allocator produced."""
+        return self._allocator.motor_thrust
+
+    @property
+    def motor_commands(self) -> tuple[float, float, float, float]:
+        return self._motors
+
+    @property
+    def saturated(self) -> bool:
+        """Whether the allocator could not produce the requested torque (PX4: !torque_setpoint_achieved)."""
+        return not self._passthrough and not self._allocator.torque_achieved
+
+    @property
+    def unallocated_torque(self) -> Vec3:
+        """Requested minus allocated normalized torque of the last step."""
+        return self._allocator.unallocated_torque
+
+    @property
+    def allocator(self) -> ControlAllocator:
+        return self._allocator
+
+    @property
+    def integrators(self) -> dict[str, Vec3]:
+        """Velocity (m/s^2) and rate (normalized torque) integrators, for logging and tests."""
+        return {"velocity": self._position.vel_int, "rate": self._rate.integral}

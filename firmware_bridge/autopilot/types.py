@@ -1,0 +1,73 @@
+"""Messages between the autopilot's modules (the uORB topics of a PX4 flight stack).
+
+Frames: NED world with its origin at home, FRD body, SI units, radians. NaN in a
+setpoint component means 'not controlled', as in PX4's trajectory_setpoint.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+Vec3 = tuple[float, float, float]
+Quat = tuple[float, float, float, float]
+NAN = math.nan
+NAN3: Vec3 = (NAN, NAN, NAN)
+
+
+@dataclass(frozen=True, slots=True)
+class EstimatedState:
+    """What the estimator believes (PX4's vehicle_attitude + vehicle_local_position)."""
+
+    t_us: int
+    position_ned: Vec3
+    velocity_ned: Vec3
+    quaternion: Quat  # FRD -> NED
+    rate_frd: Vec3  # bias-corrected gyro, rad/s
+    attitude_valid: bool = True
+    local_position_valid: bool = True  # horizontal position and velocity usable
+    altitude_valid: bool = True  # vertical position and velocity usable
+    global_position_valid: bool = True  # lat/lon known (GPS fused)
+
+    @property
+    def yaw_rad(self) -> float:
+        w, x, y, z = self.quaternion
+        return math.atan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
+
+
+@dataclass(frozen=True, slots=True)
+class TrajectorySetpoint:
+    """Position / velocity / acceleration targets in NED; NaN components are free."""
+
+    position_ned: Vec3 = NAN3
+    velocity_ned: Vec3 = NAN3
+    acceleration_ned: Vec3 = NAN3
+    yaw_rad: float = NAN
+    yaw_rate_rad_s: float = NAN
+
+
+@dataclass(frozen=True, slots=True)
+class AttitudeSetpoint:
+    """Attitude target and collective thrust as a fraction of full thrust [0, 1]."""
+
+    quaternion: Quat
+    thrust: float
+    yaw_rate_ff_rad_s: float = 0.0
+
+
+@dataclass(frozen=True, slots=True)
+class RateSetpoint:
+    """Body-rate target (FRD, rad/s) and collective thrust as a fraction of full thrust."""
+
+    rate_frd: Vec3
+    thrust: float
+
+
+@dataclass(frozen=True, slots=True)
+class ActuatorSetpoint:
+    """Direct motor commands, normalized [0, 1] (NaN = stopped), PX4 motor order."""
+
+    motors: tuple[float, float, float, float]
+
+
+Setpoint = TrajectorySetpoint | AttitudeSetpoint | RateSetpoint | ActuatorSetpoint
