@@ -18,7 +18,9 @@ models at these rates, rounded: IMU white noise = noise density x sqrt(rate) (ir
 accel 0.00186 m/s^2/sqrt(Hz), gyro 0.000187 rad/s/sqrt(Hz) at 250 Hz -> 0.03, 0.003;
 accel rounded up to 0.05 for vibration), magnetometer ~0.5 mGauss, barometer 1 Pa
 (gazebo_barometer_plugin), GPS delay 0.1 s (Gazebo uses 0.12 s; 0.1 s keeps it a
-multiple of common physics steps) and velocity noise a few cm/s (SIH: 0.06..0.16 m/s).
+multiple of common physics steps). GPS errors are kept small by default (5 cm slow error,
+2 cm/s velocity noise), as quiet as PX4's own SITL GPS, so a hover holds within a few
+centimetres as users of PX4 SITL expect; raise them in GpsConfig for a realistic receiver.
 """
 
 from __future__ import annotations
@@ -143,8 +145,8 @@ class GpsConfig:
     vertical_noise_m: float = _noise(0.2)
     vertical_bias_m: float = _noise(0.1)
     bias_time_constant_s: float = 60.0
-    velocity_horizontal_noise_m_s: float = _noise(0.05)
-    velocity_vertical_noise_m_s: float = _noise(0.08)
+    velocity_horizontal_noise_m_s: float = _noise(0.02)
+    velocity_vertical_noise_m_s: float = _noise(0.04)
     fix_type: int = 3  # MAVLink GPS_FIX_TYPE_3D_FIX
     satellites: int = 10
     eph_m: float = 0.8
