@@ -46,3 +46,43 @@ def print_physics(seconds: float) -> None:
     print(f"  rigid body + motors only: {rb:,.0f} steps/s = {rb / 1000:.1f}x real time ({1e6 / rb:.1f} us/step)")
     target = 50_000
     print(f"  target >= {target:,} steps/s: {'met' if full >= target else 'NOT met'}")
+
+
+def bench_flight(seed: int = 1) -> dict[str, float]:
+    """Takeoff, a 4-point mission and landing, in lockstep as fast as possible, full stack."""
+    from firmware_bridge.autopilot.autopilot import Autopilot
+    from firmware_bridge.autopilot.mission import MissionItem
+    from sitl.geodesy import ned_to_geodetic
+
+    af = Airframe.load("x500")
+    env = Environment()
+    sim = Simulation(af, env, SensorConfig(), seed=seed)
+    ap = Autopilot(af, env.home, magnetic=env.magnetic)
+    sim.attach(ap)
+
+    def item(seq: int, command: int, north: float, east: float, alt: float) -> MissionItem:
+        lat, lon, _ = ned_to_geodetic(env.home, north, east, 0.0)
+        return MissionItem.at(seq, command, lat, lon, alt)
+
+    corners = [(40.0, 0.0), (40.0, 40.0), (0.0, 40.0), (0.0, 0.0)]
+    items = [item(0, 22, 0.0, 0.0, 15.0)] + [item(i + 1, 16, n, e, 15.0) for i, (n, e) in enumerate(corners)]
+    items.append(item(5, 21, 0.0, 0.0, 0.0))
+    t0 = time.perf_counter()
+    sim.advance(1.0)
+    if not (ap.upload(items).ok and ap.arm().ok and ap.start_mission().ok):
+        raise RuntimeError("bench flight: the vehicle refused the mission")
+    while ap.armed and sim.t_us < 600_000_000:
+        sim.advance(1.0)
+    wall = time.perf_counter() - t0
+    sim_s = sim.t_us * 1e-6
+    return {"sim_s": sim_s, "wall_s": wall, "rtf": sim_s / wall, "landed": float(not ap.armed),
+            "distance_home_m": math.dist(sim.vehicle.state.position_ned[:2], (0.0, 0.0))}
+
+
+def print_flight() -> None:
+    r = bench_flight()
+    print("flight: x500, takeoff to 15 m, 4-waypoint 40 m square, land; physics 1 kHz, control 250 Hz,")
+    print("        sensors with noise, estimator, full PX4-style stack, lockstep as fast as possible:")
+    print(f"  {r['sim_s']:.1f} s simulated in {r['wall_s']:.2f} s wall = {r['rtf']:.1f}x real time"
+          f"  ({'landed and disarmed' if r['landed'] else 'DID NOT FINISH'}, {r['distance_home_m']:.2f} m from home)")
+    print(f"  target >= 30x real time: {'met' if r['rtf'] >= 30 else 'NOT met'}")

@@ -23,7 +23,7 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--airframe", default="x500", help="preset name or TOML file")
     run.add_argument("--speed", type=_speed, default=1.0, help="times real time, or 'max'")
     bench = sub.add_parser("bench", help="print performance figures")
-    bench.add_argument("what", choices=["physics"])
+    bench.add_argument("what", choices=["physics", "flight"])
     bench.add_argument("--seconds", type=float, default=20.0, help="simulated seconds to run")
     return p
 
@@ -36,8 +36,8 @@ def main(argv: list[str] | None = None) -> int:
             from .demo import run_demo
             run_demo(args.airframe, args.speed)
         elif args.command == "bench":
-            from .bench import print_physics
-            print_physics(args.seconds)
+            from .bench import print_flight, print_physics
+            print_physics(args.seconds) if args.what == "physics" else print_flight()
     except KeyboardInterrupt:
         return 130
     except ValueError as e:  # bad airframe files and options: a clear message, no traceback
