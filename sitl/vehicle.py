@@ -103,6 +103,8 @@ class Vehicle:
         self._wind_ned: Vec3 = tuple(self.environment.wind.steady_ned_m_s)  # type: ignore[assignment]
         self._density_ratio = 1.0
         self._inputs = Inputs(self._wind_ned)
+        self._cmd_key: tuple = ()
+        self._cmd: list[float] = []
         self._x_prev: tuple | None = None
         self._dt_prev_s = 0.0
         self._decay: dict[int, tuple] = {}  # motor lag factors per step length
@@ -130,19 +132,26 @@ class Vehicle:
         af = self.airframe
         if self.t_us >= self._next_wind_us:
             self._update_air()
-        wmin, span = self._speed_min, self._speed_span
-        cmd = []
-        for i in range(4):
-            u = commands[i]
-            if u != u or self.motor_failed[i]:
-                cmd.append(0.0)
-            else:
-                cmd.append(wmin + (0.0 if u < 0.0 else 1.0 if u > 1.0 else u) * span)
+        key = (*commands, self._speed_min, self._speed_span, *self.motor_failed)
+        if key != self._cmd_key:  # commands are held for several steps: map them once
+            self._cmd_key = key
+            wmin, span = self._speed_min, self._speed_span
+            self._cmd = cmd = []
+            for i in range(4):
+                u = commands[i]
+                if u != u or self.motor_failed[i]:
+                    cmd.append(0.0)
+                else:
+                    cmd.append(wmin + (0.0 if u < 0.0 else 1.0 if u > 1.0 else u) * span)
+        cmd = self._cmd
         x = self._x
         if self._ideal_motors:
             x = x[:13] + tuple(cmd)
-        inp = Inputs(self._wind_ned, self.force_ext_frd_n, self.moment_ext_frd_nm, self._density_ratio)
-        self._inputs = inp
+        inp = self._inputs
+        if (inp.wind_ned_m_s is not self._wind_ned or inp.force_ext_frd_n is not self.force_ext_frd_n
+                or inp.moment_ext_frd_nm is not self.moment_ext_frd_nm or inp.density_ratio != self._density_ratio):
+            inp = self._inputs = Inputs(self._wind_ned, self.force_ext_frd_n, self.moment_ext_frd_nm,
+                                        self._density_ratio)
         decay = self._decay.get(dt_us)
         if decay is None:
             decay = self._decay[dt_us] = motor_decay(af, dt_us * 1e-6)
