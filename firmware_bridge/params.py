@@ -96,6 +96,9 @@ X500_DEFAULTS: Mapping[str, Value] = MappingProxyType({
     "CA_ROTOR3_PX": -0.13, "CA_ROTOR3_PY": 0.20, "CA_ROTOR3_KM": -0.05,
     "MPC_THR_HOVER": 0.60,
     "NAV_DLL_ACT": 2,  # return on data-link loss
+    # the simulated pack (sitl.battery defaults): 4S 5000 mAh LiPo, 20 mOhm; PX4's default
+    # BAT1_V_EMPTY / BAT1_V_CHARGED (3.6 / 4.05 V) fit its voltage curve better than its ends
+    "BAT1_CAPACITY": 5000.0, "BAT1_R_INTERNAL": 0.02,
 })
 
 

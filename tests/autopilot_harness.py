@@ -54,11 +54,14 @@ class Flight:
         lat, lon, _ = ned_to_geodetic(home, north, east, 0.0)
         return lat, lon, home.alt_m + alt_rel_m
 
-    def waypoint(self, seq: int, north: float, east: float, alt_rel_m: float, command: int = 16, **params):
+    def waypoint(self, seq: int, north: float, east: float, alt_rel_m: float, command: int = 16,
+                 mission_type: int | None = None, **params):
         lat, lon, _ = self.geodetic(north, east, alt_rel_m)
         p = {"param1": 0.0, "param2": 0.0, "param3": 0.0, "param4": math.nan, **params}
+        if mission_type is None:  # fence items are 5001-5004, rally points 5100
+            mission_type = 1 if 5000 <= command < 5100 else 2 if command == 5100 else 0
         return MissionItem(seq=seq, frame=6, command=command, current=0, autocontinue=1,
-                           x=round(lat * 1e7), y=round(lon * 1e7), z=alt_rel_m, mission_type=0, **p)
+                           x=round(lat * 1e7), y=round(lon * 1e7), z=alt_rel_m, mission_type=mission_type, **p)
 
 
 def fly(*, noise: bool = True, environment: Environment | None = None, estimator: str = "ekf",
@@ -78,7 +81,7 @@ def fly(*, noise: bool = True, environment: Environment | None = None, estimator
     return f
 
 
-def takeoff(f: Flight, alt: float = 2.5, timeout_s: float = 15.0) -> None:
+def takeoff(f: Flight, alt: float = 2.5, timeout_s: float = 30.0) -> None:
     assert f.ap.arm().ok
     assert f.ap.takeoff(f.sim.environment.home.alt_m + alt).ok
     f.run_until(lambda: f.ap.mode.name == "AUTO_LOITER" and abs(f.alt - alt) < 0.3, timeout_s)

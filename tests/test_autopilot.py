@@ -177,3 +177,151 @@ def test_parameter_change_applies_at_once_and_survives_restart(tmp_path):
     assert 2.5 < top < 3.4, f"top speed {top:.2f} m/s with MPC_XY_CRUISE 3"
     g = fly(state_dir=tmp_path, settle_s=0.1)
     assert g.ap.param("MPC_XY_CRUISE") == 3.0
+
+
+def test_low_battery_returns_then_lands():
+    from sitl.battery import Battery, BatteryConfig
+    # the voltage-based first estimate of a 20 % pack reads ~29 %: warn at 20 %, return at 15 %
+    f = fly(battery=Battery(BatteryConfig(), soc=0.2), params={
+        "COM_LOW_BAT_ACT": 3, "BAT_CRIT_THR": 0.15, "BAT_LOW_THR": 0.2, "RTL_RETURN_ALT": 15.0,
+        "RTL_DESCEND_ALT": 10.0})
+    takeoff(f, 10.0)
+    lat, lon, alt = f.geodetic(30.0, 0.0, 10.0)
+    assert f.ap.goto(lat, lon, alt).ok
+    f.run_until(lambda: f.ap.mode is Mode.AUTO_RTL, 300)
+    assert any(d["reason"] == "battery critical" for d in f.events("failsafe"))
+    f.run_until(lambda: not f.ap.armed, 120)
+    assert math.dist(f.truth.position_ned[:2], (0, 0)) < 2.0
+
+
+def test_failed_motor_in_flight_is_physics_not_an_exception():
+    f = fly()
+    takeoff(f, 20.0)
+    f.sim.vehicle.motor_failed[0] = True
+    f.run(15)
+    c = f.sim.vehicle.contact
+    assert c.touchdowns >= 1 and c.crashed  # it fell; the crash is reported, nothing raised
+
+
+def test_kill_in_the_air_stops_the_motors():
+    f = fly()
+    takeoff(f, 10.0)
+    assert f.ap.disarm().ack.name == "DENIED"  # not landed
+    assert f.ap.disarm(force=True).ok
+    f.run(0.5)
+    assert not f.ap.armed and all(c != c for c in f.ap.commands)
+    f.run_until(lambda: f.truth.on_ground, 10)
+
+
+def test_orbit_keeps_its_radius():
+    f = fly()
+    takeoff(f, 10.0)
+    lat, lon, _ = f.geodetic(15.0, 0.0, 0.0)
+    assert f.ap.orbit(10.0, 3.0, 0, lat, lon).ok
+    f.run(20)
+    start = len(f.trace)
+    f.run(15)
+    radii = [math.dist(p[:2], (15.0, 0.0)) for _, p, _ in f.trace[start:]]
+    assert max(abs(r - 10.0) for r in radii) < 1.0
+    assert f.ap.mode is Mode.ORBIT
+
+
+def test_rtl_goes_to_the_closest_rally_point():
+    f = fly()
+    rally = f.waypoint(0, 40.0, 20.0, 10.0, command=5100)
+    assert f.ap.upload([rally], 2).ok
+    takeoff(f, 10.0)
+    lat, lon, alt = f.geodetic(35.0, 15.0, 10.0)
+    assert f.ap.goto(lat, lon, alt).ok
+    f.run(15)
+    assert f.ap.rtl().ok
+    f.run_until(lambda: not f.ap.armed, 150)
+    assert math.dist(f.truth.position_ned[:2], (40.0, 20.0)) < 2.0
+
+
+def test_polygon_fence_breach():
+    f = fly()
+    corners = [(-30, -30), (-30, 30), (30, 30), (30, -30)]
+    fence = [f.waypoint(i, n, e, 0.0, command=5001, param1=4) for i, (n, e) in enumerate(corners)]
+    assert f.ap.upload(fence, 1).ok
+    takeoff(f, 5.0)
+    lat, lon, alt = f.geodetic(60.0, 0.0, 5.0)
+    assert f.ap.goto(lat, lon, alt).ok
+    f.run_until(lambda: any("geofence" in d["reason"] for d in f.events("failsafe")), 30)
+    f.run(10)
+    assert f.truth.position_ned[0] < 40  # GF_ACTION 2: hold near the fence
+
+
+def test_unflyable_mission_is_refused_at_upload():
+    f = fly()
+    good = [f.waypoint(0, 0, 0, 10.0, command=22), f.waypoint(1, 20, 0, 10.0)]
+    assert f.ap.upload(good).ok
+    bad = good + [f.waypoint(2, 20, 20, 10.0, command=31)]  # LOITER_TO_ALT: not flown here
+    r = f.ap.upload(bad)
+    assert not r.ok and r.mission_result == 3  # MAV_MISSION_UNSUPPORTED
+    assert f.ap.missions[0] == tuple(good)
+
+
+def test_mission_jump_repeats_and_timed_items():
+    f = fly()
+    items = [f.waypoint(0, 0, 0, 8.0, command=22),
+             f.waypoint(1, 10, 0, 8.0),
+             f.waypoint(2, 0, 0, 8.0, command=19, param1=2.0),  # loiter 2 s
+             f.waypoint(3, 0, 0, 0.0, command=177, param1=1, param2=1),  # jump to 1 once
+             f.waypoint(4, 0, 0, 0.0, command=21)]
+    assert f.ap.upload(items).ok and f.ap.arm().ok and f.ap.start_mission().ok
+    f.run_until(lambda: not f.ap.armed, 150)
+    assert [d["seq"] for d in f.events("item_reached")][:5] == [0, 1, 2, 1, 2]
+
+
+def test_manual_modes_fly_with_sticks():
+    f = fly()
+    f.ap.manual_control(Sticks(z=0.0))
+    assert f.ap.set_mode(Mode.STABILIZED).ok
+    f.run(0.1)
+    assert f.ap.arm().ok
+    for _ in range(30):  # throttle above hover: climbs
+        f.ap.manual_control(Sticks(z=0.7))
+        f.run(0.1)
+    assert f.alt > 1.0
+    f.ap.manual_control(Sticks())
+    assert f.ap.set_mode(Mode.ALTCTL).ok
+    for _ in range(10):  # brakes the climb
+        f.ap.manual_control(Sticks())
+        f.run(0.1)
+    a0 = f.alt
+    for _ in range(30):  # centred throttle holds altitude
+        f.ap.manual_control(Sticks())
+        f.run(0.1)
+    assert abs(f.alt - a0) < 0.5
+    assert f.ap.set_mode(Mode.POSCTL).ok
+    n0 = f.truth.position_ned[0]
+    for _ in range(30):  # pitch stick forward: flies north (yaw is north)
+        f.ap.manual_control(Sticks(x=0.5))
+        f.run(0.1)
+    assert f.truth.position_ned[0] - n0 > 3.0
+    assert f.ap.mode is Mode.POSCTL  # the sticks never went quiet: no failsafe
+
+
+def test_offboard_velocity_attitude_and_actuator_setpoints():
+    from firmware_bridge.autopilot.types import ActuatorSetpoint, AttitudeSetpoint
+    from sitl.rotation import euler_to_quat
+    f = fly()
+    takeoff(f, 10.0)
+    vel = TrajectorySetpoint(velocity_ned=(2.0, 0.0, 0.0), yaw_rad=0.0)
+    f.ap.offboard_setpoint(vel)
+    assert f.ap.set_mode(Mode.OFFBOARD).ok
+    for _ in range(40):
+        f.ap.offboard_setpoint(vel)
+        f.run(0.1)
+    assert abs(f.truth.velocity_ned[0] - 2.0) < 0.2
+    att = AttitudeSetpoint(euler_to_quat(math.radians(10), 0.0, 0.0), f.ap.param("MPC_THR_HOVER"))
+    for _ in range(10):
+        f.ap.offboard_setpoint(att)
+        f.run(0.1)
+    assert abs(math.degrees(f.truth.euler[0]) - 10) < 2
+    motors = ActuatorSetpoint((0.3, 0.3, 0.3, 0.3))
+    for _ in range(5):
+        f.ap.offboard_setpoint(motors)
+        f.run(0.1)
+    assert f.ap.commands == (0.3, 0.3, 0.3, 0.3)

@@ -31,6 +31,7 @@ from .failsafe import Action, battery_action, geofence_action, link_loss_action,
 from .geofence import Zone, breach
 from .land_detector import IN_AIR, LANDING, ON_GROUND, TAKEOFF, LandDetector
 from .manual import ManualModes, Sticks
+from .mission import validate_mission
 from .modes import Mode
 from .navigator import (HoldTask, LandTask, MissionTask, NavContext, OrbitTask, RtlTask, TakeoffTask,
                         NAV_TAKEOFF)
@@ -58,6 +59,7 @@ class Ack(IntEnum):
 class Result:
     ack: Ack
     reason: str = ""
+    mission_result: int = 0  # MAV_MISSION_RESULT for a refused upload
 
     @property
     def ok(self) -> bool:
@@ -120,9 +122,11 @@ class Autopilot:
         self.land_detector = LandDetector(self.param)
         self.manual = ManualModes(self.param)
         self.events: deque[tuple[str, dict]] = deque(maxlen=1000)
+        self.last_readings: dict[str, object] = {}  # latest reading by type name, for telemetry
         self.nav = NavContext(self.param, self.origin, (0.0, 0.0, 0.0), self._emit)
         self.health = Health()
         self.battery = BatteryState()
+        self._battery_start: tuple[float, float] | None = None  # (remaining, consumed mAh) at first reading
         self.missions: dict[int, tuple] = {MISSION: (), FENCE: (), RALLY: ()}
         self.fence_zones: tuple[Zone, ...] = ()
         self.mission_current = 0
@@ -286,15 +290,19 @@ class Autopilot:
         return OK
 
     def upload(self, items: Sequence, mission_type: int = MISSION) -> Result:
-        """Replace the mission, fence or rally points (already validated by the mission
-        module). A mission replaced in flight continues from its current index if valid."""
+        """Replace the mission, fence or rally points. Items the autopilot cannot fly are
+        refused here, at upload, and the old list is kept. A mission replaced in flight
+        continues from its current index when that still exists."""
         items = tuple(items)
+        problems = validate_mission(items, mission_type)
+        if problems:
+            seq, code, reason = problems[0]
+            self._emit("statustext", severity=4, text=f"Mission rejected: item {seq}: {reason}")
+            return Result(Ack.DENIED, f"item {seq}: {reason}", code)
         if mission_type == FENCE:
             self.fence_zones = self._fence_from_items(items)
         elif mission_type == RALLY:
             self.nav.rally_ned = tuple(self._to_ned(i.lat_deg, i.lon_deg, self._item_alt_amsl(i)) for i in items)
-        elif mission_type != MISSION:
-            return Result(Ack.UNSUPPORTED, "unknown mission type")
         self.missions[mission_type] = items
         if mission_type == MISSION:
             if self.mode is Mode.AUTO_MISSION:
@@ -559,7 +567,8 @@ class Autopilot:
             mode = action.mode
             if mode is not None and mode.is_manual and self._stale(self.health.sticks_us, self.param("COM_RC_LOSS_T")):
                 mode = Mode.AUTO_LOITER  # no sticks to fly it with: hold instead
-            if mode is not None and mode is not self.mode:
+            # Hold is re-entered even from Hold: a reposition in progress must stop
+            if mode is not None and (mode is not self.mode or mode is Mode.AUTO_LOITER):
                 if mode.needs_position and (self.est is None or not self.est.local_position_valid):
                     mode = Mode.AUTO_LAND
                 self._pending_mode = mode
@@ -630,19 +639,27 @@ class Autopilot:
         return "none"
 
     def _battery(self, readings: Sequence) -> None:
+        last = self.last_readings
         for r in readings:
-            if type(r).__name__ == "BatteryReading":
+            name = type(r).__name__
+            last[name] = r
+            if name == "BatteryReading":
                 b = self.battery
                 b.voltage_v, b.current_a = r.voltage_v, r.current_a
                 b.consumed_mah = r.consumed_mah
                 b.remaining = self._remaining(r)
 
     def _remaining(self, r) -> float:
-        """PX4's estimate: consumed charge over BAT1_CAPACITY, else the cell voltage."""
-        cap = self.param("BAT1_CAPACITY")
-        if cap > 0:
-            return max(0.0, min(1.0, 1.0 - r.consumed_mah / cap))
+        """PX4's estimate: the cell voltage (load-compensated with BAT1_R_INTERNAL) gives the
+        charge at the first reading; after that, charge drawn over BAT1_CAPACITY when set."""
         cells = int(self.param("BAT1_N_CELLS")) or 4
         v_cell = (r.voltage_v + r.current_a * max(self.param("BAT1_R_INTERNAL"), 0.0)) / cells
         empty, full = self.param("BAT1_V_EMPTY"), self.param("BAT1_V_CHARGED")
-        return max(0.0, min(1.0, (v_cell - empty) / (full - empty)))
+        by_voltage = max(0.0, min(1.0, (v_cell - empty) / (full - empty)))
+        cap = self.param("BAT1_CAPACITY")
+        if cap <= 0:
+            return by_voltage
+        if self._battery_start is None:
+            self._battery_start = (by_voltage, r.consumed_mah)
+        start, consumed0 = self._battery_start
+        return max(0.0, min(1.0, start - (r.consumed_mah - consumed0) / cap))

@@ -53,8 +53,10 @@ class ManualModes:
         self.hold_ne: tuple[float, float] | None = None
 
     def reset(self, est: EstimatedState) -> None:
+        """On entering a manual mode: keep the heading; altitude and position are captured
+        once the vehicle has braked (so it does not fly back to where it was)."""
         self.yaw = est.yaw_rad
-        self.hold_down = est.position_ned[2]
+        self.hold_down = NAN
         self.hold_ne = None
 
     def update(self, mode: Mode, dt: float, est: EstimatedState, s: Sticks):
@@ -72,10 +74,10 @@ class ManualModes:
             return AttitudeSetpoint(q, throttle_to_thrust(s.z, p), yaw_rate)
         # altitude: the throttle stick is a climb-rate demand, centred = hold
         climb = _deadzone(2.0 * (s.z - 0.5), p("MPC_HOLD_DZ"))
-        if climb == 0.0:
-            if self.hold_down != self.hold_down:
+        if climb == 0.0:  # brake, then hold the altitude where it stopped
+            if self.hold_down != self.hold_down and abs(est.velocity_ned[2]) < p("MPC_HOLD_MAX_Z"):
                 self.hold_down = est.position_ned[2]
-            down, vd = self.hold_down, NAN
+            down, vd = (self.hold_down, NAN) if self.hold_down == self.hold_down else (NAN, 0.0)
         else:
             self.hold_down = NAN
             down = NAN
