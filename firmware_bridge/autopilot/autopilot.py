@@ -31,7 +31,7 @@ from .failsafe import Action, battery_action, geofence_action, link_loss_action,
 from .geofence import Zone, breach
 from .land_detector import IN_AIR, LANDING, ON_GROUND, TAKEOFF, LandDetector
 from .manual import ManualModes, Sticks
-from .mission import validate_mission
+from .mission import PlanError, PlanFile, parse_plan, to_plan, validate_mission
 from .modes import Mode
 from .navigator import (HoldTask, LandTask, MissionTask, NavContext, OrbitTask, RtlTask, TakeoffTask,
                         NAV_TAKEOFF)
@@ -103,8 +103,11 @@ class Autopilot:
                  state_dir: Path | str | None = None):
         self.airframe = airframe
         self.origin = home or Home()
+        self.state_dir = Path(state_dir) if state_dir is not None else None
+        if self.state_dir is not None:
+            self.state_dir.mkdir(parents=True, exist_ok=True)
         if params is None:
-            state_file = Path(state_dir) / "parameters.tsv" if state_dir is not None else None
+            state_file = self.state_dir / "parameters.tsv" if self.state_dir is not None else None
             params = ParamStore(load_definitions(X500_DEFAULTS), state_file)
         self.params = params
         # every module reads parameters each tick: a dict kept current by the store's
@@ -149,6 +152,7 @@ class Autopilot:
         self._landed = True
         self._setpoint: Setpoint = TrajectorySetpoint()
         self._motor_test: tuple[int, float, int] | None = None  # (motor index, command, until_us)
+        self._load_missions()
 
     # ------------------------------------------------------------------ firmware interface
     def tick(self, t_us: int, readings: Sequence, truth: Callable | None = None):
@@ -304,6 +308,7 @@ class Autopilot:
         elif mission_type == RALLY:
             self.nav.rally_ned = tuple(self._to_ned(i.lat_deg, i.lon_deg, self._item_alt_amsl(i)) for i in items)
         self.missions[mission_type] = items
+        self._save_missions()
         if mission_type == MISSION:
             if self.mode is Mode.AUTO_MISSION:
                 self.mission_current = min(self.mission_current, max(len(items) - 1, 0))
@@ -367,6 +372,35 @@ class Autopilot:
         return self._setpoint
 
     # ------------------------------------------------------------------ internals
+    def _missions_file(self) -> Path | None:
+        return self.state_dir / "missions.plan" if self.state_dir is not None else None
+
+    def _save_missions(self) -> None:
+        """The last uploaded mission, fence and rally points, as a QGroundControl plan."""
+        path = self._missions_file()
+        if path is None:
+            return
+        plan = PlanFile(self.missions[MISSION], self.missions[FENCE], self.missions[RALLY], self.home_geodetic)
+        tmp = path.with_suffix(".tmp")
+        try:
+            to_plan(plan, tmp)
+            tmp.replace(path)
+        except OSError as e:
+            log.warning("could not save missions to %s: %s", path, e)
+
+    def _load_missions(self) -> None:
+        path = self._missions_file()
+        if path is None or not path.exists():
+            return
+        try:
+            plan = parse_plan(path)
+        except (PlanError, ValueError) as e:
+            log.warning("ignoring saved missions: %s", e)
+            return
+        for kind, items in ((FENCE, plan.fence), (RALLY, plan.rally), (MISSION, plan.mission)):
+            if items:
+                self.upload(items, kind)
+
     def _emit(self, kind: str, **data) -> None:
         self.events.append((kind, data))
         if kind == "statustext":
@@ -537,6 +571,11 @@ class Autopilot:
             self._emit("landed_state", state=new)
             if new == ON_GROUND:
                 self._landed_us = self.t_us
+                task = self._task
+                if isinstance(task, MissionTask) and isinstance(task.sub, (LandTask, RtlTask)) and not task.done:
+                    self._emit("item_reached", seq=task.seq)  # a mission that ends on the ground
+                    self._emit("mission_finished")
+                    task.done = True
         if not self.armed:
             return
         # auto-disarm: after landing, and after arming without taking off

@@ -357,6 +357,8 @@ class MissionTask(Task):
 
     def update(self, dt, est):
         self.t += dt
+        if isinstance(self.sub, (RtlTask, LandTask)):  # also after the finish: stay landed
+            return self.sub.update(dt, est)
         if self.done or self.seq >= len(self.items):
             return self.fly_to(dt, self.ref.position)
         item = self.items[self.seq]
@@ -371,8 +373,6 @@ class MissionTask(Task):
                 else:
                     self._advance(est)
             return sp
-        if isinstance(self.sub, (RtlTask, LandTask)):
-            return self.sub.update(dt, est)
         if cmd == NAV_LAND:
             target = self.land_target
             self.slew_yaw(dt, _yaw_toward(est.position_ned, target, NAN))
