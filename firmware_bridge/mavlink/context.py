@@ -1,0 +1,59 @@
+"""What every sans-I/O MAVLink service gets: the encoder, the autopilot, an outbox.
+
+A service never touches a socket or the wall clock. It registers handlers keyed by
+message type name (``msg.get_type()``, e.g. "PARAM_SET"); each handler is called as
+``handler(msg, peer, t_us)`` with the decoded pymavlink message, the address it came
+from and the simulated time in integer microseconds. It answers by building messages
+with ``ctx.mav.<name>_encode(...)`` and calling ``ctx.send(msg, to=peer)`` (``to=None``:
+every connected peer, as PX4 sends streams and broadcasts). ``tick(t_us)`` is called
+between control ticks for periodic output and protocol timeouts, and ``on_event(kind,
+data, t_us)`` receives the autopilot's events (see Autopilot.events). Bad input is
+answered with the protocol's own refusal and logged; a handler never raises.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any, Protocol
+
+from pymavlink.dialects.v20 import common as mavlink
+
+Peer = tuple[str, int]  # (host, port) of the UDP peer a message came from
+
+
+class FaultInjector(Protocol):
+    """Applies MAV_CMD_INJECT_FAILURE to the simulated world; returns (ok, reason)."""
+
+    def __call__(self, unit: int, failure_type: int, instance: int) -> tuple[bool, str]:
+        ...
+
+
+@dataclass
+class NodeContext:
+    mav: mavlink.MAVLink  # encoder only: srcSystem = sysid, srcComponent = 1
+    autopilot: Any  # firmware_bridge.autopilot.autopilot.Autopilot
+    sysid: int = 1
+    compid: int = 1
+    faults: FaultInjector | None = None
+    outbox: list[tuple[Any, Peer | None]] = field(default_factory=list)
+
+    def send(self, msg: Any, to: Peer | None = None) -> None:
+        self.outbox.append((msg, to))
+
+
+class Service(Protocol):
+    handlers: dict[str, Callable[[Any, Peer, int], None]]
+
+    def tick(self, t_us: int) -> None:
+        ...
+
+    def on_event(self, kind: str, data: dict, t_us: int) -> None:
+        ...
+
+
+def new_encoder(sysid: int, compid: int = 1) -> mavlink.MAVLink:
+    """A pymavlink MAVLink 2 codec that only encodes (its file is unused)."""
+    mav = mavlink.MAVLink(None, srcSystem=sysid, srcComponent=compid)
+    mav.robust_parsing = True
+    return mav

@@ -1,0 +1,1 @@
+"""One module per MAVLink microservice (heartbeat/telemetry, commands, parameters, missions)."""
