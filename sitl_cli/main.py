@@ -5,26 +5,68 @@ from __future__ import annotations
 import argparse
 import logging
 import sys
+from pathlib import Path
 
 
-def _speed(text: str) -> float:
+def _speed(text: str) -> float | None:
     if text == "max":
-        return 0.0
-    v = float(text)
-    if not 0.01 <= v <= 1000:
-        raise argparse.ArgumentTypeError("speed must be between 0.01 and 1000, or 'max'")
+        return None
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"speed must be a number or 'max', got {text!r}") from None
+    if not 0.5 <= v <= 100:
+        raise argparse.ArgumentTypeError("speed must be between 0.5 and 100, or 'max'")
     return v
+
+
+def _floats(n: int, what: str):
+    def parse(text: str) -> tuple[float, ...]:
+        try:
+            values = tuple(float(v) for v in text.split(","))
+        except ValueError:
+            values = ()
+        if len(values) != n:
+            raise argparse.ArgumentTypeError(f"{what}: expected {n} comma-separated numbers, got {text!r}")
+        return values
+    return parse
+
+
+def _peer(text: str) -> tuple[str, int]:
+    from .run import parse_pair
+    try:
+        return parse_pair(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected HOST:PORT, got {text!r}") from None
 
 
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="sitl", description="MAVLink SITL quadrotor in pure Python")
     sub = p.add_subparsers(dest="command", required=True)
-    run = sub.add_parser("run", help="run the vehicle (for now: a physics demo, hover then motors off)")
-    run.add_argument("--airframe", default="x500", help="preset name or TOML file")
-    run.add_argument("--speed", type=_speed, default=1.0, help="times real time, or 'max'")
+    run = sub.add_parser("run", help="run the vehicle for QGroundControl and MAVSDK, as PX4 SITL")
+    run.add_argument("--airframe", default="x500", help="preset name or TOML file (default x500)")
+    run.add_argument("--home", type=_floats(3, "--home"), default=None, metavar="LAT,LON,ALT",
+                     help="home in degrees and metres AMSL (default PX4's 47.397742,8.545594,488)")
+    run.add_argument("--seed", type=int, default=0, help="seed of all noise and turbulence")
+    run.add_argument("--wind", type=_floats(3, "--wind"), default=(0.0, 0.0, 0.0), metavar="N,E,D",
+                     help="steady wind in m/s, NED (the direction it blows toward)")
+    run.add_argument("--turbulence", default="none", help="none, light, moderate, severe, or W20 in m/s")
+    run.add_argument("--speed", type=_speed, default=1.0, help="times real time (0.5..100), or 'max'")
+    run.add_argument("--instances", type=int, default=1, help="vehicles in this process (sysid 1..N)")
+    run.add_argument("--gcs", type=_peer, default=("127.0.0.1", 14550), metavar="HOST:PORT",
+                     help="ground station peer (default 127.0.0.1:14550)")
+    run.add_argument("--api", type=_peer, default=("127.0.0.1", 14540), metavar="HOST:PORT",
+                     help="API peer of vehicle 1; vehicle i uses PORT+i-1 (default 127.0.0.1:14540)")
+    run.add_argument("--bind", default="127.0.0.1", help="local address to bind (default loopback)")
+    run.add_argument("--log", type=Path, default=None, metavar="DIR", help="write a .tlog and a truth CSV")
+    run.add_argument("--state-dir", type=Path, default=None, metavar="DIR",
+                     help="keep parameters and the last missions here across restarts")
+    run.add_argument("--estimator", choices=["ekf", "truth"], default="ekf")
+    run.add_argument("--no-noise", action="store_true", help="noise-free sensors")
+    run.add_argument("--duration", type=float, default=None, metavar="S", help="stop after S simulated seconds")
     bench = sub.add_parser("bench", help="print performance figures")
     bench.add_argument("what", choices=["physics", "flight"])
-    bench.add_argument("--seconds", type=float, default=20.0, help="simulated seconds to run")
+    bench.add_argument("--seconds", type=float, default=20.0, help="simulated seconds (physics)")
     return p
 
 
@@ -33,17 +75,33 @@ def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
         if args.command == "run":
-            from .demo import run_demo
-            run_demo(args.airframe, args.speed)
+            from sitl import Home
+            from .run import RunOptions, run
+            if args.instances < 1 or args.instances > 250:
+                raise ValueError("--instances must be between 1 and 250")
+            opts = RunOptions(
+                airframe=args.airframe, home=Home(*args.home) if args.home else Home(), seed=args.seed,
+                wind_ned_m_s=args.wind, turbulence=_turbulence(args.turbulence), speed=args.speed,
+                instances=args.instances, gcs=args.gcs, api=args.api, bind=args.bind, log_dir=args.log,
+                state_dir=args.state_dir, estimator=args.estimator, noise=not args.no_noise,
+                duration_s=args.duration)
+            run(opts)
         elif args.command == "bench":
             from .bench import print_flight, print_physics
             print_physics(args.seconds) if args.what == "physics" else print_flight()
     except KeyboardInterrupt:
         return 130
-    except ValueError as e:  # bad airframe files and options: a clear message, no traceback
+    except (ValueError, OSError) as e:  # bad files, options and ports: a clear message, no traceback
         print(f"sitl: error: {e}", file=sys.stderr)
         return 2
     return 0
+
+
+def _turbulence(text: str) -> str | float:
+    try:
+        return float(text)
+    except ValueError:
+        return text
 
 
 if __name__ == "__main__":

@@ -1,0 +1,80 @@
+"""UDP links as PX4 SITL opens them: bound locally, sending to a configured remote port,
+and answering every peer heard from.
+
+PX4 SITL binds 18570+i for the ground station and sends to 14550 (QGroundControl listens
+there and learns the vehicle); it binds 14580+i for the API link and sends to 14540+i
+(MAVSDK's udpin). A client that talks to us from another address is remembered and
+answered too, and forgotten after PEER_TIMEOUT_S of silence (the configured remote
+never is). Bytes only: the node does the MAVLink.
+"""
+
+from __future__ import annotations
+
+import errno
+import logging
+import socket
+import time
+
+log = logging.getLogger(__name__)
+PEER_TIMEOUT_S = 10.0  # as MAVSDK's remote expiry
+MAX_DATAGRAM = 65535
+
+
+class UdpLink:
+    def __init__(self, name: str, bind: tuple[str, int], remote: tuple[str, int] | None):
+        self.name = name
+        self.remote = remote
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.sock.setblocking(False)
+        try:
+            self.sock.bind(bind)
+        except OSError as e:
+            if e.errno != errno.EADDRINUSE or bind[1] == 0:
+                raise
+            log.warning("%s: port %d is in use, binding an ephemeral port instead", name, bind[1])
+            self.sock.bind((bind[0], 0))
+        self.local = self.sock.getsockname()
+        self._peers: dict[tuple[str, int], float] = {}  # learned peer -> last heard (monotonic s)
+
+    def fileno(self) -> int:
+        return self.sock.fileno()
+
+    def receive(self) -> list[tuple[bytes, tuple[str, int]]]:
+        """Every datagram waiting now (never blocks)."""
+        out = []
+        while True:
+            try:
+                data, addr = self.sock.recvfrom(MAX_DATAGRAM)
+            except (BlockingIOError, InterruptedError):
+                break
+            except ConnectionRefusedError:  # an ICMP error for an earlier send: ignore
+                continue
+            except OSError as e:
+                log.warning("%s: receive failed: %s", self.name, e)
+                break
+            self._peers[addr] = time.monotonic()
+            out.append((data, addr))
+        return out
+
+    def peers(self) -> list[tuple[str, int]]:
+        now = time.monotonic()
+        for addr, seen in list(self._peers.items()):
+            if now - seen > PEER_TIMEOUT_S:
+                del self._peers[addr]
+        peers = list(self._peers)
+        if self.remote is not None and self.remote not in self._peers:
+            peers.append(self.remote)
+        return peers
+
+    def send(self, data: bytes, to: tuple[str, int] | None = None) -> None:
+        """To one peer, or to every peer of this link."""
+        for addr in [to] if to is not None else self.peers():
+            try:
+                self.sock.sendto(data, addr)
+            except (BlockingIOError, ConnectionRefusedError):
+                pass  # nobody listening yet, or a full buffer: UDP may drop
+            except OSError as e:
+                log.debug("%s: send to %s failed: %s", self.name, addr, e)
+
+    def close(self) -> None:
+        self.sock.close()
