@@ -500,8 +500,12 @@ class Autopilot:
         landed = self.landed_state == ON_GROUND
         previous, self._task = self._task, None
         if mode is Mode.AUTO_TAKEOFF:
-            down = self._takeoff_down if self._takeoff_down == self._takeoff_down \
-                else self.nav.home_ned[2] - self.param("MIS_TAKEOFF_ALT")
+            if self._takeoff_down == self._takeoff_down:
+                down = self._takeoff_down
+            elif isinstance(previous, TakeoffTask) and self.mode is Mode.AUTO_TAKEOFF:
+                down = previous.target[2]  # re-entered (QGC arms after the takeoff ACK): keep its altitude
+            else:
+                down = self.nav.home_ned[2] - self.param("MIS_TAKEOFF_ALT")
             self._takeoff_down = NAN
             self._task = TakeoffTask(self.nav, est, down)
         elif mode is Mode.AUTO_LOITER:
@@ -634,7 +638,7 @@ class Autopilot:
                 self._pending_mode = Mode.AUTO_LOITER if est.local_position_valid else Mode.AUTO_LAND
         # position loss: position modes fall back (POSCTL -> ALTCTL with sticks, else land)
         if not est.local_position_valid:
-            if not h.position_lost:
+            if not h.position_lost and self.home_set:  # before the first fix (boot) nothing was lost
                 h.position_lost = True
                 self._emit("statustext", severity=2, text="Position estimate lost")
             if self.mode.needs_position or self.mode is Mode.OFFBOARD or self.mode is Mode.ORBIT:

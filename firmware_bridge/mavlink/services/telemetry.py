@@ -52,6 +52,7 @@ M = mavlink
 HEARTBEAT = M.MAVLINK_MSG_ID_HEARTBEAT  # 0
 SYS_STATUS = M.MAVLINK_MSG_ID_SYS_STATUS  # 1
 GPS_RAW_INT = M.MAVLINK_MSG_ID_GPS_RAW_INT  # 24
+GPS_GLOBAL_ORIGIN = M.MAVLINK_MSG_ID_GPS_GLOBAL_ORIGIN  # 49 (on request: MAVSDK get_gps_global_origin)
 ATTITUDE = M.MAVLINK_MSG_ID_ATTITUDE  # 30
 ATTITUDE_QUATERNION = M.MAVLINK_MSG_ID_ATTITUDE_QUATERNION  # 31
 LOCAL_POSITION_NED = M.MAVLINK_MSG_ID_LOCAL_POSITION_NED  # 32
@@ -256,6 +257,7 @@ class TelemetryService:
             ATTITUDE_QUATERNION: self._attitude_quaternion,
             GPS_RAW_INT: self._gps_raw_int,
             HOME_POSITION: self._home_position,
+            GPS_GLOBAL_ORIGIN: self._gps_global_origin,
             BATTERY_STATUS: self._battery_status,
             VFR_HUD: self._vfr_hud,
             ALTITUDE: self._altitude,
@@ -594,6 +596,14 @@ class TelemetryService:
             u.cm(g.eph_m), u.cm(g.epv_m), u.cm_s_u16(math.hypot(vn, ve)), u.heading_cdeg(math.atan2(ve, vn)),
             max(0, min(254, int(g.satellites))),
             alt, u.mm_u32(g.eph_m), u.mm_u32(g.epv_m), 0, 0, 0)
+
+    def _gps_global_origin(self, t_us: int, forced: bool) -> Any:
+        """The geodetic origin of the local NED frame, once the estimate is global (PX4)."""
+        est = self.ap.est
+        if est is None or not est.global_position_valid:
+            return None
+        o = self.ap.origin
+        return self.mav.gps_global_origin_encode(u.deg_e7(o.lat_deg), u.deg_e7(o.lon_deg), u.mm(o.alt_m), t_us)
 
     def _home_position(self, t_us: int, forced: bool) -> Any:
         ap = self.ap
