@@ -65,6 +65,9 @@ def make_derivative(af: Airframe, gravity_m_s2: float):
     cq0, cq1, cq2 = af.drag_quadratic_n_s2_m2
     krd = af.rotor_drag_n_s_m_rad
     has_drag = any(af.drag_linear_n_s_m) or any(af.drag_quadratic_n_s2_m2) or krd > 0
+    # A diagonal inertia (and so a diagonal inverse) skips the off-diagonal products: they are
+    # exact zeros, and adding a zero changes no sum (bar the sign of a sum that is itself zero).
+    diagonal = not any((i01, i02, i10, i12, i20, i21, j01, j02, j10, j12, j20, j21))
 
     def derivative(x, w, inp: Inputs, k=None, h=0.0):
         """dx/dt at the state x + h k (the RK4 stage point, formed here to save a pass)."""
@@ -80,9 +83,9 @@ def make_derivative(af: Airframe, gravity_m_s2: float):
         xx, yy, zz = qx * qx, qy * qy, qz * qz
         xy, xz, yz = qx * qy, qx * qz, qy * qz
         wx, wy, wz = qw * qx, qw * qy, qw * qz
-        r00, r01, r02 = 1 - 2 * (yy + zz), 2 * (xy - wz), 2 * (xz + wy)
-        r10, r11, r12 = 2 * (xy + wz), 1 - 2 * (xx + zz), 2 * (yz - wx)
-        r20, r21, r22 = 2 * (xz - wy), 2 * (yz + wx), 1 - 2 * (xx + yy)
+        r00, r01, r02 = 1.0 - 2.0 * (yy + zz), 2.0 * (xy - wz), 2.0 * (xz + wy)
+        r10, r11, r12 = 2.0 * (xy + wz), 1.0 - 2.0 * (xx + zz), 2.0 * (yz - wx)
+        r20, r21, r22 = 2.0 * (xz - wy), 2.0 * (yz + wx), 1.0 - 2.0 * (xx + yy)
         fx, fy, fz = inp.force_ext_frd_n
         fz -= kf * (s0 + s1 + s2 + s3)
         if has_drag:
@@ -101,12 +104,21 @@ def make_derivative(af: Airframe, gravity_m_s2: float):
         ty = ay0 * s0 + ay1 * s1 + ay2 * s2 + ay3 * s3 + my
         tz = az0 * s0 + az1 * s1 + az2 * s2 + az3 * s3 + mz
         # I w, then tau - w x (I w), then I^-1 (...)
-        hx = i00 * p + i01 * q + i02 * r
-        hy = i10 * p + i11 * q + i12 * r
-        hz = i20 * p + i21 * q + i22 * r
+        if diagonal:
+            hx, hy, hz = i00 * p, i11 * q, i22 * r
+        else:
+            hx = i00 * p + i01 * q + i02 * r
+            hy = i10 * p + i11 * q + i12 * r
+            hz = i20 * p + i21 * q + i22 * r
         ex = tx - (q * hz - r * hy)
         ey = ty - (r * hx - p * hz)
         ez = tz - (p * hy - q * hx)
+        if diagonal:
+            dp, dq, dr = j00 * ex, j11 * ey, j22 * ez
+        else:
+            dp = j00 * ex + j01 * ey + j02 * ez
+            dq = j10 * ex + j11 * ey + j12 * ez
+            dr = j20 * ex + j21 * ey + j22 * ez
         return (
             vn, ve, vd,
             (r00 * fx + r01 * fy + r02 * fz) * inv_m,
@@ -116,9 +128,7 @@ def make_derivative(af: Airframe, gravity_m_s2: float):
             0.5 * (qw * p + qy * r - qz * q),
             0.5 * (qw * q - qx * r + qz * p),
             0.5 * (qw * r + qx * q - qy * p),
-            j00 * ex + j01 * ey + j02 * ez,
-            j10 * ex + j11 * ey + j12 * ez,
-            j20 * ex + j21 * ey + j22 * ez,
+            dp, dq, dr,
         )
 
     return derivative
@@ -142,13 +152,16 @@ def step_state(f, x, speed_cmd, inp: Inputs, dt: float, decay):
     one classical RK4 step, fed the exact rotor speeds at t, t + dt/2 and t + dt.
     """
     uh, uf, dh, df = decay
-    wa = x[13:17]
-    wm = []
-    wb = []
-    for w, c in zip(wa, speed_cmd):
-        kh, kf = (uh, uf) if c > w else (dh, df)
-        wm.append(c + (w - c) * kh)
-        wb.append(c + (w - c) * kf)
+    w0, w1, w2, w3 = wa = x[13:17]
+    t0, t1, t2, t3 = speed_cmd
+    # each motor's lag factors over half and the full step: the up or the down time constant
+    m0, e0 = (uh, uf) if t0 > w0 else (dh, df)
+    m1, e1 = (uh, uf) if t1 > w1 else (dh, df)
+    m2, e2 = (uh, uf) if t2 > w2 else (dh, df)
+    m3, e3 = (uh, uf) if t3 > w3 else (dh, df)
+    wm = (t0 + (w0 - t0) * m0, t1 + (w1 - t1) * m1, t2 + (w2 - t2) * m2, t3 + (w3 - t3) * m3)
+    wb0, wb1, wb2, wb3 = t0 + (w0 - t0) * e0, t1 + (w1 - t1) * e1, t2 + (w2 - t2) * e2, t3 + (w3 - t3) * e3
+    wb = (wb0, wb1, wb2, wb3)
     y = x[:13]
     h2 = 0.5 * dt
     k1 = f(y, wa, inp)
@@ -177,7 +190,18 @@ def step_state(f, x, speed_cmd, inp: Inputs, dt: float, decay):
         y10 + h6 * (a10 + 2.0 * (b10 + c10) + d10),
         y11 + h6 * (a11 + 2.0 * (b11 + c11) + d11),
         y12 + h6 * (a12 + 2.0 * (b12 + c12) + d12),
-        *wb,
+        wb0, wb1, wb2, wb3,
+    )
+
+
+def ned_to_frd(q, v):
+    """An NED vector in body FRD: R(q)^T v, exactly as mat_t_vec(quat_to_matrix(q), v)."""
+    w, x, y, z = q
+    vn, ve, vd = v
+    return (
+        (1.0 - 2.0 * (y * y + z * z)) * vn + 2.0 * (x * y + w * z) * ve + 2.0 * (x * z - w * y) * vd,
+        2.0 * (x * y - w * z) * vn + (1.0 - 2.0 * (x * x + z * z)) * ve + 2.0 * (y * z + w * x) * vd,
+        2.0 * (x * z + w * y) * vn + 2.0 * (y * z - w * x) * ve + (1.0 - 2.0 * (x * x + y * y)) * vd,
     )
 
 

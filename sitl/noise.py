@@ -68,6 +68,14 @@ class NormalStream:
         self._i = i + 1
         return self._buf[i]
 
+    def take(self, n: int) -> list[float]:
+        """The next n draws as a list (the same values as n calls)."""
+        i = self._i
+        if i + n > len(self._buf):
+            return [self() for _ in range(n)]
+        self._i = i + n
+        return self._buf[i:i + n]
+
     def vec3(self) -> tuple[float, float, float]:
         """Three draws (the next three values of the same sequence)."""
         i = self._i

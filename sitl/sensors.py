@@ -32,10 +32,11 @@ from collections.abc import Callable
 from dataclasses import dataclass, field, fields, replace
 
 from .atmosphere import KELVIN_AT_0_C, isa, isa_temperature_k, pressure_altitude_m
+from .dynamics import ned_to_frd
 from .geodesy import Home, ned_to_geodetic
 from .magnetic import MagneticField, field_ned_tesla
 from .noise import RunRandom
-from .rotation import Quat, Vec3, mat_t_vec, quat_to_matrix
+from .rotation import Quat, Vec3
 
 log = logging.getLogger(__name__)
 
@@ -393,19 +394,19 @@ class SensorSuite:
 
     def _sample_imu(self, t_us: int, truth: Truth) -> ImuReading | None:
         cfg = self.config.imu
-        v3 = self._imu_n.vec3
-        sf = truth.specific_force_frd
-        w = truth.rate_frd
-        ba = self._accel_bias
-        bg = self._gyro_bias
+        fx, fy, fz = truth.specific_force_frd
+        wx, wy, wz = truth.rate_frd
+        bax, bay, baz = self._accel_bias
+        bgx, bgy, bgz = self._gyro_bias
         sa = cfg.accel_noise_m_s2
         sg = cfg.gyro_noise_rad_s
-        na, ng, nba, nbg = v3(), v3(), v3(), v3()
-        accel: Vec3 | None = (sf[0] + ba[0] + sa * na[0], sf[1] + ba[1] + sa * na[1], sf[2] + ba[2] + sa * na[2])
-        gyro: Vec3 | None = (w[0] + bg[0] + sg * ng[0], w[1] + bg[1] + sg * ng[1], w[2] + bg[2] + sg * ng[2])
+        # white noise of accel and gyro, then the bias random walks: 12 draws in that order
+        nax, nay, naz, ngx, ngy, ngz, nbax, nbay, nbaz, nbgx, nbgy, nbgz = self._imu_n.take(12)
+        accel: Vec3 | None = (fx + bax + sa * nax, fy + bay + sa * nay, fz + baz + sa * naz)
+        gyro: Vec3 | None = (wx + bgx + sg * ngx, wy + bgy + sg * ngy, wz + bgz + sg * ngz)
         ka, kg = self._accel_rw, self._gyro_rw
-        self._accel_bias = (ba[0] + ka * nba[0], ba[1] + ka * nba[1], ba[2] + ka * nba[2])
-        self._gyro_bias = (bg[0] + kg * nbg[0], bg[1] + kg * nbg[1], bg[2] + kg * nbg[2])
+        self._accel_bias = (bax + ka * nbax, bay + ka * nbay, baz + ka * nbaz)
+        self._gyro_bias = (bgx + kg * nbgx, bgy + kg * nbgy, bgz + kg * nbgz)
 
         fault = self._fault
         fa, fg = fault["accel"], fault["gyro"]
@@ -432,13 +433,12 @@ class SensorSuite:
 
     def _sample_mag(self, t_us: int, truth: Truth) -> MagReading | None:
         s = self.config.mag.noise_tesla
-        v3 = self._mag_n.vec3
-        f = mat_t_vec(quat_to_matrix(truth.quaternion), self._field_ned)
-        b = self._mag_bias
-        nw, nb = v3(), v3()
-        value = (f[0] + b[0] + s * nw[0], f[1] + b[1] + s * nw[1], f[2] + b[2] + s * nw[2])
+        f0, f1, f2 = ned_to_frd(truth.quaternion, self._field_ned)
+        b0, b1, b2 = self._mag_bias
+        nw0, nw1, nw2, nb0, nb1, nb2 = self._mag_n.take(6)  # white noise, then the bias walk
+        value = (f0 + b0 + s * nw0, f1 + b1 + s * nw1, f2 + b2 + s * nw2)
         k = self._mag_rw
-        self._mag_bias = (b[0] + k * nb[0], b[1] + k * nb[1], b[2] + k * nb[2])
+        self._mag_bias = (b0 + k * nb0, b1 + k * nb1, b2 + k * nb2)
         fault = self._fault["mag"]
         if fault is None:
             self._last_mag = value

@@ -72,8 +72,8 @@ class Simulation:
 
     def truth(self) -> Truth:
         v = self.vehicle
-        s = v.state
-        return Truth(s.t_us, s.position_ned, s.velocity_ned, s.quaternion, s.rate_frd, v.specific_force_frd())
+        x = v.packed_state  # the layout VehicleState slices (dynamics.py)
+        return Truth(v.t_us, x[0:3], x[3:6], x[6:10], x[10:13], v.specific_force_frd())
 
     def step(self, commands: Sequence[float] | None = None) -> list[Reading]:
         """One physics tick. Returns the sensor readings taken at its start (often none).
@@ -103,7 +103,21 @@ class Simulation:
 
     def advance(self, duration_s: float) -> None:
         """Run the attached firmware and the physics for duration_s of simulated time."""
-        end = self.vehicle.t_us + round(duration_s * 1e6)
-        step = self.step
-        while self.vehicle.t_us < end:
-            step()
+        vehicle, sensors = self.vehicle, self.sensors
+        end = vehicle.t_us + round(duration_s * 1e6)
+        step, physics_step = self.step, vehicle.step
+        dt_us = self.physics_dt_us
+        while vehicle.t_us < end:
+            t = vehicle.t_us
+            period = self._control_period_us if self.firmware is not None else 0
+            if t >= sensors.next_due_us or (period and t % period == 0):
+                step()
+                continue
+            # The ticks before the next sensor sample, control tick or the end read no sensor
+            # and run no control: step() would only step the physics, so do just that.
+            quiet_until = min(sensors.next_due_us, end)
+            if period:
+                quiet_until = min(quiet_until, -(-t // period) * period)
+            dt_s, commands = self.physics_dt_s, tuple(self.commands)
+            for _ in range(-(-(quiet_until - t) // dt_us)):
+                physics_step(dt_s, commands)

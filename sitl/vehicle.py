@@ -14,11 +14,12 @@ from typing import Sequence
 from .airframe import Airframe
 from .atmosphere import isa
 from .battery import Battery, BatteryConfig, rotor_power_coefficient
-from .dynamics import SEA_LEVEL_DENSITY_KG_M3, Inputs, make_derivative, motor_decay, normalize_quaternion, step_state
+from .dynamics import (SEA_LEVEL_DENSITY_KG_M3, Inputs, make_derivative, motor_decay, ned_to_frd,
+                       normalize_quaternion, step_state)
 from .environment import Environment
 from .ground import GROUND_DOWN_M, resolve_ground
 from .noise import RunRandom
-from .rotation import Quat, Vec3, euler_to_quat, mat_t_vec, quat_to_euler, quat_to_matrix
+from .rotation import Quat, Vec3, euler_to_quat, quat_to_euler
 from .wind import WindModel
 
 WIND_UPDATE_US = 10_000  # wind, turbulence and air density refresh at 100 Hz
@@ -103,11 +104,17 @@ class Vehicle:
         self._wind_ned: Vec3 = tuple(self.environment.wind.steady_ned_m_s)  # type: ignore[assignment]
         self._density_ratio = 1.0
         self._inputs = Inputs(self._wind_ned)
-        self._cmd_key: tuple = ()
+        # the commands last mapped to speed targets, and what the mapping depended on
+        self._cmd_in: tuple | None = None
+        self._cmd_failed: list[bool] = []
         self._cmd: list[float] = []
         self._x_prev: tuple | None = None
         self._dt_prev_s = 0.0
         self._decay: dict[int, tuple] = {}  # motor lag factors per step length
+        self._step_arg_s = math.nan  # the last dt_s given to step(), and what it converts to
+        self._step_us = 0
+        self._step_s = 0.0
+        self._step_decay: tuple = ()
         self.motor_failed = [False] * 4
         self.force_ext_frd_n: Vec3 = (0.0, 0.0, 0.0)
         self.moment_ext_frd_nm: Vec3 = (0.0, 0.0, 0.0)
@@ -126,43 +133,61 @@ class Vehicle:
     # ---- stepping ----
     def step(self, dt_s: float, commands: Sequence[float]) -> None:
         """Advance dt_s seconds holding the normalized motor commands (NaN = stopped)."""
-        dt_us = round(dt_s * 1e6)
-        if dt_us <= 0:
-            raise ValueError(f"dt_s must be at least 1 us, got {dt_s}")
-        af = self.airframe
+        if dt_s != self._step_arg_s:  # the step length rarely changes: convert it once
+            self._set_step_length(dt_s)
+        dt_us, dt = self._step_us, self._step_s
         if self.t_us >= self._next_wind_us:
             self._update_air()
-        key = (*commands, self._speed_min, self._speed_span, *self.motor_failed)
-        if key != self._cmd_key:  # commands are held for several steps: map them once
-            self._cmd_key = key
-            wmin, span = self._speed_min, self._speed_span
-            self._cmd = cmd = []
-            for i in range(4):
-                u = commands[i]
-                if u != u or self.motor_failed[i]:
-                    cmd.append(0.0)
-                else:
-                    cmd.append(wmin + (0.0 if u < 0.0 else 1.0 if u > 1.0 else u) * span)
+        commands = tuple(commands)
+        if commands != self._cmd_in or self.motor_failed != self._cmd_failed:
+            self._map_commands(commands)  # commands are held for several steps: map them once
         cmd = self._cmd
         x = self._x
         if self._ideal_motors:
             x = x[:13] + tuple(cmd)
-        inp = self._inputs
-        if (inp.wind_ned_m_s is not self._wind_ned or inp.force_ext_frd_n is not self.force_ext_frd_n
-                or inp.moment_ext_frd_nm is not self.moment_ext_frd_nm or inp.density_ratio != self._density_ratio):
-            inp = self._inputs = Inputs(self._wind_ned, self.force_ext_frd_n, self.moment_ext_frd_nm,
-                                        self._density_ratio)
-        decay = self._decay.get(dt_us)
-        if decay is None:
-            decay = self._decay[dt_us] = motor_decay(af, dt_us * 1e-6)
-        x_new = step_state(self._f, x, cmd, inp, dt_us * 1e-6, decay)
-        self._x_prev, self._dt_prev_s = x, dt_us * 1e-6
+        inp = self._inputs  # wind and air density change in _update_air, which renews the inputs
+        if inp.force_ext_frd_n is not self.force_ext_frd_n or inp.moment_ext_frd_nm is not self.moment_ext_frd_nm:
+            inp = self._renew_inputs()
+        x_new = step_state(self._f, x, cmd, inp, dt, self._step_decay)
+        self._x_prev, self._dt_prev_s = x, dt
         if x_new[2] >= GROUND_DOWN_M:
-            self._contact(x, x_new, dt_us * 1e-6)
+            self._contact(x, x_new, dt)
         else:
             self._x = x_new
             self._on_ground = self._supported = False
         self.t_us += dt_us
+
+    def _set_step_length(self, dt_s: float) -> None:
+        """Whole microseconds of a step of dt_s, its length in seconds and its motor lag factors."""
+        dt_us = round(dt_s * 1e6)
+        if dt_us <= 0:
+            raise ValueError(f"dt_s must be at least 1 us, got {dt_s}")
+        decay = self._decay.get(dt_us)
+        if decay is None:
+            decay = self._decay[dt_us] = motor_decay(self.airframe, dt_us * 1e-6)
+        self._step_arg_s, self._step_us, self._step_s, self._step_decay = dt_s, dt_us, dt_us * 1e-6, decay
+
+    def _renew_inputs(self) -> Inputs:
+        self._inputs = inp = Inputs(self._wind_ned, self.force_ext_frd_n, self.moment_ext_frd_nm,
+                                    self._density_ratio)
+        return inp
+
+    def _map_commands(self, commands: tuple[float, ...]) -> None:
+        """Rotor speed targets (rad/s) for normalized commands; a NaN or failed motor stops.
+
+        The mapping is kept until the commands, the failed motors or the motors' speed range
+        (battery sag, _update_battery) change.
+        """
+        failed = self.motor_failed
+        wmin, span = self._speed_min, self._speed_span
+        self._cmd_in, self._cmd_failed = commands, list(failed)
+        self._cmd = cmd = []
+        for i in range(4):
+            u = commands[i]
+            if u != u or failed[i]:
+                cmd.append(0.0)
+            else:
+                cmd.append(wmin + (0.0 if u < 0.0 else 1.0 if u > 1.0 else u) * span)
 
     def _contact(self, x_prev: tuple, x_new: tuple, dt: float) -> None:
         env = self.environment
@@ -183,6 +208,9 @@ class Vehicle:
         self._wind_ned = self._wind_model.sample(self.t_us * 1e-6, WIND_UPDATE_US * 1e-6, -x[2], airspeed)
         self._density_ratio = isa(self.environment.home.alt_m - x[2])[2] / SEA_LEVEL_DENSITY_KG_M3
         self._next_wind_us = self.t_us + WIND_UPDATE_US
+        inp = self._inputs
+        if inp.wind_ned_m_s is not self._wind_ned or inp.density_ratio != self._density_ratio:
+            self._renew_inputs()
         if self.battery is not None:
             self._update_battery()
 
@@ -194,8 +222,11 @@ class Vehicle:
         b.draw((self.t_us - self._battery_t_us) * 1e-6, power_w)
         self._battery_t_us = self.t_us
         scale = b.speed_scale  # sag lowers the top speed; an empty pack stops the motors
-        self._speed_min = af.speed_min_rad_s if scale > 0.0 else 0.0
-        self._speed_span = (af.speed_max_rad_s - af.speed_min_rad_s) * scale
+        speed_min = af.speed_min_rad_s if scale > 0.0 else 0.0
+        speed_span = (af.speed_max_rad_s - af.speed_min_rad_s) * scale
+        if speed_min != self._speed_min or speed_span != self._speed_span:
+            self._speed_min, self._speed_span = speed_min, speed_span
+            self._cmd_in = None  # map the commands again for the new speed range
 
     # ---- what the world sees ----
     @property
@@ -225,15 +256,15 @@ class Vehicle:
         """
         x = self._x
         g = self.environment.gravity_m_s2
-        m = quat_to_matrix(x[6:10])
+        q = x[6:10]
         if self._supported:
-            return mat_t_vec(m, (0.0, 0.0, -g))
+            return ned_to_frd(q, (0.0, 0.0, -g))
         x0 = self._x_prev
         if x0 is None:  # before the first step: the dynamics at the current state
             d = self._f(x[:13], x[13:], self._inputs)
-            return mat_t_vec(m, (d[3], d[4], d[5] - g))
+            return ned_to_frd(q, (d[3], d[4], d[5] - g))
         k = 1.0 / self._dt_prev_s
-        return mat_t_vec(m, ((x[3] - x0[3]) * k, (x[4] - x0[4]) * k, (x[5] - x0[5]) * k - g))
+        return ned_to_frd(q, ((x[3] - x0[3]) * k, (x[4] - x0[4]) * k, (x[5] - x0[5]) * k - g))
 
     def thrust_n(self) -> float:
         """Total rotor thrust (N) at the current rotor speeds."""

@@ -203,6 +203,7 @@ class Estimator:
         self._mag_wait_us = round(c.mag_wait_s * 1e6)
         self._tilt_baseline_us = round(c.tilt_baseline_s * 1e6)
         self._tilt_kp = c.tilt_gain
+        self._max_dt_s = c.max_dt_s
         self._ki = c.bias_gain
         self._gate_lo = c.accel_gate_full * c.gravity_m_s2
         self._gate_hi = c.accel_gate_zero * c.gravity_m_s2
@@ -341,9 +342,9 @@ class Estimator:
                 log.debug("IMU sample at %d us not after %d us: ignored", t, last)
                 return
             dt = (t - last) * 1e-6
-            if dt > self.config.max_dt_s:
+            if dt > self._max_dt_s:
                 log.debug("IMU gap of %.3f s clamped", dt)
-                dt = self.config.max_dt_s
+                dt = self._max_dt_s
         self._t_us = t
         f = r.accel_frd_m_s2
         gyr = r.gyro_frd_rad_s
@@ -364,8 +365,9 @@ class Estimator:
 
         w, x, y, z = self._q
         if gyr is not None:
-            b = self._bias
-            wx, wy, wz = gyr[0] - b[0], gyr[1] - b[1], gyr[2] - b[2]
+            bx, by, bz = self._bias
+            gx, gy, gz = gyr
+            wx, wy, wz = gx - bx, gy - by, gz - bz
             self._rate = (wx, wy, wz)
             self._t_gyro = t
             if dt > 0.0:
@@ -469,8 +471,8 @@ class Estimator:
         """North and east components (T) of the FRD field m rotated to NED by q."""
         w, x, y, z = q
         mx, my, mz = m
-        mn = (1 - 2 * (y * y + z * z)) * mx + 2 * (x * y - w * z) * my + 2 * (x * z + w * y) * mz
-        me = 2 * (x * y + w * z) * mx + (1 - 2 * (x * x + z * z)) * my + 2 * (y * z - w * x) * mz
+        mn = (1.0 - 2.0 * (y * y + z * z)) * mx + 2.0 * (x * y - w * z) * my + 2.0 * (x * z + w * y) * mz
+        me = 2.0 * (x * y + w * z) * mx + (1.0 - 2.0 * (x * x + z * z)) * my + 2.0 * (y * z - w * x) * mz
         return mn, me
 
     # ------------------------------------------------------------------ magnetometer: heading
@@ -503,7 +505,7 @@ class Estimator:
         self._q = _rotate_world(self._q, 0.0, 0.0, kp * interval * dpsi)
         if ki > 0.0:  # bias: the correction about NED down expressed in FRD is dpsi * (R^T e_down)
             w, x, y, z = self._q
-            self._integrate_bias(2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y),
+            self._integrate_bias(2.0 * (x * z - w * y), 2.0 * (y * z + w * x), 1.0 - 2.0 * (x * x + y * y),
                                  ki * interval * dpsi)
 
     # ------------------------------------------------------------------ baro: altitude
@@ -705,9 +707,9 @@ class Estimator:
         self._q = _rotate_world(self._q, k * en, k * ee, 0.0)
         # the same correction in FRD for the bias: R^T (en, ee, 0)
         w, x, y, z = self._q
-        bx = (1 - 2 * (y * y + z * z)) * en + 2 * (x * y + w * z) * ee
-        by = 2 * (x * y - w * z) * en + (1 - 2 * (x * x + z * z)) * ee
-        bz = 2 * (x * z + w * y) * en + 2 * (y * z - w * x) * ee
+        bx = (1.0 - 2.0 * (y * y + z * z)) * en + 2.0 * (x * y + w * z) * ee
+        by = 2.0 * (x * y - w * z) * en + (1.0 - 2.0 * (x * x + z * z)) * ee
+        bz = 2.0 * (x * z + w * y) * en + 2.0 * (y * z - w * x) * ee
         self._integrate_bias(bx, by, bz, self._ki * interval)
         self._t_gps_tilt = self._t_us if self._t_us is not None else t_m
 

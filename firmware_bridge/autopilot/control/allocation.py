@@ -144,11 +144,13 @@ class ControlAllocator:
         self._mp = tuple(float(x) for x in mix[:, 1])
         self._my = tuple(float(x) for x in mix[:, 2])
         self._mt = tuple(float(x) for x in mix[:, 5])
-        # normalized effectiveness: allocated control = scale * (B @ u)
-        self._br = tuple(float(x) * scale[0] for x in self.effectiveness[0])
-        self._bp = tuple(float(x) * scale[1] for x in self.effectiveness[1])
-        self._by = tuple(float(x) * scale[2] for x in self.effectiveness[2])
-        self._bt = tuple(float(x) * scale[5] for x in self.effectiveness[5])
+        # normalized effectiveness: allocated control = scale * (B @ u); Python floats, as numpy
+        # scalars would make every step's arithmetic (and the flags derived from it) numpy's
+        b = self.effectiveness
+        self._br = tuple(float(x) * float(scale[0]) for x in b[0])
+        self._bp = tuple(float(x) * float(scale[1]) for x in b[1])
+        self._by = tuple(float(x) * float(scale[2]) for x in b[2])
+        self._bt = tuple(float(x) * float(scale[5]) for x in b[5])
         self.motor_thrust: tuple[float, ...] = (0.0,) * n
         self.allocated_torque: tuple[float, float, float] = (0.0, 0.0, 0.0)
         self.allocated_thrust = 0.0
@@ -196,10 +198,10 @@ class ControlAllocator:
 
     def _mix_yaw(self, u: list, yaw: float) -> None:
         my = self._my
-        for i in range(len(u)):
-            u[i] += my[i] * yaw
-        self._desaturate(u, my, hi=1.0 + MINIMUM_YAW_MARGIN)
-        self._desaturate(u, self._mt, increase_only=True)
+        u[:] = [ui + m * yaw for ui, m in zip(u, my)]
+        if u and not (min(u) >= 0.0 and max(u) <= 1.0):  # else neither step below has work
+            self._desaturate(u, my, hi=1.0 + MINIMUM_YAW_MARGIN)
+            self._desaturate(u, self._mt, increase_only=True)
 
     def allocate(self, torque: tuple[float, float, float],
                  thrust: float) -> tuple[float, float, float, float]:
@@ -215,38 +217,77 @@ class ControlAllocator:
         n = self.num_rotors
         mr, mp, mt = self._mr, self._mp, self._mt
         airmode = self.config.airmode
+        if n == MAX_ROTORS and airmode == 0:
+            out = self._allocate_unsaturated(r, p, y, tz)
+            if out is not None:
+                return out
         if airmode == 2:
-            my = self._my
-            u = [mr[i] * r + mp[i] * p + my[i] * y + mt[i] * tz for i in range(n)]
+            u = [a * r + b * p + c * y + d * tz for a, b, c, d in zip(mr, mp, self._my, mt)]
             self._desaturate(u, mt)
-            self._desaturate(u, my)
+            self._desaturate(u, self._my)
         else:
-            u = [mr[i] * r + mp[i] * p + mt[i] * tz for i in range(n)]
+            u = [a * r + b * p + d * tz for a, b, d in zip(mr, mp, mt)]
             if airmode == 1:
                 self._desaturate(u, mt)
-            else:
+            elif u and not (min(u) >= 0.0 and max(u) <= 1.0):  # else nothing to desaturate
                 self._desaturate(u, mt, increase_only=True)  # only reduce thrust
                 self._desaturate(u, mr)
                 self._desaturate(u, mp)
             self._mix_yaw(u, y)
+        # clip to [0, 1], and the control the clipped outputs make
         sat = False
-        for i in range(n):
-            ui = u[i]
+        out = []
+        ar = ap = ay = at = 0.0
+        for ui, a, b, c, d in zip(u, self._br, self._bp, self._by, self._bt):
             if ui <= FLT_EPSILON:
-                u[i] = 0.0 if ui < 0.0 else ui
+                if ui < 0.0:
+                    ui = 0.0
                 sat = True
             elif ui >= 1.0 - FLT_EPSILON:
-                u[i] = 1.0 if ui > 1.0 else ui
+                if ui > 1.0:
+                    ui = 1.0
                 sat = True
+            out.append(ui)
+            ar += a * ui
+            ap += b * ui
+            ay += c * ui
+            at += d * ui
+        if n < MAX_ROTORS:
+            out += [math.nan] * (MAX_ROTORS - n)
+        return self._report(r, p, y, tuple(out), sat, ar, ap, ay, at)
+
+    def _allocate_unsaturated(self, r: float, p: float, y: float,
+                              tz: float) -> tuple[float, float, float, float] | None:
+        """allocate() for four rotors in airmode 0 while no motor reaches 0 or 1 (the usual case),
+        as straight-line code; None (nothing changed) as soon as one would: then allocate() runs
+        the desaturation steps. Same arithmetic in the same order as the general path."""
+        mr0, mr1, mr2, mr3 = self._mr
+        mp0, mp1, mp2, mp3 = self._mp
+        mt0, mt1, mt2, mt3 = self._mt
+        u0 = mr0 * r + mp0 * p + mt0 * tz
+        u1 = mr1 * r + mp1 * p + mt1 * tz
+        u2 = mr2 * r + mp2 * p + mt2 * tz
+        u3 = mr3 * r + mp3 * p + mt3 * tz
+        if not (min(u0, u1, u2, u3) >= 0.0 and max(u0, u1, u2, u3) <= 1.0):
+            return None  # roll / pitch / thrust desaturation needed
+        my0, my1, my2, my3 = self._my
+        u0, u1, u2, u3 = u0 + my0 * y, u1 + my1 * y, u2 + my2 * y, u3 + my3 * y
+        if not (min(u0, u1, u2, u3) > FLT_EPSILON and max(u0, u1, u2, u3) < 1.0 - FLT_EPSILON):
+            return None  # yaw desaturation, or an output at a limit
+        b0, b1, b2, b3 = self._br
+        ar = 0.0 + b0 * u0 + b1 * u1 + b2 * u2 + b3 * u3
+        b0, b1, b2, b3 = self._bp
+        ap = 0.0 + b0 * u0 + b1 * u1 + b2 * u2 + b3 * u3
+        b0, b1, b2, b3 = self._by
+        ay = 0.0 + b0 * u0 + b1 * u1 + b2 * u2 + b3 * u3
+        b0, b1, b2, b3 = self._bt
+        at = 0.0 + b0 * u0 + b1 * u1 + b2 * u2 + b3 * u3
+        return self._report(r, p, y, (u0, u1, u2, u3), False, ar, ap, ay, at)
+
+    def _report(self, r: float, p: float, y: float, out: tuple, sat: bool, ar: float, ap: float,
+                ay: float, at: float) -> tuple[float, float, float, float]:
+        """Record the outputs and the control they make (allocated, unallocated, saturation)."""
         self.motor_saturated = sat
-        br, bp, by, bt = self._br, self._bp, self._by, self._bt
-        ar = ap = ay = at = 0.0
-        for i in range(n):
-            ui = u[i]
-            ar += br[i] * ui
-            ap += bp[i] * ui
-            ay += by[i] * ui
-            at += bt[i] * ui
         self.allocated_torque = (ar, ap, ay)
         self.allocated_thrust = -at
         dr, dp, dy = r - ar, p - ap, y - ay
@@ -258,7 +299,6 @@ class ControlAllocator:
         else:
             self.saturation_positive = (dr > FLT_EPSILON, dp > FLT_EPSILON, dy > FLT_EPSILON)
             self.saturation_negative = (dr < -FLT_EPSILON, dp < -FLT_EPSILON, dy < -FLT_EPSILON)
-        out = tuple(u) + (math.nan,) * (MAX_ROTORS - n)
         self.motor_thrust = out
         return out  # type: ignore[return-value]
 
@@ -293,13 +333,14 @@ class ThrustCurve:
 
     def commands(self, thrust_fractions) -> tuple[float, float, float, float]:
         a, b = self._a, self._b
+        sqrt = math.sqrt
         out = []
         for t in thrust_fractions:
-            if t != t:
-                out.append(t)
-                continue
-            u = a * math.sqrt(t) - b if t > 0.0 else 0.0
-            out.append(0.0 if u < 0.0 else 1.0 if u > 1.0 else u)
+            if t > 0.0:
+                u = a * sqrt(t) - b
+                out.append(0.0 if u < 0.0 else 1.0 if u > 1.0 else u)
+            else:  # idle, or NaN (stopped) kept
+                out.append(0.0 if t == t else t)
         return tuple(out)  # type: ignore[return-value]
 
     def thrust_fraction(self, command: float) -> float:

@@ -66,8 +66,8 @@ class AttitudeControl:
             n = 1.0 / math.sqrt(n)
             dw, dx, dy, dz = dw * n, dx * n, dy * n, dz * n
         # thrust axes (body z in NED) of the attitude and of its setpoint
-        ex, ey, ez = 2 * (qw * qy + qx * qz), 2 * (qy * qz - qw * qx), qw * qw - qx * qx - qy * qy + qz * qz
-        fx, fy, fz = 2 * (dw * dy + dx * dz), 2 * (dy * dz - dw * dx), dw * dw - dx * dx - dy * dy + dz * dz
+        ex, ey, ez = 2.0 * (qw * qy + qx * qz), 2.0 * (qy * qz - qw * qx), qw * qw - qx * qx - qy * qy + qz * qz
+        fx, fy, fz = 2.0 * (dw * dy + dx * dz), 2.0 * (dy * dz - dw * dx), dw * dw - dx * dx - dy * dy + dz * dz
         # qd_red: the shortest rotation from e to f (PX4's Quaternion(src, dst))
         cx, cy, cz = ey * fz - ez * fy, ez * fx - ex * fz, ex * fy - ey * fx
         dot = ex * fx + ey * fy + ez * fz
@@ -111,8 +111,8 @@ class AttitudeControl:
         if yaw_rate_ff_rad_s == yaw_rate_ff_rad_s and yaw_rate_ff_rad_s != 0.0:
             # NED down in FRD (third row of R) times the yaw rate
             y = yaw_rate_ff_rad_s
-            r0 += 2 * (qx * qz - qw * qy) * y
-            r1 += 2 * (qy * qz + qw * qx) * y
+            r0 += 2.0 * (qx * qz - qw * qy) * y
+            r1 += 2.0 * (qy * qz + qw * qx) * y
             r2 += (qw * qw - qx * qx - qy * qy + qz * qz) * y
         lr, lp, ly = self._limits
         return (-lr if r0 < -lr else lr if r0 > lr else r0,

@@ -26,7 +26,7 @@ from types import MappingProxyType
 from sitl.airframe import Airframe
 
 from ...params import ParamStore, Value, bind, param_names
-from ..types import (ActuatorSetpoint, AttitudeSetpoint, EstimatedState, RateSetpoint, Setpoint,
+from ..types import (ActuatorSetpoint, AttitudeSetpoint, EstimatedState, Quat, RateSetpoint, Setpoint,
                      TrajectorySetpoint, Vec3)
 from .allocation import ControlAllocator, ThrustCurve, allocation_config, allocation_param_names
 from .attitude import ATTITUDE_PARAMS, AttitudeControl, AttitudeControlConfig
@@ -63,6 +63,7 @@ class MulticopterControl:
         self._allocator = ControlAllocator(allocation_config(params))
         self._stale = False
         self._att_sp: AttitudeSetpoint | None = None
+        self._att_target: tuple[Quat, float, float] | None = None  # _att_sp's fields, not yet made
         self._rate_sp: Vec3 = _NAN3
         self._thrust = math.nan
         self._torque: Vec3 = _NAN3
@@ -105,7 +106,7 @@ class MulticopterControl:
         if isinstance(sp, ActuatorSetpoint):
             self._passthrough = True
             self._ran_position = False
-            self._att_sp = None
+            self._att_sp = self._att_target = None
             self._rate_sp, self._thrust, self._torque = _NAN3, math.nan, _NAN3
             m = sp.motors
             self._motors = (m[0], m[1], m[2], m[3])
@@ -124,13 +125,18 @@ class MulticopterControl:
                 pos, vel = (math.nan, math.nan, pos[2]), (math.nan, math.nan, vel[2])
             if not est.altitude_valid:
                 pos, vel = (pos[0], pos[1], math.nan), (vel[0], vel[1], math.nan)
-            sp = self._position.update(dt_s, pos, vel, est.yaw_rad, sp, landed)
-        if isinstance(sp, AttitudeSetpoint):
-            self._att_sp = sp
+            yaw = sp.yaw_rad  # the current yaw is only needed when the setpoint leaves it free
+            target = self._position.attitude_target(dt_s, pos, vel, yaw if yaw == yaw else est.yaw_rad,
+                                                    sp, landed)
+            self._att_sp, self._att_target = None, target  # the AttitudeSetpoint is made when asked for
+            q_sp, thrust, yaw_ff = target
+            rate_sp = self._attitude.update(q, q_sp, yaw_ff)
+        elif isinstance(sp, AttitudeSetpoint):
+            self._att_sp, self._att_target = sp, None
             rate_sp = self._attitude.update(q, sp.quaternion, sp.yaw_rate_ff_rad_s)
             thrust = sp.thrust
         elif isinstance(sp, RateSetpoint):
-            self._att_sp = None
+            self._att_sp = self._att_target = None
             rate_sp, thrust = sp.rate_frd, sp.thrust
         else:
             raise TypeError(f"not a setpoint: {sp!r}")
@@ -146,6 +152,8 @@ class MulticopterControl:
     @property
     def attitude_setpoint(self) -> AttitudeSetpoint | None:
         """The attitude setpoint flown (from the position controller or given); None below it."""
+        if self._att_sp is None and self._att_target is not None:
+            self._att_sp = AttitudeSetpoint(*self._att_target)
         return self._att_sp
 
     @property

@@ -32,7 +32,7 @@ from dataclasses import dataclass
 from types import MappingProxyType
 
 from ...params import DEG
-from ..types import NAN, AttitudeSetpoint, TrajectorySetpoint, Vec3
+from ..types import NAN, AttitudeSetpoint, Quat, TrajectorySetpoint, Vec3
 
 logger = logging.getLogger(__name__)
 
@@ -85,13 +85,6 @@ POSITION_PARAMS: Mapping[str, str | tuple[str, float]] = MappingProxyType({
     "vel_deriv_cutoff_hz": "MPC_VELD_LP",
     "land_speed_m_s": "MPC_LAND_SPEED",
 })
-
-
-def _add_if_not_nan(sp: float, add: float) -> float:
-    """PX4's addIfNotNan: sp + add if both are numbers, add if sp is NaN, else sp."""
-    if sp == sp:
-        return sp + add if add == add else sp
-    return add
 
 
 def constrain_xy(v0x: float, v0y: float, v1x: float, v1y: float, vmax: float) -> tuple[float, float]:
@@ -180,7 +173,7 @@ class PositionControl:
         """Clear the integrator and the derivative filter."""
         self.vel_int: Vec3 = (0.0, 0.0, 0.0)
         self._vel_prev: Vec3 | None = None
-        self._vel_dot: list[float] = [0.0, 0.0, 0.0]
+        self._vel_dot: Vec3 = (0.0, 0.0, 0.0)
         self.vel_sp_ned: Vec3 = (NAN, NAN, NAN)
         self.acc_sp_ned: Vec3 = (NAN, NAN, NAN)
         self.thrust_ned: Vec3 = (0.0, 0.0, 0.0)
@@ -189,7 +182,7 @@ class PositionControl:
     def restart(self) -> None:
         """Forget the last velocity (after steps flown at another setpoint level), keep the integrator."""
         self._vel_prev = None
-        self._vel_dot = [0.0, 0.0, 0.0]
+        self._vel_dot = (0.0, 0.0, 0.0)
 
     def _derivative(self, dt: float, vel: Vec3) -> Vec3:
         """PX4's BlockDerivative: finite difference of the velocity, first-order low pass."""
@@ -197,19 +190,19 @@ class PositionControl:
             fc = self.config.vel_deriv_cutoff_hz
             b = 2.0 * math.pi * fc * dt
             self._dt_alpha = (dt, b / (1.0 + b) if fc > 0.0 else 1.0)
-        a = self._dt_alpha[1]
         prev = self._vel_prev
         self._vel_prev = vel
-        d = self._vel_dot
-        if prev is not None:
-            k = 1.0 / dt
-            for i in range(3):
-                raw = (vel[i] - prev[i]) * k
-                if raw != raw:
-                    d[i] = 0.0  # a state that (re)appears starts from rest
-                else:
-                    d[i] += a * (raw - d[i])
-        return d[0], d[1], d[2]
+        if prev is None:
+            return self._vel_dot
+        a = self._dt_alpha[1]
+        k = 1.0 / dt
+        dx, dy, dz = self._vel_dot
+        rx, ry, rz = (vel[0] - prev[0]) * k, (vel[1] - prev[1]) * k, (vel[2] - prev[2]) * k
+        # a NaN difference: the state (re)appears, its derivative starts from rest
+        self._vel_dot = d = (dx + a * (rx - dx) if rx == rx else 0.0,
+                             dy + a * (ry - dy) if ry == ry else 0.0,
+                             dz + a * (rz - dz) if rz == rz else 0.0)
+        return d
 
     def update(self, dt: float, position_ned: Vec3, velocity_ned: Vec3, yaw_rad: float,
                sp: TrajectorySetpoint, landed: bool = False) -> AttitudeSetpoint:
@@ -218,6 +211,11 @@ class PositionControl:
         position_ned / velocity_ned components are NaN where the estimate is invalid. While
         landed the integrator is held at zero and the minimum thrust is 0, as PX4 before take-off.
         """
+        return AttitudeSetpoint(*self.attitude_target(dt, position_ned, velocity_ned, yaw_rad, sp, landed))
+
+    def attitude_target(self, dt: float, position_ned: Vec3, velocity_ned: Vec3, yaw_rad: float,
+                        sp: TrajectorySetpoint, landed: bool = False) -> tuple[Quat, float, float]:
+        """update() as the fields of its AttitudeSetpoint: (quaternion, thrust, yaw-rate feed-forward)."""
         vel_dot = self._derivative(dt, velocity_ned)
         pos_sp, vel_sp, acc_sp = sp.position_ned, sp.velocity_ned, sp.acceleration_ned
         if not _input_valid(position_ned, velocity_ned, pos_sp, vel_sp, acc_sp):
@@ -229,12 +227,14 @@ class PositionControl:
             self.failsafe = False
         if landed:
             self.vel_int = (0.0, 0.0, 0.0)
-        thr = self._control(dt, position_ned, velocity_ned, vel_dot, pos_sp, vel_sp, acc_sp, landed)
-        tx, ty, tz = thr
-        yaw = sp.yaw_rad if sp.yaw_rad == sp.yaw_rad else yaw_rad
-        yaw_rate = sp.yaw_rate_rad_s if sp.yaw_rate_rad_s == sp.yaw_rate_rad_s else 0.0
-        q = thrust_to_attitude(tx, ty, tz, yaw)
-        return AttitudeSetpoint(q, math.sqrt(tx * tx + ty * ty + tz * tz), yaw_rate)
+        tx, ty, tz = self._control(dt, position_ned, velocity_ned, vel_dot, pos_sp, vel_sp, acc_sp, landed)
+        yaw = sp.yaw_rad
+        if yaw != yaw:
+            yaw = yaw_rad
+        yaw_rate = sp.yaw_rate_rad_s
+        if yaw_rate != yaw_rate:
+            yaw_rate = 0.0
+        return thrust_to_attitude(tx, ty, tz, yaw), math.sqrt(tx * tx + ty * ty + tz * tz), yaw_rate
 
     def _failsafe_setpoint(self, vel: Vec3, vel_sp: Vec3) -> tuple[Vec3, Vec3, Vec3]:
         """PX4's MulticopterPositionControl::failsafe."""
@@ -255,14 +255,17 @@ class PositionControl:
 
     def _control(self, dt, pos, vel, vel_dot, pos_sp, vel_ff, acc_ff, landed) -> Vec3:
         c = self.config
+        vx, vy, vz = vel
         # ---- position P -> velocity setpoint (PX4 _positionControl) ----
         kxy, kz = c.pos_p_xy, c.pos_p_z
         pvx = (pos_sp[0] - pos[0]) * kxy
         pvy = (pos_sp[1] - pos[1]) * kxy
         pvz = (pos_sp[2] - pos[2]) * kz
-        vsx = _add_if_not_nan(vel_ff[0], pvx)
-        vsy = _add_if_not_nan(vel_ff[1], pvy)
-        vsz = _add_if_not_nan(vel_ff[2], pvz)
+        # PX4's addIfNotNan(sp, add): sp + add if both are numbers, add if sp is NaN, else sp
+        fx, fy, fz = vel_ff
+        vsx = (fx + pvx if pvx == pvx else fx) if fx == fx else pvx
+        vsy = (fy + pvy if pvy == pvy else fy) if fy == fy else pvy
+        vsz = (fz + pvz if pvz == pvz else fz) if fz == fz else pvz
         if pvx != pvx:
             pvx = 0.0
         if pvy != pvy:
@@ -277,10 +280,13 @@ class PositionControl:
         # ---- velocity PID -> acceleration (PX4 _velocityControl) ----
         ix, iy, iz = self.vel_int
         pxy, pz, dxy, dz = c.vel_p_xy, c.vel_p_z, c.vel_d_xy, c.vel_d_z
-        ex, ey, ez = vsx - vel[0], vsy - vel[1], vsz - vel[2]  # NaN where not velocity-controlled
-        asx = _add_if_not_nan(acc_ff[0], ex * pxy + ix - vel_dot[0] * dxy)
-        asy = _add_if_not_nan(acc_ff[1], ey * pxy + iy - vel_dot[1] * dxy)
-        asz = _add_if_not_nan(acc_ff[2], ez * pz + iz - vel_dot[2] * dz)
+        ex, ey, ez = vsx - vx, vsy - vy, vsz - vz  # NaN where not velocity-controlled
+        ddx, ddy, ddz = vel_dot
+        ax, ay, az = ex * pxy + ix - ddx * dxy, ey * pxy + iy - ddy * dxy, ez * pz + iz - ddz * dz
+        fx, fy, fz = acc_ff  # addIfNotNan again
+        asx = (fx + ax if ax == ax else fx) if fx == fx else ax
+        asy = (fy + ay if ay == ay else fy) if fy == fy else ay
+        asz = (fz + az if az == az else fz) if fz == fz else az
         self.acc_sp_ned = (asx, asy, asz)
 
         # ---- acceleration -> thrust (PX4 _accelerationControl) ----
@@ -347,16 +353,16 @@ class PositionControl:
 
 def _input_valid(pos: Vec3, vel: Vec3, pos_sp: Vec3, vel_sp: Vec3, acc_sp: Vec3) -> bool:
     """PX4's PositionControl::_inputValid (the velocity derivative is finite whenever the velocity is)."""
-    for i in range(3):
-        p, v, a = pos_sp[i] == pos_sp[i], vel_sp[i] == vel_sp[i], acc_sp[i] == acc_sp[i]
-        if not (p or v or a):
-            return False
-        if p and pos[i] != pos[i]:
-            return False
-        if v and vel[i] != vel[i]:
-            return False
-    if (pos_sp[0] == pos_sp[0]) != (pos_sp[1] == pos_sp[1]):
-        return False
-    if (vel_sp[0] == vel_sp[0]) != (vel_sp[1] == vel_sp[1]):
-        return False
-    return (acc_sp[0] == acc_sp[0]) == (acc_sp[1] == acc_sp[1])
+    px, py, pz = pos_sp
+    vx, vy, vz = vel_sp
+    ax, ay, az = acc_sp
+    px, py, pz = px == px, py == py, pz == pz  # which components are set (not NaN)
+    vx, vy, vz = vx == vx, vy == vy, vz == vz
+    ax, ay, az = ax == ax, ay == ay, az == az
+    if not ((px or vx or ax) and (py or vy or ay) and (pz or vz or az)):
+        return False  # an axis with nothing to follow
+    if px != py or vx != vy or ax != ay:
+        return False  # x and y come in pairs
+    if (px and pos[0] != pos[0]) or (py and pos[1] != pos[1]) or (pz and pos[2] != pos[2]):
+        return False  # a position to hold that is not known
+    return not ((vx and vel[0] != vel[0]) or (vy and vel[1] != vel[1]) or (vz and vel[2] != vel[2]))

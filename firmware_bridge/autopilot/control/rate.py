@@ -137,30 +137,37 @@ class RateControl:
         self.angular_accel = (ax, ay, az)
         sx, sy, sz = rate_sp
         ex, ey, ez = sx - wx, sy - wy, sz - wz
-        kp, kd, kff = self._kp, self._kd, self._kff
+        kpx, kpy, kpz = self._kp
+        kdx, kdy, kdz = self._kd
+        kfx, kfy, kfz = self._kff
         ix, iy, iz = self.integral
-        tx = kp[0] * ex + ix - kd[0] * ax + kff[0] * sx
-        ty = kp[1] * ey + iy - kd[1] * ay + kff[1] * sy
-        tz = kp[2] * ez + iz - kd[2] * az + kff[2] * sz
+        tx = kpx * ex + ix - kdx * ax + kfx * sx
+        ty = kpy * ey + iy - kdy * ay + kfy * sy
+        tz = kpz * ez + iz - kdz * az + kfz * sz
         if not landed:
-            self.integral = (self._integrate(0, ix, ex, dt, sat_pos, sat_neg),
-                             self._integrate(1, iy, ey, dt, sat_pos, sat_neg),
-                             self._integrate(2, iz, ez, dt, sat_pos, sat_neg))
+            kix, kiy, kiz = self._ki
+            lx, ly, lz = self._lim
+            px, py, pz = sat_pos
+            nx, ny, nz = sat_neg
+            self.integral = (_integrate(ix, ex, dt, kix, lx, px, nx),
+                             _integrate(iy, ey, dt, kiy, ly, py, ny),
+                             _integrate(iz, ez, dt, kiz, lz, pz, nz))
         y = self._yaw_out
         self._yaw_out = tz = tz if y is None else y + self._yaw_alpha * (tz - y)
         return tx, ty, tz
 
-    def _integrate(self, i: int, integ: float, e: float, dt: float, sat_pos, sat_neg) -> float:
-        if sat_pos[i] and e > 0.0:
-            e = 0.0
-        if sat_neg[i] and e < 0.0:
-            e = 0.0
-        f = e / I_FACTOR_RATE_RAD_S
-        f = 1.0 - f * f
-        if f < 0.0:
-            f = 0.0
-        v = integ + f * self._ki[i] * e * dt
-        if v != v:  # PX4 keeps the old value on NaN
-            return integ
-        lim = self._lim[i]
-        return -lim if v < -lim else lim if v > lim else v
+
+def _integrate(integ: float, e: float, dt: float, ki: float, lim: float, sat_pos: bool, sat_neg: bool) -> float:
+    """One axis of the rate integrator: frozen towards a saturated side, faded for large errors, clamped."""
+    if sat_pos and e > 0.0:
+        e = 0.0
+    if sat_neg and e < 0.0:
+        e = 0.0
+    f = e / I_FACTOR_RATE_RAD_S
+    f = 1.0 - f * f
+    if f < 0.0:
+        f = 0.0
+    v = integ + f * ki * e * dt
+    if v != v:  # PX4 keeps the old value on NaN
+        return integ
+    return -lim if v < -lim else lim if v > lim else v
