@@ -2,9 +2,11 @@
 as fast as possible. The only place that reads wall time for the simulation.
 
 The simulated time is integer microseconds and advances only by physics steps; the
-pacer decides when the next tick may run. When the machine cannot keep up it says so
-once and lets the simulated clock fall behind (rebasing its origin) instead of
-skipping physics or bursting to catch up.
+pacer decides when the next tick may run. A stall shorter than BEHIND_LIMIT_S (a busy or
+virtual machine descheduling the process for tens of milliseconds) is made up by running
+the late ticks back to back. When the machine cannot keep up, further behind than that,
+it says so once and lets the simulated clock fall behind (rebasing its origin) instead
+of skipping physics or bursting further to catch up.
 """
 
 from __future__ import annotations
@@ -15,7 +17,9 @@ import time
 from typing import Sequence
 
 log = logging.getLogger(__name__)
-BEHIND_LIMIT_S = 0.05  # further behind than this: stop trying to catch up
+# further behind than this: stop trying to catch up. Above the 50-150 ms stalls a shared
+# 2-core VM gives an idle process (which at 0.05 s cost 1 to 10 vehicles 4-5 % of real time)
+BEHIND_LIMIT_S = 0.25
 
 
 class Pacer:
@@ -35,13 +39,13 @@ class Pacer:
             self._origin_wall, self._origin_sim_us = time.monotonic(), sim_t_us
         return self._origin_wall + (sim_t_us - self._origin_sim_us) * 1e-6 / self.speed
 
-    def wait_until(self, sim_t_us: int, sockets: Sequence = ()) -> bool:
-        """Block until sim_t_us is due, returning early (True) when a socket is readable.
+    def wait_until(self, sim_t_us: int, sockets: Sequence = ()) -> list:
+        """Block until sim_t_us is due, returning early with the sockets that are readable.
 
-        Returns False once the tick is due. With no speed limit it never waits.
+        Returns an empty list (false) once the tick is due. With no speed limit it never waits.
         """
         if self.speed is None:
-            return False
+            return []
         due = self.deadline(sim_t_us)
         while True:
             now = time.monotonic()
@@ -55,10 +59,10 @@ class Pacer:
                         log.warning("cannot keep up with %gx real time: slowing the simulated clock", self.speed)
                         self.warned = True
                     self._origin_wall, self._origin_sim_us = now, sim_t_us  # fall behind, do not burst
-                return False
+                return []
             if sockets:
                 readable, _, _ = select.select(sockets, [], [], wait)
                 if readable:
-                    return True
+                    return readable
             else:
                 time.sleep(wait)

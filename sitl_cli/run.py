@@ -4,17 +4,35 @@ runs them on one clock.
 Per control tick (250 Hz of simulated time): wait until the tick is due (real time or a
 speed factor; reading MAVLink while waiting) -> each vehicle takes in its datagrams ->
 physics and autopilot advance one control period -> each vehicle sends its telemetry
-and answers. Ports as PX4 SITL: ground station from 18570+i to 14550, API from 14580+i
-to 14540+i.
+and answers; answers to what came in go out as soon as it is read, not at the next tick.
+Ports as PX4 SITL: ground station from 18570+i to 14550, API from 14580+i to 14540+i.
+
+Many vehicles at a speed factor are split over worker processes (PX4 SITL runs one px4
+process per vehicle; one Python process is one core): each paces its own vehicles
+against the wall clock, so they stay together in simulated time. As fast as possible,
+all stay in one process, on one clock.
+
+As PX4's init.d-posix/rcS does for PX4_SIM_SPEED_FACTOR, `sitl run` multiplies the
+link-loss timeouts by the speed factor (their defaults; a saved or set value is kept;
+RunOptions.scale_timeouts): what they watch, a ground station's heartbeats, sticks and
+offboard setpoints, comes at wall-clock rates from its clients. In-process clients that
+live in simulated time leave it off.
 """
 
 from __future__ import annotations
 
 import csv
+import functools
 import logging
 import math
+import multiprocessing
+import multiprocessing.connection
+import os
+import select
 import signal
+import sys
 import time
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TextIO
@@ -22,6 +40,7 @@ from typing import TextIO
 from firmware_bridge.autopilot.autopilot import Autopilot
 from firmware_bridge.mavlink.link import UdpLink
 from firmware_bridge.mavlink.node import VehicleNode
+from firmware_bridge.params import X500_DEFAULTS, ParamStore, load_definitions
 from sitl import Airframe, Environment, Home, SensorConfig, Simulation, WindConfig
 from sitl.battery import BatteryConfig
 from sitl.clock import Pacer
@@ -30,6 +49,10 @@ log = logging.getLogger("sitl.run")
 CONTROL_RATE_HZ = 250
 CSV_PERIOD_US = 20_000  # truth CSV at 50 Hz
 SPACING_M = 3.0  # instances spawn this far apart along east, as PX4's multi-vehicle SITL
+VEHICLES_PER_PROCESS = 16  # at 1x (fewer at a higher speed factor): each costs a few % of a core
+# PX4 init.d-posix/rcS: multiplied by PX4_SIM_SPEED_FACTOR
+SPEED_SCALED_TIMEOUTS = ("COM_DL_LOSS_T", "COM_RC_LOSS_T", "COM_OF_LOSS_T", "COM_OBC_LOSS_T")
+AS_FAST_AS_POSSIBLE_FACTOR = 100.0  # the factor they get with --speed max (the top of its range)
 
 
 @dataclass
@@ -44,13 +67,15 @@ class RunOptions:
     gcs: tuple[str, int] = ("127.0.0.1", 14550)
     api: tuple[str, int] = ("127.0.0.1", 14540)
     bind: str = "127.0.0.1"
-    gcs_bind_port: int = 18570
-    api_bind_port: int = 14580
+    gcs_bind_port: int = 18570  # 0: an ephemeral port for every instance
+    api_bind_port: int = 14580  # 0: an ephemeral port for every instance
     log_dir: Path | None = None
     state_dir: Path | None = None
     estimator: str = "ekf"
     noise: bool = True
     duration_s: float | None = None  # stop after this much simulated time
+    processes: int | None = None  # worker processes for the instances; None: as process_count decides
+    scale_timeouts: bool = False  # link-loss timeouts times the speed (clients on the wall clock: sitl run)
 
 
 class FaultInjector:
@@ -89,15 +114,19 @@ class Vehicle:
         af = Airframe.load(opts.airframe)
         env = Environment(home=opts.home, wind=WindConfig(opts.wind_ned_m_s, opts.turbulence))
         state_dir = opts.state_dir / f"vehicle{sysid}" if opts.state_dir and opts.instances > 1 else opts.state_dir
-        self.autopilot = Autopilot(af, env.home, magnetic=env.magnetic, estimator=opts.estimator,
+        scaled = speed_scaled_timeouts(opts.speed) if opts.scale_timeouts else {}
+        # the Autopilot's own store and file (state_dir/parameters.tsv), with the speed-scaled timeouts
+        params = ParamStore(load_definitions({**X500_DEFAULTS, **scaled}),
+                            Path(state_dir) / "parameters.tsv" if state_dir is not None else None) if scaled else None
+        self.autopilot = Autopilot(af, env.home, params=params, magnetic=env.magnetic, estimator=opts.estimator,
                                    state_dir=state_dir)
         battery = battery_from_params(self.autopilot.param)
         self.sim = Simulation(af, env, SensorConfig() if opts.noise else SensorConfig.noise_free(),
                               seed=opts.seed + index, position_ned=(0.0, SPACING_M * index, 0.0), battery=battery)
         self.sim.attach(self.autopilot, CONTROL_RATE_HZ)
         links = [
-            UdpLink(f"gcs{sysid}", (opts.bind, opts.gcs_bind_port + index), opts.gcs),
-            UdpLink(f"api{sysid}", (opts.bind, opts.api_bind_port + index), (opts.api[0], opts.api[1] + index)),
+            UdpLink(f"gcs{sysid}", (opts.bind, _port(opts.gcs_bind_port, index)), opts.gcs),
+            UdpLink(f"api{sysid}", (opts.bind, _port(opts.api_bind_port, index)), (opts.api[0], opts.api[1] + index)),
         ]
         tlog = None
         self._csv: TextIO | None = None
@@ -117,6 +146,10 @@ class Vehicle:
     def reboot(self) -> None:
         log.info("vehicle %d: reboot requested (parameters and missions are kept)", self.index + 1)
 
+    @property
+    def logs_truth(self) -> bool:
+        return self._csv is not None
+
     def write_truth(self) -> None:
         if self._csv is None or self.sim.t_us % CSV_PERIOD_US:
             return
@@ -133,6 +166,30 @@ class Vehicle:
             self._csv.close()
 
 
+@functools.lru_cache(maxsize=None)
+def speed_scaled_timeouts(speed: float | None) -> dict[str, float | int]:
+    """Defaults of SPEED_SCALED_TIMEOUTS times the speed factor, within each one's range."""
+    if speed == 1.0:
+        return {}
+    factor = AS_FAST_AS_POSSIBLE_FACTOR if speed is None else speed
+    defs = {d.name: d for d in load_definitions(X500_DEFAULTS)}
+    out: dict[str, float | int] = {}
+    for name in SPEED_SCALED_TIMEOUTS:
+        d = defs.get(name)
+        if d is None:
+            continue
+        v = d.default * factor
+        v = min(v, d.max) if d.max is not None else v
+        v = max(v, d.min) if d.min is not None else v
+        out[name] = round(v) if d.type == "INT32" else float(v)
+    return out
+
+
+def _port(base: int, index: int) -> int:
+    """Bind port of instance `index`: base + index, or 0 (an ephemeral port for every instance)."""
+    return 0 if base == 0 else base + index
+
+
 def battery_from_params(param) -> BatteryConfig:
     """The simulated pack as the BAT1_* parameters describe it (BAT1_CAPACITY, _N_CELLS,
     _R_INTERNAL); unset values (-1 / 0) keep the model's defaults."""
@@ -143,39 +200,55 @@ def battery_from_params(param) -> BatteryConfig:
 
 
 class Runner:
-    def __init__(self, opts: RunOptions):
+    def __init__(self, opts: RunOptions, indices: Sequence[int] | None = None):
+        """The vehicles `indices` (default all of opts.instances) on one clock."""
         self.opts = opts
-        self.vehicles = [Vehicle(opts, i) for i in range(opts.instances)]
+        self.vehicles = [Vehicle(opts, i) for i in (range(opts.instances) if indices is None else indices)]
         self.pacer = Pacer(opts.speed)
         self.stopping = False
         self.period_us = 1_000_000 // CONTROL_RATE_HZ
 
-    def describe(self) -> str:
+    def describe(self, header: bool = True) -> str:
         lines = []
         for v in self.vehicles:
             gcs, api = v.node.links
-            lines.append(f"vehicle {v.index + 1} (sysid {v.index + 1}): QGroundControl: UDP {gcs.remote[1]} "
+            lines.append(f"vehicle {v.index + 1} (sysid {v.index + 1}): QGroundControl: UDP {_port_text(gcs.remote)} "
                          f"(it connects by itself; we send from {gcs.local[0]}:{gcs.local[1]}); "
-                         f"MAVSDK: udpin://0.0.0.0:{api.remote[1]}")
-        speed = "as fast as possible" if self.opts.speed is None else f"{self.opts.speed:g}x real time"
-        return "\n".join(lines + [f"running at {speed}; Ctrl-C to stop"])
+                         f"MAVSDK: udpin://0.0.0.0:{_port_text(api.remote)}")
+        return "\n".join(lines + ([f"running at {_speed_text(self.opts.speed)}; Ctrl-C to stop"] if header else []))
 
     def run(self) -> None:
-        sockets = [link.sock for v in self.vehicles for link in v.node.links]
+        owner = {link.sock: (v, link) for v in self.vehicles for link in v.node.links}
+        sockets = list(owner)
         end_us = None if self.opts.duration_s is None else round(self.opts.duration_s * 1e6)
         sim0 = self.vehicles[0].sim
+        steps = self.period_us // sim0.physics_dt_us
+        wait_until = self.pacer.wait_until
+
+        def take_in(readable: list) -> None:
+            for sock in readable:  # only the links with datagrams; answers go out at once
+                v, link = owner[sock]
+                v.node.poll(v.sim.t_us, [link])
+                v.node.flush()
+
         try:
             while not self.stopping and (end_us is None or sim0.t_us < end_us):
                 t = sim0.t_us
-                while self.pacer.wait_until(t, sockets):
-                    for v in self.vehicles:
-                        v.node.poll(v.sim.t_us)
+                while readable := wait_until(t, sockets):
+                    take_in(readable)
+                readable = select.select(sockets, [], [], 0)[0]  # what came during the last tick
+                if readable:
+                    take_in(readable)
                 for v in self.vehicles:
-                    v.node.poll(t)
-                    for _ in range(self.period_us // v.sim.physics_dt_us):
-                        v.sim.step()
-                        v.write_truth()
-                    v.node.tick(v.sim.t_us)
+                    sim = v.sim
+                    if v.logs_truth:
+                        for _ in range(steps):
+                            sim.step()
+                            v.write_truth()
+                    else:
+                        for _ in range(steps):
+                            sim.step()
+                    v.node.tick(sim.t_us)
         finally:
             self.close()
 
@@ -195,10 +268,103 @@ def parse_pair(text: str, default_host: str = "127.0.0.1") -> tuple[str, int]:
     return (host or default_host, p)
 
 
-def run(opts: RunOptions) -> None:
-    runner = Runner(opts)
+def _port_text(remote: tuple[str, int] | None) -> str:
+    return "-" if remote is None else str(remote[1])
+
+
+def _speed_text(speed: float | None) -> str:
+    return "as fast as possible" if speed is None else f"{speed:g}x real time"
+
+
+def process_count(opts: RunOptions) -> int:
+    """opts.processes, or: one process as fast as possible (one clock) or for one vehicle; else
+    enough for VEHICLES_PER_PROCESS vehicles at 1x each (fewer at a higher speed), at most one per core."""
+    n = opts.instances
+    if opts.processes:
+        return max(1, min(opts.processes, n))
+    if opts.speed is None or n == 1:
+        return 1
+    need = math.ceil(n * max(opts.speed, 1.0) / VEHICLES_PER_PROCESS)
+    return max(1, min(os.cpu_count() or 1, n, need))
+
+
+Setup = Callable[[Runner], "Callable[[], None] | None"]
+
+
+def _run_part(opts: RunOptions, indices: Sequence[int], setup: Setup | None, header: bool) -> None:
+    runner = Runner(opts, indices)
+    finish = setup(runner) if setup is not None else None
     signal.signal(signal.SIGTERM, runner.stop)
     signal.signal(signal.SIGINT, runner.stop)
-    print(runner.describe(), flush=True)
-    runner.run()
-    log.info("stopped at t = %.1f s of simulated time", runner.vehicles[0].sim.t_us * 1e-6)
+    sys.stdout.write(runner.describe(header) + "\n")  # one write: worker processes share stdout
+    sys.stdout.flush()
+    try:
+        runner.run()
+    finally:
+        if finish is not None:
+            finish()
+    which = "" if header else f"vehicles {runner.vehicles[0].index + 1}..{runner.vehicles[-1].index + 1} "
+    log.info("%sstopped at t = %.1f s of simulated time", which, runner.vehicles[0].sim.t_us * 1e-6)
+
+
+def _worker(opts: RunOptions, indices: Sequence[int], setup: Setup | None) -> None:
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)  # not the parent's forwarding handler
+    signal.signal(signal.SIGINT, signal.default_int_handler)
+    try:
+        _run_part(opts, indices, setup, header=False)
+    except KeyboardInterrupt:
+        sys.exit(130)
+    except (ValueError, OSError) as e:
+        print(f"sitl: error: {e}", file=sys.stderr, flush=True)
+        sys.exit(2)
+
+
+def run(opts: RunOptions, setup: Setup | None = None) -> None:
+    """Run every vehicle until stopped (SIGINT, SIGTERM) or opts.duration_s. setup(runner), if
+    given, is called in each process once its vehicles are built; what it returns, if not None,
+    is called after they stop."""
+    k = process_count(opts)
+    if k == 1:
+        _run_part(opts, range(opts.instances), setup, header=True)
+        return
+    Airframe.load(opts.airframe)  # a bad file: one error here rather than one from each process
+    n = opts.instances
+    parts = [range(i * n // k, (i + 1) * n // k) for i in range(k)]
+    methods = multiprocessing.get_all_start_methods()
+    ctx = multiprocessing.get_context("fork" if "fork" in methods else "spawn")
+    print(f"{n} vehicles in {k} processes (" + ", ".join(f"{p.start + 1}..{p.stop}" for p in parts)
+          + f"), running at {_speed_text(opts.speed)}; Ctrl-C to stop", flush=True)
+    procs = [ctx.Process(target=_worker, args=(opts, part, setup), name=f"sitl-vehicles-{part.start + 1}-{part.stop}")
+             for part in parts]
+
+    def stop_all(*_: object) -> None:
+        for p in procs:
+            if p.pid is not None and p.exitcode is None:
+                try:
+                    os.kill(p.pid, signal.SIGTERM)
+                except ProcessLookupError:
+                    pass
+
+    signal.signal(signal.SIGTERM, stop_all)
+    signal.signal(signal.SIGINT, stop_all)
+    code = 0
+    try:
+        for p in procs:
+            p.start()
+        pending = list(procs)
+        while pending:
+            ready = multiprocessing.connection.wait([p.sentinel for p in pending])
+            for p in [p for p in pending if p.sentinel in ready]:
+                p.join()
+                pending.remove(p)
+                if p.exitcode and not code:  # one failed: stop the others
+                    code = p.exitcode if p.exitcode > 0 else 1
+                    log.error("%s exited with %s; stopping the others", p.name, p.exitcode)
+                    stop_all()
+    finally:
+        stop_all()
+        for p in procs:
+            if p.pid is not None:
+                p.join()
+    if code:
+        raise SystemExit(code)

@@ -17,6 +17,7 @@ import time
 
 log = logging.getLogger(__name__)
 PEER_TIMEOUT_S = 10.0  # as MAVSDK's remote expiry
+PEER_RECHECK_S = 0.1  # the peer list is rebuilt at most this often (and whenever a new peer is heard)
 MAX_DATAGRAM = 65535
 
 
@@ -35,6 +36,9 @@ class UdpLink:
             self.sock.bind((bind[0], 0))
         self.local = self.sock.getsockname()
         self._peers: dict[tuple[str, int], float] = {}  # learned peer -> last heard (monotonic s)
+        self._peer_list: list[tuple[str, int]] | None = None  # peers() until _peer_list_until
+        self._peer_list_until = 0.0
+        self._peer_remote = remote
 
     def fileno(self) -> int:
         return self.sock.fileno()
@@ -52,18 +56,24 @@ class UdpLink:
             except OSError as e:
                 log.warning("%s: receive failed: %s", self.name, e)
                 break
+            if addr not in self._peers:
+                self._peer_list = None
             self._peers[addr] = time.monotonic()
             out.append((data, addr))
         return out
 
     def peers(self) -> list[tuple[str, int]]:
+        """Every peer heard from within PEER_TIMEOUT_S, and the configured remote (do not modify)."""
         now = time.monotonic()
+        if self._peer_list is not None and now < self._peer_list_until and self._peer_remote == self.remote:
+            return self._peer_list  # per message otherwise: the list is rebuilt at most every PEER_RECHECK_S
         for addr, seen in list(self._peers.items()):
             if now - seen > PEER_TIMEOUT_S:
                 del self._peers[addr]
         peers = list(self._peers)
         if self.remote is not None and self.remote not in self._peers:
             peers.append(self.remote)
+        self._peer_list, self._peer_list_until, self._peer_remote = peers, now + PEER_RECHECK_S, self.remote
         return peers
 
     def send(self, data: bytes, to: tuple[str, int] | None = None) -> None:

@@ -55,8 +55,9 @@ class VehicleNode:
         return d
 
     # ------------------------------------------------------------------ incoming
-    def poll(self, t_us: int) -> None:
-        for link in self.links:
+    def poll(self, t_us: int, links: list[UdpLink] | None = None) -> None:
+        """Take in every datagram waiting on `links` (default: all of this node's)."""
+        for link in self.links if links is None else links:
             for data, addr in link.receive():
                 self._peer_link[addr] = link
                 self.datagram(data, addr, t_us, link)
