@@ -32,6 +32,16 @@ def _floats(n: int, what: str):
     return parse
 
 
+def _items(parse_one):
+    """A comma-separated list of values, each read by parse_one (empty: none)."""
+    def parse(text: str) -> tuple:
+        try:
+            return tuple(parse_one(v.strip()) for v in text.split(",") if v.strip())
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"expected comma-separated values, got {text!r}") from None
+    return parse
+
+
 def _peer(text: str) -> tuple[str, int]:
     from .run import parse_pair
     try:
@@ -64,9 +74,29 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--estimator", choices=["ekf", "truth"], default="ekf")
     run.add_argument("--no-noise", action="store_true", help="noise-free sensors")
     run.add_argument("--duration", type=float, default=None, metavar="S", help="stop after S simulated seconds")
+    run.add_argument("--processes", type=int, default=None, metavar="N",
+                     help="split the instances over N processes (default: as many as they need, one per core "
+                          "at most; one as fast as possible)")
     bench = sub.add_parser("bench", help="print performance figures")
-    bench.add_argument("what", choices=["physics", "flight"])
+    bench.add_argument("what", choices=["physics", "flight", "link"])
     bench.add_argument("--seconds", type=float, default=20.0, help="simulated seconds (physics)")
+    bench.add_argument("--commands", type=int, default=500, help="link: COMMAND_LONGs timed to their ACK")
+    bench.add_argument("--stream-seconds", type=float, default=10.0,
+                       help="link: simulated seconds of telemetry measured at 1x and 10x")
+    bench.add_argument("--flight-speeds", type=_items(_speed), default="5,10,20,40,max",
+                       help="link: speed factors of the MAVSDK flight, comma-separated ('' to skip)")
+    bench.add_argument("--flight-wall", type=float, default=90.0, help="link: wall seconds allowed per flight")
+    bench.add_argument("--cpu-instances", type=_items(int), default="1,10,50",
+                       help="link: vehicle counts for CPU at 1x, comma-separated ('' to skip)")
+    bench.add_argument("--cpu-seconds", type=float, default=10.0, help="link: wall seconds of CPU measured per count")
+    scenario = sub.add_parser("scenario", help="regression flights from TOML files (scenarios/)")
+    scenario_sub = scenario.add_subparsers(dest="scenario_command", required=True)
+    scenario_run = scenario_sub.add_parser("run", help="fly scenario files and check their expectations")
+    scenario_run.add_argument("paths", nargs="+", metavar="PATH", help="scenario .toml files or folders of them")
+    scenario_run.add_argument("--report", type=Path, default=None, metavar="DIR",
+                              help="write per-scenario truth CSV and .tlog, and DIR/junit.xml")
+    scenario_run.add_argument("--check-determinism", action="store_true",
+                              help="fly each scenario twice and require identical truth traces")
     return p
 
 
@@ -84,8 +114,18 @@ def main(argv: list[str] | None = None) -> int:
                 wind_ned_m_s=args.wind, turbulence=_turbulence(args.turbulence), speed=args.speed,
                 instances=args.instances, gcs=args.gcs, api=args.api, bind=args.bind, log_dir=args.log,
                 state_dir=args.state_dir, estimator=args.estimator, noise=not args.no_noise,
-                duration_s=args.duration)
+                duration_s=args.duration, processes=args.processes, scale_timeouts=True)
+            if args.processes is not None and args.processes < 1:
+                raise ValueError("--processes must be at least 1")
             run(opts)
+        elif args.command == "bench" and args.what == "link":
+            from .bench_link import print_link
+            print_link(commands=args.commands, stream_s=args.stream_seconds,
+                       speeds=args.flight_speeds, instances=args.cpu_instances, cpu_s=args.cpu_seconds,
+                       flight_wall_s=args.flight_wall)
+        elif args.command == "scenario":
+            from .scenario_cli import run_cli
+            return run_cli(args.paths, args.report, args.check_determinism)
         elif args.command == "bench":
             from .bench import print_flight, print_physics
             print_physics(args.seconds) if args.what == "physics" else print_flight()

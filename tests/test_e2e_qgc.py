@@ -410,7 +410,9 @@ def test_guided_takeoff(gcs):
     ack_ok(gcs.command_long(M.MAV_CMD_NAV_TAKEOFF, -1, 0, 0, 0, NAN, NAN, amsl + 10.0))
     gcs.wait(lambda m: m.get_type() == "HEARTBEAT" and m.custom_mode == TAKEOFF, MODE_WITHIN_S, since, "mode Takeoff")
     arm(gcs)
-    gcs.wait_until(lambda: gcs.rel_alt() > 9.0 and gcs.mode() == HOLD, FLIGHT_S, "climb to 10 m, then Hold")
+    # the landed state follows the mode by up to one land-detector period (20 ms of sim time)
+    gcs.wait_until(lambda: gcs.rel_alt() > 9.0 and gcs.mode() == HOLD and gcs.landed_state() == IN_AIR,
+                   FLIGHT_S, "climb to 10 m, then Hold in the air")
     states = landed_states(gcs, since)
     assert TAKING_OFF in states and IN_AIR in states[states.index(TAKING_OFF):], f"landed_state went {states}"
     settle(gcs, 1.0)

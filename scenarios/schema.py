@@ -1,0 +1,390 @@
+"""Scenario files: strict TOML (sitl.strict_toml) into frozen dataclasses.
+
+Everything is checked before flying: an unknown key, a wrong type, an unknown step action,
+wait_until condition, mode or expectation type is refused with '<file>: <key>: what was
+expected'. The schema is documented in scenarios/README.md.
+"""
+
+from __future__ import annotations
+
+import math
+import re
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from sitl.geodesy import Home
+from sitl.strict_toml import ConfigError, Table, parse
+from sitl.wind import Gust
+
+
+class ScenarioError(ConfigError):
+    """A bad scenario file; the message names the file and the key."""
+
+
+# PX4 mode names a scenario may use -> (main, sub) of firmware_bridge.autopilot.modes.Mode
+MODES: dict[str, tuple[int, int]] = {
+    "MANUAL": (1, 0), "ALTCTL": (2, 0), "POSCTL": (3, 0), "ORBIT": (3, 1), "READY": (4, 1),
+    "TAKEOFF": (4, 2), "HOLD": (4, 3), "MISSION": (4, 4), "RTL": (4, 5), "LAND": (4, 6),
+    "ACRO": (5, 0), "OFFBOARD": (6, 0), "STABILIZED": (7, 0),
+}
+MODE_BY_CUSTOM = {(main << 16) | (sub << 24): name for name, (main, sub) in MODES.items()}
+
+
+def custom_mode(name: str) -> int:
+    main, sub = MODES[name]
+    return (main << 16) | (sub << 24)
+
+
+_NAN = float("nan")
+_REQ = object()
+# action -> {key: (kind, default)}; kinds: number, integer, text, any (number/bool), items
+STEPS: dict[str, dict[str, tuple[str, Any]]] = {
+    "wait_ready": {"timeout_s": ("number", 60.0)},
+    "arm": {},
+    "disarm": {},
+    "takeoff": {"alt_m": ("number", _NAN)},
+    "goto": {"north_m": ("number", None), "east_m": ("number", None), "lat": ("number", None),
+             "lon": ("number", None), "alt_m": ("number", _REQ), "speed_m_s": ("number", _NAN)},
+    "upload_mission": {"items": ("items", None), "plan": ("text", None)},
+    "start_mission": {},
+    "hold": {},
+    "rtl": {},
+    "land": {},
+    "set_mode": {"mode": ("text", _REQ)},
+    "set_param": {"name": ("text", _REQ), "value": ("any", _REQ)},
+    "wait": {"s": ("number", _REQ)},
+    "wait_until": {"condition": ("text", _REQ), "timeout_s": ("number", 60.0)},
+}
+ITEM_COMMANDS = ("waypoint", "takeoff", "land", "rtl", "loiter_time")
+# type -> {key: (kind, default)}
+EXPECTS: dict[str, dict[str, tuple[str, Any]]] = {
+    "reach": {"north_m": ("number", _REQ), "east_m": ("number", _REQ), "alt_m": ("number", None),
+              "radius_m": ("number", 2.0), "by_s": ("number", None)},
+    "altitude_band": {"min_m": ("number", _REQ), "max_m": ("number", _REQ), "from_s": ("number", 0.0),
+                      "to_s": ("number", None)},
+    "max_tilt_deg": {"value": ("number", _REQ), "from_s": ("number", 0.0), "to_s": ("number", None)},
+    "max_speed_m_s": {"value": ("number", _REQ), "from_s": ("number", 0.0), "to_s": ("number", None)},
+    "land_near_home": {"radius_m": ("number", 2.0), "by_s": ("number", None)},
+    "final_disarmed": {},
+    "mission_finished": {"by_s": ("number", None)},
+    "statustext_seen": {"text": ("text", _REQ), "by_s": ("number", None)},
+    "modes_sequence": {"modes": ("modes", _REQ)},
+}
+_COND_RE = re.compile(r"^\s*(?:(landed|in_air|armed|disarmed|mission_finished)"
+                      r"|mode\s*==\s*([A-Z_]+)"
+                      r"|altitude\s*(>|<|above|below)\s*(-?[0-9.]+))\s*$")
+
+
+@dataclass(frozen=True)
+class Condition:
+    kind: str  # landed, in_air, armed, disarmed, mission_finished, mode, altitude_above, altitude_below
+    mode: str = ""
+    value_m: float = 0.0
+
+    def __str__(self) -> str:
+        if self.kind == "mode":
+            return f"mode == {self.mode}"
+        if self.kind.startswith("altitude"):
+            return f"altitude {self.kind.split('_')[1]} {self.value_m:g} m"
+        return self.kind
+
+
+def parse_condition(text: str) -> Condition | None:
+    m = _COND_RE.match(text)
+    if m is None:
+        return None
+    if m.group(1):
+        return Condition(m.group(1))
+    if m.group(2):
+        return Condition("mode", mode=m.group(2)) if m.group(2) in MODES else None
+    try:
+        v = float(m.group(4))
+    except ValueError:
+        return None
+    return Condition("altitude_above" if m.group(3) in (">", "above") else "altitude_below", value_m=v)
+
+
+@dataclass(frozen=True)
+class MissionItemSpec:
+    command: str = "waypoint"
+    north_m: float | None = None
+    east_m: float | None = None
+    lat: float | None = None
+    lon: float | None = None
+    alt_m: float = 10.0  # above home
+    hold_s: float = 0.0
+    acceptance_radius_m: float = 0.0  # 0: the autopilot's default
+
+
+@dataclass(frozen=True)
+class Step:
+    action: str
+    args: tuple[tuple[str, Any], ...] = ()
+    where: str = ""  # 'steps[3]' for messages
+
+    def get(self, key: str, default: Any = None) -> Any:
+        return dict(self.args).get(key, default)
+
+    def describe(self) -> str:
+        shown = ", ".join(f"{k}={v!r}" for k, v in self.args
+                          if v is not None and not (isinstance(v, float) and math.isnan(v)) and k != "items")
+        return f"{self.where} {self.action}" + (f" ({shown})" if shown else "")
+
+
+@dataclass(frozen=True)
+class Expectation:
+    type: str
+    args: tuple[tuple[str, Any], ...] = ()
+    where: str = ""
+
+    def get(self, key: str, default: Any = None) -> Any:
+        return dict(self.args).get(key, default)
+
+    def describe(self) -> str:
+        shown = ", ".join(f"{k}={v!r}" for k, v in self.args if v is not None)
+        return f"{self.type}" + (f" ({shown})" if shown else "")
+
+
+@dataclass(frozen=True)
+class Metadata:
+    name: str
+    description: str = ""
+    tags: tuple[str, ...] = ()
+    seed: int = 0
+    time_limit_s: float = 600.0
+
+
+@dataclass(frozen=True)
+class VehicleSpec:
+    airframe: str = "x500"
+    home: Home = field(default_factory=Home)
+    params: tuple[tuple[str, float | int], ...] = ()
+
+
+@dataclass(frozen=True)
+class EnvironmentSpec:
+    steady_ned_m_s: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    turbulence: str | float = "none"
+    gusts: tuple[Gust, ...] = ()
+
+
+@dataclass(frozen=True)
+class Scenario:
+    metadata: Metadata
+    vehicle: VehicleSpec
+    environment: EnvironmentSpec
+    steps: tuple[Step, ...]
+    expect: tuple[Expectation, ...]
+    source: str = "<memory>"
+
+    @property
+    def name(self) -> str:
+        return self.metadata.name
+
+
+# ---------------------------------------------------------------------------- reading
+def _value(t: Table, key: str, kind: str, default: Any) -> Any:
+    if not t.has(key):
+        if default is _REQ:
+            t.raw(key)  # raises 'missing key'
+        t.used.add(key)
+        return default
+    if kind == "number":
+        return t.number(key)
+    if kind == "integer":
+        return t.integer(key)
+    if kind == "text":
+        return t.text(key)
+    if kind == "any":
+        v = t.raw(key)
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+            raise t.fail(key, f"expected a finite number, got {v!r}")
+        return v
+    if kind == "modes":
+        v = t.raw(key)
+        if not isinstance(v, list) or not v or not all(isinstance(m, str) and m in MODES for m in v):
+            raise t.fail(key, f"expected a non-empty list of mode names ({', '.join(MODES)}), got {v!r}")
+        return tuple(v)
+    raise AssertionError(kind)
+
+
+def _item(t: Table) -> MissionItemSpec:
+    command = t.text("command", "waypoint")
+    if command not in ITEM_COMMANDS:
+        raise t.fail("command", f"expected one of {', '.join(ITEM_COMMANDS)}, got {command!r}")
+    north = t.number("north_m") if t.has("north_m") else None
+    east = t.number("east_m") if t.has("east_m") else None
+    lat = t.number("lat") if t.has("lat") else None
+    lon = t.number("lon") if t.has("lon") else None
+    t.used.update({"north_m", "east_m", "lat", "lon"})
+    if command in ("waypoint", "loiter_time") and not _position_given(north, east, lat, lon):
+        raise t.fail("north_m", "expected north_m and east_m, or lat and lon")
+    if (north is None) != (east is None) or (lat is None) != (lon is None) or (north is not None and lat is not None):
+        raise t.fail("north_m", "expected north_m and east_m, or lat and lon (not both, not half)")
+    item = MissionItemSpec(command, north, east, lat, lon, t.number("alt_m", 10.0), t.number("hold_s", 0.0),
+                           t.number("acceptance_radius_m", 0.0))
+    t.done()
+    return item
+
+
+def _position_given(north, east, lat, lon) -> bool:
+    return (north is not None and east is not None) or (lat is not None and lon is not None)
+
+
+def _step(t: Table, base: Path | None) -> Step:
+    action = t.text("action")
+    spec = STEPS.get(action)
+    if spec is None:
+        raise t.fail("action", f"unknown step {action!r}; expected one of {', '.join(STEPS)}")
+    args: list[tuple[str, Any]] = []
+    for key, (kind, default) in spec.items():
+        if kind == "items":
+            if t.has(key):
+                items = tuple(_item(it) for it in t.tables(key))
+                if not items:
+                    raise t.fail(key, "expected at least one item")
+                args.append((key, items))
+            else:
+                t.used.add(key)
+                args.append((key, None))
+            continue
+        args.append((key, _value(t, key, kind, default)))
+    t.done()
+    a = dict(args)
+    if action == "goto":
+        if not _position_given(a["north_m"], a["east_m"], a["lat"], a["lon"]):
+            raise t.fail("north_m", "expected north_m and east_m, or lat and lon")
+        if a["north_m"] is not None and a["lat"] is not None:
+            raise t.fail("lat", "expected north_m/east_m or lat/lon, not both")
+    if action == "upload_mission":
+        if (a["items"] is None) == (a["plan"] is None):
+            raise t.fail("items", "expected either items = [...] or plan = 'file.plan'")
+        if a["plan"] is not None:
+            plan = Path(a["plan"])
+            if not plan.is_absolute() and base is not None:
+                plan = base / plan
+            from firmware_bridge.autopilot.mission import PlanError, parse_plan
+            try:
+                parse_plan(plan)
+            except PlanError as e:
+                raise t.fail("plan", f"bad plan file: {e}") from None
+            args = [(k, str(plan) if k == "plan" else v) for k, v in args]
+    if action == "set_mode" and a["mode"] not in MODES:
+        raise t.fail("mode", f"unknown mode {a['mode']!r}; expected one of {', '.join(MODES)}")
+    if action == "wait_until":
+        cond = parse_condition(a["condition"])
+        if cond is None:
+            raise t.fail("condition", "expected landed, in_air, armed, disarmed, mission_finished, "
+                                      f"'mode == NAME' or 'altitude > M' / 'altitude < M', got {a['condition']!r}")
+        args = [(k, cond if k == "condition" else v) for k, v in args]
+    if action == "set_param":
+        _check_param(t, a["name"], a["value"], "name")
+    for key in ("timeout_s", "s"):
+        if key in a and a[key] is not None and a[key] < 0:
+            raise t.fail(key, f"expected a duration >= 0 s, got {a[key]!r}")
+    return Step(action, tuple(args), t.where)
+
+
+def _check_param(t: Table, name: str, value: Any, key: str) -> None:
+    from firmware_bridge.params import X500_DEFAULTS, load_definitions
+    defs = {d.name: d for d in load_definitions(X500_DEFAULTS)}
+    if name not in defs:
+        raise t.fail(key, f"unknown PX4 parameter {name!r}")
+    if defs[name].type == "INT32" and (isinstance(value, float) and not value.is_integer()):
+        raise t.fail(key, f"{name} is an INT32 parameter, got {value!r}")
+
+
+def _expect(t: Table) -> Expectation:
+    kind = t.text("type")
+    spec = EXPECTS.get(kind)
+    if spec is None:
+        raise t.fail("type", f"unknown expectation {kind!r}; expected one of {', '.join(EXPECTS)}")
+    args = tuple((key, _value(t, key, k, d)) for key, (k, d) in spec.items())
+    t.done()
+    a = dict(args)
+    if kind == "altitude_band" and a["min_m"] > a["max_m"]:
+        raise t.fail("max_m", "expected max_m >= min_m")
+    if "radius_m" in a and a["radius_m"] <= 0:
+        raise t.fail("radius_m", "expected a radius > 0 m")
+    return Expectation(kind, args, t.where)
+
+
+def _turbulence(t: Table) -> str | float:
+    v = t.raw("turbulence", "none")
+    if isinstance(v, str) and v in ("none", "light", "moderate", "severe"):
+        return v
+    if not isinstance(v, bool) and isinstance(v, (int, float)) and math.isfinite(v) and v >= 0:
+        return float(v)
+    raise t.fail("turbulence", f"expected none, light, moderate, severe or W20 in m/s, got {v!r}")
+
+
+def load_scenario(path: str | Path) -> Scenario:
+    """Read and check one scenario file (ScenarioError naming the file and key)."""
+    path = Path(path)
+    try:
+        text = path.read_text(encoding="utf-8")
+    except (OSError, UnicodeDecodeError) as e:
+        raise ScenarioError(f"{path}: cannot read: {e}") from None
+    return loads_scenario(text, str(path), base=path.parent)
+
+
+def loads_scenario(text: str, source: str = "<string>", base: Path | None = None) -> Scenario:
+    top = parse(text, source, ScenarioError)
+    m = top.table("metadata")
+    tags = m.raw("tags", [])
+    if not isinstance(tags, list) or not all(isinstance(x, str) for x in tags):
+        raise m.fail("tags", f"expected a list of strings, got {tags!r}")
+    meta = Metadata(m.text("name"), m.text("description", ""), tuple(tags), m.integer("seed", 0),
+                    m.number("time_limit_s", 600.0))
+    if meta.time_limit_s <= 0:
+        raise m.fail("time_limit_s", "expected a time > 0 s")
+    m.done()
+
+    v = top.table("vehicle", {})
+    airframe = v.text("airframe", "x500")
+    home = Home()
+    if v.has("home"):
+        h = v.table("home")
+        try:
+            home = Home(h.number("lat", home.lat_deg), h.number("lon", home.lon_deg), h.number("alt", home.alt_m))
+        except ValueError as e:
+            raise h.fail("lat", str(e)) from None
+        h.done()
+    params: list[tuple[str, Any]] = []
+    if v.has("params"):
+        p = v.table("params")
+        for name in list(p.data):
+            value = _value(p, name, "any", _REQ)
+            _check_param(p, name, value, name)
+            params.append((name, value))
+        p.done()
+    v.done()
+    vehicle = VehicleSpec(airframe, home, tuple(params))
+
+    e = top.table("environment", {})
+    steady, turbulence, gusts = (0.0, 0.0, 0.0), "none", []
+    if e.has("wind"):
+        w = e.table("wind")
+        steady = w.vec3("steady_ned_m_s", (0.0, 0.0, 0.0))
+        turbulence = _turbulence(w)
+        for g in (w.tables("gusts") if w.has("gusts") else []):
+            try:
+                gusts.append(Gust(g.number("start_s"), g.number("duration_s"), g.vec3("peak_ned_m_s")))
+            except ValueError as err:
+                if isinstance(err, ConfigError):
+                    raise
+                raise g.fail("duration_s", str(err)) from None
+            g.done()
+        w.used.add("gusts")
+        w.done()
+    e.done()
+    environment = EnvironmentSpec(steady, turbulence, tuple(gusts))
+
+    steps = tuple(_step(s, base) for s in top.tables("steps"))
+    if not steps:
+        raise top.fail("steps", "expected at least one [[steps]]")
+    expect = tuple(_expect(x) for x in (top.tables("expect") if top.has("expect") else []))
+    top.used.add("expect")
+    top.done()
+    return Scenario(meta, vehicle, environment, steps, expect, source)

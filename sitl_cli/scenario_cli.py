@@ -1,0 +1,105 @@
+"""`sitl scenario run PATH... [--report DIR] [--check-determinism]`.
+
+One line per scenario as it finishes, then a summary table; exit 1 if any scenario fails
+(a step, a crash, an expectation, or determinism when asked), 2 if a file is refused.
+With --report DIR: DIR/<name>/trace.csv (10 Hz truth), the vehicle's .tlog and 50 Hz truth
+CSV, and DIR/junit.xml for the whole run (one testcase per scenario).
+"""
+
+from __future__ import annotations
+
+import logging
+import sys
+import time
+import xml.etree.ElementTree as ET
+from pathlib import Path
+
+
+def _import_scenarios():
+    from scenarios import runner, schema
+    return schema, runner
+
+
+def expand(paths: list[str]) -> list[Path]:
+    out: list[Path] = []
+    for p in map(Path, paths):
+        out.extend(sorted(p.glob("*.toml")) if p.is_dir() else [p])
+    return out
+
+
+def write_junit(path: Path, results: list, determinism: dict[str, tuple[bool, str]] | None = None) -> None:
+    determinism = determinism or {}
+    suite = ET.Element("testsuite", name="scenarios", tests=str(len(results)),
+                       failures=str(sum(1 for r in results if not _passed(r, determinism))), errors="0",
+                       time=f"{sum(r.wall_time_s for r in results):.3f}")
+    for r in results:
+        case = ET.SubElement(suite, "testcase", classname="scenarios", name=r.name, time=f"{r.wall_time_s:.3f}",
+                             file=str(r.source))
+        failures = list(r.failures)
+        ok_det = determinism.get(r.name)
+        if ok_det is not None and not ok_det[0]:
+            failures.append(f"determinism: {ok_det[1]}")
+        if failures:
+            f = ET.SubElement(case, "failure", message=failures[0])
+            f.text = "\n".join(failures)
+        out = [f"simulated {r.sim_time_s:.1f} s in {r.wall_time_s:.1f} s", f"modes: {' > '.join(r.modes)}"]
+        out += [f"{'PASS' if c.passed else 'FAIL'} {c.expectation}: {c.detail}" for c in r.checks]
+        ET.SubElement(case, "system-out").text = "\n".join(out)
+    ET.ElementTree(suite).write(path, encoding="utf-8", xml_declaration=True)
+
+
+def _passed(r, determinism) -> bool:
+    d = determinism.get(r.name)
+    return r.passed and (d is None or d[0])
+
+
+def run_cli(paths: list[str], report: Path | None = None, check_determinism: bool = False,
+            out=None) -> int:
+    out = sys.stdout if out is None else out
+    logging.getLogger().setLevel(logging.WARNING)  # the vehicles' INFO log is in their STATUSTEXTs and .tlog
+    schema, runner = _import_scenarios()
+    files = expand(paths)
+    if not files:
+        print("sitl: error: no scenario files given", file=sys.stderr)
+        return 2
+    try:  # every file is checked before anything flies
+        loaded = [schema.load_scenario(f) for f in files]
+    except schema.ScenarioError as e:
+        print(f"sitl: error: {e}", file=sys.stderr)
+        return 2
+    results, det = [], {}
+    t0 = time.perf_counter()
+    for sc in loaded:
+        r = runner.run_scenario(sc, report)
+        results.append(r)
+        if check_determinism:
+            again = runner.run_scenario(sc)
+            det[r.name] = (True, "identical") if again.trace == r.trace else \
+                (False, _first_difference(r.trace, again.trace))
+        status = "PASS" if _passed(r, det) else "FAIL"
+        print(f"{status} {r.name} ({r.source}): {r.sim_time_s:.1f} s simulated in {r.wall_time_s:.1f} s", file=out)
+        for line in r.failures + ([f"determinism: {det[r.name][1]}"] if r.name in det and not det[r.name][0] else []):
+            print(f"    {line}", file=out)
+    width = max(len("scenario"), *(len(r.name) for r in results))
+    print("", file=out)
+    print(f"{'scenario':<{width}}  result  checks  sim s   wall s" + ("  determinism" if check_determinism else ""),
+          file=out)
+    for r in results:
+        passed = sum(c.passed for c in r.checks)
+        d = ("  " + ("identical" if det[r.name][0] else "DIFFERENT")) if r.name in det else ""
+        print(f"{r.name:<{width}}  {'pass' if _passed(r, det) else 'FAIL':<6}  {passed:>2}/{len(r.checks):<3}  "
+              f"{r.sim_time_s:6.1f}  {r.wall_time_s:6.1f}{d}", file=out)
+    failed = sum(1 for r in results if not _passed(r, det))
+    print(f"{len(results) - failed} passed, {failed} failed in {time.perf_counter() - t0:.1f} s", file=out)
+    if report is not None:
+        report.mkdir(parents=True, exist_ok=True)
+        write_junit(report / "junit.xml", results, det)
+        print(f"report: {report}", file=out)
+    return 1 if failed else 0
+
+
+def _first_difference(a: list, b: list) -> str:
+    for ra, rb in zip(a, b):
+        if ra != rb:
+            return f"first at t={ra[0]:.2f} s"
+    return f"lengths {len(a)} vs {len(b)}"
