@@ -27,6 +27,8 @@ from __future__ import annotations
 
 import logging
 import math
+
+from sitl.rotation import matrix_to_quat
 from collections.abc import Mapping
 from dataclasses import dataclass
 from types import MappingProxyType
@@ -127,26 +129,8 @@ def thrust_to_attitude(tx: float, ty: float, tz: float, yaw: float) -> tuple[flo
     n = 1.0 / math.sqrt(xx * xx + xy * xy + xz * xz)
     xx, xy, xz = xx * n, xy * n, xz * n
     yx, yy, yz = by * xz - bz * xy, bz * xx - bx * xz, bx * xy - by * xx
-    # rotation matrix with columns body x, y, z -> quaternion (Shepperd)
-    m00, m01, m02 = xx, yx, bx
-    m10, m11, m12 = xy, yy, by
-    m20, m21, m22 = xz, yz, bz
-    tr = m00 + m11 + m22
-    if tr > 0.0:
-        s = 2.0 * math.sqrt(1.0 + tr)
-        q = (0.25 * s, (m21 - m12) / s, (m02 - m20) / s, (m10 - m01) / s)
-    elif m00 > m11 and m00 > m22:
-        s = 2.0 * math.sqrt(1.0 + m00 - m11 - m22)
-        q = ((m21 - m12) / s, 0.25 * s, (m01 + m10) / s, (m02 + m20) / s)
-    elif m11 > m22:
-        s = 2.0 * math.sqrt(1.0 + m11 - m00 - m22)
-        q = ((m02 - m20) / s, (m01 + m10) / s, 0.25 * s, (m12 + m21) / s)
-    else:
-        s = 2.0 * math.sqrt(1.0 + m22 - m00 - m11)
-        q = ((m10 - m01) / s, (m02 + m20) / s, (m12 + m21) / s, 0.25 * s)
-    if q[0] < 0.0:
-        q = (-q[0], -q[1], -q[2], -q[3])
-    return q
+    # the rotation matrix with columns body x, y, z, as a quaternion
+    return matrix_to_quat(((xx, yx, bx), (xy, yy, by), (xz, yz, bz)))
 
 
 class PositionControl:
