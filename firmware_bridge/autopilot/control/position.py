@@ -27,11 +27,11 @@ from __future__ import annotations
 
 import logging
 import math
-
-from sitl.rotation import matrix_to_quat
 from collections.abc import Mapping
 from dataclasses import dataclass
 from types import MappingProxyType
+
+from sitl.rotation import matrix_to_quat
 
 from ...params import DEG
 from ..types import NAN, AttitudeSetpoint, Quat, TrajectorySetpoint, Vec3
