@@ -426,3 +426,15 @@ def param_decoded(msg: Any) -> int | float:
 
 def int32_as_float(v: int) -> float:
     return struct.unpack("<f", struct.pack("<i", v))[0]
+
+
+def running_vehicle():
+    """Body of a module fixture: a vehicle that runs for the module, then stops cleanly with
+    no traceback in its log (so a crash on bad input fails the module's tests)."""
+    v = VehicleProcess()
+    yield v
+    code = v.stop()
+    log = v.log()
+    v.cleanup()
+    assert "Traceback" not in log, log[-4000:]
+    assert code in (0, -15), f"vehicle exited with {code}\n{log[-2000:]}"

@@ -27,7 +27,7 @@ import time
 import pytest
 from pymavlink.dialects.v20 import common as mavlink
 
-from fake_qgc import (HOLD, LAND, NAN, OFFBOARD, ON_GROUND, TAKEOFF, Gcs, VehicleProcess, distance_m, int32_as_float,
+from fake_qgc import (HOLD, LAND, NAN, OFFBOARD, ON_GROUND, TAKEOFF, Gcs, distance_m, running_vehicle, int32_as_float,
                       is_, offset_deg, param_decoded, param_raw)
 
 M = mavlink
@@ -270,15 +270,7 @@ def download_params(gcs: Gcs, timeout: float = 10.0) -> dict[str, object]:
     return {m.param_id: m for m in got.values()}
 
 
-@pytest.fixture(scope="module")
-def vehicle():
-    v = VehicleProcess()
-    yield v
-    code = v.stop()
-    log = v.log()
-    v.cleanup()
-    assert "Traceback" not in log, log[-4000:]
-    assert code in (0, -15), f"vehicle exited with {code}\n{log[-2000:]}"
+vehicle = pytest.fixture(scope="module", name="vehicle")(running_vehicle)
 
 
 @pytest.fixture(scope="module")

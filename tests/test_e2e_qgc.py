@@ -17,7 +17,7 @@ import pytest
 from pymavlink.dialects.v20 import common as mavlink
 
 from fake_qgc import (HOLD, IN_AIR, LAND, LANDING, MISSION, NAN, ON_GROUND, POSITION, PROTOCOL_VERSION_ID,
-                      PX4_MODES, RETURN, TAKEOFF, TAKING_OFF, Gcs, VehicleProcess, distance_m, int32_as_float,
+                      PX4_MODES, RETURN, TAKEOFF, TAKING_OFF, Gcs, distance_m, running_vehicle, int32_as_float,
                       is_, offset_deg, param_decoded, param_raw)
 
 M = mavlink
@@ -51,15 +51,7 @@ APPENDIX_TYPES = {name: {"I": M.MAV_PARAM_TYPE_INT32, "F": M.MAV_PARAM_TYPE_REAL
 pytestmark = pytest.mark.timeout(120)
 
 
-@pytest.fixture(scope="module")
-def vehicle():
-    v = VehicleProcess()
-    yield v
-    code = v.stop()
-    log = v.log()
-    v.cleanup()
-    assert "Traceback" not in log, log[-4000:]
-    assert code in (0, -15), f"vehicle exited with {code}\n{log[-2000:]}"
+vehicle = pytest.fixture(scope="module", name="vehicle")(running_vehicle)
 
 
 @pytest.fixture(scope="module")
