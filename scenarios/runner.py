@@ -20,13 +20,14 @@ import socket
 import struct
 import time
 import traceback
-from collections.abc import Generator, Iterator
+from collections.abc import Callable, Generator, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 from pymavlink.dialects.v20 import common as mavlink
 
+from sitl.clock import Pacer
 from sitl.geodesy import ned_to_geodetic
 from sitl.wind import WindConfig, WindModel
 
@@ -37,8 +38,10 @@ HEARTBEAT_PERIOD_US = 1_000_000
 ACK_TIMEOUT_US = 1_000_000
 ACK_TRIES = 3
 MISSION_TIMEOUT_US = 2_000_000
+# trace row layout (indices are used by the expectations and plots): truth, then the autopilot's
+# position setpoint (NaN where free) and the pack's remaining charge (0..1, NaN without a battery)
 TRACE_FIELDS = ("t_s", "north_m", "east_m", "down_m", "vn_m_s", "ve_m_s", "vd_m_s", "roll_rad", "pitch_rad",
-                "yaw_rad", "on_ground")
+                "yaw_rad", "on_ground", "sp_north_m", "sp_east_m", "sp_down_m", "battery_remaining")
 ARMED = mavlink.MAV_MODE_FLAG_SAFETY_ARMED
 RESULTS = {v: e.name.removeprefix("MAV_RESULT_") for v, e in mavlink.enums["MAV_RESULT"].items()}
 
@@ -52,6 +55,8 @@ class CheckResult:
     expectation: str
     passed: bool
     detail: str
+    at_s: float | None = None  # when it failed (or passed), for the plots' marker; None: no one time
+    where_ned: tuple[float, float, float] | None = None  # the point it concerns, NED from home, if any
 
 
 @dataclass
@@ -68,6 +73,8 @@ class ScenarioResult:
     statustexts: list[tuple[float, str]] = field(default_factory=list)
     crashed: bool = False
     files: list[Path] = field(default_factory=list)
+    waypoints_ned: list[tuple[float, float, float]] = field(default_factory=list)  # uploaded mission, NED
+    fence_radius_m: float | None = None  # GF_MAX_HOR_DIST when the scenario set one > 0
 
     @property
     def failures(self) -> list[str]:
@@ -410,7 +417,8 @@ def _build_vehicle(sc: Scenario, gcs_port: int, api_port: int, log_dir: Path | N
     return veh
 
 
-def _fly(sc: Scenario, result: ScenarioResult, log_dir: Path | None) -> None:
+def _fly(sc: Scenario, result: ScenarioResult, log_dir: Path | None, speed: float | None,
+         progress: Progress | None = None) -> None:
     gcs = GroundStation()
     api_sink = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)  # the API link's peer: drained, unused
     api_sink.bind(("127.0.0.1", 0))
@@ -429,11 +437,13 @@ def _fly(sc: Scenario, result: ScenarioResult, log_dir: Path | None) -> None:
         next_trace = 0
         done = False
         logs = veh.logs_truth
+        pacer = Pacer(speed)  # None: lockstep as fast as possible
         while True:
             t = sim.t_us
+            pacer.wait_until(t)
             client.t_us = t
             if t >= next_trace:
-                _sample(result, sim, t)
+                _sample(result, veh, t)
                 next_trace += TRACE_PERIOD_US
                 if sim.vehicle.contact.crashed:
                     result.crashed = True
@@ -447,6 +457,8 @@ def _fly(sc: Scenario, result: ScenarioResult, log_dir: Path | None) -> None:
             if t >= next_hb and gcs.vehicle is not None:
                 gcs.heartbeat()
                 next_hb = t + HEARTBEAT_PERIOD_US
+            if progress is not None and t % 1_000_000 == 0:
+                progress(t * 1e-6)
             try:
                 next(script)
             except StopIteration:
@@ -477,11 +489,17 @@ def _fly(sc: Scenario, result: ScenarioResult, log_dir: Path | None) -> None:
         api_sink.close()
 
 
-def _sample(result: ScenarioResult, sim: Any, t_us: int) -> None:
+_NAN3 = (math.nan, math.nan, math.nan)
+
+
+def _sample(result: ScenarioResult, veh: Any, t_us: int) -> None:
+    sim = veh.sim
     s = sim.vehicle.state
     roll, pitch, yaw = s.euler
+    sp = getattr(veh.autopilot.setpoint, "position_ned", _NAN3)
+    battery = sim.vehicle.battery
     result.trace.append((round(t_us * 1e-6, 6), *s.position_ned, *s.velocity_ned, roll, pitch, yaw,
-                         bool(s.on_ground)))
+                         bool(s.on_ground), *sp, battery.remaining if battery is not None else math.nan))
 
 
 # ---------------------------------------------------------------------------- expectations
@@ -575,14 +593,20 @@ def _safe_name(name: str) -> str:
     return "".join(ch if ch.isalnum() or ch in "-_." else "_" for ch in name) or "scenario"
 
 
-def run_scenario(scenario: Scenario, report_dir: str | Path | None = None) -> ScenarioResult:
-    """Fly `scenario` and check its expectations. Never raises."""
+Progress = Callable[[float], None]
+
+
+def run_scenario(scenario: Scenario, report_dir: str | Path | None = None,
+                 speed: float | None = None, progress: Progress | None = None) -> ScenarioResult:
+    """Fly `scenario` and check its expectations. Never raises. speed: times real time
+    (paced on the wall clock); None: lockstep as fast as possible (the flight is the same).
+    progress(sim_time_s), if given, is called once per simulated second."""
     t0 = time.perf_counter()
     result = ScenarioResult(scenario.name, scenario.source, passed=False)
     log_dir = Path(report_dir) / _safe_name(scenario.name) if report_dir is not None else None
     try:
         try:
-            _fly(scenario, result, log_dir)
+            _fly(scenario, result, log_dir, speed, progress)
         except StepFailed as e:
             result.reason = str(e)
         except Exception as e:  # a bug or a broken vehicle is an outcome, not a crash of the runner
@@ -600,7 +624,8 @@ def run_scenario(scenario: Scenario, report_dir: str | Path | None = None) -> Sc
                 w = csv.writer(f)
                 w.writerow(TRACE_FIELDS)
                 for r in result.trace:
-                    w.writerow([f"{r[0]:.3f}", *(f"{v:.6g}" for v in r[1:10]), int(r[10])])
+                    w.writerow([f"{r[0]:.3f}", *(f"{v:.6g}" for v in r[1:10]), int(r[10]),
+                                *(f"{v:.6g}" for v in r[11:])])
             result.files = sorted(log_dir.iterdir())
     except Exception as e:
         result.passed = False

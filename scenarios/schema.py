@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import math
 import re
+import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -330,7 +331,26 @@ def load_scenario(path: str | Path) -> Scenario:
 
 
 def loads_scenario(text: str, source: str = "<string>", base: Path | None = None) -> Scenario:
-    top = parse(text, source, ScenarioError)
+    return _scenario(parse(text, source, ScenarioError), source, base)
+
+
+def scenario_from_data(data: dict, source: str = "<data>", base: Path | None = None) -> Scenario:
+    """The same checks on an already-parsed TOML document (campaigns vary keys of a file's data)."""
+    return _scenario(Table(data, source, "", ScenarioError), source, base)
+
+
+def read_scenario_data(path: str | Path) -> dict:
+    """A scenario file's TOML document, unchecked (ScenarioError if it is not TOML)."""
+    path = Path(path)
+    try:
+        return tomllib.loads(path.read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError) as e:
+        raise ScenarioError(f"{path}: cannot read: {e}") from None
+    except tomllib.TOMLDecodeError as e:
+        raise ScenarioError(f"{path}: not valid TOML: {e}") from None
+
+
+def _scenario(top: Table, source: str, base: Path | None) -> Scenario:
     m = top.table("metadata")
     tags = m.raw("tags", [])
     if not isinstance(tags, list) or not all(isinstance(x, str) for x in tags):
@@ -367,6 +387,14 @@ def loads_scenario(text: str, source: str = "<string>", base: Path | None = None
     if e.has("wind"):
         w = e.table("wind")
         steady = w.vec3("steady_ned_m_s", (0.0, 0.0, 0.0))
+        if w.has("steady_m_s") or w.has("from_deg"):  # speed and the direction it comes from, as a forecast
+            if w.has("steady_ned_m_s"):
+                raise w.fail("steady_m_s", "expected steady_ned_m_s or steady_m_s/from_deg, not both")
+            speed, from_deg = w.number("steady_m_s", 0.0), w.number("from_deg", 0.0)
+            if speed < 0:
+                raise w.fail("steady_m_s", f"expected a speed >= 0 m/s, got {speed!r}")
+            toward = math.radians(from_deg) + math.pi
+            steady = (speed * math.cos(toward), speed * math.sin(toward), 0.0)
         turbulence = _turbulence(w)
         for g in (w.tables("gusts") if w.has("gusts") else []):
             try:

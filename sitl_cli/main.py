@@ -77,8 +77,11 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--processes", type=int, default=None, metavar="N",
                      help="split the instances over N processes (default: as many as they need, one per core "
                           "at most; one as fast as possible)")
+    run.add_argument("--firmware", choices=["builtin", "px4", "ardupilot"], default="builtin",
+                     help="who flies: the built-in autopilot (default), PX4 SITL over its simulator MAVLink "
+                          "API (TCP 4560+i), or ArduPilot SITL over its JSON backend (UDP 9002+10i)")
     bench = sub.add_parser("bench", help="print performance figures")
-    bench.add_argument("what", choices=["physics", "flight", "link"])
+    bench.add_argument("what", choices=["physics", "flight", "link", "scenarios", "campaign"])
     bench.add_argument("--seconds", type=float, default=20.0, help="simulated seconds (physics)")
     bench.add_argument("--commands", type=int, default=500, help="link: COMMAND_LONGs timed to their ACK")
     bench.add_argument("--stream-seconds", type=float, default=10.0,
@@ -97,6 +100,24 @@ def build_parser() -> argparse.ArgumentParser:
                               help="write per-scenario truth CSV and .tlog, and DIR/junit.xml")
     scenario_run.add_argument("--check-determinism", action="store_true",
                               help="fly each scenario twice and require identical truth traces")
+    scenario_run.add_argument("--jobs", type=int, default=1, metavar="N",
+                              help="fly N scenarios at once, each in its own process (default 1)")
+    scenario_run.add_argument("--speed", type=_speed, default=None,
+                              help="times real time (0.5..100); default: lockstep as fast as possible")
+    sweep = scenario_sub.add_parser("sweep", help="a campaign: one scenario over a grid of keys and seeds, on Dask")
+    sweep.add_argument("file", type=Path, metavar="FILE", help="the scenario .toml file")
+    sweep.add_argument("--vary", action="append", default=[], metavar="KEY=SPEC",
+                       help="a dotted scenario key and its values: a range 0:12:2, a list 3,5,8 or "
+                            "a distribution normal(5,1); several make a grid")
+    sweep.add_argument("--runs", type=int, default=1, metavar="N", help="flights per grid point, seeds S, S+1, ...")
+    sweep.add_argument("--seed-base", type=int, default=0, metavar="S", help="first seed (default 0)")
+    sweep.add_argument("--scheduler", default=None, metavar="ADDRESS",
+                       help="an existing Dask scheduler (tcp://host:8786); default: a LocalCluster here")
+    sweep.add_argument("--workers", type=int, default=None, metavar="N",
+                       help="LocalCluster worker processes (default: the CPU count)")
+    sweep.add_argument("--report", type=Path, default=None, metavar="DIR",
+                       help="rows (CSV), plots, and where a rerun resumes from")
+    sweep.add_argument("--keep-logs", action="store_true", help="keep each flight's .tlog and traces")
     return p
 
 
@@ -117,15 +138,33 @@ def main(argv: list[str] | None = None) -> int:
                 duration_s=args.duration, processes=args.processes, scale_timeouts=True)
             if args.processes is not None and args.processes < 1:
                 raise ValueError("--processes must be at least 1")
-            run(opts)
+            if args.firmware == "px4":
+                from firmware_bridge.px4.serve import run_px4
+                run_px4(opts)
+            elif args.firmware == "ardupilot":
+                from firmware_bridge.ardupilot.serve import run_ardupilot
+                run_ardupilot(opts)
+            else:
+                run(opts)
         elif args.command == "bench" and args.what == "link":
             from .bench_link import print_link
             print_link(commands=args.commands, stream_s=args.stream_seconds,
                        speeds=args.flight_speeds, instances=args.cpu_instances, cpu_s=args.cpu_seconds,
                        flight_wall_s=args.flight_wall)
+        elif args.command == "scenario" and args.scenario_command == "sweep":
+            from .sweep_cli import sweep_cli
+            return sweep_cli(args)
         elif args.command == "scenario":
             from .scenario_cli import run_cli
-            return run_cli(args.paths, args.report, args.check_determinism)
+            if args.jobs < 1:
+                raise ValueError("--jobs must be at least 1")
+            return run_cli(args.paths, args.report, args.check_determinism, jobs=args.jobs, speed=args.speed)
+        elif args.command == "bench" and args.what == "scenarios":
+            from .bench_scenarios import print_scenarios
+            print_scenarios()
+        elif args.command == "bench" and args.what == "campaign":
+            from .bench_campaign import print_campaign
+            print_campaign()
         elif args.command == "bench":
             from .bench import print_flight, print_physics
             print_physics(args.seconds) if args.what == "physics" else print_flight()

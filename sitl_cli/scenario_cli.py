@@ -54,7 +54,7 @@ def _passed(r, determinism) -> bool:
 
 
 def run_cli(paths: list[str], report: Path | None = None, check_determinism: bool = False,
-            out=None) -> int:
+            out=None, jobs: int = 1, speed: float | None = None) -> int:
     out = sys.stdout if out is None else out
     logging.getLogger().setLevel(logging.WARNING)  # the vehicles' INFO log is in their STATUSTEXTs and .tlog
     schema, runner = _import_scenarios()
@@ -70,7 +70,7 @@ def run_cli(paths: list[str], report: Path | None = None, check_determinism: boo
     results, det = [], {}
     t0 = time.perf_counter()
     for sc in loaded:
-        r = runner.run_scenario(sc, report)
+        r = runner.run_scenario(sc, report, speed=speed)
         results.append(r)
         if check_determinism:
             again = runner.run_scenario(sc)
