@@ -1,8 +1,10 @@
 """Scenario files: strict TOML (sitl.strict_toml) into frozen dataclasses.
 
-Everything is checked before flying: an unknown key, a wrong type, an unknown step action,
-wait_until condition, mode or expectation type is refused with '<file>: <key>: what was
-expected'. The schema is documented in scenarios/README.md.
+Everything is checked before flying: an unknown key, a wrong type, a value out of its range,
+an unknown step action, wait_until condition, mode, failure or expectation type, and steps
+that cannot work in their order (an inject_failure without SYS_FAILURE_EN = 1, a
+restore_link without a cut) are refused with '<file>: <key>: what was expected'. The
+schema is documented in scenarios/README.md.
 """
 
 from __future__ import annotations
@@ -56,7 +58,34 @@ STEPS: dict[str, dict[str, tuple[str, Any]]] = {
     "set_param": {"name": ("text", _REQ), "value": ("any", _REQ)},
     "wait": {"s": ("number", _REQ)},
     "wait_until": {"condition": ("text", _REQ), "timeout_s": ("number", 60.0)},
+    # streams (sent at STREAM_RATE_HZ of simulated time by the runner, see README)
+    "offboard_position": {"north_m": ("number", _REQ), "east_m": ("number", _REQ), "alt_m": ("number", _REQ),
+                          "yaw_deg": ("number", None), "duration_s": ("number", _REQ), "start": ("bool", True),
+                          "keep": ("bool", False)},
+    "offboard_velocity": {"vn_m_s": ("number", None), "ve_m_s": ("number", None), "vd_m_s": ("number", None),
+                          "yaw_deg": ("number", None), "pattern": ("text", None), "radius_m": ("number", None),
+                          "period_s": ("number", None), "heading_deg": ("number", None),
+                          "duration_s": ("number", _REQ), "start": ("bool", True), "keep": ("bool", False)},
+    "offboard_attitude": {"roll_deg": ("number", 0.0), "pitch_deg": ("number", 0.0), "yaw_deg": ("number", 0.0),
+                          "thrust": ("number", _REQ), "duration_s": ("number", _REQ), "start": ("bool", True),
+                          "keep": ("bool", False)},
+    "offboard_stop": {},
+    "manual_sticks": {"x": ("number", 0.0), "y": ("number", 0.0), "z": ("number", 0.5), "r": ("number", 0.0),
+                      "duration_s": ("number", _REQ), "mode": ("text", None), "keep": ("bool", False)},
+    "manual_stop": {},
+    "inject_failure": {"unit": ("text", _REQ), "type": ("text", "off"), "instance": ("integer", 0)},
+    "cut_link": {},
+    "restore_link": {},
 }
+STREAM_ACTIONS = ("offboard_position", "offboard_velocity", "offboard_attitude", "manual_sticks")
+PATTERNS = ("figure_eight",)
+MANUAL_MODE_NAMES = ("MANUAL", "STABILIZED", "ACRO", "ALTCTL", "POSCTL")
+# MAV_CMD_INJECT_FAILURE p1 / p2 (MAVLink FAILURE_UNIT / FAILURE_TYPE) that the simulator applies
+FAILURE_UNITS = {"gyro": 0, "accel": 1, "mag": 2, "baro": 3, "gps": 4, "motor": 101}
+FAILURE_TYPES = {"ok": 0, "off": 1, "stuck": 2}
+MOTORS = 4  # motor instances 1..4 (0: all), as sitl_cli.run.FaultInjector numbers them
+# the autopilot's failsafe actions (firmware_bridge.autopilot.failsafe.Action), as expectations name them
+FAILSAFE_ACTIONS = ("ANY", "WARN", "HOLD", "RTL", "LAND", "TERMINATE", "DISARM", "POSCTL", "ALTCTL", "MANUAL")
 ITEM_COMMANDS = ("waypoint", "takeoff", "land", "rtl", "loiter_time")
 # type -> {key: (kind, default)}
 EXPECTS: dict[str, dict[str, tuple[str, Any]]] = {
@@ -71,6 +100,12 @@ EXPECTS: dict[str, dict[str, tuple[str, Any]]] = {
     "mission_finished": {"by_s": ("number", None)},
     "statustext_seen": {"text": ("text", _REQ), "by_s": ("number", None)},
     "modes_sequence": {"modes": ("modes", _REQ)},
+    "failsafe": {"action": ("text", "ANY"), "reason": ("text", ""), "happens": ("bool", True),
+                 "from_s": ("number", 0.0), "to_s": ("number", None)},
+    "inside_fence": {"radius_m": ("number", None), "max_alt_m": ("number", None), "margin_m": ("number", 0.0),
+                     "from_s": ("number", 0.0), "to_s": ("number", None)},
+    "battery_above": {"value": ("number", _REQ), "from_s": ("number", 0.0), "to_s": ("number", None)},
+    "crash_detected": {"from_s": ("number", 0.0), "by_s": ("number", None)},
 }
 _COND_RE = re.compile(r"^\s*(?:(landed|in_air|armed|disarmed|mission_finished)"
                       r"|mode\s*==\s*([A-Z_]+)"
@@ -161,6 +196,7 @@ class VehicleSpec:
     airframe: str = "x500"
     home: Home = field(default_factory=Home)
     params: tuple[tuple[str, float | int], ...] = ()
+    battery_remaining: float = 1.0  # the simulated pack's state of charge at the start, (0, 1]
 
 
 @dataclass(frozen=True)
@@ -183,6 +219,11 @@ class Scenario:
     def name(self) -> str:
         return self.metadata.name
 
+    @property
+    def expects_crash(self) -> bool:
+        """A crash_detected expectation makes a crash the expected outcome, not a failure."""
+        return any(e.type == "crash_detected" for e in self.expect)
+
 
 # ---------------------------------------------------------------------------- reading
 def _value(t: Table, key: str, kind: str, default: Any) -> Any:
@@ -197,6 +238,8 @@ def _value(t: Table, key: str, kind: str, default: Any) -> Any:
         return t.integer(key)
     if kind == "text":
         return t.text(key)
+    if kind == "bool":
+        return t.boolean(key)
     if kind == "any":
         v = t.raw(key)
         if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
@@ -284,7 +327,69 @@ def _step(t: Table, base: Path | None) -> Step:
     for key in ("timeout_s", "s"):
         if key in a and a[key] is not None and a[key] < 0:
             raise t.fail(key, f"expected a duration >= 0 s, got {a[key]!r}")
+    if action in STREAM_ACTIONS:
+        args = _stream_args(t, action, args)
+    if action == "inject_failure":
+        _check_failure(t, a)
     return Step(action, tuple(args), t.where)
+
+
+def _in_range(t: Table, key: str, v: float, lo: float, hi: float, what: str, open_: bool = False) -> None:
+    ok = lo < v < hi if open_ else lo <= v <= hi
+    if not ok:
+        raise t.fail(key, f"expected {what}, got {v!r}")
+
+
+def _stream_args(t: Table, action: str, args: list) -> list:
+    """Range checks of a stream step; offboard_velocity's defaults resolved by whether it has a pattern."""
+    a = dict(args)
+    if not a["duration_s"] > 0:
+        raise t.fail("duration_s", f"expected a duration > 0 s, got {a['duration_s']!r}")
+    if action == "manual_sticks":
+        for key in ("x", "y", "r"):
+            _in_range(t, key, a[key], -1.0, 1.0, "a stick position in -1..1")
+        _in_range(t, "z", a["z"], 0.0, 1.0, "a throttle in 0..1 (0.5: centre)")
+        if a["mode"] is not None and a["mode"] not in MANUAL_MODE_NAMES:
+            raise t.fail("mode", f"expected a manual mode ({', '.join(MANUAL_MODE_NAMES)}), got {a['mode']!r}")
+    elif action == "offboard_attitude":
+        for key in ("roll_deg", "pitch_deg"):
+            _in_range(t, key, a[key], -90.0, 90.0, "an angle between -90 and 90 degrees (exclusive)", open_=True)
+        _in_range(t, "thrust", a["thrust"], 0.0, 1.0, "a collective thrust in 0..1")
+    elif action == "offboard_velocity":
+        if a["pattern"] is None:
+            for key in ("radius_m", "period_s", "heading_deg"):
+                if a[key] is not None:
+                    raise t.fail(key, "only with a pattern (pattern = 'figure_eight')")
+            a.update({k: a[k] if a[k] is not None else 0.0 for k in ("vn_m_s", "ve_m_s", "vd_m_s")})
+        else:
+            if a["pattern"] not in PATTERNS:
+                raise t.fail("pattern", f"unknown pattern {a['pattern']!r}; expected one of {', '.join(PATTERNS)}")
+            for key in ("vn_m_s", "ve_m_s"):
+                if a[key] is not None:
+                    raise t.fail(key, "not with a pattern: the pattern gives the horizontal velocity")
+            for key in ("radius_m", "period_s"):
+                if a[key] is None:
+                    t.raw(key)  # raises 'missing key'
+                if not a[key] > 0:
+                    raise t.fail(key, f"expected a value > 0, got {a[key]!r}")
+            a["vd_m_s"] = a["vd_m_s"] if a["vd_m_s"] is not None else 0.0
+            a["heading_deg"] = a["heading_deg"] if a["heading_deg"] is not None else 0.0
+    return [(k, a[k]) for k, _ in args]
+
+
+def _check_failure(t: Table, a: dict) -> None:
+    unit, kind, instance = a["unit"], a["type"], a["instance"]
+    if unit not in FAILURE_UNITS:
+        raise t.fail("unit", f"unknown or unsimulated failure unit {unit!r}; "
+                             f"expected one of {', '.join(FAILURE_UNITS)}")
+    if kind not in FAILURE_TYPES:
+        raise t.fail("type", f"unknown or unsimulated failure type {kind!r}; "
+                             f"expected one of {', '.join(FAILURE_TYPES)}")
+    if unit == "motor" and kind == "stuck":
+        raise t.fail("type", "a motor can only be failed 'off' or restored 'ok'")
+    hi = MOTORS if unit == "motor" else 255
+    if not 0 <= instance <= hi:
+        raise t.fail("instance", f"expected an instance in 0..{hi} (0: all), got {instance!r}")
 
 
 def _check_param(t: Table, name: str, value: Any, key: str) -> None:
@@ -306,9 +411,72 @@ def _expect(t: Table) -> Expectation:
     a = dict(args)
     if kind == "altitude_band" and a["min_m"] > a["max_m"]:
         raise t.fail("max_m", "expected max_m >= min_m")
-    if "radius_m" in a and a["radius_m"] <= 0:
+    if "radius_m" in a and a["radius_m"] is not None and a["radius_m"] <= 0:
         raise t.fail("radius_m", "expected a radius > 0 m")
+    if kind == "failsafe":
+        action = a["action"].upper()
+        if action not in FAILSAFE_ACTIONS:
+            raise t.fail("action", f"unknown failsafe action {a['action']!r}; expected one of "
+                                   f"{', '.join(FAILSAFE_ACTIONS)}")
+        args = tuple((k, action if k == "action" else v) for k, v in args)
+    if kind == "inside_fence":
+        if a["margin_m"] < 0:
+            raise t.fail("margin_m", f"expected a margin >= 0 m, got {a['margin_m']!r}")
+        if a["max_alt_m"] is not None and a["max_alt_m"] <= 0:
+            raise t.fail("max_alt_m", "expected an altitude > 0 m")
+    if kind == "battery_above":
+        _in_range(t, "value", a["value"], 0.0, 1.0, "a charge fraction in 0..1")
+    for key in ("from_s", "to_s", "by_s"):
+        if a.get(key) is not None and a[key] < 0:
+            raise t.fail(key, f"expected a time >= 0 s, got {a[key]!r}")
+    if a.get("to_s") is not None and a["to_s"] < a.get("from_s", 0.0):
+        raise t.fail("to_s", "expected to_s >= from_s")
     return Expectation(kind, args, t.where)
+
+
+def _param_value(params: tuple, steps: tuple, name: str, before: int | None = None) -> float | None:
+    """The last value the scenario gives parameter `name` ([vehicle.params], then set_param
+    steps, those before step index `before` only if given); None if it never sets it."""
+    value = dict(params).get(name)
+    for i, st in enumerate(steps):
+        if before is not None and i >= before:
+            break
+        if st.action == "set_param" and st.get("name") == name:
+            value = st.get("value")
+    return value
+
+
+def _check_timeline(source: str, vehicle: VehicleSpec, steps: tuple, expect: tuple) -> tuple:
+    """Checks across steps and expectations; returns the expectations with the fence defaults filled in."""
+    cut = False
+    for i, st in enumerate(steps):
+        if st.action == "inject_failure" and _param_value(vehicle.params, steps, "SYS_FAILURE_EN", i) != 1:
+            raise ScenarioError(f"{source}: {st.where}.action: inject_failure needs SYS_FAILURE_EN = 1 (the vehicle "
+                                f"refuses MAV_CMD_INJECT_FAILURE otherwise, as PX4): set it in [vehicle] params")
+        if st.action == "cut_link":
+            if cut:
+                raise ScenarioError(f"{source}: {st.where}.action: the link is already cut")
+            cut = True
+        if st.action == "restore_link":
+            if not cut:
+                raise ScenarioError(f"{source}: {st.where}.action: restore_link without a cut_link before it")
+            cut = False
+    out = []
+    for e in expect:
+        if e.type == "inside_fence":
+            a = dict(e.args)
+            if a["radius_m"] is None:
+                r = _param_value(vehicle.params, steps, "GF_MAX_HOR_DIST")
+                if r is None or r <= 0:
+                    raise ScenarioError(f"{source}: {e.where}.radius_m: expected radius_m, or GF_MAX_HOR_DIST > 0 "
+                                        f"set in [vehicle] params or a set_param step")
+                a["radius_m"] = float(r)
+            if a["max_alt_m"] is None:
+                v = _param_value(vehicle.params, steps, "GF_MAX_VER_DIST")
+                a["max_alt_m"] = float(v) if v is not None and v > 0 else None
+            e = Expectation(e.type, tuple((k, a[k]) for k, _ in e.args), e.where)
+        out.append(e)
+    return tuple(out)
 
 
 def _turbulence(t: Table) -> str | float:
@@ -379,8 +547,11 @@ def _scenario(top: Table, source: str, base: Path | None) -> Scenario:
             _check_param(p, name, value, name)
             params.append((name, value))
         p.done()
+    battery_remaining = v.number("battery_remaining", 1.0)
+    if not 0.0 < battery_remaining <= 1.0:
+        raise v.fail("battery_remaining", f"expected a state of charge in (0, 1], got {battery_remaining!r}")
     v.done()
-    vehicle = VehicleSpec(airframe, home, tuple(params))
+    vehicle = VehicleSpec(airframe, home, tuple(params), battery_remaining)
 
     e = top.table("environment", {})
     steady, turbulence, gusts = (0.0, 0.0, 0.0), "none", []
@@ -415,4 +586,5 @@ def _scenario(top: Table, source: str, base: Path | None) -> Scenario:
     expect = tuple(_expect(x) for x in (top.tables("expect") if top.has("expect") else []))
     top.used.add("expect")
     top.done()
+    expect = _check_timeline(source, vehicle, steps, expect)
     return Scenario(meta, vehicle, environment, steps, expect, source)

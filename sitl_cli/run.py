@@ -42,7 +42,7 @@ from firmware_bridge.mavlink.link import UdpLink
 from firmware_bridge.mavlink.node import VehicleNode
 from firmware_bridge.params import X500_DEFAULTS, ParamStore, load_definitions
 from sitl import Airframe, Environment, Home, SensorConfig, Simulation, WindConfig
-from sitl.battery import BatteryConfig
+from sitl.battery import Battery, BatteryConfig
 from sitl.clock import Pacer
 
 log = logging.getLogger("sitl.run")
@@ -76,6 +76,10 @@ class RunOptions:
     duration_s: float | None = None  # stop after this much simulated time
     processes: int | None = None  # worker processes for the instances; None: as process_count decides
     scale_timeouts: bool = False  # link-loss timeouts times the speed (clients on the wall clock: sitl run)
+    gusts: tuple = ()  # sitl.wind.Gust discrete gusts on top of the steady wind
+    battery_remaining: float = 1.0  # the pack's state of charge at the start, (0, 1] (a part-drained pack)
+    px4_port: int = 4560  # --firmware px4: instance i listens for PX4 on TCP px4_port + i
+    inject: tuple[str, ...] = ()  # --firmware px4/ardupilot: failures WHAT:FAULT@S (firmware_bridge.external)
 
 
 class FaultInjector:
@@ -112,7 +116,7 @@ class Vehicle:
         self.index = index
         sysid = 1 + index
         af = Airframe.load(opts.airframe)
-        env = Environment(home=opts.home, wind=WindConfig(opts.wind_ned_m_s, opts.turbulence))
+        env = Environment(home=opts.home, wind=WindConfig(opts.wind_ned_m_s, opts.turbulence, tuple(opts.gusts)))
         state_dir = opts.state_dir / f"vehicle{sysid}" if opts.state_dir and opts.instances > 1 else opts.state_dir
         scaled = speed_scaled_timeouts(opts.speed) if opts.scale_timeouts else {}
         # the Autopilot's own store and file (state_dir/parameters.tsv), with the speed-scaled timeouts
@@ -121,6 +125,8 @@ class Vehicle:
         self.autopilot = Autopilot(af, env.home, params=params, magnetic=env.magnetic, estimator=opts.estimator,
                                    state_dir=state_dir)
         battery = battery_from_params(self.autopilot.param)
+        if opts.battery_remaining != 1.0:
+            battery = Battery(battery, soc=opts.battery_remaining)
         self.sim = Simulation(af, env, SensorConfig() if opts.noise else SensorConfig.noise_free(),
                               seed=opts.seed + index, position_ned=(0.0, SPACING_M * index, 0.0), battery=battery)
         self.sim.attach(self.autopilot, CONTROL_RATE_HZ)

@@ -3,6 +3,7 @@ the file and key; failing flights fail for the right reason; JUnit XML; determin
 
 from __future__ import annotations
 
+import math
 import xml.etree.ElementTree as ET
 from pathlib import Path
 
@@ -31,12 +32,19 @@ def test_the_library_has_the_five_scenarios():
     assert {"hover", "takeoff_land", "goto", "square_mission", "rtl"} <= names
 
 
+def test_the_library_has_the_offboard_manual_and_failure_scenarios():
+    names = {f.stem for f in FILES}
+    assert {"offboard_figure_eight", "offboard_box", "posctl_sticks", "gps_loss", "link_loss_rtl", "low_battery",
+            "geofence_breach", "motor_failure"} <= names
+
+
 @pytest.mark.parametrize("path", FILES, ids=[f.stem for f in FILES])
 def test_scenario_passes(path):
-    r = run_scenario(load_scenario(path))
+    sc = load_scenario(path)
+    r = run_scenario(sc)
     assert r.passed, f"{path.name}: {r.failures}"
     assert r.checks and all(c.passed for c in r.checks)
-    assert r.trace and not r.crashed
+    assert r.trace and r.crashed == sc.expects_crash
 
 
 # ---------------------------------------------------------------------------- loader
@@ -95,6 +103,146 @@ def test_unknown_parameter_is_refused(tmp_path):
     assert "vehicle.params.NOT_A_PARAM" in msg
 
 
+FAILURES_ON = '\n[vehicle]\nparams = { SYS_FAILURE_EN = 1 }\n'
+
+
+def _step(body: str) -> str:
+    return MINIMAL + "\n[[steps]]\n" + body + "\n"
+
+
+def _expect(body: str, extra: str = "") -> str:
+    return MINIMAL + extra + "\n[[expect]]\n" + body + "\n"
+
+
+@pytest.mark.parametrize("text, key, words", [
+    # offboard streams
+    (_step('action = "offboard_position"\nnorth_m = 1\neast_m = 1\nalt_m = 5'), "steps[1].duration_s", "missing"),
+    (_step('action = "offboard_position"\nnorth_m = 1\neast_m = 1\nalt_m = 5\nduration_s = 2\nspeed = 3'),
+     "steps[1].speed", "unknown key"),
+    (_step('action = "offboard_position"\nnorth_m = "one"\neast_m = 1\nalt_m = 5\nduration_s = 2'),
+     "steps[1].north_m", "number"),
+    (_step('action = "offboard_velocity"\nvn_m_s = 1\nduration_s = 0'), "steps[1].duration_s", "> 0"),
+    (_step('action = "offboard_velocity"\nvn_m_s = 1\nduration_s = 2\nstart = "yes"'), "steps[1].start",
+     "true or false"),
+    (_step('action = "offboard_velocity"\nvn_m_s = 1\nduration_s = 2\nkeep = 1'), "steps[1].keep", "true or false"),
+    (_step('action = "offboard_velocity"\npattern = "circle"\nradius_m = 5\nperiod_s = 20\nduration_s = 2'),
+     "steps[1].pattern", "figure_eight"),
+    (_step('action = "offboard_velocity"\npattern = "figure_eight"\nperiod_s = 20\nduration_s = 2'),
+     "steps[1].radius_m", "missing"),
+    (_step('action = "offboard_velocity"\npattern = "figure_eight"\nradius_m = 5\nperiod_s = -1\nduration_s = 2'),
+     "steps[1].period_s", "> 0"),
+    (_step('action = "offboard_velocity"\npattern = "figure_eight"\nradius_m = 5\nperiod_s = 20\nvn_m_s = 1\n'
+           'duration_s = 2'), "steps[1].vn_m_s", "pattern"),
+    (_step('action = "offboard_velocity"\nvn_m_s = 1\nradius_m = 5\nduration_s = 2'), "steps[1].radius_m",
+     "pattern"),
+    (_step('action = "offboard_attitude"\nthrust = 1.5\nduration_s = 2'), "steps[1].thrust", "0..1"),
+    (_step('action = "offboard_attitude"\nthrust = 0.5\npitch_deg = 95\nduration_s = 2'), "steps[1].pitch_deg",
+     "90"),
+    (_step('action = "offboard_attitude"\nduration_s = 2'), "steps[1].thrust", "missing"),
+    (_step('action = "offboard_stop"\nmode = "HOLD"'), "steps[1].mode", "unknown key"),
+    # sticks
+    (_step('action = "manual_sticks"\nx = 2\nduration_s = 2'), "steps[1].x", "-1..1"),
+    (_step('action = "manual_sticks"\nz = -0.1\nduration_s = 2'), "steps[1].z", "0..1"),
+    (_step('action = "manual_sticks"\nmode = "HOLD"\nduration_s = 2'), "steps[1].mode", "POSCTL"),
+    (_step('action = "manual_sticks"\nx = 0.5'), "steps[1].duration_s", "missing"),
+    (_step('action = "manual_stop"\nx = 0'), "steps[1].x", "unknown key"),
+    # failures
+    (_step('action = "inject_failure"\nunit = "airspeed"') + FAILURES_ON, "steps[1].unit", "gps"),
+    (_step('action = "inject_failure"\nunit = "gps"\ntype = "garbage"') + FAILURES_ON, "steps[1].type", "stuck"),
+    (_step('action = "inject_failure"\nunit = "motor"\ntype = "stuck"') + FAILURES_ON, "steps[1].type", "motor"),
+    (_step('action = "inject_failure"\nunit = "motor"\ninstance = 5') + FAILURES_ON, "steps[1].instance", "0..4"),
+    (_step('action = "inject_failure"\nunit = "gps"\ninstance = 1.5') + FAILURES_ON, "steps[1].instance",
+     "integer"),
+    (_step('action = "inject_failure"\nunit = "gps"'), "steps[1].action", "SYS_FAILURE_EN"),
+    # link
+    (_step('action = "restore_link"'), "steps[1].action", "without a cut_link"),
+    (_step('action = "cut_link"') + '\n[[steps]]\naction = "cut_link"\n', "steps[2].action", "already cut"),
+    (_step('action = "cut_link"\nduration_s = 3'), "steps[1].duration_s", "unknown key"),
+    # vehicle
+    (MINIMAL + '\n[vehicle]\nbattery_remaining = 0\n', "vehicle.battery_remaining", "(0, 1]"),
+    (MINIMAL + '\n[vehicle]\nbattery_remaining = 1.2\n', "vehicle.battery_remaining", "(0, 1]"),
+    (MINIMAL + '\n[vehicle]\nbattery_remaining = "half"\n', "vehicle.battery_remaining", "number"),
+    # expectations
+    (_expect('type = "failsafe"\naction = "FLY"'), "expect[0].action", "RTL"),
+    (_expect('type = "failsafe"\nhappens = 1'), "expect[0].happens", "true or false"),
+    (_expect('type = "failsafe"\nreason = 3'), "expect[0].reason", "string"),
+    (_expect('type = "failsafe"\nfrom_s = 10\nto_s = 5'), "expect[0].to_s", "from_s"),
+    (_expect('type = "inside_fence"'), "expect[0].radius_m", "GF_MAX_HOR_DIST"),
+    (_expect('type = "inside_fence"\nradius_m = 30\nmargin_m = -1'), "expect[0].margin_m", ">= 0"),
+    (_expect('type = "inside_fence"\nradius_m = 0'), "expect[0].radius_m", "> 0"),
+    (_expect('type = "battery_above"\nvalue = 1.5'), "expect[0].value", "0..1"),
+    (_expect('type = "battery_above"'), "expect[0].value", "missing"),
+    (_expect('type = "crash_detected"\nat_s = 3'), "expect[0].at_s", "unknown key"),
+])
+def test_new_steps_and_expectations_are_refused_when_bad(tmp_path, text, key, words):
+    msg = _refused(tmp_path, text)
+    assert key in msg and words in msg, msg
+
+
+def test_new_steps_and_expectations_load_with_defaults():
+    sc = loads_scenario(MINIMAL + """
+[[steps]]
+action = "offboard_velocity"
+vn_m_s = 1.0
+duration_s = 2
+[[steps]]
+action = "offboard_velocity"
+pattern = "figure_eight"
+radius_m = 5
+period_s = 20
+duration_s = 20
+[[steps]]
+action = "offboard_stop"
+[[steps]]
+action = "manual_sticks"
+duration_s = 1
+[[steps]]
+action = "inject_failure"
+unit = "motor"
+instance = 2
+[[steps]]
+action = "cut_link"
+[[steps]]
+action = "restore_link"
+[vehicle]
+battery_remaining = 0.4
+params = { SYS_FAILURE_EN = 1, GF_MAX_HOR_DIST = 40.0, GF_MAX_VER_DIST = 20.0 }
+[[expect]]
+type = "failsafe"
+action = "rtl"
+[[expect]]
+type = "inside_fence"
+[[expect]]
+type = "crash_detected"
+""")
+    v, eight, _, sticks, failure = (s.get for s in sc.steps[1:6])
+    assert (v("vn_m_s"), v("ve_m_s"), v("vd_m_s"), v("yaw_deg"), v("start"), v("keep")) == (1.0, 0.0, 0.0, None,
+                                                                                          True, False)
+    assert (eight("vd_m_s"), eight("heading_deg"), eight("vn_m_s")) == (0.0, 0.0, None)
+    assert (sticks("x"), sticks("y"), sticks("z"), sticks("r"), sticks("mode")) == (0.0, 0.0, 0.5, 0.0, None)
+    assert (failure("type"), failure("instance")) == ("off", 2)
+    assert sc.vehicle.battery_remaining == 0.4
+    fs, fence, crash = sc.expect
+    assert fs.get("action") == "RTL" and fs.get("happens") is True and fs.get("reason") == ""
+    assert fence.get("radius_m") == 40.0 and fence.get("max_alt_m") == 20.0 and fence.get("margin_m") == 0.0
+    assert sc.expects_crash
+
+
+def test_the_figure_eight_pattern_closes_and_spans_four_radii():
+    from scenarios.runner import figure_eight_velocity
+    r, period, dt = 10.0, 40.0, 0.001
+    n = e = 0.0
+    east = []
+    for i in range(round(period / dt)):
+        vn, ve = figure_eight_velocity((i + 0.5) * dt, r, period, 0.0)
+        assert math.isclose(math.hypot(vn, ve), 4 * math.pi * r / period)  # constant speed
+        n, e = n + vn * dt, e + ve * dt
+        east.append(e)
+    assert math.hypot(n, e) < 1e-6  # back at the start
+    assert math.isclose(max(east), 2 * r, abs_tol=1e-3) and math.isclose(min(east), -2 * r, abs_tol=1e-3)
+    assert figure_eight_velocity(0.0, r, period, math.pi / 2)[1] > 0  # heading east: starts east
+
+
 # ---------------------------------------------------------------------------- failing flights
 FAILING = """
 [metadata]
@@ -131,6 +279,8 @@ def test_a_failed_expectation_fails_for_its_reason(tmp_path):
     r = run_scenario(load_scenario(f))
     assert not r.passed and not r.reason
     assert len(r.failures) == 1 and r.failures[0].startswith("reach") and "closest" in r.failures[0]
+    check = r.checks[0]  # for the plots: when and where it came closest (the top of the climb)
+    assert check.at_s is not None and check.where_ned is not None and -check.where_ned[2] > 4.0
 
 
 def test_a_wait_until_timeout_fails_the_scenario(tmp_path):
@@ -163,6 +313,43 @@ def test_a_motor_failure_crash_is_an_outcome_not_an_exception(tmp_path, monkeypa
     f = _write(tmp_path, "crash", extra_steps='[[steps]]\naction = "wait"\ns = 10\n')
     r = run_scenario(load_scenario(f))
     assert not r.passed and r.crashed and "crashed" in r.reason
+
+
+def test_an_expected_crash_that_does_not_come_fails(tmp_path):
+    f = _write(tmp_path, "no_crash", extra_steps='[[steps]]\naction = "wait"\ns = 1\n',
+               expect='[[expect]]\ntype = "crash_detected"\n')
+    r = run_scenario(load_scenario(f))
+    assert not r.passed and not r.crashed and not r.reason
+    assert len(r.failures) == 1 and r.failures[0].startswith("crash_detected") and "no crash" in r.failures[0]
+
+
+KEEP = """
+[[steps]]
+action = "offboard_position"
+north_m = 0.0
+east_m = 0.0
+alt_m = 5.0
+duration_s = 2.0
+keep = {keep}
+
+[[steps]]
+action = "wait"
+s = 4
+"""
+
+
+@pytest.mark.parametrize("keep", [True, False])
+def test_a_stream_ends_with_its_step_unless_kept(tmp_path, keep):
+    """keep = true: the setpoints go on through the next steps (Offboard holds); without it they
+    stop with the step, and after COM_OF_LOSS_T the vehicle falls back (Hold, COM_OBL_RC_ACT 5)."""
+    f = _write(tmp_path, f"keep_{keep}", extra_steps=KEEP.format(keep=str(keep).lower()) +
+               '[vehicle]\nparams = { COM_OBL_RC_ACT = 5, GF_MAX_HOR_DIST = 100.0 }\n',
+               expect='[[expect]]\ntype = "failsafe"\naction = "HOLD"\nreason = "offboard"\n'
+                      f'happens = {str(not keep).lower()}\n')
+    r = run_scenario(load_scenario(f))
+    assert r.passed, r.failures
+    assert r.modes[-1] == ("OFFBOARD" if keep else "HOLD")
+    assert r.fence_radius_m == 100.0
 
 
 # ---------------------------------------------------------------------------- CLI, JUnit, determinism
@@ -252,6 +439,9 @@ modes = ["MISSION"]
     r = run_scenario(load_scenario(f))
     assert r.passed, r.failures
     assert r.trace[-1][10] and abs(r.trace[-1][1] - 15.0) < 2.0  # landed at the last item
+    assert len(r.waypoints_ned) == 3 and r.fence_radius_m is None  # the plan's items, NED from home
+    for got, want in zip(r.waypoints_ned, [(0.0, 0.0, -8.0), (15.0, 0.0, -8.0), (15.0, 0.0, 0.0)]):
+        assert all(math.isclose(g, w, abs_tol=0.05) for g, w in zip(got, want)), r.waypoints_ned
 
 
 def test_a_missing_plan_file_is_refused(tmp_path):
