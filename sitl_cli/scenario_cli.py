@@ -1,9 +1,11 @@
-"""`sitl scenario run PATH... [--report DIR] [--check-determinism]`.
+"""`sitl scenario run PATH... [--report DIR] [--check-determinism] [--jobs N] [--speed X]`.
 
-One line per scenario as it finishes, then a summary table; exit 1 if any scenario fails
-(a step, a crash, an expectation, or determinism when asked), 2 if a file is refused.
-With --report DIR: DIR/<name>/trace.csv (10 Hz truth), the vehicle's .tlog and 50 Hz truth
-CSV, and DIR/junit.xml for the whole run (one testcase per scenario).
+Live progress while flying, one result line per scenario as it finishes, then a summary
+table in file order; exit 1 if any scenario fails (a step, a crash, an expectation, or
+determinism when asked), 2 if a file is refused. --jobs N flies N at once in worker
+processes. With --report DIR: DIR/<name>/trace.csv (10 Hz truth), the vehicle's .tlog and
+50 Hz truth CSV, the plots (track, altitude, attitude, speed, setpoints .png), and
+DIR/junit.xml for the whole run (one testcase per scenario).
 """
 
 from __future__ import annotations
@@ -56,8 +58,11 @@ def _passed(r, determinism) -> bool:
 def run_cli(paths: list[str], report: Path | None = None, check_determinism: bool = False,
             out=None, jobs: int = 1, speed: float | None = None) -> int:
     out = sys.stdout if out is None else out
+    report = Path(report) if report is not None else None
     logging.getLogger().setLevel(logging.WARNING)  # the vehicles' INFO log is in their STATUSTEXTs and .tlog
-    schema, runner = _import_scenarios()
+    schema, _ = _import_scenarios()
+    from .scenario_jobs import fly_all
+    from .scenario_progress import ProgressDisplay
     files = expand(paths)
     if not files:
         print("sitl: error: no scenario files given", file=sys.stderr)
@@ -67,19 +72,34 @@ def run_cli(paths: list[str], report: Path | None = None, check_determinism: boo
     except schema.ScenarioError as e:
         print(f"sitl: error: {e}", file=sys.stderr)
         return 2
-    results, det = [], {}
     t0 = time.perf_counter()
-    for sc in loaded:
-        r = runner.run_scenario(sc, report, speed=speed)
-        results.append(r)
-        if check_determinism:
-            again = runner.run_scenario(sc)
-            det[r.name] = (True, "identical") if again.trace == r.trace else \
-                (False, _first_difference(r.trace, again.trace))
-        status = "PASS" if _passed(r, det) else "FAIL"
-        print(f"{status} {r.name} ({r.source}): {r.sim_time_s:.1f} s simulated in {r.wall_time_s:.1f} s", file=out)
-        for line in r.failures + ([f"determinism: {det[r.name][1]}"] if r.name in det and not det[r.name][0] else []):
-            print(f"    {line}", file=out)
+    display = ProgressDisplay(out, [sc.name for sc in loaded])
+    try:
+        outcomes = fly_all(loaded, jobs=jobs, report=report, speed=speed, check_determinism=check_determinism,
+                           on_event=display.event, on_done=lambda i, o: display.done(i, _result_lines(o)))
+    finally:
+        display.close()
+    results = [o.result for o in outcomes]
+    det = {o.result.name: o.determinism for o in outcomes if o.determinism is not None}
+    _summary(results, det, check_determinism, time.perf_counter() - t0, out)
+    failed = sum(1 for r in results if not _passed(r, det))
+    if report is not None:
+        report.mkdir(parents=True, exist_ok=True)
+        write_junit(report / "junit.xml", results, det)
+        print(f"report: {report}", file=out)
+    return 1 if failed else 0
+
+
+def _result_lines(o) -> list[str]:
+    r, d = o.result, o.determinism
+    ok = r.passed and (d is None or d[0])
+    lines = [f"{'PASS' if ok else 'FAIL'} {r.name} ({r.source}): {r.sim_time_s:.1f} s simulated "
+             f"in {r.wall_time_s:.1f} s"]
+    lines += [f"    {line}" for line in r.failures + ([f"determinism: {d[1]}"] if d and not d[0] else [])]
+    return lines + [f"    note: {n}" for n in o.notes]
+
+
+def _summary(results: list, det: dict, check_determinism: bool, wall_s: float, out) -> None:
     width = max(len("scenario"), *(len(r.name) for r in results))
     print("", file=out)
     print(f"{'scenario':<{width}}  result  checks  sim s   wall s" + ("  determinism" if check_determinism else ""),
@@ -90,16 +110,4 @@ def run_cli(paths: list[str], report: Path | None = None, check_determinism: boo
         print(f"{r.name:<{width}}  {'pass' if _passed(r, det) else 'FAIL':<6}  {passed:>2}/{len(r.checks):<3}  "
               f"{r.sim_time_s:6.1f}  {r.wall_time_s:6.1f}{d}", file=out)
     failed = sum(1 for r in results if not _passed(r, det))
-    print(f"{len(results) - failed} passed, {failed} failed in {time.perf_counter() - t0:.1f} s", file=out)
-    if report is not None:
-        report.mkdir(parents=True, exist_ok=True)
-        write_junit(report / "junit.xml", results, det)
-        print(f"report: {report}", file=out)
-    return 1 if failed else 0
-
-
-def _first_difference(a: list, b: list) -> str:
-    for ra, rb in zip(a, b):
-        if ra != rb:
-            return f"first at t={ra[0]:.2f} s"
-    return f"lengths {len(a)} vs {len(b)}"
+    print(f"{len(results) - failed} passed, {failed} failed in {wall_s:.1f} s", file=out)
