@@ -80,6 +80,15 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--firmware", choices=["builtin", "px4", "ardupilot"], default="builtin",
                      help="who flies: the built-in autopilot (default), PX4 SITL over its simulator MAVLink "
                           "API (TCP 4560+i), or ArduPilot SITL over its JSON backend (UDP 9002+10i)")
+    run.add_argument("--px4-port", type=int, default=4560, metavar="PORT",
+                     help="--firmware px4: vehicle i listens for PX4 on TCP PORT+i (default 4560, PX4's)")
+    run.add_argument("--ardupilot-port", type=int, default=9002, metavar="PORT",
+                     help="--firmware ardupilot: vehicle i listens for ArduPilot on UDP PORT+10i (default 9002, "
+                          "ArduPilot's --sim-port-out; 0: ephemeral ports)")
+    run.add_argument("--inject", action="append", default=[], metavar="WHAT:FAULT[@S]",
+                     help="--firmware px4/ardupilot: a failure at S simulated seconds after the firmware connects: "
+                          "WHAT gps, mag, baro, accel, gyro, imu, motor or motor1..4; FAULT off, stuck (sensors) "
+                          "or ok; e.g. gps:off@30 motor2:off@20 (repeat the option for several)")
     bench = sub.add_parser("bench", help="print performance figures")
     bench.add_argument("what", choices=["physics", "flight", "link", "scenarios", "campaign"])
     bench.add_argument("--seconds", type=float, default=20.0, help="simulated seconds (physics)")
@@ -92,6 +101,8 @@ def build_parser() -> argparse.ArgumentParser:
     bench.add_argument("--cpu-instances", type=_items(int), default="1,10,50",
                        help="link: vehicle counts for CPU at 1x, comma-separated ('' to skip)")
     bench.add_argument("--cpu-seconds", type=float, default=10.0, help="link: wall seconds of CPU measured per count")
+    bench.add_argument("--scenario-jobs", type=_items(int), default="1,2",
+                       help="scenarios: job counts to fly the library with, comma-separated (default 1,2)")
     scenario = sub.add_parser("scenario", help="regression flights from TOML files (scenarios/)")
     scenario_sub = scenario.add_subparsers(dest="scenario_command", required=True)
     scenario_run = scenario_sub.add_parser("run", help="fly scenario files and check their expectations")
@@ -107,10 +118,12 @@ def build_parser() -> argparse.ArgumentParser:
     sweep = scenario_sub.add_parser("sweep", help="a campaign: one scenario over a grid of keys and seeds, on Dask")
     sweep.add_argument("file", type=Path, metavar="FILE", help="the scenario .toml file")
     sweep.add_argument("--vary", action="append", default=[], metavar="KEY=SPEC",
-                       help="a dotted scenario key and its values: a range 0:12:2, a list 3,5,8 or "
-                            "a distribution normal(5,1); several make a grid")
+                       help="a dotted scenario key and its values: a range 0:12:2 (stop included), a list "
+                            "3,5,8, or normal(5,1) / uniform(0,8) (one draw per flight; xN: N grid values); "
+                            "several make a grid")
     sweep.add_argument("--runs", type=int, default=1, metavar="N", help="flights per grid point, seeds S, S+1, ...")
-    sweep.add_argument("--seed-base", type=int, default=0, metavar="S", help="first seed (default 0)")
+    sweep.add_argument("--seed-base", type=int, default=None, metavar="S",
+                       help="first seed (default: the file's metadata.seed)")
     sweep.add_argument("--scheduler", default=None, metavar="ADDRESS",
                        help="an existing Dask scheduler (tcp://host:8786); default: a LocalCluster here")
     sweep.add_argument("--workers", type=int, default=None, metavar="N",
@@ -138,12 +151,24 @@ def main(argv: list[str] | None = None) -> int:
                 duration_s=args.duration, processes=args.processes, scale_timeouts=True)
             if args.processes is not None and args.processes < 1:
                 raise ValueError("--processes must be at least 1")
+            if args.inject and args.firmware == "builtin":
+                raise ValueError("--inject is for --firmware px4 or ardupilot; the built-in autopilot takes "
+                                 "MAV_CMD_INJECT_FAILURE (e.g. MAVSDK's failure plugin)")
             if args.firmware == "px4":
+                from firmware_bridge.external import parse_injection
                 from firmware_bridge.px4.serve import run_px4
+                if not 0 < args.px4_port < 65536 - args.instances:
+                    raise ValueError(f"--px4-port {args.px4_port} is out of range")
+                for spec in args.inject:
+                    parse_injection(spec)  # a bad spec: one clear error before anything starts
+                opts.px4_port, opts.inject = args.px4_port, tuple(args.inject)
                 run_px4(opts)
             elif args.firmware == "ardupilot":
                 from firmware_bridge.ardupilot.serve import run_ardupilot
-                run_ardupilot(opts)
+                if not 0 <= args.ardupilot_port <= 65535 - 10 * (args.instances - 1):
+                    raise ValueError(f"--ardupilot-port {args.ardupilot_port} is out of range")
+                opts.inject = tuple(args.inject)  # checked before anything binds (serve.motor_injections)
+                run_ardupilot(opts, port_base=args.ardupilot_port)
             else:
                 run(opts)
         elif args.command == "bench" and args.what == "link":
@@ -161,7 +186,7 @@ def main(argv: list[str] | None = None) -> int:
             return run_cli(args.paths, args.report, args.check_determinism, jobs=args.jobs, speed=args.speed)
         elif args.command == "bench" and args.what == "scenarios":
             from .bench_scenarios import print_scenarios
-            print_scenarios()
+            print_scenarios(jobs=args.scenario_jobs)
         elif args.command == "bench" and args.what == "campaign":
             from .bench_campaign import print_campaign
             print_campaign()

@@ -1,0 +1,86 @@
+"""HIL_ACTUATOR_CONTROLS -> our motor commands, and the checks that PX4 drives our motors.
+
+PX4 sends controls[16]: motors scaled to [0, 1] from PWM_MAIN_MIN..MAX, servos to
+[-1, 1], and all zeros while disarmed (firmware_bridge.md A.8). Our mapping:
+
+* disarmed (mode without MAV_MODE_FLAG_SAFETY_ARMED): every motor stopped (NaN), as
+  gazebo-classic's zero_position_disarmed;
+* armed: controls[k] -> our rotor motor_map[k] (the identity for the x500; spec A.9),
+  u = 0 is idle, not stopped: speed_min of the airframe (150 rad/s on the x500, PX4's
+  SIM_GZ_EC_MIN), as gazebo-classic's zero_position_armed. Values are clamped to [0, 1];
+  NaN stops that motor.
+
+A firmware set up for another airframe gets one clear error each (logged once per
+connection): nonzero outputs beyond our motor count (a hexa mixer, PWM_MAIN_FUNC5..),
+motor outputs outside [0, 1] (a servo or reversible function on a motor output), or,
+armed and flying, fewer motors driven than we have (one output held at exactly 0 for
+MISSING_MOTOR_S while another is above MISSING_MOTOR_OTHER).
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from collections.abc import Sequence
+
+log = logging.getLogger(__name__)
+MAV_MODE_FLAG_SAFETY_ARMED = 128
+EXTRA_OUTPUT_EPS = 1e-6  # |control| above this on an output we have no motor for
+MISSING_MOTOR_S = 1.0  # of simulated time
+MISSING_MOTOR_OTHER = 0.1  # normalized command that shows the motors are really spinning
+
+
+class ActuatorMapper:
+    """Turns each HIL_ACTUATOR_CONTROLS into motor commands and checks the motor count."""
+
+    def __init__(self, mapping: Sequence[int], airframe_name: str):
+        self.mapping = tuple(mapping)
+        self.airframe_name = airframe_name
+        self.errors: list[str] = []  # each distinct error once (tests read it)
+        self._missing_since_us: int | None = None
+        self._kinds: set[str] = set()
+
+    def commands(self, controls: Sequence[float], mode: int, t_us: int) -> list[float]:
+        """Our motor commands (our rotor order, NaN = stopped) for one message received at t_us."""
+        n = len(self.mapping)
+        if not mode & MAV_MODE_FLAG_SAFETY_ARMED:
+            self._missing_since_us = None
+            return [math.nan] * n
+        self._check(controls, t_us)
+        cmd = [math.nan] * n
+        for k, i in enumerate(self.mapping):
+            u = float(controls[k])
+            cmd[i] = u if u != u else (0.0 if u < 0.0 else 1.0 if u > 1.0 else u)
+        return cmd
+
+    def _check(self, controls: Sequence[float], t_us: int) -> None:
+        n = len(self.mapping)
+        extra = [k + 1 for k in range(n, len(controls)) if not abs(controls[k]) <= EXTRA_OUTPUT_EPS]
+        if extra:
+            self._error("extra", f"PX4 drives output(s) {', '.join(map(str, extra))} but airframe {self.airframe_name} "
+                        f"has {n} motors on outputs 1..{n}: use airframe 10016 (none_iris) or set CA_ROTOR_COUNT {n} "
+                        f"and PWM_MAIN_FUNC{n + 1}.. 0 (firmware_bridge/airframes/px4_x500.params); "
+                        f"those outputs are ignored")
+        motors = [float(c) for c in controls[:n]]
+        bad = [k + 1 for k, u in enumerate(motors) if not 0.0 <= u <= 1.0]
+        if bad:
+            self._error("range", f"PX4 motor output(s) {', '.join(map(str, bad))} outside [0, 1] "
+                        f"(e.g. {motors[bad[0] - 1]:g}): a servo or reversible function on a motor output? "
+                        f"Clamped (NaN stops the motor)")
+        if any(u == 0.0 for u in motors) and max((u for u in motors if u == u), default=0.0) > MISSING_MOTOR_OTHER:
+            if self._missing_since_us is None:
+                self._missing_since_us = t_us
+            elif t_us - self._missing_since_us >= MISSING_MOTOR_S * 1e6:
+                idle = [k + 1 for k, u in enumerate(motors) if u == 0.0]
+                self._error("fewer", f"PX4 drives fewer motors than airframe {self.airframe_name} has: output(s) "
+                            f"{', '.join(map(str, idle))} stayed at 0 for {MISSING_MOTOR_S:g} s while the others "
+                            f"fly; check CA_ROTOR_COUNT {n} and PWM_MAIN_FUNC1..{n} = 101..{100 + n}")
+        else:
+            self._missing_since_us = None
+
+    def _error(self, kind: str, text: str) -> None:
+        if kind in self._kinds:
+            return
+        self._kinds.add(kind)
+        self.errors.append(text)
+        log.error("%s", text)

@@ -1,0 +1,352 @@
+"""One vehicle flown by a real PX4 SITL over its simulator MAVLink API (firmware_bridge.md A).
+
+Per sensor step of 4 ms of simulated time t (the reference simulators' pattern, A.3):
+faults due -> sensors sampled at t -> HIL_SENSOR (time_usec = t: PX4's clock), HIL_GPS
+when a fix is delivered, HIL_STATE_QUATERNION at the interval PX4 asked for -> wait
+(pacing, lockstep) taking in what PX4 sends -> the physics advances 4 ms at 1 kHz with
+the motor commands of the latest HIL_ACTUATOR_CONTROLS.
+
+Lockstep, as gazebo-classic after commit 00ac441 and jMAVSim: until PX4's first actuator
+message we free-run at the pacing (wall clock x --speed; flat out with --speed max).
+After it, each step waits for PX4's answer to its HIL_SENSOR (the actuator message whose
+time_usec has reached t), at most LOCKSTEP_WAIT_S and only while armed, then goes on with
+the last commands, so arming cannot dead-lock. Departure: with --speed max there is no
+pacing to fall back on, so the bounded wait also applies while disarmed (otherwise we
+would flood PX4 with thousands of sensor messages per second).
+
+Connections: one PX4 at a time. A new connection (PX4 started or restarted; it may
+replace a half-open old one) resets the vehicle to its start state; so does PX4's clock
+going back. A disconnect is logged and we wait for the next. The world starts one sensor
+step in (t = 4 ms, as gazebo's first update comes after its first physics step), so
+PX4's first sample has a nonzero time and dt.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import select
+import threading
+import time
+from dataclasses import replace
+from pathlib import Path
+from typing import Any
+
+from pymavlink.dialects.v20 import common as mavlink
+
+from firmware_bridge.external import (FaultSchedule, Injection, Tlog, TruthCsv, build_world, log_paths,
+                                      motor_map, parse_injection)
+from sitl.clock import Pacer
+from sitl.sensors import GpsReading
+
+from .actuators import ActuatorMapper
+from .link import PeerGone, Px4Connection, Px4Listener
+from .messages import FULL_RESET_BIT, SIM_COMPONENT_ID, HilSensorState, heartbeat, hil_gps, hil_sensor, \
+    hil_state_quaternion
+
+log = logging.getLogger("firmware_bridge.px4")
+SENSOR_PERIOD_US = 4000  # 250 Hz HIL_SENSOR, PX4's IMU_INTEG_RATE (spec A.10)
+LOCKSTEP_WAIT_S = 0.010  # gazebo-classic 00ac441: wait at most 10 ms for the actuator message
+HEARTBEAT_WAIT_S = 1.0  # PX4 sends its HEARTBEAT first; after this we send sensors anyway
+HEARTBEAT_PERIOD_US = 1_000_000  # ours, 1 Hz of simulated time, as gazebo-classic
+MOTOR_SILENCE_US = 200_000  # gazebo-classic: no actuator message for 0.2 s -> motors stopped
+CLOCK_BACK_US = 1_000_000  # PX4's time going back more than this: PX4 restarted
+ACCEPT_POLL_S = 0.2  # how often waiting for a connection looks at the stop flag
+MAV_CMD_SET_MESSAGE_INTERVAL = 511
+HIL_STATE_QUATERNION_ID = 115
+
+
+class Px4Bridge:
+    """Vehicle `index` of opts: listens on TCP opts.px4_port + index and serves one PX4 at a time."""
+
+    def __init__(self, opts: Any, index: int = 0, stop: threading.Event | None = None):
+        self.opts = opts
+        self.index = index
+        self.port = getattr(opts, "px4_port", 4560) + index
+        world = build_world(opts, index)  # a bad airframe or option fails here, before we listen
+        self.mapping = motor_map(world.vehicle.airframe)
+        # motorN is PX4's motor N (output N), i.e. our rotor mapping[N - 1]
+        self.injections: list[Injection] = [
+            replace(j, motors=tuple(self.mapping[m] for m in j.motors))
+            for j in (parse_injection(s, len(self.mapping)) for s in getattr(opts, "inject", ()))]
+        self.listener = Px4Listener(opts.bind, self.port)
+        self.stopping = stop if stop is not None else threading.Event()
+        self.mav = mavlink.MAVLink(None, srcSystem=1 + index, srcComponent=SIM_COMPONENT_ID)
+        self.schedule = FaultSchedule(self.injections)
+        self.conn: Px4Connection | None = None
+        self.sim = world
+        self.connections = 0
+        self.resets = 0
+        # per world (reset by _reset_world)
+        self.steps = 0
+        self.actuator_messages = 0
+        self.lockstep_timeouts = 0
+        self.lockstep = False
+        self.armed = False
+        self.heartbeat_seen = False
+        self.mapper = ActuatorMapper(self.mapping, world.vehicle.airframe.name)
+        self._tlog: Tlog | None = None
+        self._csv: TruthCsv | None = None
+
+    # ------------------------------------------------------------------ lifecycle
+    def serve(self) -> None:
+        """Serve PX4 connections until stop() or opts.duration_s of simulated time."""
+        try:
+            while not self.stopping.is_set():
+                if self.conn is None and not self._wait_for_px4():
+                    break
+                try:
+                    self._run_connection()
+                except PeerGone as e:
+                    log.warning("vehicle %d: PX4 disconnected at t = %.3f s (%s); %s", self.index + 1,
+                                self.sim.t_us * 1e-6, e, self._summary())
+                    self._drop_connection()
+                except Exception:  # e.g. PX4 flew the vehicle out of the atmosphere model's range
+                    log.exception("vehicle %d: the simulation failed at t = %.3f s; dropping PX4, the next "
+                                  "connection starts from rest", self.index + 1, self.sim.t_us * 1e-6)
+                    self._drop_connection()
+        finally:
+            self.close()
+
+    def stop(self) -> None:
+        self.stopping.set()
+
+    def close(self) -> None:
+        self._drop_connection()
+        self.listener.close()
+
+    def _wait_for_px4(self) -> bool:
+        log.info("vehicle %d: waiting for PX4 on TCP %s:%d", self.index + 1, *self.listener.address)
+        while not self.stopping.is_set():
+            if select.select([self.listener], [], [], ACCEPT_POLL_S)[0]:
+                accepted = self.listener.accept()
+                if accepted is not None:
+                    self._connected(*accepted)
+                    return True
+        return False
+
+    def _connected(self, sock, addr) -> None:
+        if self.conn is not None:
+            log.warning("vehicle %d: a new connection from %s:%d replaces PX4 at %s:%d (PX4 restarted?)",
+                        self.index + 1, *addr, *self.conn.peer)
+            self._drop_connection()
+        self.connections += 1
+        if self.opts.log_dir is not None:
+            tlog_path, csv_path = log_paths(Path(self.opts.log_dir), self.index,
+                                            "px4" if self.connections == 1 else f"px4-{self.connections}")
+            self._tlog, self._csv = Tlog(tlog_path), TruthCsv(csv_path)
+        self.conn = Px4Connection(sock, addr, self.mav, self._tlog)
+        self.mapper = ActuatorMapper(self.mapping, self.sim.vehicle.airframe.name)  # errors once per connection
+        self._reset_world()
+        log.info("vehicle %d: PX4 connected from %s:%d; vehicle at its start state", self.index + 1, *addr)
+
+    def _drop_connection(self) -> None:
+        if self.conn is not None:
+            self.conn.close()
+            self.conn = None
+        for f in (self._tlog, self._csv):
+            if f is not None:
+                f.close()
+        self._tlog = self._csv = None
+
+    def _reset_world(self) -> None:
+        """The vehicle at its start state, one sensor step in, and the lockstep state cleared."""
+        self.sim = build_world(self.opts, self.index)  # sensor_config(opts.noise): never noise-free (spec D)
+        self.resets += 1
+        self.schedule.restart()
+        self.pacer = Pacer(self.opts.speed)
+        self.sensor_state = HilSensorState()
+        self.steps = self.actuator_messages = self.lockstep_timeouts = 0
+        self.lockstep = self.armed = False
+        self.commands = [math.nan] * len(self.mapping)
+        self._answered_us = 0  # PX4 has answered the HIL_SENSOR of every step up to this time
+        self._last_px4_time_us = 0
+        self._last_actuator_sim_us: int | None = None
+        self._silenced = False
+        self._sent_us = 0
+        self._state_interval_us = 0  # HIL_STATE_QUATERNION off until PX4 asks (it asks at connect)
+        self._next_state_us = 0
+        self._next_heartbeat_us = 0
+        self._reset_bits = 0
+        self._carry: list = []  # readings taken between sensor steps (none with the default rates)
+        self._physics_per_step = SENSOR_PERIOD_US // self.sim.physics_dt_us
+        for _ in range(self._physics_per_step):  # t = 0 -> 4 ms at rest, motors stopped
+            self.sim.step(self.commands)
+
+    # ------------------------------------------------------------------ the loop
+    def _run_connection(self) -> None:
+        conn = self.conn
+        assert conn is not None
+        self.heartbeat_seen = False
+        deadline = time.monotonic() + HEARTBEAT_WAIT_S
+        while not self.heartbeat_seen and not self.stopping.is_set():
+            remaining = deadline - time.monotonic()
+            if remaining <= 0:
+                log.warning("vehicle %d: no HEARTBEAT from PX4 within %.1f s; sending sensors anyway",
+                            self.index + 1, HEARTBEAT_WAIT_S)
+                break
+            self._take_in(select.select([conn, self.listener], [], [], remaining)[0])
+            if self.conn is not conn:
+                return  # replaced by a new connection: start over with it
+        end_us = None if self.opts.duration_s is None else round(self.opts.duration_s * 1e6)
+        while not self.stopping.is_set() and self.conn is conn:
+            if end_us is not None and self.sim.t_us >= end_us:
+                log.info("vehicle %d: %.1f s of simulated time done; %s", self.index + 1,
+                         self.sim.t_us * 1e-6, self._summary())
+                self.stopping.set()
+                return
+            self.step()
+
+    def step(self) -> None:
+        """One sensor step: send what is due at t, exchange with PX4, advance the physics 4 ms."""
+        sim, conn = self.sim, self.conn
+        assert conn is not None
+        t = sim.t_us
+        self.schedule.apply_due(sim)
+        readings = self._carry + (sim.sensors.sample(t, sim.truth) if t >= sim.sensors.next_due_us else [])
+        self._carry = []
+        bits = self.sensor_state.update(readings) | self._reset_bits
+        self._reset_bits = 0
+        self._sent_us = t
+        conn.send(hil_sensor(self.mav, t, self.sensor_state, bits))
+        for r in readings:
+            if isinstance(r, GpsReading):
+                conn.send(hil_gps(self.mav, r))
+        if self._state_interval_us and t >= self._next_state_us:
+            env = sim.environment
+            conn.send(hil_state_quaternion(self.mav, sim.truth(), env.home, sim.vehicle.wind_ned_m_s,
+                                           env.gravity_m_s2))
+            self._next_state_us = max(self._next_state_us + self._state_interval_us, t + 1)
+        if t >= self._next_heartbeat_us:
+            conn.send(heartbeat(self.mav))
+            self._next_heartbeat_us = t + HEARTBEAT_PERIOD_US
+        self._exchange(t)
+        if self.conn is not conn or self.sim is not sim:
+            return  # replaced or reset while waiting
+        if (self.armed and not self._silenced and self._last_actuator_sim_us is not None
+                and t - self._last_actuator_sim_us >= MOTOR_SILENCE_US):
+            log.warning("vehicle %d: no actuator message from PX4 for %.1f s of simulated time: motors stopped",
+                        self.index + 1, MOTOR_SILENCE_US * 1e-6)
+            self._silenced = True
+            self.commands = [math.nan] * len(self.mapping)
+        csv = self._csv
+        for _ in range(self._physics_per_step):
+            late = sim.step(self.commands)
+            if late:
+                self._carry.extend(late)
+            if csv is not None:
+                csv.write(sim)
+        self.steps += 1
+
+    def _exchange(self, t: int) -> None:
+        """Pace to wall clock x speed, then (in lockstep) wait for PX4's answer to step t."""
+        conn = self.conn
+        assert conn is not None
+        waiting = [conn, self.listener]
+        if conn.unsent_bytes:
+            conn.flush(wait_s=0.05)  # PX4 reads slower than we write: let it catch up (or PeerGone)
+        while readable := self.pacer.wait_until(t + SENSOR_PERIOD_US, waiting):
+            self._take_in(readable)
+            if self.conn is not conn:
+                return
+        self._take_in(select.select(waiting, [], [], 0)[0])
+        if not self.lockstep or self._answered_us >= t or not (self.armed or self.opts.speed is None):
+            return
+        deadline = time.monotonic() + LOCKSTEP_WAIT_S
+        while self._answered_us < t and self.conn is conn:
+            remaining = deadline - time.monotonic()
+            if remaining <= 0:
+                self.lockstep_timeouts += 1
+                log.debug("vehicle %d: no actuator message for t = %d us within %.0f ms", self.index + 1, t,
+                          LOCKSTEP_WAIT_S * 1e3)
+                return
+            self._take_in(select.select(waiting, [], [], remaining)[0])
+
+    # ------------------------------------------------------------------ input
+    def _take_in(self, readable: list) -> None:
+        """Handle what is readable: the connection first (its EOF is a disconnect), then a new one."""
+        conn = self.conn
+        if conn is not None and conn in readable:
+            for msg in conn.receive():
+                try:
+                    self._on_message(msg)
+                except PeerGone:
+                    raise
+                except Exception:  # a bug in a handler must not take the simulation down
+                    log.exception("vehicle %d: handling %s from PX4 failed", self.index + 1, msg.get_type())
+                if self.conn is not conn:
+                    return
+            if conn.eof:
+                raise PeerGone("PX4 closed the connection")
+        if self.listener in readable:
+            accepted = self.listener.accept()
+            if accepted is not None:
+                self._connected(*accepted)
+
+    def _on_message(self, msg: Any) -> None:
+        kind = msg.get_type()
+        if kind == "HIL_ACTUATOR_CONTROLS":
+            self._on_actuators(msg)
+        elif kind == "HEARTBEAT":
+            if not self.heartbeat_seen:
+                self.heartbeat_seen = True
+                log.info("vehicle %d: PX4 heartbeat (system %d, autopilot %d, %s)", self.index + 1,
+                         msg.get_srcSystem(), msg.autopilot, "armed" if msg.base_mode & 128 else "disarmed")
+        elif kind == "COMMAND_LONG":
+            self._on_command(msg)
+
+    def _on_command(self, msg: Any) -> None:
+        result = mavlink.MAV_RESULT_UNSUPPORTED
+        if msg.command == MAV_CMD_SET_MESSAGE_INTERVAL:
+            msg_id, interval_us = msg.param1, msg.param2
+            if not (math.isfinite(msg_id) and math.isfinite(interval_us)) or interval_us < -1:
+                result = mavlink.MAV_RESULT_DENIED
+                log.warning("vehicle %d: SET_MESSAGE_INTERVAL with bad parameters %r, %r", self.index + 1,
+                            msg_id, interval_us)
+            elif round(msg_id) == HIL_STATE_QUATERNION_ID:
+                # -1: off; 0: the default (every sensor step, as gazebo-classic); else the interval in us
+                self._state_interval_us = 0 if interval_us == -1 else SENSOR_PERIOD_US if interval_us == 0 \
+                    else max(1, round(interval_us))
+                self._next_state_us = self.sim.t_us
+                result = mavlink.MAV_RESULT_ACCEPTED
+                log.info("vehicle %d: HIL_STATE_QUATERNION %s", self.index + 1,
+                         "off" if not self._state_interval_us else f"every {self._state_interval_us} us")
+        else:
+            log.info("vehicle %d: PX4 sent command %d on the simulator link: unsupported", self.index + 1,
+                     msg.command)
+        assert self.conn is not None
+        self.conn.send(self.mav.command_ack_encode(msg.command, result, 0, 0, msg.get_srcSystem(),
+                                                   msg.get_srcComponent()))
+
+    def _on_actuators(self, msg: Any) -> None:
+        raw_us = int(msg.time_usec)
+        if self.lockstep and 0 < raw_us < self._last_px4_time_us - CLOCK_BACK_US:
+            log.warning("vehicle %d: PX4's clock went back from %.3f s to %.3f s: PX4 restarted; "
+                        "vehicle reset to its start state", self.index + 1, self._last_px4_time_us * 1e-6, raw_us * 1e-6)
+            self._reset_world()
+            self._reset_bits = FULL_RESET_BIT  # as jMAVSim after a reset
+            return
+        self._last_px4_time_us = max(self._last_px4_time_us, raw_us)
+        # The answer to step t carries PX4's time t (= our HIL_SENSOR time). A time that is not
+        # on our clock (0, or far ahead) counts as the answer to the latest step.
+        answered = raw_us if 0 < raw_us <= self._sent_us + CLOCK_BACK_US else self._sent_us
+        self._answered_us = max(self._answered_us, answered)
+        if not self.lockstep:
+            self.lockstep = True
+            log.info("vehicle %d: first actuator message at t = %.3f s: lockstep from now on (PX4 flags %d)",
+                     self.index + 1, self.sim.t_us * 1e-6, msg.flags)
+        armed = bool(msg.mode & 128)
+        if armed != self.armed:
+            log.info("vehicle %d: PX4 %s at t = %.3f s", self.index + 1, "armed" if armed else "disarmed",
+                     self.sim.t_us * 1e-6)
+            self.armed = armed
+        self.actuator_messages += 1
+        self._last_actuator_sim_us = self.sim.t_us
+        self._silenced = False
+        self.commands = self.mapper.commands(msg.controls, msg.mode, self.sim.t_us)
+
+    def _summary(self) -> str:
+        conn = self.conn
+        bad = conn.rx_bad if conn is not None else 0
+        return (f"{self.steps} steps ({self.steps * SENSOR_PERIOD_US * 1e-6:.1f} s), {self.actuator_messages} "
+                f"actuator messages, {self.lockstep_timeouts} lockstep waits timed out, {bad} bad frames")
