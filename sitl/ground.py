@@ -3,8 +3,9 @@
 A constraint rather than a spring: a vehicle resting on the ground is put back exactly
 where it was each step, so it neither jitters nor drifts, and a stiff spring would
 force a tiny time step. The vehicle is 'supported' when the step would push it into
-the ground: the contact then absorbs the vertical speed (inelastic touchdown), levels
-roll and pitch onto its landing gear, stops the body rates and applies Coulomb friction
+the ground: the contact then absorbs the vertical speed (inelastic touchdown), settles roll and
+pitch onto its landing gear within a few tens of ms (with the body rates of that motion,
+which the gyro measures), and applies Coulomb friction
 to the horizontal velocity. When the rotors push it upwards it lifts off by itself.
 """
 
@@ -13,7 +14,11 @@ from __future__ import annotations
 import math
 from typing import NamedTuple
 
+from .rotation import quat_conjugate, quat_multiply, quat_normalize
+
 GROUND_DOWN_M = 0.0
+SETTLE_TIME_S = 0.05  # time constant of a tilted vehicle settling onto its gear
+SETTLED_RAD = 1e-4  # below this tilt it is level
 
 
 class ContactResult(NamedTuple):
@@ -39,9 +44,34 @@ def resolve_ground(x_prev: tuple, x: tuple, dt_s: float, friction: float, gravit
     else:
         k = (speed - slowdown) / speed
         vn, ve = vn * k, ve * k
-    qw, qx, qy, qz = x[6], x[7], x[8], x[9]
-    if qx != 0.0 or qy != 0.0:  # keep the heading (twist about down), drop the tilt
-        n = math.sqrt(qw * qw + qz * qz)
-        qw, qx, qy, qz = (qw / n, 0.0, 0.0, qz / n) if n > 1e-9 else (1.0, 0.0, 0.0, 0.0)
-    state = (pn, pe, GROUND_DOWN_M, vn, ve, 0.0, qw, qx, qy, qz, 0.0, 0.0, 0.0) + x[13:]
+    q, rate_frd = _settle(x[6:10], dt_s)
+    state = (pn, pe, GROUND_DOWN_M, vn, ve, 0.0, *q, *rate_frd) + x[13:]
     return ContactResult(state, True, True, impact)
+
+
+def _settle(q: tuple, dt_s: float) -> tuple[tuple, tuple]:
+    """Rotate the attitude q (w, x, y, z, body to NED) toward level on its gear, keeping the
+    heading; returns (q, body rates FRD rad/s of that rotation).
+
+    The tilt decays with SETTLE_TIME_S rather than vanishing in one step, and the body rates
+    are the rotation's rates, so a gyro sees the vehicle settle and an attitude estimator
+    follows it (an instant level with zero rates would leave the estimate at the touchdown tilt).
+    """
+    qw, qx, qy, qz = q
+    if qx == 0.0 and qy == 0.0:
+        return q, (0.0, 0.0, 0.0)
+    n = math.sqrt(qw * qw + qz * qz)
+    level = (qw / n, 0.0, 0.0, qz / n) if n > 1e-9 else (1.0, 0.0, 0.0, 0.0)
+    ew, ex, ey, ez = quat_multiply(quat_conjugate(q), level)  # level = q * err, err in body axes
+    if ew < 0.0:
+        ew, ex, ey, ez = -ew, -ex, -ey, -ez
+    s = math.sqrt(ex * ex + ey * ey + ez * ez)
+    angle = 2.0 * math.atan2(s, ew)
+    if angle < SETTLED_RAD:
+        return level, (0.0, 0.0, 0.0)
+    turn = angle * min(1.0, dt_s / SETTLE_TIME_S)
+    ax, ay, az = ex / s, ey / s, ez / s
+    h = math.sin(0.5 * turn)
+    q = quat_normalize(quat_multiply(q, (math.cos(0.5 * turn), ax * h, ay * h, az * h)))
+    w = turn / dt_s
+    return q, (ax * w, ay * w, az * w)
