@@ -346,7 +346,10 @@ def test_battery_matches_the_simulated_pack(flying):
     assert len(cells) == 4 and max(cells) - min(cells) == 0
     assert abs(sum(cells) / 1000 - pack.voltage_v) < 0.05
     assert abs(u.from_ca(bs.current_battery) - pack.current_a) < 1.0 and pack.current_a > 5
-    assert abs(bs.current_consumed - pack.consumed_mah) < 5
+    # BATTERY_STATUS goes out at 0.5 Hz: the pack has drawn more since this one was sent
+    sent_us = next(t for t, m, _, _ in reversed(node.log) if m is bs)
+    age_s = (node.flight.sim.t_us - sent_us) * 1e-6
+    assert abs(bs.current_consumed - (pack.consumed_mah - pack.current_a * age_s / 3.6)) < 5
     assert abs(bs.battery_remaining - 100 * node.ap.battery.remaining) <= 1
     assert (bs.type, bs.battery_function, bs.charge_state) == (1, 1, mavlink.MAV_BATTERY_CHARGE_STATE_OK)
     ss, _ = node.last("SYS_STATUS")

@@ -15,6 +15,7 @@ import math
 from .types import Vec3
 
 ZERO3: Vec3 = (0.0, 0.0, 0.0)
+ARRIVE_SPEED_M_S = 0.2  # the slowest the reference moves before it is on the target
 
 
 class LineReference:
@@ -42,7 +43,9 @@ class LineReference:
         v, a = self._speed, self._accel
         t_jerk = accel / jerk  # time to build up full acceleration
         v_brake = math.sqrt(2.0 * accel * max(dist - v * t_jerk, 0.0))
-        v_des = min(limit, v_brake)
+        # the braking curve alone approaches the target exponentially (seconds for the last
+        # centimetres); a creep floor makes the reference arrive, as PX4's trajectories end
+        v_des = min(limit, max(v_brake, ARRIVE_SPEED_M_S))
         a_des = max(-accel, min(accel, (v_des - v) / max(t_jerk, dt)))
         a += max(-jerk * dt, min(jerk * dt, a_des - a))
         v += a * dt
