@@ -21,7 +21,6 @@ live in simulated time leave it off.
 
 from __future__ import annotations
 
-import csv
 import functools
 import logging
 import math
@@ -35,9 +34,9 @@ import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import TextIO
 
 from firmware_bridge.autopilot.autopilot import Autopilot
+from firmware_bridge.external import TruthCsv
 from firmware_bridge.mavlink.link import UdpLink
 from firmware_bridge.mavlink.node import VehicleNode
 from firmware_bridge.params import X500_DEFAULTS, ParamStore, load_definitions
@@ -47,7 +46,6 @@ from sitl.clock import Pacer
 
 log = logging.getLogger("sitl.run")
 CONTROL_RATE_HZ = 250
-CSV_PERIOD_US = 20_000  # truth CSV at 50 Hz
 SPACING_M = 3.0  # instances spawn this far apart along east, as PX4's multi-vehicle SITL
 VEHICLES_PER_PROCESS = 16  # at 1x (fewer at a higher speed factor): each costs a few % of a core
 # PX4 init.d-posix/rcS: multiplied by PX4_SIM_SPEED_FACTOR
@@ -135,17 +133,12 @@ class Vehicle:
             UdpLink(f"api{sysid}", (opts.bind, _port(opts.api_bind_port, index)), (opts.api[0], opts.api[1] + index)),
         ]
         tlog = None
-        self._csv: TextIO | None = None
+        self._truth: TruthCsv | None = None
         if opts.log_dir is not None:
             opts.log_dir.mkdir(parents=True, exist_ok=True)
             stamp = time.strftime("%Y%m%d-%H%M%S")
             tlog = opts.log_dir / f"{stamp}-vehicle{sysid}.tlog"
-            self._csv = open(opts.log_dir / f"{stamp}-vehicle{sysid}-truth.csv", "w", newline="")
-            self._writer = csv.writer(self._csv)
-            self._writer.writerow(["t_s", "north_m", "east_m", "down_m", "vn_m_s", "ve_m_s", "vd_m_s",
-                                   "qw", "qx", "qy", "qz", "p_rad_s", "q_rad_s", "r_rad_s",
-                                   "w1_rad_s", "w2_rad_s", "w3_rad_s", "w4_rad_s", "on_ground"])
-            self._csv_flushed = time.monotonic()
+            self._truth = TruthCsv(opts.log_dir / f"{stamp}-vehicle{sysid}-truth.csv")
         self.node = VehicleNode(self.autopilot, links, sysid=sysid, faults=FaultInjector(self.sim), tlog=tlog)
         self.node.commands.on_reboot = self.reboot
 
@@ -154,22 +147,16 @@ class Vehicle:
 
     @property
     def logs_truth(self) -> bool:
-        return self._csv is not None
+        return self._truth is not None
 
     def write_truth(self) -> None:
-        if self._csv is None or self.sim.t_us % CSV_PERIOD_US:
-            return
-        x = self.sim.vehicle.packed_state
-        self._writer.writerow([f"{self.sim.t_us * 1e-6:.3f}", *(f"{v:.6g}" for v in x),
-                               int(self.sim.vehicle.state.on_ground)])
-        if time.monotonic() - self._csv_flushed >= 1.0:
-            self._csv.flush()
-            self._csv_flushed = time.monotonic()
+        if self._truth is not None:
+            self._truth.write(self.sim)
 
     def close(self) -> None:
         self.node.close()
-        if self._csv is not None:
-            self._csv.close()
+        if self._truth is not None:
+            self._truth.close()
 
 
 @functools.lru_cache(maxsize=None)
