@@ -224,6 +224,8 @@ class GroundStation:
             return self.mission_complete_live
         if c.kind == "mode":
             return self.mode() == c.mode
+        if c.kind == "time":
+            return self.t_s >= c.value_m
         alt = self.rel_alt_m()
         if alt is None:
             return False

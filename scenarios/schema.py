@@ -109,12 +109,13 @@ EXPECTS: dict[str, dict[str, tuple[str, Any]]] = {
 }
 _COND_RE = re.compile(r"^\s*(?:(landed|in_air|armed|disarmed|mission_finished)"
                       r"|mode\s*==\s*([A-Z_]+)"
-                      r"|altitude\s*(>|<|above|below)\s*(-?[0-9.]+))\s*$")
+                      r"|altitude\s*(>|<|above|below)\s*(-?[0-9.]+)"
+                      r"|time\s*>=?\s*([0-9.]+))\s*$")
 
 
 @dataclass(frozen=True)
 class Condition:
-    kind: str  # landed, in_air, armed, disarmed, mission_finished, mode, altitude_above, altitude_below
+    kind: str  # landed, in_air, armed, disarmed, mission_finished, mode, altitude_above, altitude_below, time
     mode: str = ""
     value_m: float = 0.0
 
@@ -123,6 +124,8 @@ class Condition:
             return f"mode == {self.mode}"
         if self.kind.startswith("altitude"):
             return f"altitude {self.kind.split('_')[1]} {self.value_m:g} m"
+        if self.kind == "time":
+            return f"time >= {self.value_m:g} s"
         return self.kind
 
 
@@ -134,6 +137,11 @@ def parse_condition(text: str) -> Condition | None:
         return Condition(m.group(1))
     if m.group(2):
         return Condition("mode", mode=m.group(2)) if m.group(2) in MODES else None
+    if m.group(5):
+        try:
+            return Condition("time", value_m=float(m.group(5)))  # value: seconds of simulated time
+        except ValueError:
+            return None
     try:
         v = float(m.group(4))
     except ValueError:
@@ -320,7 +328,7 @@ def _step(t: Table, base: Path | None) -> Step:
         cond = parse_condition(a["condition"])
         if cond is None:
             raise t.fail("condition", "expected landed, in_air, armed, disarmed, mission_finished, "
-                                      f"'mode == NAME' or 'altitude > M' / 'altitude < M', got {a['condition']!r}")
+                                      f"'mode == NAME', 'altitude > M' / 'altitude < M' or 'time >= S', got {a['condition']!r}")
         args = [(k, cond if k == "condition" else v) for k, v in args]
     if action == "set_param":
         _check_param(t, a["name"], a["value"], "name")
@@ -446,10 +454,36 @@ def _param_value(params: tuple, steps: tuple, name: str, before: int | None = No
     return value
 
 
+# steps that talk to the vehicle: it must have been heard first (the ground station learns its address)
+_SILENT_STEPS = frozenset({"wait", "wait_until", "wait_ready", "cut_link", "restore_link"})
+# step -> (an earlier step it needs, one of them, and why)
+_NEEDS: dict[str, tuple[tuple[str, ...], str]] = {
+    "takeoff": (("arm",), "the vehicle refuses NAV_TAKEOFF while disarmed"),
+    "goto": (("arm",), "the vehicle refuses DO_REPOSITION while it is not flying"),
+    "start_mission": (("upload_mission",), "there is no mission to start"),
+    "offboard_stop": (("offboard_position", "offboard_velocity", "offboard_attitude"), "no offboard stream was started"),
+    "manual_stop": (("manual_sticks",), "no stick stream was started"),
+}
+
+
+def _check_order(source: str, st: Step, seen: set[str]) -> None:
+    """Refuse a step the vehicle could not do at that point of the timeline."""
+    if st.action not in _SILENT_STEPS and "wait_ready" not in seen:
+        raise ScenarioError(f"{source}: {st.where}.action: {st.action} before any wait_ready step "
+                            f"(the ground station has not heard the vehicle yet)")
+    needs = _NEEDS.get(st.action)
+    if needs is not None and not seen.intersection(needs[0]):
+        raise ScenarioError(f"{source}: {st.where}.action: {st.action} needs an earlier {' or '.join(needs[0])} "
+                            f"step ({needs[1]})")
+
+
 def _check_timeline(source: str, vehicle: VehicleSpec, steps: tuple, expect: tuple) -> tuple:
     """Checks across steps and expectations; returns the expectations with the fence defaults filled in."""
     cut = False
+    seen: set[str] = set()
     for i, st in enumerate(steps):
+        _check_order(source, st, seen)
+        seen.add(st.action)
         if st.action == "inject_failure" and _param_value(vehicle.params, steps, "SYS_FAILURE_EN", i) != 1:
             raise ScenarioError(f"{source}: {st.where}.action: inject_failure needs SYS_FAILURE_EN = 1 (the vehicle "
                                 f"refuses MAV_CMD_INJECT_FAILURE otherwise, as PX4): set it in [vehicle] params")

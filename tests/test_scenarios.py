@@ -104,14 +104,15 @@ def test_unknown_parameter_is_refused(tmp_path):
 
 
 FAILURES_ON = '\n[vehicle]\nparams = { SYS_FAILURE_EN = 1 }\n'
+READY = MINIMAL.replace('action = "wait"\ns = 1', 'action = "wait_ready"')  # steps[0]: the vehicle is heard
 
 
 def _step(body: str) -> str:
-    return MINIMAL + "\n[[steps]]\n" + body + "\n"
+    return READY + "\n[[steps]]\n" + body + "\n"
 
 
 def _expect(body: str, extra: str = "") -> str:
-    return MINIMAL + extra + "\n[[expect]]\n" + body + "\n"
+    return READY + extra + "\n[[expect]]\n" + body + "\n"
 
 
 @pytest.mark.parametrize("text, key, words", [
@@ -179,8 +180,35 @@ def test_new_steps_and_expectations_are_refused_when_bad(tmp_path, text, key, wo
     assert key in msg and words in msg, msg
 
 
+@pytest.mark.parametrize("steps, key, words", [
+    (["arm"], "steps[1].action", "before any wait_ready"),
+    (["wait_ready", "takeoff"], "steps[2].action", "needs an earlier arm"),
+    (["wait_ready", "arm", "land", "goto"], "steps[4].action", "needs an earlier arm"),  # goto is refused later
+    (["wait_ready", "start_mission"], "steps[2].action", "needs an earlier upload_mission"),
+    (["wait_ready", "offboard_stop"], "steps[2].action", "no offboard stream"),
+    (["wait_ready", "manual_stop"], "steps[2].action", "no stick stream"),
+])
+def test_a_step_before_the_vehicle_could_do_it_is_refused(tmp_path, steps, key, words):
+    bodies = {"goto": 'action = "goto"\nnorth_m = 5\neast_m = 0\nalt_m = 5'}
+    text = MINIMAL + "".join(f"\n[[steps]]\n{bodies.get(a, f'action = {a!r}'.replace(chr(39), chr(34)))}\n"
+                             for a in steps)
+    if key == "steps[4].action":  # with an arm before it, goto loads: the order is fine
+        loads_scenario(text)
+        return
+    msg = _refused(tmp_path, text)
+    assert key in msg and words in msg, msg
+
+
+def test_wait_until_a_time():
+    sc = loads_scenario(MINIMAL + '\n[[steps]]\naction = "wait_until"\ncondition = "time >= 2.5"\n')
+    assert str(sc.steps[1].get("condition")) == "time >= 2.5 s"
+    r = run_scenario(sc)
+    assert r.passed, r.failures
+    assert 2.5 <= r.sim_time_s < 2.6
+
+
 def test_new_steps_and_expectations_load_with_defaults():
-    sc = loads_scenario(MINIMAL + """
+    sc = loads_scenario(READY + """
 [[steps]]
 action = "offboard_velocity"
 vn_m_s = 1.0
@@ -292,10 +320,10 @@ def test_a_wait_until_timeout_fails_the_scenario(tmp_path):
 
 
 def test_a_denied_command_fails_the_scenario(tmp_path):
-    # a mission start with no mission uploaded is refused by the vehicle
-    f = _write(tmp_path, "denied", extra_steps='[[steps]]\naction = "start_mission"\n')
+    # a disarm in the air is refused by the vehicle (COMMAND_ACK DENIED, "Disarming denied: not landed")
+    f = _write(tmp_path, "denied", extra_steps='[[steps]]\naction = "disarm"\n')
     r = run_scenario(load_scenario(f))
-    assert not r.passed and "start_mission" in r.reason
+    assert not r.passed and "disarm" in r.reason and "not landed" in r.reason
     assert any(w in r.reason for w in ("DENIED", "FAILED", "UNSUPPORTED", "TEMPORARILY_REJECTED"))
 
 
