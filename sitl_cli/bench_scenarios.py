@@ -25,7 +25,7 @@ def bench_scenarios(files: Sequence[Path], jobs: Sequence[int] = (1, 2)) -> dict
     from scenarios import load_scenario
 
     from .scenario_jobs import fly_all
-    logging.getLogger().setLevel(logging.WARNING)
+    logging.getLogger().setLevel(logging.ERROR)  # the flights' warnings (an injected failure) are not figures
     loaded = [load_scenario(f) for f in files]
     out = {}
     for n in jobs:

@@ -76,7 +76,8 @@ def fly_all(scenarios: Sequence, *, jobs: int = 1, report: Path | None = None, s
         return outcomes  # type: ignore[return-value]
     ctx = multiprocessing.get_context("spawn")  # a fresh interpreter: nothing inherited but the arguments
     events = ctx.Queue()
-    with cf.ProcessPoolExecutor(jobs, mp_context=ctx, initializer=_init_worker, initargs=(events,)) as pool:
+    with cf.ProcessPoolExecutor(jobs, mp_context=ctx, initializer=_init_worker,
+                            initargs=(events, logging.getLogger().getEffectiveLevel())) as pool:
         futures = {pool.submit(_work, i, sc, report, speed, check_determinism): i for i, sc in enumerate(scenarios)}
         pending = set(futures)
         try:
@@ -117,10 +118,12 @@ def _outcome(future: cf.Future, scenario) -> Outcome:
 _EVENTS = None
 
 
-def _init_worker(events) -> None:
+def _init_worker(events, level: int) -> None:
     global _EVENTS
     _EVENTS = events
-    logging.getLogger().setLevel(logging.WARNING)  # as the parent: vehicle INFO is in the STATUSTEXTs
+    # the parent's level and format (a spawned worker has no handler: Python's last resort drops the format)
+    logging.basicConfig(level=level, format="%(levelname)s %(name)s: %(message)s")
+    logging.getLogger().setLevel(level)
 
 
 def _work(index: int, scenario, report, speed, check_determinism) -> Outcome:
