@@ -87,14 +87,14 @@ def bench_campaign(flights: int = 40, workers: tuple[int, ...] = (1, 2)) -> dict
             own.append(run_scenario(scenario_from_data(copy.deepcopy(f.data), str(file), file.parent)).wall_time_s)
         wall = time.perf_counter() - t0
         out["in_process"] = {"wall_s": wall, "flight_s": statistics.mean(own),
-                             "others": (_busy_cpu_s() - busy0 - (_tree_cpu_s() - mine0)) / wall}
+                             "others": max(0.0, _busy_cpu_s() - busy0 - (_tree_cpu_s() - mine0)) / wall}
         for n in workers:
             with dask_client(None, n) as (client, info):
                 rows: list[dict] = []
                 t1, busy0, mine0 = time.perf_counter(), _busy_cpu_s(), _tree_cpu_s()
                 fly_campaign(client, c, c.flights, rows.append)
                 wall = time.perf_counter() - t1
-                others = (_busy_cpu_s() - busy0 - (_tree_cpu_s() - mine0)) / wall
+                others = max(0.0, _busy_cpu_s() - busy0 - (_tree_cpu_s() - mine0)) / wall  # >= 0: sampling jitter
             out[n] = {"startup_s": info.startup_s, "wall_s": wall, "rows": len(rows), "others": others,
                       "worker_flight_s": statistics.mean(r["wall_time_s"] for r in rows)}
     return out
