@@ -39,7 +39,7 @@ from firmware_bridge.autopilot.autopilot import Autopilot
 from firmware_bridge.external import TruthCsv
 from firmware_bridge.mavlink.link import UdpLink
 from firmware_bridge.mavlink.node import VehicleNode
-from firmware_bridge.params import X500_DEFAULTS, ParamStore, load_definitions
+from firmware_bridge.params import X500_DEFAULTS, load_definitions
 from sitl import Airframe, Environment, Home, SensorConfig, Simulation, WindConfig
 from sitl.battery import Battery, BatteryConfig
 from sitl.clock import Pacer
@@ -117,11 +117,8 @@ class Vehicle:
         env = Environment(home=opts.home, wind=WindConfig(opts.wind_ned_m_s, opts.turbulence, tuple(opts.gusts)))
         state_dir = opts.state_dir / f"vehicle{sysid}" if opts.state_dir and opts.instances > 1 else opts.state_dir
         scaled = speed_scaled_timeouts(opts.speed) if opts.scale_timeouts else {}
-        # the Autopilot's own store and file (state_dir/parameters.tsv), with the speed-scaled timeouts
-        params = ParamStore(load_definitions({**X500_DEFAULTS, **scaled}),
-                            Path(state_dir) / "parameters.tsv" if state_dir is not None else None) if scaled else None
-        self.autopilot = Autopilot(af, env.home, params=params, magnetic=env.magnetic, estimator=opts.estimator,
-                                   state_dir=state_dir)
+        self.autopilot = Autopilot(af, env.home, magnetic=env.magnetic, estimator=opts.estimator,
+                                   state_dir=state_dir, defaults=scaled)
         battery = battery_from_params(self.autopilot.param)
         if opts.battery_remaining != 1.0:
             battery = Battery(battery, soc=opts.battery_remaining)

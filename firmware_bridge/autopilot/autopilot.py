@@ -100,7 +100,10 @@ class Autopilot:
 
     def __init__(self, airframe: Airframe, home: Home | None = None, *, params: ParamStore | None = None,
                  magnetic: MagneticField | None = None, estimator: str = "ekf",
-                 state_dir: Path | str | None = None):
+                 state_dir: Path | str | None = None, defaults: dict[str, float | int] | None = None):
+        """params: a store to use as it is; else the PX4 definitions with X500_DEFAULTS and then
+        `defaults` as their defaults (what a saved or set value overrides), kept in
+        state_dir/parameters.tsv when there is a state dir."""
         self.airframe = airframe
         self.origin = home or Home()
         self.state_dir = Path(state_dir) if state_dir is not None else None
@@ -108,7 +111,7 @@ class Autopilot:
             self.state_dir.mkdir(parents=True, exist_ok=True)
         if params is None:
             state_file = self.state_dir / "parameters.tsv" if self.state_dir is not None else None
-            params = ParamStore(load_definitions(X500_DEFAULTS), state_file)
+            params = ParamStore(load_definitions({**X500_DEFAULTS, **(defaults or {})}), state_file)
         self.params = params
         # every module reads parameters each tick: a dict kept current by the store's
         # notifications makes that a plain look-up, and a change still applies at once
