@@ -22,35 +22,13 @@ from scenarios.runner import run_scenario
 from scenarios.schema import scenario_from_data
 from sitl_cli.main import main
 
+from short_flights import takeoff_then
+
 # ~10 s simulated, ~0.5 s wall: take off to 3 m in a westerly wind, hover, check
-SHORT_HOVER = """
-[metadata]
-name = "short_hover"
-seed = 1
-time_limit_s = 40
-
-[environment.wind]
-from_deg = 270.0
-
-[[steps]]
-action = "wait_ready"
-
-[[steps]]
-action = "arm"
-
-[[steps]]
-action = "takeoff"
-alt_m = 3.0
-
-[[steps]]
-action = "wait_until"
-condition = "altitude > 2.7"
-timeout_s = 15
-
+SHORT_HOVER = takeoff_then("short_hover", """
 [[steps]]
 action = "wait"
 s = 6
-
 [[expect]]
 type = "altitude_band"
 min_m = 2.5
@@ -60,7 +38,7 @@ from_s = 7
 [[expect]]
 type = "max_tilt_deg"
 value = 10
-"""
+""", alt_m=3.0, reached_m=2.7, timeout_s=15, time_limit_s=40, tables="[environment.wind]\nfrom_deg = 270.0")
 
 WIND = "environment.wind.steady_m_s"
 GRID = ["--vary", f"{WIND}=0:8:4", "--vary", "vehicle.params.MPC_XY_CRUISE=uniform(4,8)", "--runs", "2"]

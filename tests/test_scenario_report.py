@@ -17,34 +17,15 @@ from scenarios.plots import write_plots
 from scenarios.runner import CheckResult, run_scenario
 from sitl_cli.scenario_cli import run_cli
 
+from short_flights import takeoff_then
+
 PLOTS = ("track", "altitude", "attitude", "speed", "setpoints")
 PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
 
-SHORT = """
-[metadata]
-name = "{name}"
-seed = {seed}
-time_limit_s = 60
-
-[[steps]]
-action = "wait_ready"
-
-[[steps]]
-action = "arm"
-
-[[steps]]
-action = "takeoff"
-alt_m = 3.0
-
-[[steps]]
-action = "wait_until"
-condition = "altitude > 2.5"
-timeout_s = 20
-
+SHORT = takeoff_then("{name}", """
 [[steps]]
 action = "wait"
 s = 3
-
 [[expect]]
 type = "max_tilt_deg"
 value = 15
@@ -55,7 +36,7 @@ min_m = 2.0
 max_m = 4.0
 from_s = 5
 {extra}
-"""
+""", seed="{seed}", time_limit_s=60)
 TOO_HIGH = '[[expect]]\ntype = "reach"\nnorth_m = 0\neast_m = 0\nalt_m = 50\nradius_m = 1\n'
 
 

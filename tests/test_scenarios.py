@@ -13,6 +13,8 @@ from scenarios import ScenarioError, load_scenario, loads_scenario
 from scenarios.runner import check_determinism, run_scenario
 from sitl_cli.scenario_cli import run_cli, write_junit
 
+from short_flights import takeoff_then
+
 ROOT = Path(__file__).resolve().parents[1]
 
 FILES = sorted((ROOT / "scenarios").glob("*.toml"))
@@ -272,28 +274,7 @@ def test_the_figure_eight_pattern_closes_and_spans_four_radii():
 
 
 # ---------------------------------------------------------------------------- failing flights
-FAILING = """
-[metadata]
-name = "{name}"
-seed = 1
-
-[[steps]]
-action = "wait_ready"
-
-[[steps]]
-action = "arm"
-
-[[steps]]
-action = "takeoff"
-alt_m = 5.0
-
-[[steps]]
-action = "wait_until"
-condition = "altitude > 4.5"
-timeout_s = 20
-{extra_steps}
-{expect}
-"""
+FAILING = takeoff_then("{name}", "{extra_steps}\n{expect}", alt_m=5.0, reached_m=4.5)
 
 
 def _write(tmp_path, name, extra_steps="", expect=""):
