@@ -32,9 +32,10 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Sequence
+from typing import TYPE_CHECKING, Sequence
 
-from .airframe import Airframe
+if TYPE_CHECKING:  # airframe.py builds its BatteryConfig from this module
+    from .airframe import Airframe
 
 # Resting cell voltage of a typical LiPo at soc 0, 0.05, ..., 1 (the common 21-point
 # chart: 3.50 3.62 3.69 3.71 3.73 3.75 3.77 3.79 3.80 3.82 3.84 3.85 3.87 3.91 3.95
@@ -96,13 +97,13 @@ class BatteryConfig:
         return self.cells * (self.v_empty_cell + shape * (self.v_full_cell - self.v_empty_cell))
 
 
-def rotor_power_coefficient(airframe: Airframe, config: BatteryConfig) -> float:
+def rotor_power_coefficient(airframe: "Airframe", config: BatteryConfig) -> float:
     """c (W s^3 / rad^3) in P_elec = c sum_i w_i^3: shaft_torque_scale k_m k_f / motor_efficiency."""
     return (config.shaft_torque_scale * airframe.moment_per_thrust_m
             * airframe.thrust_coefficient_n_s2_rad2 / config.motor_efficiency)
 
 
-def rotor_power_w(airframe: Airframe, config: BatteryConfig, rotor_speeds_rad_s: Sequence[float]) -> float:
+def rotor_power_w(airframe: "Airframe", config: BatteryConfig, rotor_speeds_rad_s: Sequence[float]) -> float:
     """Electrical power (W) the motors draw at these rotor speeds (formula in the module docstring)."""
     return rotor_power_coefficient(airframe, config) * sum(w * w * w for w in rotor_speeds_rad_s)
 

@@ -50,7 +50,7 @@ def test_load_from_path(tmp_path):
     (lambda t: t.replace("[0.01, 0.01, 0.02]", "[[0.01, 0.001, 0], [0.0, 0.01, 0], [0, 0, 0.02]]"), "symmetric"),
     (lambda t: t.replace("speed_max_rad_s = 1000.0", "speed_max_rad_s = 300.0"), "cannot hover"),
     (lambda t: t.replace('spin = "cw"', 'spin = "left"', 1), "rotors[2].spin: expected 'ccw' or 'cw'"),
-    (lambda t: t[: t.rindex("[[rotors]]")], "exactly 4 [[rotors]]"),
+    (lambda t: t[: t.rindex("[[rotors]]")], "no yaw authority"),  # three upright rotors
     (lambda t: t.replace("moment_per_thrust_m = 0.016\n", ""), "missing key 'motors.moment_per_thrust_m'"),
     (lambda t: t.replace('name = "t"', 'name = "t"\n[extra]\na = 1'), "unknown key 'extra'"),
     (lambda t: t + "\nthis is not toml", "not valid TOML"),
