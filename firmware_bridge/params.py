@@ -72,7 +72,6 @@ _NO_VALUES: Mapping[int, str] = MappingProxyType({})
 # CAL_MAG1_ID (one simulated magnetometer), SDLOG_* (no logger), SENS_*_OFF (save-forcing hacks).
 SITL_DEFAULTS: Mapping[str, Value] = MappingProxyType({
     "SYS_AUTOSTART": 4001,
-    "MAV_TYPE": 2,  # MAV_TYPE_QUADROTOR
     "CAL_ACC0_ID": 1310988,  # DRV_IMU_DEVTYPE_SIM, bus 1, address 1, SIMULATION
     "CAL_GYRO0_ID": 1310988,
     "CAL_MAG0_ID": 197388,
@@ -82,25 +81,10 @@ SITL_DEFAULTS: Mapping[str, Value] = MappingProxyType({
     "IMU_INTEG_RATE": 250,
     "IMU_GYRO_RATEMAX": 800,
     "NAV_ACC_RAD": 2.0,
+    "NAV_DLL_ACT": 2,  # return on data-link loss (PX4's x500 airframe sets it)
 })
-
-# PX4's x500 airframe file (init.d-posix/airframes/4001_gz_x500) on top of SITL_DEFAULTS.
-# Its SIM_GZ_EC_* motor range (150..1000 rad/s) is not a parameter here: the airframe TOML owns it.
-X500_DEFAULTS: Mapping[str, Value] = MappingProxyType({
-    **SITL_DEFAULTS,
-    "CA_AIRFRAME": 0,
-    "CA_ROTOR_COUNT": 4,
-    "CA_ROTOR0_PX": 0.13, "CA_ROTOR0_PY": 0.22, "CA_ROTOR0_KM": 0.05,
-    "CA_ROTOR1_PX": -0.13, "CA_ROTOR1_PY": -0.20, "CA_ROTOR1_KM": 0.05,
-    "CA_ROTOR2_PX": 0.13, "CA_ROTOR2_PY": -0.22, "CA_ROTOR2_KM": -0.05,
-    "CA_ROTOR3_PX": -0.13, "CA_ROTOR3_PY": 0.20, "CA_ROTOR3_KM": -0.05,
-    "MPC_THR_HOVER": 0.60,
-    "NAV_DLL_ACT": 2,  # return on data-link loss
-    # the simulated pack (sitl.battery defaults): 4S 5000 mAh LiPo, 20 mOhm; PX4's default
-    # BAT1_V_EMPTY / BAT1_V_CHARGED (3.6 / 4.05 V) fit its voltage curve better than its ends
-    "BAT1_CAPACITY": 5000.0, "BAT1_R_INTERNAL": 0.02,
-})
-
+# What an airframe implies (rotor geometry, MAV_TYPE, hover thrust, pack) and its own overrides
+# come on top of these: firmware_bridge.airframe_params.px4_defaults.
 
 class ParamDefinitionError(ValueError):
     """A bad definition or override; the message names the file and line or the parameter."""
@@ -314,7 +298,7 @@ def parse_tsv(text: str, source: str = "<string>") -> tuple[ParamDef, ...]:
 
 def load_definitions(overrides: Mapping[str, Value] | None = None) -> tuple[ParamDef, ...]:
     """Every packaged definition, sorted by name (so indices are stable), with `overrides`
-    replacing defaults (e.g. X500_DEFAULTS). An unknown or out-of-range override raises."""
+    replacing defaults (e.g. airframe_params.px4_defaults). An unknown or out-of-range override raises."""
     by_name: dict[str, ParamDef] = {}
     package = resources.files("firmware_bridge")
     for filename in DEFINITION_FILES:

@@ -401,8 +401,8 @@ def _check_failure(t: Table, a: dict) -> None:
 
 
 def _check_param(t: Table, name: str, value: Any, key: str) -> None:
-    from firmware_bridge.params import X500_DEFAULTS, load_definitions
-    defs = {d.name: d for d in load_definitions(X500_DEFAULTS)}
+    from firmware_bridge.params import SITL_DEFAULTS, load_definitions
+    defs = {d.name: d for d in load_definitions(SITL_DEFAULTS)}
     if name not in defs:
         raise t.fail(key, f"unknown PX4 parameter {name!r}")
     if defs[name].type == "INT32" and (isinstance(value, float) and not value.is_integer()):

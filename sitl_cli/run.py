@@ -39,7 +39,7 @@ from firmware_bridge.autopilot.autopilot import Autopilot
 from firmware_bridge.external import TruthCsv
 from firmware_bridge.mavlink.link import UdpLink
 from firmware_bridge.mavlink.node import VehicleNode
-from firmware_bridge.params import X500_DEFAULTS, load_definitions
+from firmware_bridge.params import SITL_DEFAULTS, load_definitions
 from sitl import Airframe, Environment, Home, SensorConfig, Simulation, WindConfig
 from sitl.battery import Battery, BatteryConfig
 from sitl.clock import Pacer
@@ -162,7 +162,7 @@ def speed_scaled_timeouts(speed: float | None) -> dict[str, float | int]:
     if speed == 1.0:
         return {}
     factor = AS_FAST_AS_POSSIBLE_FACTOR if speed is None else speed
-    defs = {d.name: d for d in load_definitions(X500_DEFAULTS)}
+    defs = {d.name: d for d in load_definitions(SITL_DEFAULTS)}
     out: dict[str, float | int] = {}
     for name in SPEED_SCALED_TIMEOUTS:
         d = defs.get(name)

@@ -7,9 +7,12 @@ from dataclasses import dataclass, field
 
 from firmware_bridge.autopilot.autopilot import Autopilot
 from firmware_bridge.autopilot.mission import MissionItem
-from firmware_bridge.params import ParamStore, X500_DEFAULTS, load_definitions
+from firmware_bridge.params import ParamStore, load_definitions
 from sitl import Airframe, Environment, SensorConfig, Simulation
 from sitl.geodesy import ned_to_geodetic
+from firmware_bridge.airframe_params import px4_defaults
+
+X500_DEFAULTS = px4_defaults(Airframe.load("x500"))  # what the built-in autopilot flies the x500 with
 
 
 @dataclass

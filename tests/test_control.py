@@ -14,13 +14,16 @@ import pytest
 from firmware_bridge.autopilot.control.allocation import (ControlAllocator, ThrustCurve,
                                                            allocation_config)
 from firmware_bridge.autopilot.control.attitude import AttitudeControl, AttitudeControlConfig, ATTITUDE_PARAMS
-from firmware_bridge.autopilot.control.controller import X500_CONTROL_DEFAULTS, MulticopterControl
+from firmware_bridge.autopilot.control.controller import MulticopterControl
 from firmware_bridge.autopilot.control.position import thrust_to_attitude
 from firmware_bridge.autopilot.types import (NAN, ActuatorSetpoint, AttitudeSetpoint, EstimatedState,
                                              RateSetpoint, TrajectorySetpoint)
-from firmware_bridge.params import X500_DEFAULTS, ParamStore, bind, load_definitions
+from firmware_bridge.params import ParamStore, bind, load_definitions
 from sitl import Airframe, Vehicle
 from sitl.rotation import euler_to_quat, quat_multiply
+from firmware_bridge.airframe_params import px4_defaults
+
+X500_DEFAULTS = px4_defaults(Airframe.load("x500"))  # what the built-in autopilot flies the x500 with
 
 CONTROL_DT = 0.004
 PHYSICS_DT = 0.001
@@ -53,7 +56,7 @@ class Rig:
 
     def __init__(self, position_ned=(0.0, 0.0, -10.0), hovering=True, **vehicle_kw):
         self.af = Airframe.load("x500")
-        self.store = ParamStore(load_definitions({**X500_DEFAULTS, **X500_CONTROL_DEFAULTS}))
+        self.store = ParamStore(load_definitions(X500_DEFAULTS))
         speeds = [self.af.hover_speed_rad_s] * 4 if hovering else None
         self.vehicle = Vehicle(self.af, position_ned=position_ned, rotor_speeds=speeds, **vehicle_kw)
         self.ctl = MulticopterControl(self.af, self.store)
@@ -294,11 +297,11 @@ def allocator() -> ControlAllocator:
 
 def test_effectiveness_follows_the_px4_rotor_parameters(allocator):
     b = allocator.effectiveness
-    ct, km = 6.5, 0.05
-    assert b[:, 0] == pytest.approx([-0.22 * ct, 0.13 * ct, km * ct, 0.0, 0.0, -ct])
-    assert b[:, 1] == pytest.approx([0.20 * ct, -0.13 * ct, km * ct, 0.0, 0.0, -ct])
-    assert b[:, 2] == pytest.approx([0.22 * ct, 0.13 * ct, -km * ct, 0.0, 0.0, -ct])
-    assert b[:, 3] == pytest.approx([-0.20 * ct, -0.13 * ct, -km * ct, 0.0, 0.0, -ct])
+    ct, km, a = 8.549, 0.016, 0.174  # the x500's rotors: k_f w_max^2, moment per thrust, arm (x500.toml)
+    assert b[:, 0] == pytest.approx([-a * ct, a * ct, km * ct, 0.0, 0.0, -ct])
+    assert b[:, 1] == pytest.approx([a * ct, -a * ct, km * ct, 0.0, 0.0, -ct])
+    assert b[:, 2] == pytest.approx([a * ct, a * ct, -km * ct, 0.0, 0.0, -ct])
+    assert b[:, 3] == pytest.approx([-a * ct, -a * ct, -km * ct, 0.0, 0.0, -ct])
     # full thrust is all motors at 1, hover thrust all at the hover fraction
     assert allocator.allocate((0.0, 0.0, 0.0), 1.0) == pytest.approx((1.0,) * 4)
     assert allocator.allocate((0.0, 0.0, 0.0), 0.6) == pytest.approx((0.6,) * 4)
@@ -328,8 +331,8 @@ def test_saturation_keeps_roll_pitch_and_gives_up_yaw_first(allocator):
     assert allocator.saturation_positive == (False, False, True)
     assert not allocator.torque_achieved
     # too much roll for the thrust: thrust is lowered (never raised, airmode off) before roll is cut
-    u = allocator.allocate((1.0, 0.0, 0.0), 0.9)
-    assert allocator.allocated_torque[0] == pytest.approx(1.0, abs=1e-6)
+    u = allocator.allocate((0.7, 0.0, 0.0), 0.9)  # a symmetric X mixes roll 0.7 into motors at +-0.495
+    assert allocator.allocated_torque[0] == pytest.approx(0.7, abs=1e-6)
     assert allocator.allocated_thrust < 0.9 and max(u) <= 1.0
 
 
@@ -365,7 +368,7 @@ def test_rotor_parameter_change_rebuilds_the_allocator():
     old = ctl.allocator
     assert store.set("CA_ROTOR0_KM", 0.03).ok
     ctl.update(CONTROL_DT, est, RateSetpoint((0.0, 0.0, 0.0), 0.5))
-    assert ctl.allocator is not old and ctl.allocator.effectiveness[2, 0] == pytest.approx(6.5 * 0.03)
+    assert ctl.allocator is not old and ctl.allocator.effectiveness[2, 0] == pytest.approx(8.549 * 0.03)
 
 
 def test_attitude_law_matches_px4_on_simple_cases():

@@ -9,11 +9,15 @@ from pathlib import Path
 import pytest
 
 from firmware_bridge.params import (
-    DEG, MAV_PARAM_TYPE_INT32, MAV_PARAM_TYPE_REAL32, X500_DEFAULTS, ParamDef,
+    DEG, MAV_PARAM_TYPE_INT32, MAV_PARAM_TYPE_REAL32, ParamDef,
     ParamDefinitionError, ParamStore, SetStatus, bind, decode_bytewise, decode_bytewise_bytes,
     encode_bytewise, encode_bytewise_bytes, load_definitions, param_names, param_type_from_mav,
     parse_tsv,
 )
+from firmware_bridge.airframe_params import px4_defaults
+from sitl import Airframe
+
+X500_DEFAULTS = px4_defaults(Airframe.load("x500"))  # what the built-in autopilot flies the x500 with
 
 SHARED_TSV = Path(__file__).resolve().parents[2] / "shared" / "specs" / "px4_params.tsv"
 PACKAGED_TSV = Path(__file__).resolve().parents[1] / "firmware_bridge" / "px4_params.tsv"
@@ -117,7 +121,7 @@ def test_x500_defaults_applied(x500_defs):
     generic = {d.name: d.default for d in load_definitions()}
     x500 = {d.name: d.default for d in x500_defs}
     assert (generic["MPC_THR_HOVER"], generic["NAV_DLL_ACT"], generic["CA_ROTOR_COUNT"]) == (0.5, 0, 0)
-    assert x500["MPC_THR_HOVER"] == 0.60
+    assert x500["MPC_THR_HOVER"] == 0.59  # the x500's hover thrust fraction, 0.592 (x500.toml)
     assert x500["NAV_DLL_ACT"] == 2
     assert x500["CA_ROTOR_COUNT"] == 4
     rotors = [(x500[f"CA_ROTOR{i}_PX"], x500[f"CA_ROTOR{i}_PY"], x500[f"CA_ROTOR{i}_KM"])
@@ -277,7 +281,7 @@ def test_lookups_of_unknown_names_and_indices(store):
 
 
 def test_snapshot_and_bind(store):
-    assert store.snapshot(["MPC_THR_HOVER", "NAV_DLL_ACT"]) == {"MPC_THR_HOVER": 0.6, "NAV_DLL_ACT": 2}
+    assert store.snapshot(["MPC_THR_HOVER", "NAV_DLL_ACT"]) == {"MPC_THR_HOVER": 0.59, "NAV_DLL_ACT": 2}
     assert len(store.snapshot()) == store.count
 
     @dataclass(frozen=True)
@@ -314,7 +318,7 @@ def test_set_persists_and_a_new_store_reads_it(x500_defs, state_file):
 def test_state_file_holds_only_non_defaults(x500_defs, state_file):
     store = ParamStore(x500_defs, state_file)
     store.set("MPC_THR_HOVER", 0.7)
-    store.set("MPC_THR_HOVER", 0.6)
+    store.set("MPC_THR_HOVER", 0.59)
     assert [l for l in state_file.read_text().splitlines() if not l.startswith("#")] == []
 
 
@@ -322,7 +326,7 @@ def test_saved_values_survive_a_change_of_other_defaults(state_file):
     ParamStore(load_definitions(), state_file).set("RTL_RETURN_ALT", 45.0)
     store = ParamStore(load_definitions(X500_DEFAULTS), state_file)
     assert store.get("RTL_RETURN_ALT") == 45.0
-    assert store.get("MPC_THR_HOVER") == 0.6
+    assert store.get("MPC_THR_HOVER") == 0.59
 
 
 def test_corrupt_state_file_gives_defaults_and_a_warning(x500_defs, state_file, caplog):

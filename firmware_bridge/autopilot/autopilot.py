@@ -24,7 +24,8 @@ from sitl.airframe import Airframe
 from sitl.geodesy import Home, geodetic_to_ned, ned_to_geodetic
 from sitl.magnetic import MagneticField
 
-from ..params import ParamStore, X500_DEFAULTS, load_definitions
+from ..airframe_params import px4_defaults
+from ..params import ParamStore, load_definitions
 from .control.controller import MulticopterControl
 from .estimator import Estimator, TruthEstimator
 from .failsafe import Action, battery_action, geofence_action, link_loss_action, offboard_loss_action
@@ -101,7 +102,8 @@ class Autopilot:
     def __init__(self, airframe: Airframe, home: Home | None = None, *, params: ParamStore | None = None,
                  magnetic: MagneticField | None = None, estimator: str = "ekf",
                  state_dir: Path | str | None = None, defaults: dict[str, float | int] | None = None):
-        """params: a store to use as it is; else the PX4 definitions with X500_DEFAULTS and then
+        """params: a store to use as it is; else the PX4 definitions with the airframe's defaults
+        (airframe_params.px4_defaults: derived from the file, then its [px4] table) and then
         `defaults` as their defaults (what a saved or set value overrides), kept in
         state_dir/parameters.tsv when there is a state dir."""
         self.airframe = airframe
@@ -111,7 +113,7 @@ class Autopilot:
             self.state_dir.mkdir(parents=True, exist_ok=True)
         if params is None:
             state_file = self.state_dir / "parameters.tsv" if self.state_dir is not None else None
-            params = ParamStore(load_definitions({**X500_DEFAULTS, **(defaults or {})}), state_file)
+            params = ParamStore(load_definitions({**px4_defaults(airframe), **(defaults or {})}), state_file)
         self.params = params
         # every module reads parameters each tick: a dict kept current by the store's
         # notifications makes that a plain look-up, and a change still applies at once

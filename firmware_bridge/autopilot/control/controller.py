@@ -11,17 +11,14 @@ motors at full speed). Parameters come from the store in PX4's units, are conver
 change (a subscription marks them stale; the next update rebuilds them), and so take effect
 at the next control step.
 
-Defaults: the x500 flies well with PX4's default gains on this physics, so no default is
-overridden; `X500_CONTROL_DEFAULTS` is where an override would go (merge it into the
-definitions: load_definitions({**X500_DEFAULTS, **X500_CONTROL_DEFAULTS})).
+Defaults: PX4's gains, with the airframe file's [px4] overrides on top (the x500 flies well on
+PX4's defaults; a small or large vehicle sets its own, as PX4's airframe scripts do).
 """
 
 from __future__ import annotations
 
 import logging
 import math
-from collections.abc import Mapping
-from types import MappingProxyType
 
 from sitl.airframe import Airframe
 
@@ -34,9 +31,6 @@ from .position import POSITION_PARAMS, PositionControl, PositionControlConfig
 from .rate import RATE_PARAMS, RateControl, RateControlConfig
 
 logger = logging.getLogger(__name__)
-
-# PX4 defaults this simulator changes for the x500 (none needed; see the module docstring).
-X500_CONTROL_DEFAULTS: Mapping[str, Value] = MappingProxyType({})
 
 _NAN3 = (math.nan, math.nan, math.nan)
 
