@@ -1,0 +1,94 @@
+"""The shipped airframe presets: each loads, is what its comments say, and flies.
+
+The seeds' '+' quad and the x500 must hover within 0.1 m RMS in still air (issue 11), flown
+in-process in lockstep by the built-in autopilot on the real physics and sensors. The other
+presets are checked for what their files claim (rotor count, PX4 motor order, derived PX4
+parameters); they fly the scenario library (`sitl scenario run scenarios/ --airframe NAME`).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from firmware_bridge.airframe_params import px4_defaults
+from firmware_bridge.autopilot.autopilot import Autopilot
+from sitl import Airframe, Environment, SensorConfig, Simulation
+from sitl.airframe import presets
+
+HOVER_ALT_M = 5.0
+
+
+def test_every_preset_loads_and_its_px4_parameters_are_valid():
+    assert {"x500", "seed_plus", "hex_x", "cf2"} <= set(presets())
+    for name in presets():
+        af = Airframe.load(name)
+        values = px4_defaults(af)  # raises for an override PX4 does not know or out of range
+        assert values["CA_ROTOR_COUNT"] == af.num_rotors
+        assert af.name == name
+
+
+def _angles_deg(af: Airframe) -> list[float]:
+    return [math.degrees(math.atan2(r.position_frd_m[1], r.position_frd_m[0])) % 360 for r in af.rotors]
+
+
+def test_hex_x_is_px4s_hexa_x_in_px4s_motor_order():
+    af = Airframe.load("hex_x")
+    # PX4 6001 / CA geometry 'Hexa X': right CW, left CCW, front-left CW, rear-right CCW,
+    # front-right CCW, rear-left CW (bearing from the nose, clockwise seen from above)
+    expected = [(90, -1), (270, 1), (330, -1), (150, 1), (30, 1), (210, -1)]
+    for (bearing, spin), got, r in zip(expected, _angles_deg(af), af.rotors):
+        assert abs((got - bearing + 180) % 360 - 180) < 2.0, (bearing, got)
+        assert r.spin == spin
+    d = px4_defaults(af)
+    assert d["MAV_TYPE"] == 13 and d["CA_FAILURE_MODE"] == 1
+    assert [d[f"CA_ROTOR{i}_KM"] > 0 for i in range(6)] == [False, True, False, True, True, False]
+    # the hover thrust lies inside the motor range with room to spare on five motors
+    assert af.hover_thrust_fraction * 6 / 5 < 0.5
+
+
+def test_cf2_is_a_crazyflie_with_its_own_gains_and_pack():
+    af = Airframe.load("cf2")
+    assert af.num_rotors == 4 and af.mass_kg == pytest.approx(0.027)
+    assert _angles_deg(af) == pytest.approx([45, 225, 315, 135])  # PX4 quad X order
+    assert [r.spin for r in af.rotors] == [1, 1, -1, -1]
+    assert af.battery.cells == 1 and af.battery.capacity_mah == 250
+    d = px4_defaults(af)
+    assert d["BAT1_N_CELLS"] == 1 and d["BAT1_CAPACITY"] == 250
+    assert d["MC_YAWRATE_P"] < 0.05  # PX4's 0.2 makes its yaw loop unstable
+    # thrust to weight of about 2.2 (14.5 g per rotor at 2500 rad/s for 27 g)
+    assert af.max_thrust_n / (af.mass_kg * 9.80665) == pytest.approx(2.17, abs=0.05)
+
+
+def _hover_rms_m(name: str, seed: int = 3) -> tuple[float, float]:
+    """Take off to 5 m, settle 10 s, then the RMS of the 3-D position error over 20 s of
+    hover (against the autopilot's held position setpoint), and the peak tilt (deg)."""
+    af, env = Airframe.load(name), Environment()
+    sim = Simulation(af, env, SensorConfig(), seed=seed)
+    ap = Autopilot(af, env.home)
+    sim.attach(ap)
+    sim.advance(2.0)
+    assert ap.arm().ok
+    assert ap.takeoff(env.home.alt_m + HOVER_ALT_M).ok
+    sim.advance(25.0)  # climb (about 5 s) and 10 s or more of settling
+    assert ap.mode.name == "AUTO_LOITER" and not sim.vehicle.contact.crashed
+    errors, tilt = [], 0.0
+    for _ in range(200):
+        sim.advance(0.1)
+        s = sim.vehicle.state
+        sp = np.array(ap.setpoint.position_ned)
+        errors.append(float(np.sum((np.array(s.position_ned) - sp) ** 2)))
+        roll, pitch, _ = s.euler
+        tilt = max(tilt, math.degrees(math.acos(math.cos(roll) * math.cos(pitch))))
+    assert -sim.vehicle.state.position_ned[2] == pytest.approx(HOVER_ALT_M, abs=0.5)
+    return math.sqrt(sum(errors) / len(errors)), tilt
+
+
+@pytest.mark.parametrize("name", ["x500", "seed_plus"])
+def test_hovers_within_a_decimetre_rms_in_still_air(name):
+    rms, tilt = _hover_rms_m(name)
+    print(f"{name}: hover position error RMS {rms:.3f} m, peak tilt {tilt:.1f} deg")
+    assert rms < 0.1
+    assert tilt < 5.0
