@@ -93,6 +93,8 @@ class ScenarioResult:
     fence_radius_m: float | None = None  # GF_MAX_HOR_DIST when the scenario set one > 0
     crash_t_s: float | None = None  # when ground contact reported the crash
     crash_detail: str = ""  # e.g. 'impact 7.3 m/s at (12.0, 3.1) m'
+    airframe: str = ""  # the airframe flown (name), "" if it was never loaded
+    skipped: str = ""  # why it was not flown on this airframe (then passed is False and nothing flew)
 
     @property
     def failures(self) -> list[str]:
@@ -608,6 +610,7 @@ def _fly(sc: Scenario, result: ScenarioResult, log_dir: Path | None, speed: floa
     try:
         veh = _build_vehicle(sc, gcs.port, api_sink.getsockname()[1], log_dir)
         sim = veh.sim
+        result.airframe = sim.vehicle.airframe.name
         from sitl_cli.run import CONTROL_RATE_HZ
         period_us = 1_000_000 // CONTROL_RATE_HZ
         steps = period_us // sim.physics_dt_us
@@ -905,6 +908,11 @@ def run_scenario(scenario: Scenario, report_dir: str | Path | None = None,
         del result._gcs  # type: ignore[attr-defined]
     result.wall_time_s = time.perf_counter() - t0
     return result
+
+
+def skipped_result(scenario: Scenario, reason: str, airframe: str = "") -> ScenarioResult:
+    """The result of a scenario that does not apply to the airframe: not flown, not failed."""
+    return ScenarioResult(scenario.name, scenario.source, passed=False, airframe=airframe, skipped=reason)
 
 
 def check_determinism(scenario: Scenario) -> tuple[bool, str]:

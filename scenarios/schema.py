@@ -12,10 +12,11 @@ from __future__ import annotations
 import math
 import re
 import tomllib
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
+from sitl.airframe import MAX_ROTORS, MIN_ROTORS, Airframe
 from sitl.geodesy import Home
 from sitl.strict_toml import ConfigError, Table, parse
 from sitl.wind import Gust
@@ -83,7 +84,7 @@ MANUAL_MODE_NAMES = ("MANUAL", "STABILIZED", "ACRO", "ALTCTL", "POSCTL")
 # MAV_CMD_INJECT_FAILURE p1 / p2 (MAVLink FAILURE_UNIT / FAILURE_TYPE) that the simulator applies
 FAILURE_UNITS = {"gyro": 0, "accel": 1, "mag": 2, "baro": 3, "gps": 4, "motor": 101}
 FAILURE_TYPES = {"ok": 0, "off": 1, "stuck": 2}
-MOTORS = 4  # motor instances 1..4 (0: all), as sitl_cli.run.FaultInjector numbers them
+MOTORS = MAX_ROTORS  # motor instances 1..n (0: all); checked against the airframe's n (check_airframe)
 # the autopilot's failsafe actions (firmware_bridge.autopilot.failsafe.Action), as expectations name them
 FAILSAFE_ACTIONS = ("ANY", "WARN", "HOLD", "RTL", "LAND", "TERMINATE", "DISARM", "POSCTL", "ALTCTL", "MANUAL")
 ITEM_COMMANDS = ("waypoint", "takeoff", "land", "rtl", "loiter_time")
@@ -197,6 +198,9 @@ class Metadata:
     tags: tuple[str, ...] = ()
     seed: int = 0
     time_limit_s: float = 600.0
+    # airframes this scenario does not apply to: (selector, reason); a selector is an airframe
+    # name or 'rotors:N' (every airframe with N rotors). See not_applicable().
+    not_for: tuple[tuple[str, str], ...] = ()
 
 
 @dataclass(frozen=True)
@@ -513,6 +517,65 @@ def _check_timeline(source: str, vehicle: VehicleSpec, steps: tuple, expect: tup
     return tuple(out)
 
 
+_AIRFRAME_NAME_RE = re.compile(r"^[A-Za-z0-9_.-]+$")
+_ROTORS_RE = re.compile(r"^rotors:([0-9]+)$")
+
+
+def _not_for(t: Table) -> tuple[tuple[str, str], ...]:
+    """[metadata.not_for]: selector = "reason", the reason required and non-empty."""
+    out = []
+    for key in list(t.data):
+        m = _ROTORS_RE.match(key)
+        if m is not None:
+            if not MIN_ROTORS <= int(m.group(1)) <= MAX_ROTORS:
+                raise t.fail(key, f"expected a rotor count {MIN_ROTORS}..{MAX_ROTORS} in 'rotors:N'")
+        elif not _AIRFRAME_NAME_RE.match(key):
+            raise t.fail(key, "expected an airframe name (its file's `name`) or 'rotors:N'")
+        reason = t.text(key)
+        if not reason.strip():
+            raise t.fail(key, "expected the reason why the scenario does not apply to this airframe")
+        out.append((key, reason.strip()))
+    t.done()
+    return tuple(out)
+
+
+def not_applicable(sc: "Scenario", af: Airframe) -> str | None:
+    """Why `sc` does not apply to airframe `af` (its [metadata.not_for] entry for the airframe's
+    name or its rotor count), or None when it applies."""
+    for selector, reason in sc.metadata.not_for:
+        if selector == af.name or selector == f"rotors:{af.num_rotors}":
+            return f"not for {af.name}: {reason}"
+    return None
+
+
+def motor_instances(sc: "Scenario") -> list[tuple[Step, int]]:
+    """The inject_failure steps on one motor (instance > 0), with the motor number (1-based)."""
+    return [(st, st.get("instance")) for st in sc.steps
+            if st.action == "inject_failure" and st.get("unit") == "motor" and st.get("instance")]
+
+
+def with_airframe(sc: "Scenario", airframe: str) -> "Scenario":
+    """The scenario flown on another airframe (`sitl scenario run --airframe`)."""
+    return replace(sc, vehicle=replace(sc.vehicle, airframe=airframe))
+
+
+def check_airframe(sc: "Scenario", key: str = "vehicle.airframe") -> Airframe:
+    """Load the scenario's airframe, with the PX4 parameters it implies (a bad file or [px4]
+    override is refused here, before anything flies), and check the motor failures against
+    its rotor count. ScenarioError names the scenario file and `key`."""
+    from firmware_bridge.airframe_params import px4_defaults
+    try:
+        af = Airframe.load(sc.vehicle.airframe)
+        px4_defaults(af)
+    except (ConfigError, ValueError) as e:
+        raise ScenarioError(f"{sc.source}: {key}: {e}") from None
+    for st, motor in motor_instances(sc):
+        if motor > af.num_rotors:
+            raise ScenarioError(f"{sc.source}: {st.where}.instance: motor {motor}, but airframe {af.name} has "
+                                f"{af.num_rotors} motors")
+    return af
+
+
 def _turbulence(t: Table) -> str | float:
     v = t.raw("turbulence", "none")
     if isinstance(v, str) and v in ("none", "light", "moderate", "severe"):
@@ -557,8 +620,10 @@ def _scenario(top: Table, source: str, base: Path | None) -> Scenario:
     tags = m.raw("tags", [])
     if not isinstance(tags, list) or not all(isinstance(x, str) for x in tags):
         raise m.fail("tags", f"expected a list of strings, got {tags!r}")
+    not_for = _not_for(m.table("not_for")) if m.has("not_for") else ()
+    m.used.add("not_for")
     meta = Metadata(m.text("name"), m.text("description", ""), tuple(tags), m.integer("seed", 0),
-                    m.number("time_limit_s", 600.0))
+                    m.number("time_limit_s", 600.0), not_for)
     if meta.time_limit_s <= 0:
         raise m.fail("time_limit_s", "expected a time > 0 s")
     m.done()

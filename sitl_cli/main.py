@@ -115,6 +115,9 @@ def build_parser() -> argparse.ArgumentParser:
                               help="fly N scenarios at once, each in its own process (default 1)")
     scenario_run.add_argument("--speed", type=_speed, default=None,
                               help="times real time (0.5..100); default: lockstep as fast as possible")
+    scenario_run.add_argument("--airframe", default=None, metavar="NAME|FILE",
+                              help="fly every scenario on this preset or airframe TOML file instead of its "
+                                   "[vehicle] airframe; scenarios that declare it out of scope are skipped")
     sweep = scenario_sub.add_parser("sweep", help="a campaign: one scenario over a grid of keys and seeds, on Dask")
     sweep.add_argument("file", type=Path, metavar="FILE", help="the scenario .toml file")
     sweep.add_argument("--vary", action="append", default=[], metavar="KEY=SPEC",
@@ -183,7 +186,8 @@ def main(argv: list[str] | None = None) -> int:
             from .scenario_cli import run_cli
             if args.jobs < 1:
                 raise ValueError("--jobs must be at least 1")
-            return run_cli(args.paths, args.report, args.check_determinism, jobs=args.jobs, speed=args.speed)
+            return run_cli(args.paths, args.report, args.check_determinism, jobs=args.jobs, speed=args.speed,
+                           airframe=args.airframe)
         elif args.command == "bench" and args.what == "scenarios":
             from .bench_scenarios import print_scenarios
             print_scenarios(jobs=args.scenario_jobs)

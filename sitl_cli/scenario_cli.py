@@ -1,4 +1,4 @@
-"""`sitl scenario run PATH... [--report DIR] [--check-determinism] [--jobs N] [--speed X]`.
+"""`sitl scenario run PATH... [--airframe NAME|FILE] [--report DIR] [--check-determinism] [--jobs N] [--speed X]`.
 
 Live progress while flying, one result line per scenario as it finishes, then a summary
 table in file order; exit 1 if any scenario fails (a step, a crash, an expectation, or
@@ -6,6 +6,13 @@ determinism when asked), 2 if a file is refused. --jobs N flies N at once in wor
 processes. With --report DIR: DIR/<name>/trace.csv (10 Hz truth), the vehicle's .tlog and
 50 Hz truth CSV, the plots (track, altitude, attitude, speed, setpoints .png), and
 DIR/junit.xml for the whole run (one testcase per scenario).
+
+--airframe flies every scenario on that airframe instead of its [vehicle] airframe. A
+scenario that declares the airframe out of scope ([metadata.not_for], by name or rotor
+count), or that fails a motor the airframe does not have, is not flown: it is reported as
+skipped with its reason (the result line, the table, and <skipped message=...> in the
+JUnit), and does not fail the run. Every airframe is loaded and checked (with the PX4
+parameters it implies) before anything flies.
 """
 
 from __future__ import annotations
@@ -14,7 +21,17 @@ import logging
 import sys
 import time
 import xml.etree.ElementTree as ET
+from dataclasses import dataclass
 from pathlib import Path
+
+
+@dataclass(frozen=True)
+class Planned:
+    """One scenario as it will be flown: on which airframe, or why not (skip)."""
+
+    scenario: object  # scenarios.schema.Scenario, the airframe override applied
+    airframe: str  # the airframe's name
+    skip: str | None = None
 
 
 def _import_scenarios():
@@ -29,14 +46,58 @@ def expand(paths: list[str]) -> list[Path]:
     return out
 
 
-def write_junit(path: Path, results: list, determinism: dict[str, tuple[bool, str]] | None = None) -> None:
+def plan(scenarios: list, airframe: str | None = None) -> list[Planned]:
+    """Each scenario with its airframe (the override if given) and its skip reason, if any.
+
+    Raises ScenarioError (nothing flies) for an airframe that cannot be loaded, a [px4] override
+    PX4 would refuse, or a scenario whose own airframe lacks a motor it fails."""
+    schema, _ = _import_scenarios()
+    from sitl.airframe import Airframe
+    from sitl.strict_toml import ConfigError
+    af = None
+    if airframe is not None:
+        path = Path(airframe)
+        if path.suffix == ".toml" or path.exists():
+            airframe = str(path.resolve())  # worker processes and report files see the same file
+        try:
+            af = Airframe.load(airframe)
+            from firmware_bridge.airframe_params import px4_defaults
+            px4_defaults(af)
+        except (ConfigError, ValueError) as e:
+            raise schema.ScenarioError(f"--airframe: {e}") from None
+    out = []
+    for sc in scenarios:
+        if af is None:
+            own = schema.check_airframe(sc)
+            out.append(Planned(sc, own.name, schema.not_applicable(sc, own)))
+            continue
+        sc = schema.with_airframe(sc, airframe)
+        skip = schema.not_applicable(sc, af)
+        missing = [(st, m) for st, m in schema.motor_instances(sc) if m > af.num_rotors]
+        if skip is None and missing:
+            st, m = missing[0]
+            skip = f"not for {af.name}: {st.where} fails motor {m}, and {af.name} has {af.num_rotors} motors"
+        out.append(Planned(sc, af.name, skip))
+    return out
+
+
+def write_junit(path: Path, results: list, determinism: dict[str, tuple[bool, str]] | None = None,
+                airframe: str | None = None) -> None:
+    """One <testcase> per result; a skipped one has <skipped message=reason>. With an airframe
+    override the suite is 'scenarios on NAME' and the classname 'scenarios.NAME', so the
+    reports of one library on several airframes can be merged."""
     determinism = determinism or {}
-    suite = ET.Element("testsuite", name="scenarios", tests=str(len(results)),
-                       failures=str(sum(1 for r in results if not _passed(r, determinism))), errors="0",
+    classname = "scenarios" if airframe is None else f"scenarios.{airframe}"
+    suite = ET.Element("testsuite", name="scenarios" if airframe is None else f"scenarios on {airframe}",
+                       tests=str(len(results)), failures=str(sum(1 for r in results if _failed(r, determinism))),
+                       errors="0", skipped=str(sum(1 for r in results if getattr(r, "skipped", ""))),
                        time=f"{sum(r.wall_time_s for r in results):.3f}")
     for r in results:
-        case = ET.SubElement(suite, "testcase", classname="scenarios", name=r.name, time=f"{r.wall_time_s:.3f}",
+        case = ET.SubElement(suite, "testcase", classname=classname, name=r.name, time=f"{r.wall_time_s:.3f}",
                              file=str(r.source))
+        if getattr(r, "skipped", ""):
+            ET.SubElement(case, "skipped", message=r.skipped)
+            continue
         failures = list(r.failures)
         ok_det = determinism.get(r.name)
         if ok_det is not None and not ok_det[0]:
@@ -55,8 +116,12 @@ def _passed(r, determinism) -> bool:
     return r.passed and (d is None or d[0])
 
 
+def _failed(r, determinism) -> bool:
+    return not getattr(r, "skipped", "") and not _passed(r, determinism)
+
+
 def run_cli(paths: list[str], report: Path | None = None, check_determinism: bool = False,
-            out=None, jobs: int = 1, speed: float | None = None) -> int:
+            out=None, jobs: int = 1, speed: float | None = None, airframe: str | None = None) -> int:
     out = sys.stdout if out is None else out
     report = Path(report) if report is not None else None
     logging.getLogger().setLevel(logging.WARNING)  # the vehicles' INFO log is in their STATUSTEXTs and .tlog
@@ -67,25 +132,40 @@ def run_cli(paths: list[str], report: Path | None = None, check_determinism: boo
     if not files:
         print("sitl: error: no scenario files given", file=sys.stderr)
         return 2
-    try:  # every file is checked before anything flies
-        loaded = [schema.load_scenario(f) for f in files]
+    try:  # every file and airframe is checked before anything flies
+        planned = plan([schema.load_scenario(f) for f in files], airframe)
     except schema.ScenarioError as e:
         print(f"sitl: error: {e}", file=sys.stderr)
         return 2
+    from scenarios.runner import skipped_result
+    from .scenario_jobs import Outcome
     t0 = time.perf_counter()
-    display = ProgressDisplay(out, [sc.name for sc in loaded])
+    if airframe is not None:
+        shown = planned[0].airframe if planned[0].airframe == airframe else f"{planned[0].airframe} ({airframe})"
+        print(f"airframe: {shown} for every scenario", file=out)
+    fly = [i for i, p in enumerate(planned) if p.skip is None]
+    outcomes: list = [None] * len(planned)
+    for i, p in enumerate(planned):
+        if p.skip is not None:
+            outcomes[i] = Outcome(skipped_result(p.scenario, p.skip, p.airframe))
+            print(f"SKIP {p.scenario.name} ({p.scenario.source}): {p.skip}", file=out)
+    display = ProgressDisplay(out, [planned[i].scenario.name for i in fly])
     try:
-        outcomes = fly_all(loaded, jobs=jobs, report=report, speed=speed, check_determinism=check_determinism,
-                           on_event=display.event, on_done=lambda i, o: display.done(i, _result_lines(o)))
+        flown = fly_all([planned[i].scenario for i in fly], jobs=jobs, report=report, speed=speed,
+                        check_determinism=check_determinism, on_event=display.event,
+                        on_done=lambda i, o: display.done(i, _result_lines(o))) if fly else []
     finally:
         display.close()
+    for i, o in zip(fly, flown):
+        outcomes[i] = o
     results = [o.result for o in outcomes]
     det = {o.result.name: o.determinism for o in outcomes if o.determinism is not None}
-    _summary(results, det, check_determinism, time.perf_counter() - t0, out)
-    failed = sum(1 for r in results if not _passed(r, det))
+    _summary(results, det, check_determinism, time.perf_counter() - t0, out,
+             [p.airframe for p in planned])
+    failed = sum(1 for r in results if _failed(r, det))
     if report is not None:
         report.mkdir(parents=True, exist_ok=True)
-        write_junit(report / "junit.xml", results, det)
+        write_junit(report / "junit.xml", results, det, planned[0].airframe if airframe is not None else None)
         print(f"report: {report}", file=out)
     return 1 if failed else 0
 
@@ -99,15 +179,24 @@ def _result_lines(o) -> list[str]:
     return lines + [f"    note: {n}" for n in o.notes]
 
 
-def _summary(results: list, det: dict, check_determinism: bool, wall_s: float, out) -> None:
+def _summary(results: list, det: dict, check_determinism: bool, wall_s: float, out,
+             airframes: list[str] | None = None) -> None:
+    airframes = airframes or [getattr(r, "airframe", "") for r in results]
     width = max(len("scenario"), *(len(r.name) for r in results))
+    aw = max(len("airframe"), *(len(a) for a in airframes))
     print("", file=out)
-    print(f"{'scenario':<{width}}  result  checks  sim s   wall s" + ("  determinism" if check_determinism else ""),
-          file=out)
-    for r in results:
+    print(f"{'scenario':<{width}}  {'airframe':<{aw}}  result  checks  sim s   wall s"
+          + ("  determinism" if check_determinism else ""), file=out)
+    for r, af in zip(results, airframes):
+        if getattr(r, "skipped", ""):
+            print(f"{r.name:<{width}}  {af:<{aw}}  {'skip':<6}  {'-':>2} {'':<3}  {'-':>6}  {'-':>6}  {r.skipped}",
+                  file=out)
+            continue
         passed = sum(c.passed for c in r.checks)
         d = ("  " + ("identical" if det[r.name][0] else "DIFFERENT")) if r.name in det else ""
-        print(f"{r.name:<{width}}  {'pass' if _passed(r, det) else 'FAIL':<6}  {passed:>2}/{len(r.checks):<3}  "
-              f"{r.sim_time_s:6.1f}  {r.wall_time_s:6.1f}{d}", file=out)
-    failed = sum(1 for r in results if not _passed(r, det))
-    print(f"{len(results) - failed} passed, {failed} failed in {wall_s:.1f} s", file=out)
+        print(f"{r.name:<{width}}  {af:<{aw}}  {'pass' if _passed(r, det) else 'FAIL':<6}  "
+              f"{passed:>2}/{len(r.checks):<3}  {r.sim_time_s:6.1f}  {r.wall_time_s:6.1f}{d}", file=out)
+    failed = sum(1 for r in results if _failed(r, det))
+    skipped = sum(1 for r in results if getattr(r, "skipped", ""))
+    print(f"{len(results) - failed - skipped} passed, {failed} failed"
+          + (f", {skipped} skipped" if skipped else "") + f" in {wall_s:.1f} s", file=out)

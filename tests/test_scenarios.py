@@ -153,7 +153,7 @@ def _expect(body: str, extra: str = "") -> str:
     (_step('action = "inject_failure"\nunit = "airspeed"') + FAILURES_ON, "steps[1].unit", "gps"),
     (_step('action = "inject_failure"\nunit = "gps"\ntype = "garbage"') + FAILURES_ON, "steps[1].type", "stuck"),
     (_step('action = "inject_failure"\nunit = "motor"\ntype = "stuck"') + FAILURES_ON, "steps[1].type", "motor"),
-    (_step('action = "inject_failure"\nunit = "motor"\ninstance = 5') + FAILURES_ON, "steps[1].instance", "0..4"),
+    (_step('action = "inject_failure"\nunit = "motor"\ninstance = 9') + FAILURES_ON, "steps[1].instance", "0..8"),
     (_step('action = "inject_failure"\nunit = "gps"\ninstance = 1.5') + FAILURES_ON, "steps[1].instance",
      "integer"),
     (_step('action = "inject_failure"\nunit = "gps"'), "steps[1].action", "SYS_FAILURE_EN"),
