@@ -27,10 +27,14 @@ from .rotation import euler_rates_from_body_rates
 
 
 def euler_model_derivative(X, U, af: Airframe, g: float):
-    """dX/dt for the 12-state model; U = (w1^2, w2^2, w3^2, w4^2); diagonal inertia only."""
+    """dX/dt for the 12-state model; U = (w1^2, ..., wn^2); diagonal inertia, upright rotors only.
+
+    The seeds have 4 rotors; the sums below run over all n (the same rows for any count)."""
     I = af.inertia_kg_m2
     if any(I[i][j] != 0.0 for i in range(3) for j in range(3) if i != j):
         raise ValueError("the seeds' Euler model assumes a diagonal inertia (001 eq 41)")
+    if not af.upright:
+        raise ValueError("the seeds' Euler model has every rotor thrusting along body -Z (no tilt)")
     ixx, iyy, izz = I[0][0], I[1][1], I[2][2]
     ka = af.thrust_coefficient_n_s2_rad2
     km = af.moment_per_thrust_m * ka

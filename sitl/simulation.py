@@ -55,7 +55,7 @@ class Simulation:
         self.sensors = SensorSuite(sensors if sensors is not None else SensorConfig(),
                                    self.environment.home, self.environment.magnetic,
                                    self.random, self.physics_dt_us)
-        self.commands: list[float] = [math.nan] * 4
+        self.commands: list[float] = [math.nan] * airframe.num_rotors  # stopped until commanded
         self.firmware: Firmware | None = None
         self._control_period_us = 0
         self._pending: list[Reading] = []

@@ -1,4 +1,4 @@
-"""One quadrotor in its environment: motor commands in, rigid-body state out.
+"""One multirotor (3 to 8 rotors) in its environment: motor commands in, rigid-body state out.
 
 Each step runs the fixed pipeline: commands -> rotor speed targets -> wind and air
 (refreshed at 100 Hz) -> RK4 of the packed state (dynamics.py) -> quaternion
@@ -14,8 +14,8 @@ from typing import Sequence
 from .airframe import Airframe
 from .atmosphere import isa
 from .battery import Battery, BatteryConfig, rotor_power_coefficient
-from .dynamics import (SEA_LEVEL_DENSITY_KG_M3, Inputs, make_derivative, motor_decay, ned_to_frd,
-                       normalize_quaternion, step_state)
+from .dynamics import (N_RIGID, SEA_LEVEL_DENSITY_KG_M3, Inputs, make_derivative, make_dynamics, motor_decay,
+                       ned_to_frd, normalize_quaternion)
 from .environment import Environment
 from .ground import GROUND_DOWN_M, resolve_ground
 from .noise import RunRandom
@@ -36,7 +36,7 @@ class VehicleState:
     velocity_ned: Vec3
     quaternion: Quat  # (w, x, y, z), FRD -> NED
     rate_frd: Vec3
-    rotor_speeds: tuple[float, float, float, float]  # rad/s, PX4 motor order
+    rotor_speeds: tuple[float, ...]  # rad/s, one per rotor (Airframe.num_rotors), PX4 motor order
     on_ground: bool
 
     @property
@@ -60,7 +60,8 @@ class Contact:
 
 
 class Vehicle:
-    """A quadrotor stepped with normalized motor commands (see airframe.py for the mapping).
+    """A multirotor stepped with normalized motor commands, one per rotor (see airframe.py for
+    the mapping; motor_failed has one flag per rotor).
 
     battery=None is an ideal supply; a BatteryConfig (or a Battery, e.g. part-charged) is
     drained by the rotors' power and scales the motors' speed span (battery.py).
@@ -85,16 +86,19 @@ class Vehicle:
         self.environment = environment if environment is not None else Environment()
         if quaternion is None:
             quaternion = euler_to_quat(*euler) if euler is not None else (1.0, 0.0, 0.0, 0.0)
+        n = self.num_rotors = airframe.num_rotors
         if rotor_speeds is None:
-            rotor_speeds = (0.0,) * 4
+            rotor_speeds = (0.0,) * n
         values = [*position_ned, *velocity_ned, *quaternion, *rate_frd, *rotor_speeds]
-        if len(values) != 17 or not all(math.isfinite(float(v)) for v in values):
-            raise ValueError("initial state needs 3+3+4+3+4 finite numbers")
+        if len(values) != N_RIGID + n or not all(math.isfinite(float(v)) for v in values):
+            raise ValueError(f"initial state needs 3+3+4+3+{n} finite numbers ({n} rotor speeds for {airframe.name})")
         if not all(0.0 <= w <= airframe.speed_max_rad_s for w in rotor_speeds):
             raise ValueError(f"rotor_speeds must lie in [0, {airframe.speed_max_rad_s}] rad/s")
         if position_ned[2] > GROUND_DOWN_M:
             raise ValueError(f"position_ned down = {position_ned[2]} m is below the ground (down <= 0)")
         self._x = normalize_quaternion(tuple(float(v) for v in values))
+        self._step_state = make_dynamics(airframe, self.environment.gravity_m_s2).step
+        self._wrench_cache: list = [None, None, None]  # step_state's last end-of-step wrench
         self._f = make_derivative(airframe, self.environment.gravity_m_s2)
         self._ideal_motors = airframe.time_constant_up_s == 0 or airframe.time_constant_down_s == 0
         self._random = random if random is not None else RunRandom(seed)
@@ -107,7 +111,7 @@ class Vehicle:
         # the commands last mapped to speed targets, and what the mapping depended on
         self._cmd_in: tuple | None = None
         self._cmd_failed: list[bool] = []
-        self._cmd: list[float] = []
+        self._cmd: tuple[float, ...] = ()
         self._x_prev: tuple | None = None
         self._dt_prev_s = 0.0
         self._decay: dict[int, tuple] = {}  # motor lag factors per step length
@@ -115,7 +119,7 @@ class Vehicle:
         self._step_us = 0
         self._step_s = 0.0
         self._step_decay: tuple = ()
-        self.motor_failed = [False] * 4
+        self.motor_failed = [False] * n
         self.force_ext_frd_n: Vec3 = (0.0, 0.0, 0.0)
         self.moment_ext_frd_nm: Vec3 = (0.0, 0.0, 0.0)
         self._on_ground = self._x[2] >= GROUND_DOWN_M
@@ -144,11 +148,11 @@ class Vehicle:
         cmd = self._cmd
         x = self._x
         if self._ideal_motors:
-            x = x[:13] + tuple(cmd)
+            x = x[:13] + cmd
         inp = self._inputs  # wind and air density change in _update_air, which renews the inputs
         if inp.force_ext_frd_n is not self.force_ext_frd_n or inp.moment_ext_frd_nm is not self.moment_ext_frd_nm:
             inp = self._renew_inputs()
-        x_new = step_state(self._f, x, cmd, inp, dt, self._step_decay)
+        x_new = self._step_state(x, cmd, inp, dt, self._step_decay, self._wrench_cache)  # dynamics.step_state
         self._x_prev, self._dt_prev_s = x, dt
         if x_new[2] >= GROUND_DOWN_M:
             self._contact(x, x_new, dt)
@@ -175,19 +179,26 @@ class Vehicle:
     def _map_commands(self, commands: tuple[float, ...]) -> None:
         """Rotor speed targets (rad/s) for normalized commands; a NaN or failed motor stops.
 
+        One command per rotor; extra commands (e.g. a firmware's unused outputs) are ignored.
         The mapping is kept until the commands, the failed motors or the motors' speed range
         (battery sag, _update_battery) change.
         """
+        n = self.num_rotors
+        if len(commands) < n or len(self.motor_failed) != n:
+            raise ValueError(f"{self.airframe.name} has {n} rotors: got {len(commands)} motor commands"
+                             if len(commands) < n else
+                             f"motor_failed has {len(self.motor_failed)} flags for {n} rotors")
         failed = self.motor_failed
         wmin, span = self._speed_min, self._speed_span
         self._cmd_in, self._cmd_failed = commands, list(failed)
-        self._cmd = cmd = []
-        for i in range(4):
+        cmd = []
+        for i in range(n):
             u = commands[i]
             if u != u or failed[i]:
                 cmd.append(0.0)
             else:
                 cmd.append(wmin + (0.0 if u < 0.0 else 1.0 if u > 1.0 else u) * span)
+        self._cmd = tuple(cmd)
 
     def _contact(self, x_prev: tuple, x_new: tuple, dt: float) -> None:
         env = self.environment
@@ -217,8 +228,10 @@ class Vehicle:
     def _update_battery(self) -> None:
         """Drain the pack for the time since the last update at the rotors' power; rescale the motors."""
         b, af = self.battery, self.airframe
-        w0, w1, w2, w3 = self._x[13:17]
-        power_w = self._power_coeff * (w0 * w0 * w0 + w1 * w1 * w1 + w2 * w2 * w2 + w3 * w3 * w3)
+        cubes = 0.0
+        for w in self._x[N_RIGID:]:  # left to right, as the 4-rotor sum was written out before
+            cubes += w * w * w
+        power_w = self._power_coeff * cubes
         b.draw((self.t_us - self._battery_t_us) * 1e-6, power_w)
         self._battery_t_us = self.t_us
         scale = b.speed_scale  # sag lowers the top speed; an empty pack stops the motors
@@ -232,11 +245,11 @@ class Vehicle:
     @property
     def state(self) -> VehicleState:
         x = self._x
-        return VehicleState(self.t_us, x[0:3], x[3:6], x[6:10], x[10:13], x[13:17], self._on_ground)
+        return VehicleState(self.t_us, x[0:3], x[3:6], x[6:10], x[10:13], x[13:], self._on_ground)
 
     @property
     def packed_state(self) -> tuple:
-        """The 17-float packed state (layout in dynamics.py), for tests and logging."""
+        """The (13 + num_rotors)-float packed state (layout in dynamics.py), for tests and logging."""
         return self._x
 
     @property
@@ -269,4 +282,4 @@ class Vehicle:
     def thrust_n(self) -> float:
         """Total rotor thrust (N) at the current rotor speeds."""
         kf = self.airframe.thrust_coefficient_n_s2_rad2
-        return kf * sum(w * w for w in self._x[13:17])
+        return kf * sum(w * w for w in self._x[N_RIGID:])

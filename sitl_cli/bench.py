@@ -16,30 +16,36 @@ def _windy() -> Environment:
 def bench_physics(seconds: float = 20.0, airframe: str = "x500") -> dict[str, float]:
     """Physics steps per second at 1 kHz, every model on (wind, turbulence, drag, sensors)."""
     af = Airframe.load(airframe)
+    n = af.num_rotors
     results = {}
-    sim = Simulation(af, _windy(), SensorConfig(), seed=1, position_ned=(0, 0, -50),
-                     rotor_speeds=[af.hover_speed_rad_s] * 4)
-    n = round(seconds * 1000)
-    cmds = [af.hover_command] * 4
+    # hover: every rotor at the common hover speed (a symmetric frame), else each at its own
+    speeds = af.hover_speeds_rad_s
+    if max(speeds) - min(speeds) < 1e-9 * af.hover_speed_rad_s:
+        speeds, cmds = [af.hover_speed_rad_s] * n, [af.hover_command] * n
+    else:
+        cmds = [af.command_for_speed(w) for w in speeds]
+    sim = Simulation(af, _windy(), SensorConfig(), seed=1, position_ned=(0, 0, -50), rotor_speeds=speeds)
+    steps = round(seconds * 1000)
     readings = 0
     t0 = time.perf_counter()
-    for _ in range(n):
+    for _ in range(steps):
         readings += len(sim.step(cmds))
     wall = time.perf_counter() - t0
-    results["full_steps_per_s"] = n / wall
-    veh = Vehicle(af, Environment(), position_ned=(0, 0, -50), rotor_speeds=[af.hover_speed_rad_s] * 4)
+    results["full_steps_per_s"] = steps / wall
+    veh = Vehicle(af, Environment(), position_ned=(0, 0, -50), rotor_speeds=speeds)
     t0 = time.perf_counter()
-    for _ in range(n):
+    for _ in range(steps):
         veh.step(0.001, cmds)
-    results["rigid_body_only_steps_per_s"] = n / (time.perf_counter() - t0)
+    results["rigid_body_only_steps_per_s"] = steps / (time.perf_counter() - t0)
+    results["rotors"] = n
     results["sensor_readings"] = readings
     return results
 
 
-def print_physics(seconds: float) -> None:
-    r = bench_physics(seconds)
+def print_physics(seconds: float, airframe: str = "x500") -> None:
+    r = bench_physics(seconds, airframe)
     full = r["full_steps_per_s"]
-    print(f"physics 1 kHz, x500, wind 5 m/s + moderate turbulence + gust, drag, IMU/mag/baro/GPS with noise:")
+    print(f"physics 1 kHz, {airframe} ({r['rotors']:.0f} rotors), wind 5 m/s + moderate turbulence + gust, drag, IMU/mag/baro/GPS with noise:")
     print(f"  {full:,.0f} steps/s  = {full / 1000:.1f}x real time  ({1e6 / full:.1f} us/step, "
           f"{seconds:g} s simulated, {r['sensor_readings']:.0f} sensor readings)")
     rb = r["rigid_body_only_steps_per_s"]

@@ -92,6 +92,8 @@ def build_parser() -> argparse.ArgumentParser:
     bench = sub.add_parser("bench", help="print performance figures")
     bench.add_argument("what", choices=["physics", "flight", "link", "scenarios", "campaign"])
     bench.add_argument("--seconds", type=float, default=20.0, help="simulated seconds (physics)")
+    bench.add_argument("--airframe", default="x500", metavar="NAME|FILE",
+                       help="physics: the airframe to step (a preset name or a TOML file; default x500)")
     bench.add_argument("--commands", type=int, default=500, help="link: COMMAND_LONGs timed to their ACK")
     bench.add_argument("--stream-seconds", type=float, default=10.0,
                        help="link: simulated seconds of telemetry measured at 1x and 10x")
@@ -192,7 +194,7 @@ def main(argv: list[str] | None = None) -> int:
             print_campaign()
         elif args.command == "bench":
             from .bench import print_flight, print_physics
-            print_physics(args.seconds) if args.what == "physics" else print_flight()
+            print_physics(args.seconds, args.airframe) if args.what == "physics" else print_flight()
     except KeyboardInterrupt:
         return 130
     except (ValueError, OSError) as e:  # bad files, options and ports: a clear message, no traceback
