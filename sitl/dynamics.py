@@ -46,7 +46,6 @@ upright quadrotor, unrolled (measured faster: see FAST_QUAD); both give the same
 from __future__ import annotations
 
 import math
-from operator import mul
 from typing import Callable, NamedTuple
 
 from .airframe import Airframe
@@ -111,44 +110,55 @@ def make_derivative(af: Airframe, gravity_m_s2: float):
     return derivative
 
 
-# Whether the unrolled quadrotor wrench and lag are used (set by measurement: `sitl bench
-# physics`, x500, best of 3 on a busy 2-core machine, rigid body + motors: see the commit).
+# Whether the unrolled quadrotor wrench and lag are used. Measured (x500, Vehicle.step, CPU time,
+# best of 25 interleaved runs of 3000 steps): with the motors lagging behind commands that change
+# every 4 steps (a 250 Hz controller) 15.4 vs 17.0 us per step, unrolled vs general, about 10 %;
+# holding hover (motors at their targets, the wrench reused) 12.1 vs 12.4 us. So it stays.
 FAST_QUAD = True
 
 
-def _dot(a, b) -> float:
-    """sum(a_i b_i) summed left to right, as the unrolled code sums (sum() of floats rounds
-    each addition in order on Python 3.11, and the first addition to the int 0 is exact)."""
-    return sum(map(mul, a, b))
-
-
 def _rotor_wrench(af: Airframe):
-    """The general n-rotor wrench: moment rows of Airframe.moment_matrix and, only for a
-    frame with tilted rotors, the x/y force rows of Airframe.force_matrix."""
+    """The general n-rotor wrench: the moment columns of Airframe.moment_matrix and, only for a
+    frame with tilted rotors, the force columns of Airframe.force_matrix. One loop over the
+    rotors, summing left to right from 0.0 (as the unrolled quadrotor sums: the same numbers)."""
     kf, krd = af.thrust_coefficient_n_s2_rad2, af.rotor_drag_n_s_m_rad
-    mxr, myr, mzr = af.moment_matrix
-    fxr, fyr, fzr = af.force_matrix
+    moments = tuple(zip(*af.moment_matrix))  # per rotor: (tx, ty, tz) per w^2
+    forces = tuple(zip(*af.force_matrix))  # per rotor: (fx, fy, fz) per w^2
 
     if af.upright:
         def wrench(w, inp: Inputs):
-            s = [v * v for v in w]
+            tx = ty = tz = s_sum = w_sum = 0.0
+            for (a, b, c), v in zip(moments, w):
+                s = v * v
+                s_sum += s
+                w_sum += v
+                tx += a * s
+                ty += b * s
+                tz += c * s
             fx, fy, fz = inp.force_ext_frd_n
             mx, my, mz = inp.moment_ext_frd_nm
-            return (fx, fy, fz - kf * sum(s), _dot(mxr, s) + mx, _dot(myr, s) + my, _dot(mzr, s) + mz,
-                    krd * sum(w))
+            return fx, fy, fz - kf * s_sum, tx + mx, ty + my, tz + mz, krd * w_sum
     else:
         def wrench(w, inp: Inputs):
-            s = [v * v for v in w]
+            tx = ty = tz = gx = gy = gz = w_sum = 0.0
+            for (a, b, c), (d, e, f), v in zip(moments, forces, w):
+                s = v * v
+                w_sum += v
+                tx += a * s
+                ty += b * s
+                tz += c * s
+                gx += d * s
+                gy += e * s
+                gz += f * s
             fx, fy, fz = inp.force_ext_frd_n
             mx, my, mz = inp.moment_ext_frd_nm
-            return (fx + _dot(fxr, s), fy + _dot(fyr, s), fz + _dot(fzr, s),
-                    _dot(mxr, s) + mx, _dot(myr, s) + my, _dot(mzr, s) + mz, krd * sum(w))
+            return fx + gx, fy + gy, fz + gz, tx + mx, ty + my, tz + mz, krd * w_sum
     return wrench
 
 
 def _quad_wrench(af: Airframe):
     """The wrench of an upright quadrotor, unrolled: the same sums in the same order as
-    _rotor_wrench (so the same numbers), without the list and map overhead."""
+    _rotor_wrench (so the same numbers), without the loop."""
     kf, krd = af.thrust_coefficient_n_s2_rad2, af.rotor_drag_n_s_m_rad
     (ax0, ax1, ax2, ax3), (ay0, ay1, ay2, ay3), (az0, az1, az2, az3) = af.moment_matrix
 
@@ -250,9 +260,15 @@ def _lag(cmd, w, decay):
     """Rotor speeds at t + dt/2 and t + dt (tuples) from speeds w toward the targets cmd: each
     motor's lag factor is the up or the down time constant's, as its target is above or not."""
     uh, uf, dh, df = decay
-    pairs = tuple(zip(cmd, w))
-    return (tuple([t + (v - t) * (uh if t > v else dh) for t, v in pairs]),
-            tuple([t + (v - t) * (uf if t > v else df) for t, v in pairs]))
+    mid, end = [], []
+    for t, v in zip(cmd, w):
+        if t > v:
+            mid.append(t + (v - t) * uh)
+            end.append(t + (v - t) * uf)
+        else:
+            mid.append(t + (v - t) * dh)
+            end.append(t + (v - t) * df)
+    return tuple(mid), tuple(end)
 
 
 def _quad_lag(cmd, w, decay):
