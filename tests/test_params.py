@@ -126,8 +126,9 @@ def test_x500_defaults_applied(x500_defs):
     assert x500["CA_ROTOR_COUNT"] == 4
     rotors = [(x500[f"CA_ROTOR{i}_PX"], x500[f"CA_ROTOR{i}_PY"], x500[f"CA_ROTOR{i}_KM"])
               for i in range(4)]
-    assert rotors == [(0.13, 0.22, 0.05), (-0.13, -0.20, 0.05), (0.13, -0.22, -0.05),
-                      (-0.13, 0.20, -0.05)]
+    # derived from x500.toml's rotor positions and spins (km = +-moment_per_thrust_m, + for CCW)
+    assert rotors == [(0.174, 0.174, 0.016), (-0.174, -0.174, 0.016), (0.174, -0.174, -0.016),
+                      (-0.174, 0.174, -0.016)]
     assert x500["RTL_RETURN_ALT"] == generic["RTL_RETURN_ALT"] == 60.0  # the TSV's default wins
 
 
@@ -292,7 +293,7 @@ def test_snapshot_and_bind(store):
     mapping = {"roll_rate_max_rad_s": ("MC_ROLLRATE_MAX", DEG), "hover_thrust": "MPC_THR_HOVER"}
     cfg = bind(store, RateConfig, mapping)
     assert cfg.roll_rate_max_rad_s == pytest.approx(math.radians(220.0))
-    assert cfg.hover_thrust == 0.6
+    assert cfg.hover_thrust == 0.59
     assert param_names(mapping) == ("MC_ROLLRATE_MAX", "MPC_THR_HOVER")
     seen = []
     store.subscribe(lambda *_: seen.append(bind(store, RateConfig, mapping)), param_names(mapping))
@@ -364,7 +365,7 @@ def test_bad_lines_are_skipped_and_good_ones_kept(x500_defs, state_file, caplog)
 def test_state_file_that_is_a_directory_does_not_crash(x500_defs, tmp_path, caplog):
     with caplog.at_level(logging.WARNING, logger="firmware_bridge.params"):
         store = ParamStore(x500_defs, tmp_path)
-        assert store.get("MPC_THR_HOVER") == 0.6
+        assert store.get("MPC_THR_HOVER") == 0.59
         assert store.set("MPC_THR_HOVER", 0.5).ok  # save fails, logged; value holds
     assert store.get("MPC_THR_HOVER") == 0.5
     assert caplog.records
