@@ -40,8 +40,6 @@ from .types import NAN, EstimatedState, Setpoint, TrajectorySetpoint
 
 log = logging.getLogger(__name__)
 FORCE_MAGIC = 21196  # PX4: arm/disarm with this param2 skips the checks (and kills in the air)
-NAN4 = (NAN, NAN, NAN, NAN)
-IDLE4 = (0.0, 0.0, 0.0, 0.0)
 MISSION, FENCE, RALLY = 0, 1, 2  # MAV_MISSION_TYPE
 MONITOR_PERIOD_US = 20_000
 
@@ -107,6 +105,9 @@ class Autopilot:
         `defaults` as their defaults (what a saved or set value overrides), kept in
         state_dir/parameters.tsv when there is a state dir."""
         self.airframe = airframe
+        self.num_motors = airframe.num_rotors  # motor outputs, PX4's order (CA_ROTORn)
+        self._stopped = (NAN,) * self.num_motors  # disarmed: every motor stopped
+        self._idle = (0.0,) * self.num_motors  # armed on the ground: every motor at idle
         self.origin = home or Home()
         self.state_dir = Path(state_dir) if state_dir is not None else None
         if self.state_dir is not None:
@@ -145,7 +146,7 @@ class Autopilot:
         self.home_set = False
         self.est: EstimatedState | None = None
         self.t_us = 0
-        self.commands: tuple[float, float, float, float] = NAN4
+        self.commands: tuple[float, ...] = self._stopped
         self._task = None
         self._pending_mode: Mode | None = None
         self._armed_us = 0
@@ -355,10 +356,10 @@ class Autopilot:
             self._emit("statustext", severity=6, text="Data link regained")
 
     def motor_test(self, motor: int, command: float, duration_s: float) -> Result:
-        """DO_MOTOR_TEST: spin one motor (0-based) on the ground while disarmed."""
+        """DO_MOTOR_TEST: spin one motor (0-based, of num_motors) on the ground while disarmed."""
         if self.armed:
             return self._deny("Motor test denied: vehicle armed")
-        if not (0 <= motor < 4 and 0.0 <= command <= 1.0 and 0 < duration_s <= 10):
+        if not (0 <= motor < self.num_motors and 0.0 <= command <= 1.0 and 0 < duration_s <= 10):
             return self._deny("Motor test denied: invalid motor, value or duration")
         self._motor_test = (motor, command, self.t_us + round(duration_s * 1e6))
         return OK
@@ -547,9 +548,9 @@ class Autopilot:
         if not self.armed:
             mt = self._motor_test
             if mt is not None and self.t_us < mt[2]:
-                return tuple(mt[1] if i == mt[0] else NAN for i in range(4))
+                return tuple(mt[1] if i == mt[0] else NAN for i in range(self.num_motors))
             self._motor_test = None
-            return NAN4
+            return self._stopped
         mode = self.mode
         spooling = (self.t_us - self._armed_us) * 1e-6 < self.param("COM_SPOOLUP_TIME")
         taking_off = mode is Mode.AUTO_TAKEOFF or (isinstance(self._task, MissionTask) and landed) \
@@ -558,7 +559,7 @@ class Autopilot:
             if mode is Mode.AUTO_TAKEOFF and isinstance(self._task, TakeoffTask) and spooling:
                 self._task = TakeoffTask(self.nav, est, self._task.target[2])  # start the climb after spool-up
             self.control.reset()
-            return IDLE4
+            return self._idle
         return self.control.update(dt, est, sp, landed)
 
     def _update_landed_state(self, landed: bool, est: EstimatedState) -> None:

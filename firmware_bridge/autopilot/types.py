@@ -65,9 +65,10 @@ class RateSetpoint:
 
 @dataclass(frozen=True, slots=True)
 class ActuatorSetpoint:
-    """Direct motor commands, normalized [0, 1] (NaN = stopped), PX4 motor order."""
+    """Direct motor commands, normalized [0, 1] (NaN = stopped), PX4 motor order, one per rotor
+    (fewer: the rest stop; more: the extra are dropped)."""
 
-    motors: tuple[float, float, float, float]
+    motors: tuple[float, ...]
 
 
 Setpoint = TrajectorySetpoint | AttitudeSetpoint | RateSetpoint | ActuatorSetpoint

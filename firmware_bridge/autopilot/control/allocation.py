@@ -1,12 +1,16 @@
 """Control allocation: normalized torque and thrust -> per-motor thrust -> motor command.
 
-As PX4's control_allocator with ActuatorEffectivenessRotors and the sequential-desaturation
-allocator. Controls are (roll, pitch, yaw) torque in body FRD, normalized to [-1, 1], and the
-collective thrust as a fraction of full thrust (1.0 = all motors at full speed).
+As PX4's control_allocator with ActuatorEffectivenessMultirotor (ActuatorEffectivenessRotors)
+and the sequential-desaturation allocator, for CA_ROTOR_COUNT rotors (up to MAX_ROTORS = 8,
+the airframe's limit; PX4 defines 12). Controls are (roll, pitch, yaw) torque in body FRD,
+normalized to [-1, 1], and the collective thrust as a fraction of full thrust (1.0 = all
+motors at full speed).
 
-1. Effectiveness. Rotor i at p_i = (CA_ROTORi_PX, _PY, _PZ) m (FRD), thrust axis a = (0, 0, -1),
-   thrust coefficient ct = CA_ROTORi_CT and moment ratio km = CA_ROTORi_KM gives the column
-   moment = ct p_i x a - ct km a = ct (-py, px, km), thrust = ct a, exactly as PX4 computes it.
+1. Effectiveness. Rotor i at p_i = (CA_ROTORi_PX, _PY, _PZ) m (FRD), thrust axis
+   a = (CA_ROTORi_AX, _AY, _AZ) normalized (default (0, 0, -1), up), thrust coefficient
+   ct = CA_ROTORi_CT and moment ratio km = CA_ROTORi_KM gives the column
+   moment = ct p_i x a - ct km a (= ct (-py, px, km) for an upright rotor), thrust = ct a,
+   exactly as PX4 computes it.
    The parameter values are used, not the airframe's true geometry (PX4 cannot know it either;
    the x500 parameters differ from the Gazebo model, and the loops close the difference).
 2. Pseudo-inverse and PX4's normalization (ControlAllocationPseudoInverse): roll and pitch
@@ -23,6 +27,12 @@ collective thrust as a fraction of full thrust (1.0 = all motors at full speed).
    replaces PX4's THR_MDL_FAC (which only approximates t = (1 - f) u + f u^2 and cannot model
    the idle speed w_min); THR_MDL_FAC is therefore not read. Below t = (w_min / w_max)^2 the
    motor idles at u = 0.
+5. Motor failure (PX4 ControlAllocator::check_for_motor_failures with CA_FAILURE_MODE = 1,
+   "remove first failed motor"): `ControlAllocator(config, failed=(i,))` zeroes rotor i's column
+   of the effectiveness, takes the pseudo-inverse of that reduced matrix and keeps the
+   normalization scale of the full one (PX4 recomputes the scale only on a configuration
+   change, not on a motor-activation update), so the same normalized torque asks the same of
+   the remaining rotors; the failed motor's output is NaN (stopped), as PX4 publishes it.
 """
 
 from __future__ import annotations
@@ -39,7 +49,8 @@ from ...params import ParamStore
 
 logger = logging.getLogger(__name__)
 
-MAX_ROTORS = 4  # a quadrotor: four motor outputs
+MAX_ROTORS = 8  # sitl.airframe allows 3..8 rotors (PX4's CA_ROTOR_COUNT goes to 12)
+UP_FRD = (0.0, 0.0, -1.0)  # an upright rotor's thrust axis (PX4's CA_ROTORn_AX/AY/AZ default)
 FLT_EPSILON = 1.1920929e-07
 MIN_DESATURATION_ENTRY = 0.2  # PX4: weak actuators are not used to desaturate
 MINIMUM_YAW_MARGIN = 0.15  # PX4 mixYaw: yaw may push motors 15 % above full before thrust drops
@@ -48,11 +59,12 @@ TORQUE_ACHIEVED_TOL_SQ = 1e-6  # PX4 torque_setpoint_achieved: |unallocated torq
 
 @dataclass(frozen=True)
 class RotorGeometry:
-    """One rotor as PX4's CA_ROTORi_* parameters give it (position FRD in m, ct, km)."""
+    """One rotor as PX4's CA_ROTORi_* parameters give it (position FRD in m, ct, km, thrust axis FRD)."""
 
     position_frd_m: tuple[float, float, float]
     thrust_coef: float
     moment_ratio: float  # + for a CCW rotor: its reaction moment is +Z (FRD)
+    axis_frd: tuple[float, float, float] = UP_FRD  # thrust direction, normalized when used
 
 
 @dataclass(frozen=True)
@@ -67,42 +79,60 @@ def allocation_param_names() -> tuple[str, ...]:
     """Every parameter `allocation_config` reads."""
     names = ["CA_ROTOR_COUNT", "MC_AIRMODE"]
     for i in range(MAX_ROTORS):
-        names += [f"CA_ROTOR{i}_{s}" for s in ("PX", "PY", "PZ", "CT", "KM")]
+        names += [f"CA_ROTOR{i}_{s}" for s in ("PX", "PY", "PZ", "CT", "KM", "AX", "AY", "AZ")]
     return tuple(names)
 
 
 def allocation_config(store: ParamStore) -> AllocationConfig:
-    """AllocationConfig from one consistent snapshot of the store (CA_ROTOR_COUNT rotors, at most 4)."""
+    """AllocationConfig from one consistent snapshot of the store (CA_ROTOR_COUNT rotors, at most 8)."""
     v = store.snapshot(allocation_param_names())
     count = int(v["CA_ROTOR_COUNT"])
-    if count != MAX_ROTORS:
-        logger.warning("CA_ROTOR_COUNT = %d: this quadrotor allocates %d of 4 motors", count,
-                       min(max(count, 0), MAX_ROTORS))
+    used = min(max(count, 0), MAX_ROTORS)
+    if count != used:
+        logger.warning("CA_ROTOR_COUNT = %d: allocating %d rotors (at most %d)", count, used, MAX_ROTORS)
     rotors = tuple(
         RotorGeometry((v[f"CA_ROTOR{i}_PX"], v[f"CA_ROTOR{i}_PY"], v[f"CA_ROTOR{i}_PZ"]),
-                      v[f"CA_ROTOR{i}_CT"], v[f"CA_ROTOR{i}_KM"])
-        for i in range(min(max(count, 0), MAX_ROTORS)))
+                      v[f"CA_ROTOR{i}_CT"], v[f"CA_ROTOR{i}_KM"],
+                      (v[f"CA_ROTOR{i}_AX"], v[f"CA_ROTOR{i}_AY"], v[f"CA_ROTOR{i}_AZ"]))
+        for i in range(used))
     return AllocationConfig(rotors, int(v["MC_AIRMODE"]))
 
 
 def effectiveness_matrix(rotors: tuple[RotorGeometry, ...]) -> np.ndarray:
-    """PX4's 6 x n effectiveness (rows: roll, pitch, yaw torque, thrust x, y, z; FRD)."""
+    """PX4's 6 x n effectiveness (rows: roll, pitch, yaw torque, thrust x, y, z; FRD).
+
+    As ActuatorEffectivenessRotors::computeEffectivenessMatrix: the axis is normalized, and a
+    rotor with ct ~ 0 or a zero-length axis contributes nothing.
+    """
     b = np.zeros((6, len(rotors)))
-    axis = np.array([0.0, 0.0, -1.0])
     for i, r in enumerate(rotors):
         ct, km = r.thrust_coef, r.moment_ratio
-        if abs(ct) < FLT_EPSILON:
+        axis = np.array(r.axis_frd, dtype=float)
+        norm = float(np.linalg.norm(axis))
+        if abs(ct) < FLT_EPSILON or norm < FLT_EPSILON:
             continue
+        axis /= norm
         p = np.array(r.position_frd_m, dtype=float)
         b[0:3, i] = ct * np.cross(p, axis) - ct * km * axis
         b[3:6, i] = ct * axis
     return b
 
 
-def normalized_mix(b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """(mix n x 6, scale 6): PX4's normalized pseudo-inverse and the per-axis scale it divided out."""
+def normalized_mix(b: np.ndarray, scale: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """(mix n x 6, scale 6): PX4's normalized pseudo-inverse and the per-axis scale it divided out.
+
+    scale given: divide by it instead of computing one (PX4 after a motor failure keeps the scale
+    of the full configuration).
+    """
     n = b.shape[1]
     mix = np.linalg.pinv(b)
+    if scale is not None:
+        scale = np.array(scale, dtype=float)
+        for j in range(6):
+            if scale[j] > FLT_EPSILON:
+                mix[:, j] /= scale[j]
+        mix[np.abs(mix) < 1e-3] = 0.0
+        return mix, scale
     scale = np.ones(6)
     nz_roll = int(np.sum(np.abs(mix[:, 0]) > 1e-3))
     nz_pitch = int(np.sum(np.abs(mix[:, 1]) > 1e-3))
@@ -121,22 +151,31 @@ def normalized_mix(b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 
 class ControlAllocator:
-    """Sequential-desaturation allocator for up to four rotors, in plain floats.
+    """Sequential-desaturation allocator for n rotors, in plain floats.
 
-    `allocate(torque, thrust)` returns four motor thrust fractions in [0, 1] (NaN for a
-    motor with no rotor configured); `allocated_torque`, `unallocated_torque` and the
-    saturation flags describe the last call.
+    `allocate(torque, thrust)` returns n motor thrust fractions in [0, 1] (NaN for a failed
+    motor, which is stopped); `allocated_torque`, `unallocated_torque` and the saturation flags
+    describe the last call. `failed`: 0-based motors removed from the allocation (CA_FAILURE_MODE 1).
     """
 
-    def __init__(self, config: AllocationConfig):
+    def __init__(self, config: AllocationConfig, failed: tuple[int, ...] = ()):
         self.config = config
         n = len(config.rotors)
         self.num_rotors = n
-        self.effectiveness = effectiveness_matrix(config.rotors)
+        self.failed = tuple(sorted({i for i in failed if 0 <= i < n}))
+        full = effectiveness_matrix(config.rotors)
         if n:
-            mix, scale = normalized_mix(self.effectiveness)
+            mix, scale = normalized_mix(full)
+            if self.failed:
+                reduced = full.copy()
+                reduced[:, list(self.failed)] = 0.0
+                mix, scale = normalized_mix(reduced, scale)
         else:
             mix, scale = np.zeros((0, 6)), np.ones(6)
+        self.full_effectiveness = full
+        self.effectiveness = full.copy()
+        self.effectiveness[:, list(self.failed)] = 0.0
+        self._alive = tuple(i not in self.failed for i in range(n))
         self.mix = mix
         self.scale = scale
         # the four controlled axes in plain floats: roll, pitch, yaw, thrust z
@@ -146,7 +185,7 @@ class ControlAllocator:
         self._mt = tuple(float(x) for x in mix[:, 5])
         # normalized effectiveness: allocated control = scale * (B @ u); Python floats, as numpy
         # scalars would make every step's arithmetic (and the flags derived from it) numpy's
-        b = self.effectiveness
+        b = self.effectiveness  # the failed rotors' columns are zero: they make nothing
         self._br = tuple(float(x) * float(scale[0]) for x in b[0])
         self._bp = tuple(float(x) * float(scale[1]) for x in b[1])
         self._by = tuple(float(x) * float(scale[2]) for x in b[2])
@@ -203,8 +242,7 @@ class ControlAllocator:
             self._desaturate(u, my, hi=1.0 + MINIMUM_YAW_MARGIN)
             self._desaturate(u, self._mt, increase_only=True)
 
-    def allocate(self, torque: tuple[float, float, float],
-                 thrust: float) -> tuple[float, float, float, float]:
+    def allocate(self, torque: tuple[float, float, float], thrust: float) -> tuple[float, ...]:
         """Per-motor thrust fractions [0, 1] for normalized torque (FRD) and collective thrust [0, 1]."""
         r, p, y = torque
         s = r + p + y + thrust
@@ -217,7 +255,7 @@ class ControlAllocator:
         n = self.num_rotors
         mr, mp, mt = self._mr, self._mp, self._mt
         airmode = self.config.airmode
-        if n == MAX_ROTORS and airmode == 0:
+        if n == 4 and airmode == 0 and not self.failed:  # the quadrotor's fast path
             out = self._allocate_unsaturated(r, p, y, tz)
             if out is not None:
                 return out
@@ -238,7 +276,10 @@ class ControlAllocator:
         sat = False
         out = []
         ar = ap = ay = at = 0.0
-        for ui, a, b, c, d in zip(u, self._br, self._bp, self._by, self._bt):
+        for ui, a, b, c, d, alive in zip(u, self._br, self._bp, self._by, self._bt, self._alive):
+            if not alive:  # a failed motor: stopped (its column is zero, so it makes nothing)
+                out.append(math.nan)
+                continue
             if ui <= FLT_EPSILON:
                 if ui < 0.0:
                     ui = 0.0
@@ -252,8 +293,6 @@ class ControlAllocator:
             ap += b * ui
             ay += c * ui
             at += d * ui
-        if n < MAX_ROTORS:
-            out += [math.nan] * (MAX_ROTORS - n)
         return self._report(r, p, y, tuple(out), sat, ar, ap, ay, at)
 
     def _allocate_unsaturated(self, r: float, p: float, y: float,
@@ -285,7 +324,7 @@ class ControlAllocator:
         return self._report(r, p, y, (u0, u1, u2, u3), False, ar, ap, ay, at)
 
     def _report(self, r: float, p: float, y: float, out: tuple, sat: bool, ar: float, ap: float,
-                ay: float, at: float) -> tuple[float, float, float, float]:
+                ay: float, at: float) -> tuple[float, ...]:
         """Record the outputs and the control they make (allocated, unallocated, saturation)."""
         self.motor_saturated = sat
         self.allocated_torque = (ar, ap, ay)
@@ -331,7 +370,7 @@ class ThrustCurve:
         u = self._a * math.sqrt(t) - self._b if t > 0.0 else 0.0
         return 0.0 if u < 0.0 else 1.0 if u > 1.0 else u
 
-    def commands(self, thrust_fractions) -> tuple[float, float, float, float]:
+    def commands(self, thrust_fractions) -> tuple[float, ...]:
         a, b = self._a, self._b
         sqrt = math.sqrt
         out = []

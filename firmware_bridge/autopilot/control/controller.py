@@ -6,8 +6,9 @@
     torque + thrust    -> ControlAllocator (control_allocator) -> motor thrust -> ThrustCurve -> command
 
 A setpoint enters the cascade at its own level (an ActuatorSetpoint passes straight through).
-NED world, FRD body, SI units and radians; thrust is a fraction of full thrust (1.0 = all four
-motors at full speed). Parameters come from the store in PX4's units, are converted once per
+NED world, FRD body, SI units and radians; thrust is a fraction of full thrust (1.0 = all
+motors at full speed). There are as many motor commands as the airframe has rotors, in PX4's
+motor order (the CA_ROTORn order); a motor the allocation does not cover gets NaN (stopped). Parameters come from the store in PX4's units, are converted once per
 change (a subscription marks them stale; the next update rebuilds them), and so take effect
 at the next control step.
 
@@ -36,7 +37,7 @@ _NAN3 = (math.nan, math.nan, math.nan)
 
 
 class MulticopterControl:
-    """Setpoint + estimate -> four normalized motor commands, once per control period (250 Hz).
+    """Setpoint + estimate -> n normalized motor commands, once per control period (250 Hz).
 
     After each update: `attitude_setpoint`, `rate_setpoint`, `torque_setpoint` (normalized FRD),
     `thrust_setpoint` (collective fraction), `motor_thrust` (per-motor fractions) and
@@ -47,6 +48,8 @@ class MulticopterControl:
         self.airframe = airframe
         self.params = params
         self._thrust_curve = ThrustCurve(airframe)
+        self.num_motors = airframe.num_rotors
+        self._failed: tuple[int, ...] = ()  # motors removed from the allocation (CA_FAILURE_MODE 1)
         self._stale = True
         names = set(param_names(POSITION_PARAMS)) | set(param_names(ATTITUDE_PARAMS))
         names |= set(param_names(RATE_PARAMS)) | set(allocation_param_names())
@@ -61,7 +64,7 @@ class MulticopterControl:
         self._rate_sp: Vec3 = _NAN3
         self._thrust = math.nan
         self._torque: Vec3 = _NAN3
-        self._motors: tuple[float, float, float, float] = (math.nan,) * 4
+        self._motors: tuple[float, ...] = (math.nan,) * self.num_motors
         self._passthrough = False
         self._ran_position = False  # whether the previous step ran the position controller
 
@@ -77,8 +80,32 @@ class MulticopterControl:
         self._rate.set_config(bind(p, RateControlConfig, RATE_PARAMS))
         alloc = allocation_config(p)
         if alloc != self._allocator.config:
-            self._allocator = ControlAllocator(alloc)
+            self._allocator = ControlAllocator(alloc, self._failed)
         logger.debug("control parameters refreshed")
+
+    def motor_failures(self, failed: tuple[int, ...]) -> tuple[int, ...] | None:
+        """The failure detector's failed motors (0-based) -> the allocation's, as PX4's
+        ControlAllocator::check_for_motor_failures: with CA_FAILURE_MODE 1 the first single
+        failure is removed from the effectiveness (a second one is not handled); no failure
+        reported restores all motors. Returns the motors now removed when that changed, else None.
+        """
+        failed = tuple(sorted(set(failed)))
+        if int(self.params.get("CA_FAILURE_MODE")) < 1 or failed == self._failed:
+            return None
+        if failed and (self._failed or len(failed) != 1):
+            return None  # only the first failure is handled
+        self._failed = failed
+        self._allocator = ControlAllocator(self._allocator.config, failed)
+        if failed:
+            logger.warning("removing motor %d from the allocation", failed[0] + 1)
+        else:
+            logger.info("restoring all motors to the allocation")
+        return failed
+
+    @property
+    def failed_motors(self) -> tuple[int, ...]:
+        """Motors (0-based) removed from the allocation."""
+        return self._failed
 
     def close(self) -> None:
         """Stop following the parameter store."""
@@ -93,7 +120,7 @@ class MulticopterControl:
         self._ran_position = False
 
     def update(self, dt_s: float, est: EstimatedState, sp: Setpoint,
-               landed: bool = False) -> tuple[float, float, float, float]:
+               landed: bool = False) -> tuple[float, ...]:
         """Normalized motor commands in [0, 1] (PX4 motor order; NaN = stopped) for one step of dt_s."""
         if self._stale:
             self._refresh()
@@ -102,8 +129,7 @@ class MulticopterControl:
             self._ran_position = False
             self._att_sp = self._att_target = None
             self._rate_sp, self._thrust, self._torque = _NAN3, math.nan, _NAN3
-            m = sp.motors
-            self._motors = (m[0], m[1], m[2], m[3])
+            self._motors = self._fit(tuple(sp.motors))
             return self._motors
         if self._passthrough:  # back from passthrough: the rate filters hold stale samples
             self._rate.restart()
@@ -139,8 +165,15 @@ class MulticopterControl:
                                    alloc.saturation_positive, alloc.saturation_negative)
         motor_thrust = alloc.allocate(torque, thrust)
         self._rate_sp, self._thrust, self._torque = rate_sp, thrust, torque
-        self._motors = self._thrust_curve.commands(motor_thrust)
+        out = self._thrust_curve.commands(motor_thrust)
+        self._motors = out if len(out) == self.num_motors else self._fit(out)
         return self._motors
+
+    def _fit(self, commands: tuple[float, ...]) -> tuple[float, ...]:
+        """Exactly num_motors commands: NaN (stopped) for motors not covered (CA_ROTOR_COUNT
+        below the airframe's count), outputs beyond the airframe's motors dropped."""
+        n = self.num_motors
+        return commands[:n] + (math.nan,) * (n - len(commands))
 
     # ---- what the last step did (for logging) ----
     @property
@@ -191,7 +224,7 @@ class MulticopterControl:
         return self._allocator.motor_thrust
 
     @property
-    def motor_commands(self) -> tuple[float, float, float, float]:
+    def motor_commands(self) -> tuple[float, ...]:
         return self._motors
 
     @property

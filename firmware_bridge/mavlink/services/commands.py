@@ -552,7 +552,7 @@ class CommandService:
             raise _Refuse(DENIED, "motor test while armed")
         if int(self._param("COM_MOT_TEST_EN", 1)) != 1:
             raise _Refuse(DENIED, "motor test disabled (COM_MOT_TEST_EN)")
-        motor = _integer(cmd.p(1), "motor", 1, 4)
+        motor = _integer(cmd.p(1), "motor", 1, self.ap.num_motors)
         kind = _integer(cmd.p(2), "throttle type", 0, 255, default=MOTOR_TEST_PERCENT)
         if kind != MOTOR_TEST_PERCENT:
             raise _Refuse(UNSUPPORTED, f"throttle type {kind} not supported")
@@ -824,16 +824,17 @@ class CommandService:
         self.ap.offboard_setpoint(RateSetpoint(rate, thrust))
 
     def _on_actuator_control_target(self, msg: Any, peer: Peer, t_us: int) -> None:
-        """Group 0 controls[0..3] -> motor 1..4 commands (PX4 motor order). The MAVLink range is
-        -1..1 with motors using 0..1 (negative: reverse, not supported: clipped to 0). Other
-        groups are ignored."""
+        """Group 0 controls[0..n-1] -> motor 1..n commands (PX4 motor order, n rotors, at most
+        the message's 8). The MAVLink range is -1..1 with motors using 0..1 (negative: reverse,
+        not supported: clipped to 0). Other groups are ignored."""
         kind = "SET_ACTUATOR_CONTROL_TARGET"
         if not self._for_us(int(msg.target_system), int(msg.target_component)):
             return
         if int(msg.group_mlx) != 0:
             return self._log_refusal(kind, f"group {int(msg.group_mlx)} not used", t_us)
-        controls = [float(v) for v in list(msg.controls)[:4]]
-        if len(controls) < 4 or not all(math.isfinite(v) and -1.0 <= v <= 1.0 for v in controls):
+        n = min(self.ap.num_motors, 8)
+        controls = [float(v) for v in list(msg.controls)[:n]]
+        if len(controls) < n or not all(math.isfinite(v) and -1.0 <= v <= 1.0 for v in controls):
             return self._log_refusal(kind, "controls not in -1..1", t_us)
         self.ap.offboard_setpoint(ActuatorSetpoint(tuple(max(0.0, v) for v in controls)))
 
