@@ -41,7 +41,7 @@ from firmware_bridge.mavlink.link import UdpLink
 from firmware_bridge.mavlink.node import VehicleNode
 from firmware_bridge.params import SITL_DEFAULTS, load_definitions
 from sitl import Airframe, Environment, Home, SensorConfig, Simulation, WindConfig
-from sitl.battery import Battery, BatteryConfig
+from sitl.battery import Battery
 from sitl.clock import Pacer
 
 log = logging.getLogger("sitl.run")
@@ -95,12 +95,14 @@ class FaultInjector:
                 return False, f"failure type {failure_type} is not simulated for sensors (ok, off, stuck)"
             self.sim.sensors.set_fault(self.SENSORS[unit], self.TYPES[failure_type])
             return True, ""
-        if unit == 101:  # motor
+        if unit == 101:  # motor: instance 1..n in PX4's motor order, 0 all
             if failure_type not in (0, 1):
                 return False, "motors can only be failed off (1) or restored (0)"
-            motors = range(4) if instance == 0 else [instance - 1] if 1 <= instance <= 4 else []
+            failed = self.sim.vehicle.motor_failed
+            n = len(failed)
+            motors = range(n) if instance == 0 else [instance - 1] if 1 <= instance <= n else []
             if not motors:
-                return False, f"no motor {instance}"
+                return False, f"no motor {instance}: this vehicle has motors 1..{n}"
             for i in motors:
                 self.sim.vehicle.motor_failed[i] = failure_type == 1
             return True, ""
@@ -119,7 +121,9 @@ class Vehicle:
         scaled = speed_scaled_timeouts(opts.speed) if opts.scale_timeouts else {}
         self.autopilot = Autopilot(af, env.home, magnetic=env.magnetic, estimator=opts.estimator,
                                    state_dir=state_dir, defaults=scaled)
-        battery = battery_from_params(self.autopilot.param)
+        # the pack is the airframe file's [battery]; the autopilot's BAT1_* are derived from it
+        # (airframe_params), so what it estimates and what drains agree
+        battery = af.battery
         if opts.battery_remaining != 1.0:
             battery = Battery(battery, soc=opts.battery_remaining)
         self.sim = Simulation(af, env, SensorConfig() if opts.noise else SensorConfig.noise_free(),
@@ -178,15 +182,6 @@ def speed_scaled_timeouts(speed: float | None) -> dict[str, float | int]:
 def _port(base: int, index: int) -> int:
     """Bind port of instance `index`: base + index, or 0 (an ephemeral port for every instance)."""
     return 0 if base == 0 else base + index
-
-
-def battery_from_params(param) -> BatteryConfig:
-    """The simulated pack as the BAT1_* parameters describe it (BAT1_CAPACITY, _N_CELLS,
-    _R_INTERNAL); unset values (-1 / 0) keep the model's defaults."""
-    d = BatteryConfig()
-    cap, cells, r = param("BAT1_CAPACITY"), int(param("BAT1_N_CELLS")), param("BAT1_R_INTERNAL")
-    return BatteryConfig(capacity_mah=cap if cap > 0 else d.capacity_mah, cells=cells if cells > 0 else d.cells,
-                         internal_resistance_ohm=r if r > 0 else d.internal_resistance_ohm)
 
 
 class Runner:

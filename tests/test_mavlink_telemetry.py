@@ -84,7 +84,8 @@ NAMES = {tm.HEARTBEAT: "HEARTBEAT", tm.SYS_STATUS: "SYS_STATUS", tm.EXTENDED_SYS
          tm.GLOBAL_POSITION_INT: "GLOBAL_POSITION_INT", tm.LOCAL_POSITION_NED: "LOCAL_POSITION_NED",
          tm.ATTITUDE: "ATTITUDE", tm.ATTITUDE_QUATERNION: "ATTITUDE_QUATERNION", tm.GPS_RAW_INT: "GPS_RAW_INT",
          tm.HOME_POSITION: "HOME_POSITION", tm.BATTERY_STATUS: "BATTERY_STATUS", tm.VFR_HUD: "VFR_HUD",
-         tm.ALTITUDE: "ALTITUDE", tm.HIGHRES_IMU: "HIGHRES_IMU", tm.AUTOPILOT_VERSION: "AUTOPILOT_VERSION"}
+         tm.ALTITUDE: "ALTITUDE", tm.HIGHRES_IMU: "HIGHRES_IMU", tm.AUTOPILOT_VERSION: "AUTOPILOT_VERSION",
+         tm.SERVO_OUTPUT_RAW: "SERVO_OUTPUT_RAW", tm.ACTUATOR_OUTPUT_STATUS: "ACTUATOR_OUTPUT_STATUS"}
 
 
 @pytest.fixture(scope="module")
@@ -467,6 +468,7 @@ def test_every_message_packs_and_decodes(flying):
     svc.on_event("statustext", {"severity": 3, "text": "y" * 77}, node.t_us)
     svc.request_message(tm.AUTOPILOT_VERSION, PEER, node.t_us, ())
     svc.request_message(tm.MESSAGE_INTERVAL, PEER, node.t_us, (33,))
+    svc.request_message(tm.ACTUATOR_OUTPUT_STATUS, PEER, node.t_us, ())
     node.collect(node.t_us)
     seen = set()
     parser = mavlink.MAVLink(None)

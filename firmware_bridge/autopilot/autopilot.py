@@ -389,7 +389,7 @@ class Autopilot:
         plan = PlanFile(self.missions[MISSION], self.missions[FENCE], self.missions[RALLY], self.home_geodetic)
         tmp = path.with_suffix(".tmp")
         try:
-            to_plan(plan, tmp)
+            to_plan(plan, tmp, vehicle_type=int(self.param("MAV_TYPE")))
             tmp.replace(path)
         except OSError as e:
             log.warning("could not save missions to %s: %s", path, e)

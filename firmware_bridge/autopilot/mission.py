@@ -491,7 +491,7 @@ PLAN_GEOFENCE_VERSION = 2
 PLAN_RALLY_VERSION = 2
 EXPANDED_COMPLEX_TYPES = ("survey",)  # complex items whose generated items we fly
 MAV_AUTOPILOT_PX4 = mavlink.MAV_AUTOPILOT_PX4
-MAV_TYPE_QUADROTOR = mavlink.MAV_TYPE_QUADROTOR
+MAV_TYPE_QUADROTOR = mavlink.MAV_TYPE_QUADROTOR  # the .plan's vehicleType unless told (MAV_TYPE)
 
 
 class PlanError(ConfigError):
@@ -725,9 +725,11 @@ def _simple_json(it: MissionItem) -> dict[str, Any]:
             "type": "SimpleItem"}
 
 
-def to_plan(plan: PlanFile, path: str | Path | None = None) -> str:
+def to_plan(plan: PlanFile, path: str | Path | None = None, vehicle_type: int = MAV_TYPE_QUADROTOR) -> str:
     """The plan as QGroundControl .plan JSON (written to path if given). Surveys come back as
-    their simple items; fence polygons are written before circles, as QGroundControl uploads them."""
+    their simple items; fence polygons are written before circles, as QGroundControl uploads them.
+    vehicle_type: the MAV_TYPE QGroundControl records as the plan's vehicleType (the vehicle's
+    MAV_TYPE parameter: 2 quad, 13 hexa, 14 octo, 15 tricopter)."""
     home = plan.home
     if home is None:
         first = next((it for it in plan.mission if it.frame in GLOBAL_FRAMES and (it.x or it.y)), None)
@@ -759,7 +761,7 @@ def to_plan(plan: PlanFile, path: str | Path | None = None) -> str:
         "mission": {
             "cruiseSpeed": 15, "firmwareType": MAV_AUTOPILOT_PX4, "globalPlanAltitudeMode": 1, "hoverSpeed": 5,
             "items": [_simple_json(it) for it in plan.mission],
-            "plannedHomePosition": list(home), "vehicleType": MAV_TYPE_QUADROTOR, "version": PLAN_MISSION_VERSION,
+            "plannedHomePosition": list(home), "vehicleType": int(vehicle_type), "version": PLAN_MISSION_VERSION,
         },
         "rallyPoints": {"points": points, "version": PLAN_RALLY_VERSION},
         "version": PLAN_FILE_VERSION,

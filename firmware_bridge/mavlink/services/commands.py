@@ -94,6 +94,7 @@ PT_POS, PT_VEL, PT_ACC = PT_X | PT_Y | PT_Z, PT_VX | PT_VY | PT_VZ, PT_AX | PT_A
 AT_ROLL_RATE, AT_PITCH_RATE, AT_YAW_RATE = 1, 2, 4
 AT_THRUST_BODY, AT_THROTTLE, AT_ATTITUDE = 32, 64, 128
 
+FAILURE_UNIT_MOTOR = 101  # FAILURE_UNIT_SYSTEM_MOTOR: instance 1..n (PX4's motor order), 0 all
 FAILURE_UNITS = frozenset({*range(0, 9), *range(100, 106)})  # mavsdk.md 10: sensors 0-8, systems 100-105
 FAILURE_TYPES = frozenset(range(0, 8))  # OK .. INTERMITTENT
 MOTOR_TEST_PERCENT = mavlink.MOTOR_TEST_THROTTLE_PERCENT
@@ -601,7 +602,8 @@ class CommandService:
 
     def _inject_failure(self, cmd: Command) -> tuple[int, str]:
         """INJECT_FAILURE: DENIED unless SYS_FAILURE_EN is 1 (PX4's mavlink receiver); p1 unit,
-        p2 type (mavsdk.md 10), p3 instance (NaN/0: all). Applied by ctx.faults: ACCEPTED, or
+        p2 type (mavsdk.md 10), p3 instance (NaN/0: all; a motor beyond the vehicle's n: DENIED
+        with the reason). Applied by ctx.faults: ACCEPTED, or
         UNSUPPORTED with its reason (PX4's failure injector answers unsupported combinations
         so); no injector: UNSUPPORTED."""
         if int(self._param("SYS_FAILURE_EN", 0)) != 1:
@@ -613,6 +615,9 @@ class CommandService:
             raise _Refuse(DENIED, f"unknown failure unit {unit}")
         if kind not in FAILURE_TYPES:
             raise _Refuse(DENIED, f"unknown failure type {kind}")
+        n = self.ap.num_motors
+        if unit == FAILURE_UNIT_MOTOR and instance > n:
+            raise _Refuse(DENIED, f"no motor {instance}: this vehicle has motors 1..{n}")
         faults = self.ctx.faults
         if faults is None:
             raise _Refuse(UNSUPPORTED, "no failure injector")

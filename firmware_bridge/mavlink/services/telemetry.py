@@ -56,6 +56,8 @@ GPS_GLOBAL_ORIGIN = M.MAVLINK_MSG_ID_GPS_GLOBAL_ORIGIN  # 49 (on request: MAVSDK
 ATTITUDE = M.MAVLINK_MSG_ID_ATTITUDE  # 30
 ATTITUDE_QUATERNION = M.MAVLINK_MSG_ID_ATTITUDE_QUATERNION  # 31
 LOCAL_POSITION_NED = M.MAVLINK_MSG_ID_LOCAL_POSITION_NED  # 32
+SERVO_OUTPUT_RAW = M.MAVLINK_MSG_ID_SERVO_OUTPUT_RAW  # 36
+ACTUATOR_OUTPUT_STATUS = M.MAVLINK_MSG_ID_ACTUATOR_OUTPUT_STATUS  # 375 (on request, as PX4's normal mode)
 GLOBAL_POSITION_INT = M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT  # 33
 VFR_HUD = M.MAVLINK_MSG_ID_VFR_HUD  # 74
 HIGHRES_IMU = M.MAVLINK_MSG_ID_HIGHRES_IMU  # 105
@@ -84,8 +86,15 @@ DEFAULT_RATES_HZ: Mapping[int, float] = {
     VFR_HUD: 4.0,
     ALTITUDE: 1.0,
     HIGHRES_IMU: 50.0,  # onboard rate (normal mode does not send it)
+    SERVO_OUTPUT_RAW: 1.0,  # SERVO_OUTPUT_RAW_0
+    ACTUATOR_OUTPUT_STATUS: 0.0,
     AUTOPILOT_VERSION: 0.0,
 }
+
+# Motor outputs as PX4's actuator_outputs for PWM motors: 1000 us (idle, command 0) to 2000 us
+# (full, command 1), PWM_MAIN_DISn 900 us for a stopped motor (disarmed, NaN command).
+PWM_MIN_US, PWM_MAX_US, PWM_DISARMED_US = 1000, 2000, 900
+SERVO_OUTPUT_CHANNELS = 16  # SERVO_OUTPUT_RAW's servo1..16 (MAVLink 2)
 
 # MAV_RESULT
 ACCEPTED, TEMPORARILY_REJECTED, DENIED, UNSUPPORTED, FAILED = 0, 1, 2, 3, 4
@@ -262,6 +271,8 @@ class TelemetryService:
             VFR_HUD: self._vfr_hud,
             ALTITUDE: self._altitude,
             HIGHRES_IMU: self._highres_imu,
+            SERVO_OUTPUT_RAW: self._servo_output_raw,
+            ACTUATOR_OUTPUT_STATUS: self._actuator_output_status,
             AUTOPILOT_VERSION: lambda t_us, forced: self.autopilot_version(),
         }
         rates = dict(DEFAULT_RATES_HZ)
@@ -444,7 +455,10 @@ class TelemetryService:
             status = M.MAV_STATE_CRITICAL if self._failsafe_active() else M.MAV_STATE_ACTIVE
         else:
             status = M.MAV_STATE_STANDBY
-        return self.mav.heartbeat_encode(M.MAV_TYPE_QUADROTOR, M.MAV_AUTOPILOT_PX4, base, mode.custom_mode, status)
+        # type: the MAV_TYPE parameter, which airframe_params derives from the rotor count
+        # (2 quad, 13 hexa, 14 octo, 15 tricopter), as PX4's heartbeat reads it
+        return self.mav.heartbeat_encode(int(ap.param("MAV_TYPE")), M.MAV_AUTOPILOT_PX4, base, mode.custom_mode,
+                                         status)
 
     def _control_flags(self, mode) -> int:
         """base_mode bits from PX4's vehicle_control_mode for this mode (ModeUtil/control_mode.cpp)."""
@@ -698,3 +712,25 @@ class TelemetryService:
         sent[2] = baro.t_us if baro is not None else -1
         return self.mav.highres_imu_encode(imu.t_us, acc[0], acc[1], acc[2], gyro[0], gyro[1], gyro[2],
                                            field[0], field[1], field[2], press, 0.0, p_alt, temp, bits, 0)
+
+    def _pwm_outputs(self) -> list[int]:
+        """One PWM value (us) per motor, in PX4's motor order (see PWM_MIN_US)."""
+        out = []
+        for c in self.ap.commands:
+            if c != c:
+                out.append(PWM_DISARMED_US)
+            else:
+                c = 0.0 if c < 0.0 else 1.0 if c > 1.0 else c
+                out.append(round(PWM_MIN_US + c * (PWM_MAX_US - PWM_MIN_US)))
+        return out
+
+    def _servo_output_raw(self, t_us: int, forced: bool) -> Any:
+        """SERVO_OUTPUT_RAW port 0: the n motor outputs, unused channels 0 (as PX4's stream)."""
+        pwm = self._pwm_outputs()[:SERVO_OUTPUT_CHANNELS]
+        pwm += [0] * (SERVO_OUTPUT_CHANNELS - len(pwm))
+        return self.mav.servo_output_raw_encode(t_us & 0xFFFFFFFF, 0, *pwm)
+
+    def _actuator_output_status(self, t_us: int, forced: bool) -> Any:
+        """ACTUATOR_OUTPUT_STATUS: `active` is the number of outputs (as PX4 fills it), the n values."""
+        pwm = [float(v) for v in self._pwm_outputs()[:32]]
+        return self.mav.actuator_output_status_encode(t_us, len(pwm), pwm + [0.0] * (32 - len(pwm)))
