@@ -1,4 +1,4 @@
-"""Sensor models: IMU, magnetometer, barometer, GPS, sampled from the physics truth.
+"""Sensor models: IMU, magnetometer, barometer, GPS, and ESC telemetry, sampled from the physics truth.
 
 Each sensor ticks on its own grid t_us = 0, P, 2P, ... (P = 1e6 / rate_hz, an integer
 number of physics steps). A measurement is truth + bias + white noise; biases follow a
@@ -8,6 +8,12 @@ error is) started from its stationary distribution. GPS is measured at its tick 
 delivered latency_s later. Each sensor draws from one NormalStream named after it
 ("imu", "mag", "baro", "gps") in a fixed order, so its noise depends only on the seed
 and its sample index: faults do not change the noise that follows them.
+
+ESC telemetry (EscReading, 50 Hz by default) reports each rotor's speed in rad/s, as a real
+ESC's RPM telemetry does (PX4's esc_status), from a source the owner of the vehicle attaches
+(SensorSuite.attach_esc: e.g. lambda: vehicle.state.rotor_speeds); it is noise-free and draws
+no random numbers, so attaching it changes no other sensor's noise. Without a source there is
+no ESC telemetry (a vehicle without telemetry-capable ESCs).
 
 Frames and units: accelerations m/s^2 and rates rad/s in body FRD, magnetic field in
 tesla FRD, pressure Pa, temperature deg C, GPS lat/lon degrees (WGS-84 via the PX4 map
@@ -28,7 +34,7 @@ from __future__ import annotations
 import logging
 import math
 from collections import deque
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field, fields, replace
 
 from .atmosphere import KELVIN_AT_0_C, isa, isa_temperature_k, pressure_altitude_m
@@ -158,11 +164,22 @@ class GpsConfig:
 
 
 @dataclass(frozen=True)
+class EscConfig:
+    """ESC telemetry: how often every rotor's speed is reported (PX4's esc_status rate is of this order)."""
+
+    rate_hz: float = 50.0
+
+    def __post_init__(self) -> None:
+        _check_config(self)
+
+
+@dataclass(frozen=True)
 class SensorConfig:
     imu: ImuConfig = ImuConfig()
     mag: MagConfig = MagConfig()
     baro: BaroConfig = BaroConfig()
     gps: GpsConfig = GpsConfig()
+    esc: EscConfig = EscConfig()
 
     @classmethod
     def noise_free(cls) -> SensorConfig:
@@ -174,7 +191,7 @@ class SensorConfig:
         def zero(c):  # type: ignore[no-untyped-def]
             return replace(c, **{name: 0.0 for name in _noise_fields(c)})
 
-        return SensorConfig(zero(self.imu), zero(self.mag), zero(self.baro), zero(self.gps))
+        return SensorConfig(zero(self.imu), zero(self.mag), zero(self.baro), zero(self.gps), self.esc)
 
 
 # --------------------------------------------------------------------------- readings
@@ -230,7 +247,15 @@ class BatteryReading:
     consumed_mah: float
 
 
-Reading = ImuReading | MagReading | BaroReading | GpsReading | BatteryReading
+@dataclass(frozen=True, slots=True)
+class EscReading:
+    """ESC telemetry: each rotor's measured speed (rad/s, >= 0), in the motor order."""
+
+    t_us: int
+    rotor_speeds_rad_s: tuple[float, ...]
+
+
+Reading = ImuReading | MagReading | BaroReading | GpsReading | BatteryReading | EscReading
 
 
 # --------------------------------------------------------------------------- suite
@@ -285,6 +310,9 @@ class SensorSuite:
         self._gps_latency = _latency_us(config.gps.latency_s, physics_dt_us)
         self._imu_next = self._mag_next = self._baro_next = self._gps_next = 0
         self.next_due_us: int = 0
+        self._esc_period = _period_us("esc", config.esc.rate_hz, physics_dt_us)
+        self._esc_next = _NEVER_US  # no ESC telemetry until a source is attached
+        self._esc_source: Callable[[], Sequence[float]] | None = None
 
         self._imu_n = rng.normal_stream("imu")
         self._mag_n = rng.normal_stream("mag")
@@ -318,6 +346,18 @@ class SensorSuite:
         self._last_baro: tuple[float, float, float] | None = None
         self._last_gps: tuple[float, float, float, Vec3] | None = None
 
+    # ---------------------------------------------------------------- ESC telemetry
+
+    def attach_esc(self, rotor_speeds: Callable[[], Sequence[float]] | None) -> None:
+        """Report rotor_speeds() (rad/s per rotor) as an EscReading on the ESC grid from now on
+        (the next grid tick, or the very next sample when none was attached); None stops it."""
+        self._esc_source = rotor_speeds
+        if rotor_speeds is None:
+            self._esc_next = _NEVER_US
+        elif self._esc_next == _NEVER_US:
+            self._esc_next = 0  # sample() puts it on its grid
+            self.next_due_us = 0
+
     # ---------------------------------------------------------------- faults
 
     def set_fault(self, sensor: str, fault: str | None) -> None:
@@ -342,7 +382,7 @@ class SensorSuite:
     # ---------------------------------------------------------------- sampling
 
     def sample(self, t_us: int, truth_fn: Callable[[], Truth]) -> list[Reading]:
-        """The readings due at t_us (IMU, mag, baro, then delivered GPS), in that order.
+        """The readings due at t_us (IMU, mag, baro, delivered GPS, then ESC), in that order.
 
         Called with t_us >= next_due_us (earlier calls return [] and do nothing). If
         ticks were skipped, one reading per sensor is produced now and the sensor
@@ -380,8 +420,13 @@ class SensorSuite:
         pending = self._gps_pending
         if pending and pending[0][0] <= t_us:
             self._deliver_gps(t_us, out)
+        if t_us >= self._esc_next:
+            source = self._esc_source
+            if source is not None:
+                out.append(EscReading(t_us, tuple(max(0.0, float(w)) for w in source())))
+                self._esc_next = self._advance(t_us, self._esc_next, self._esc_period, "esc")
         self.next_due_us = min(self._imu_next, self._mag_next, self._baro_next, self._gps_next,
-                               pending[0][0] if pending else _NEVER_US)
+                               pending[0][0] if pending else _NEVER_US, self._esc_next)
         return out
 
     @staticmethod

@@ -68,12 +68,16 @@ class Flight:
 
 
 def fly(*, noise: bool = True, environment: Environment | None = None, estimator: str = "ekf",
-        params: dict | None = None, state_dir=None, seed: int = 1, battery=None, settle_s: float = 1.0) -> Flight:
-    af = Airframe.load("x500")
+        params: dict | None = None, state_dir=None, seed: int = 1, battery=None, settle_s: float = 1.0,
+        airframe: Airframe | None = None) -> Flight:
+    """The x500 (or `airframe`) on the ground with the built-in autopilot, settled for settle_s."""
+    af = airframe if airframe is not None else Airframe.load("x500")
     env = environment or Environment()
     kwargs = {"battery": battery} if battery is not None else {}
     sim = Simulation(af, env, SensorConfig() if noise else SensorConfig.noise_free(), seed=seed, **kwargs)
-    store = ParamStore(load_definitions(X500_DEFAULTS), (state_dir / "parameters.tsv") if state_dir else None)
+    sim.sensors.attach_esc(lambda: sim.vehicle.state.rotor_speeds)  # ESC telemetry, as sitl run has it
+    defaults = X500_DEFAULTS if airframe is None else px4_defaults(af)
+    store = ParamStore(load_definitions(defaults), (state_dir / "parameters.tsv") if state_dir else None)
     for k, v in (params or {}).items():
         r = store.set(k, v)
         assert r.ok, r.reason

@@ -1,9 +1,10 @@
 """The built-in autopilot: PX4's commander, navigator and controllers behind sitl's
 Firmware interface.
 
-Each control tick: estimate from the sensor readings -> failsafes -> the active mode's
-setpoint (navigator task, sticks, or offboard) -> land detector -> controllers ->
-motor commands. Commands from a ground station or script (arm, modes, takeoff, missions,
+Each control tick: estimate from the sensor readings -> motor failure check on ESC telemetry
+(failure_detector.py; with CA_FAILURE_MODE 1 the allocator drops a failed motor) -> failsafes
+-> the active mode's setpoint (navigator task, sticks, or offboard) -> land detector ->
+controllers -> one motor command per rotor. Commands from a ground station or script (arm, modes, takeoff, missions,
 ...) are methods that answer with a `Result` (MAV_RESULT semantics and the reason a
 ground station shows) and take effect on the next tick. Everything the ground station
 should hear about (mode and arming changes, mission progress, warnings) is queued in
@@ -28,6 +29,7 @@ from ..airframe_params import px4_defaults
 from ..params import ParamStore, load_definitions
 from .control.controller import MulticopterControl
 from .estimator import Estimator, TruthEstimator
+from .failure_detector import MotorCheckConfig, MotorFailureDetector
 from .failsafe import Action, battery_action, geofence_action, link_loss_action, offboard_loss_action
 from .geofence import Zone, breach
 from .land_detector import IN_AIR, LANDING, ON_GROUND, TAKEOFF, LandDetector
@@ -128,6 +130,8 @@ class Autopilot:
         else:
             raise ValueError(f"estimator must be 'ekf' or 'truth', got {estimator!r}")
         self.control = MulticopterControl(airframe, params)
+        self.motor_check = MotorFailureDetector(self.num_motors, airframe.speed_min_rad_s, airframe.speed_max_rad_s)
+        self._esc_checked: object = None  # the EscReading last checked
         self.land_detector = LandDetector(self.param)
         self.manual = ManualModes(self.param)
         self.events: deque[tuple[str, dict]] = deque(maxlen=1000)
@@ -168,6 +172,10 @@ class Autopilot:
         self.est = est
         if readings:
             self._battery(readings)
+            esc = self.last_readings.get("EscReading")
+            if esc is not None and esc is not self._esc_checked:
+                self._esc_checked = esc
+                self._check_motors(esc)
         # commander work (failsafes, land detector) at 50 Hz, as PX4's land detector runs
         monitor = t_us - self._monitor_us >= MONITOR_PERIOD_US
         if monitor:
@@ -443,9 +451,25 @@ class Autopilot:
         if announce:
             self._emit("statustext", severity=6, text="Home position set")
 
+    def _check_motors(self, esc) -> None:
+        """PX4's failure detector on one ESC reading, against the commands the motors had; a
+        newly failed motor is announced, and handed to the allocator (CA_FAILURE_MODE decides)."""
+        airborne = self.armed and self.landed_state != ON_GROUND
+        new = self.motor_check.update(esc.t_us, esc.rotor_speeds_rad_s, self.commands,
+                                      MotorCheckConfig.from_params(self.param), airborne)
+        for i in new:
+            self._emit("statustext", severity=2, text=f"Motor {i + 1} failure detected")
+            self._emit("motor_failure", motor=i + 1)
+        if new:
+            removed = self.control.motor_failures(self.motor_check.failed)
+            if removed:
+                self._emit("statustext", severity=4, text=f"Motor {removed[0] + 1} removed from allocation")
+
     def _disarm(self, text: str) -> None:
         self.armed = False
         self._motor_test = None
+        self.motor_check.reset()
+        self.control.motor_failures(())  # all motors back in the allocation (PX4: failure cleared)
         self.control.reset()
         self._emit("armed", armed=False)
         self._emit("statustext", severity=6, text=text)
