@@ -94,6 +94,7 @@ PT_POS, PT_VEL, PT_ACC = PT_X | PT_Y | PT_Z, PT_VX | PT_VY | PT_VZ, PT_AX | PT_A
 AT_ROLL_RATE, AT_PITCH_RATE, AT_YAW_RATE = 1, 2, 4
 AT_THRUST_BODY, AT_THROTTLE, AT_ATTITUDE = 32, 64, 128
 
+FAILURE_UNIT_MOTOR = 101  # FAILURE_UNIT_SYSTEM_MOTOR: instance 1..n (PX4's motor order), 0 all
 FAILURE_UNITS = frozenset({*range(0, 9), *range(100, 106)})  # mavsdk.md 10: sensors 0-8, systems 100-105
 FAILURE_TYPES = frozenset(range(0, 8))  # OK .. INTERMITTENT
 MOTOR_TEST_PERCENT = mavlink.MOTOR_TEST_THROTTLE_PERCENT
@@ -552,7 +553,7 @@ class CommandService:
             raise _Refuse(DENIED, "motor test while armed")
         if int(self._param("COM_MOT_TEST_EN", 1)) != 1:
             raise _Refuse(DENIED, "motor test disabled (COM_MOT_TEST_EN)")
-        motor = _integer(cmd.p(1), "motor", 1, 4)
+        motor = _integer(cmd.p(1), "motor", 1, self.ap.num_motors)
         kind = _integer(cmd.p(2), "throttle type", 0, 255, default=MOTOR_TEST_PERCENT)
         if kind != MOTOR_TEST_PERCENT:
             raise _Refuse(UNSUPPORTED, f"throttle type {kind} not supported")
@@ -601,7 +602,8 @@ class CommandService:
 
     def _inject_failure(self, cmd: Command) -> tuple[int, str]:
         """INJECT_FAILURE: DENIED unless SYS_FAILURE_EN is 1 (PX4's mavlink receiver); p1 unit,
-        p2 type (mavsdk.md 10), p3 instance (NaN/0: all). Applied by ctx.faults: ACCEPTED, or
+        p2 type (mavsdk.md 10), p3 instance (NaN/0: all; a motor beyond the vehicle's n: DENIED
+        with the reason). Applied by ctx.faults: ACCEPTED, or
         UNSUPPORTED with its reason (PX4's failure injector answers unsupported combinations
         so); no injector: UNSUPPORTED."""
         if int(self._param("SYS_FAILURE_EN", 0)) != 1:
@@ -613,6 +615,9 @@ class CommandService:
             raise _Refuse(DENIED, f"unknown failure unit {unit}")
         if kind not in FAILURE_TYPES:
             raise _Refuse(DENIED, f"unknown failure type {kind}")
+        n = self.ap.num_motors
+        if unit == FAILURE_UNIT_MOTOR and instance > n:
+            raise _Refuse(DENIED, f"no motor {instance}: this vehicle has motors 1..{n}")
         faults = self.ctx.faults
         if faults is None:
             raise _Refuse(UNSUPPORTED, "no failure injector")
@@ -824,16 +829,17 @@ class CommandService:
         self.ap.offboard_setpoint(RateSetpoint(rate, thrust))
 
     def _on_actuator_control_target(self, msg: Any, peer: Peer, t_us: int) -> None:
-        """Group 0 controls[0..3] -> motor 1..4 commands (PX4 motor order). The MAVLink range is
-        -1..1 with motors using 0..1 (negative: reverse, not supported: clipped to 0). Other
-        groups are ignored."""
+        """Group 0 controls[0..n-1] -> motor 1..n commands (PX4 motor order, n rotors, at most
+        the message's 8). The MAVLink range is -1..1 with motors using 0..1 (negative: reverse,
+        not supported: clipped to 0). Other groups are ignored."""
         kind = "SET_ACTUATOR_CONTROL_TARGET"
         if not self._for_us(int(msg.target_system), int(msg.target_component)):
             return
         if int(msg.group_mlx) != 0:
             return self._log_refusal(kind, f"group {int(msg.group_mlx)} not used", t_us)
-        controls = [float(v) for v in list(msg.controls)[:4]]
-        if len(controls) < 4 or not all(math.isfinite(v) and -1.0 <= v <= 1.0 for v in controls):
+        n = min(self.ap.num_motors, 8)
+        controls = [float(v) for v in list(msg.controls)[:n]]
+        if len(controls) < n or not all(math.isfinite(v) and -1.0 <= v <= 1.0 for v in controls):
             return self._log_refusal(kind, "controls not in -1..1", t_us)
         self.ap.offboard_setpoint(ActuatorSetpoint(tuple(max(0.0, v) for v in controls)))
 
