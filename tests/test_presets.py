@@ -9,6 +9,7 @@ parameters); they fly the scenario library (`sitl scenario run scenarios/ --airf
 from __future__ import annotations
 
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -16,7 +17,7 @@ import pytest
 from firmware_bridge.airframe_params import px4_defaults
 from firmware_bridge.autopilot.autopilot import Autopilot
 from sitl import Airframe, Environment, SensorConfig, Simulation
-from sitl.airframe import presets
+from sitl.airframe import AirframeError, presets
 
 HOVER_ALT_M = 5.0
 
@@ -92,3 +93,72 @@ def test_hovers_within_a_decimetre_rms_in_still_air(name):
     print(f"{name}: hover position error RMS {rms:.3f} m, peak tilt {tilt:.1f} deg")
     assert rms < 0.1
     assert tilt < 5.0
+
+
+# ---------------------------------------------------------------------------- README's worked example
+README = Path(__file__).resolve().parents[1] / "README.md"
+
+
+def _readme_example() -> str:
+    text = README.read_text()
+    start = text.index("### Add your own airframe")
+    block = text[text.index("```toml\n", start) + len("```toml\n"):]
+    return block[:block.index("```")]
+
+
+def _readme_error_rows() -> list[tuple[str, str]]:
+    text = README.read_text()
+    table = text[text.index("| change | error |"):]
+    rows = []
+    for line in table.splitlines()[2:]:
+        if not line.startswith("|"):
+            break
+        change, error = (cell.strip().strip("`") for cell in line.strip("|").split("|"))
+        rows.append((change, error))
+    return rows
+
+
+def test_the_readme_example_loads_as_the_readme_says(tmp_path):
+    f = tmp_path / "my_7inch.toml"
+    f.write_text(_readme_example())
+    af = Airframe.load(f)
+    assert af.num_rotors == 4 and round(af.hover_speed_rad_s) == 1051
+    d = px4_defaults(af)
+    assert d["MPC_THR_HOVER"] == 0.16 and d["CA_ROTOR0_KM"] == 0.012 and d["MC_PITCHRATE_P"] == 0.05
+
+
+# each README row's change, applied to the example text
+CHANGES = {
+    'the 3rd rotor `spin = "ccw"': lambda t: _nth_replace(t, 'spin = "cw"', 'spin = "ccw"', 1),
+    'every rotor `"ccw"': lambda t: t.replace('"cw"', '"ccw"'),
+    "rotor 4 at `[0.111, 0.111, 0.005]": lambda t: t.replace("[-0.111, 0.111, 0.0]", "[0.111, 0.111, 0.005]"),
+    "mass_kg = 5.0": lambda t: t.replace("mass_kg = 0.80", "mass_kg = 5.0"),
+    "speed_min_rad_s = 1100.0": lambda t: t.replace("speed_min_rad_s = 200.0", "speed_min_rad_s = 1100.0"),
+    "mass = 1` in `[body]": lambda t: t.replace("mass_kg = 0.80", "mass_kg = 0.80\nmass = 1"),
+    "MC_ROLRATE_P = 0.05` in `[px4]": lambda t: t.replace("[px4]\n", "[px4]\nMC_ROLRATE_P = 0.05\n"),
+}
+
+
+def _nth_replace(text: str, old: str, new: str, n: int) -> str:
+    i = -1
+    for _ in range(n):
+        i = text.index(old, i + 1)
+    return text[:i] + new + text[i + len(old):]
+
+
+def test_every_error_in_the_readme_is_the_error_a_user_gets(tmp_path):
+    rows = _readme_error_rows()
+    assert len(rows) == len(CHANGES)
+    for change, error in rows:
+        f = tmp_path / "my_7inch.toml"
+        f.write_text(CHANGES[change](_readme_example()))
+        with pytest.raises(AirframeError) as e:
+            px4_defaults(Airframe.load(f))
+        assert str(e.value) == error.replace("my_7inch.toml", str(f)), change
+
+
+def test_the_readme_example_hovers_within_a_decimetre(tmp_path):
+    f = tmp_path / "my_7inch.toml"
+    f.write_text(_readme_example())
+    rms, tilt = _hover_rms_m(str(f))
+    assert rms < 0.1 and tilt < 5.0
