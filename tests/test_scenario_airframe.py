@@ -114,3 +114,12 @@ def test_main_passes_airframe_to_scenario_run():
     from sitl_cli.main import build_parser
     args = build_parser().parse_args(["scenario", "run", "scenarios/", "--airframe", "cf2"])
     assert args.airframe == "cf2" and args.paths == ["scenarios/"]
+
+
+def test_the_librarys_not_for_entries_name_a_preset_or_a_rotor_count():
+    """A misspelt airframe name would never match, and the scenario would fly and fail."""
+    from sitl.airframe import presets
+    for f in sorted((ROOT / "scenarios").glob("*.toml")):
+        for selector, reason in load_scenario(f).metadata.not_for:
+            assert selector in presets() or selector.startswith("rotors:"), (f.name, selector)
+            assert len(reason) > 20, (f.name, reason)  # a reason a reader can act on
