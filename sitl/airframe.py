@@ -205,8 +205,9 @@ class Airframe:
         weight = self.mass_kg * GRAVITY_M_S2
         if self.max_thrust_n <= weight:
             raise AirframeError(
-                f"{s}: cannot hover: full thrust {self.max_thrust_n:.2f} N ({len(self.rotors)} x k_f x "
-                f"speed_max^2 along the rotor axes) is not above the weight {weight:.2f} N")
+                f"{s}: motors.speed_max_rad_s: cannot hover: full thrust {self.max_thrust_n:.2f} N "
+                f"({len(self.rotors)} x k_f x speed_max^2 along the rotor axes) is not above the weight "
+                f"{weight:.2f} N (body.mass_kg)")
         b = np.array(self.effectiveness)
         target = np.array([0.0, 0.0, 0.0, 0.0, 0.0, -weight])
         w2 = np.linalg.pinv(b) @ target
@@ -224,8 +225,11 @@ class Airframe:
         for i, v in enumerate(w2):
             w = math.sqrt(v)
             if not wmin < w < wmax:
+                # name the bound it crosses: one rotor can need more than the top speed even when
+                # all of them together lift more than the weight (a mass off the rotors' centre)
+                key = "speed_min_rad_s" if w <= wmin else "speed_max_rad_s"
                 raise AirframeError(
-                    f"{s}: motors.speed_min_rad_s: hover throttle outside the motor range: rotor {i + 1} "
+                    f"{s}: motors.{key}: hover throttle outside the motor range: rotor {i + 1} "
                     f"hovers at {w:.1f} rad/s, outside ({wmin:g}, {wmax:g}) rad/s")
 
     # ---- derived quantities, computed once ----
