@@ -64,3 +64,19 @@ def test_bad_airframe_is_a_clear_error_not_a_traceback(tmp_path):
     r = sitl("run", "--airframe", str(bad), "--speed", "max")
     assert r.returncode == 2
     assert str(bad) in r.stderr and "Traceback" not in r.stderr
+
+
+def test_bench_physics_steps_the_airframe_it_is_given(tmp_path):
+    """`--airframe FILE`: a hexacopter file, six rotors stepped; a missing file is a clear error."""
+    rotors = "".join(f'[[rotors]]\nposition_frd_m = [{0.25 * math.cos(math.radians(a)):.6f}, '
+                     f'{0.25 * math.sin(math.radians(a)):.6f}, 0.0]\nspin = "{s}"\n'
+                     for a, s in [(90, "cw"), (-90, "ccw"), (-30, "cw"), (150, "ccw"), (30, "ccw"), (-150, "cw")])
+    path = tmp_path / "hexa.toml"
+    path.write_text('name = "hexa"\n[body]\nmass_kg = 2.5\ninertia_kg_m2 = [0.03, 0.03, 0.055]\n[motors]\n'
+                    "thrust_coefficient_n_s2_rad2 = 8.54858e-6\nmoment_per_thrust_m = 0.016\nspeed_min_rad_s = 100.0\n"
+                    "speed_max_rad_s = 1000.0\ntime_constant_up_s = 0.0125\ntime_constant_down_s = 0.025\n" + rotors)
+    r = sitl("bench", "physics", "--seconds", "0.2", "--airframe", str(path))
+    assert r.returncode == 0, r.stderr
+    assert f"{path} (6 rotors)" in r.stdout and "steps/s" in r.stdout
+    bad = sitl("bench", "physics", "--seconds", "0.2", "--airframe", str(tmp_path / "none.toml"))
+    assert bad.returncode == 2 and "no such airframe file" in bad.stderr
