@@ -12,6 +12,7 @@ import pytest
 import sitl.dynamics as dynamics
 from sitl import rotation as rot
 from sitl.airframe import Airframe
+from sitl.battery import Battery, BatteryConfig, rotor_power_w
 from sitl.dynamics import Inputs, make_derivative
 from sitl.environment import Environment
 from sitl.sensors import SensorConfig
@@ -227,3 +228,34 @@ def test_failing_the_sixth_motor_stops_it_and_upsets_the_hexa():
     # left (-p); its clockwise reaction moment (-Z) gone, the others' net yaw moment is +Z (+r).
     p, q, r = s.rate_frd
     assert p < -0.1 and q > 0.1 and r > 0.01
+
+
+def test_hexa_battery_drains_at_the_power_of_all_six_rotors():
+    """P = c sum_i w_i^3 over every rotor (battery.py), drawn at 100 Hz at the speeds of that moment:
+    a pack drawn by hand the same way ends exactly where the vehicle's does."""
+    af = airframe(HEXA_X)
+    cfg = BatteryConfig()
+    v = Vehicle(af, Environment(), position_ned=(0, 0, -50), rotor_speeds=af.hover_speeds_rad_s, battery=cfg)
+    ref = Battery(cfg)
+    cmds = [af.hover_command + 0.01 * i for i in range(6)]  # unequal speeds: each rotor counts on its own
+    for k in range(100):  # 1 s
+        ref.draw(0.01 if k else 0.0, rotor_power_w(af, cfg, v.state.rotor_speeds))
+        for _ in range(10):
+            v.step(0.001, cmds)
+    assert v.battery.consumed_mah == pytest.approx(ref.consumed_mah, rel=1e-12)
+    four = rotor_power_w(af, cfg, v.state.rotor_speeds[:4])
+    assert rotor_power_w(af, cfg, v.state.rotor_speeds) > 1.4 * four  # six rotors, not four
+
+
+def test_hexa_lands_and_rests_with_its_six_rotors_idling():
+    af = airframe(HEXA_X)
+    v = Vehicle(af, Environment(), position_ned=(0, 0, -1.0), rotor_speeds=af.hover_speeds_rad_s)
+    for _ in range(3000):
+        v.step(0.001, [af.hover_command - 0.05] * 6)  # sink, touch down
+    assert v.contact.on_ground and v.contact.touchdowns == 1 and not v.contact.crashed
+    rest = v.packed_state
+    for _ in range(1000):
+        v.step(0.001, [0.0] * 6)  # idle
+    s = v.packed_state
+    assert s[:13] == rest[:13] and len(s) == 19
+    assert all(w == pytest.approx(af.speed_min_rad_s, abs=1e-6) for w in s[13:])
