@@ -38,8 +38,8 @@ the induced-drag coefficient is an empirical per-vehicle fit, not a per-rotor mo
 Structure: the rotors enter the rigid body only through their wrench (body force, moment
 and sum of speeds for rotor drag), a function of the rotor speeds alone. RK4's two
 mid-step stages see the same rotor speeds, so one step computes the wrench three times
-(at t, t + h/2, t + h) rather than four, and reuses it outright when the speeds did not
-change. The wrench and the motor lag come in a general n-rotor form and, for the common
+(at t, t + h/2, t + h) rather than four, reuses the last step's end-of-step wrench as the
+next one's start, and reuses it outright when the speeds did not change. The wrench and the motor lag come in a general n-rotor form and, for the common
 upright quadrotor, unrolled (measured faster: see FAST_QUAD); both give the same numbers.
 """
 
