@@ -124,20 +124,29 @@ def test_hexa_saturation_keeps_roll_pitch_and_gives_up_yaw():
 
 
 def test_hexa_without_one_motor_still_makes_roll_pitch_and_thrust():
-    """CA_FAILURE_MODE 1: the failed motor's column is removed and the rest re-solved; it is stopped."""
+    """CA_FAILURE_MODE 1: the failed motor's column is removed and the rest re-solved; it is stopped.
+
+    Roll, pitch and thrust keep margin both ways at hover; yaw (a hexa X cannot balance it with
+    one motor out unless the opposite motor stops) is what is given up.
+    """
     full = ControlAllocator(AllocationConfig(HEXA))
     alloc = ControlAllocator(AllocationConfig(HEXA), failed=(0,))
     assert alloc.failed == (0,)
     assert alloc.scale == pytest.approx(full.scale)  # PX4 keeps the full configuration's scale
     assert alloc.effectiveness[:, 0] == pytest.approx([0.0] * 6)
-    u = alloc.allocate((0.02, -0.03, 0.0), 0.5)
-    assert math.isnan(u[0]) and all(0.0 <= x <= 1.0 for x in u[1:])
-    alive = np.array([0.0, *u[1:]])
-    produced = (full.effectiveness @ alive) * alloc.scale  # what the five remaining rotors make
-    assert produced[0] == pytest.approx(0.02, abs=1e-6) and produced[1] == pytest.approx(-0.03, abs=1e-6)
-    assert -produced[5] == pytest.approx(0.5, abs=1e-6)
-    # the motor opposite the failed one (motor 2, left) must nearly stop to balance the roll
-    assert u[1] < 0.2 < min(u[2:])
+    for torque in ((0.05, 0.0, 0.0), (-0.05, 0.0, 0.0), (0.0, 0.05, 0.0), (0.0, -0.05, 0.0), (0.03, -0.02, 0.0)):
+        u = alloc.allocate(torque, 0.5)
+        assert math.isnan(u[0]) and all(0.2 < x < 0.95 for x in u[1:]), (torque, u)
+        produced = (full.effectiveness @ np.array([0.0, *u[1:]])) * alloc.scale  # the five remaining rotors
+        assert produced[:2] == pytest.approx(torque[:2], abs=1e-6)
+        assert -produced[5] == pytest.approx(0.5, abs=1e-6)
+        assert produced[2] > 0.1  # the yaw the lost CW rotor leaves: not achieved, and flagged
+        assert not alloc.torque_achieved and alloc.saturation_negative[2]
+    # asking for the yaw back lowers the opposite motor (2, left) only down to zero, roll kept
+    u = alloc.allocate((0.0, 0.0, -0.5), 0.5)
+    assert min(u[1:]) == pytest.approx(0.0, abs=1e-6) and u[1] == min(u[1:])
+    assert alloc.allocated_torque[0] == pytest.approx(0.0, abs=1e-6)
+    assert -0.5 < alloc.allocated_torque[2] < 0.0 + 1e-9
 
 
 def test_quad_without_one_motor_cannot_balance():

@@ -98,3 +98,61 @@ def test_quad_motor_failure_is_detected_and_it_still_falls():
     assert f.ap.control.failed_motors == ()  # CA_FAILURE_MODE 0 (the x500's): allocation unchanged
     f.run(15)
     assert f.sim.vehicle.contact.crashed
+
+
+def n_rotor_physics() -> bool:
+    """Whether sitl's physics flies a six-rotor airframe (the n-rotor vehicle, branch physics)."""
+    from hexa_support import hexa_airframe
+    try:
+        sim = Simulation(hexa_airframe())
+    except (ValueError, TypeError):
+        return False
+    return len(sim.vehicle.motor_failed) == 6
+
+
+needs_hexa = pytest.mark.skipif(not n_rotor_physics(), reason="the physics does not fly six rotors yet")
+
+
+def tilt_deg(state) -> float:
+    r, p, _ = state.euler
+    return math.degrees(math.acos(max(-1.0, min(1.0, math.cos(r) * math.cos(p)))))
+
+
+@needs_hexa
+@pytest.mark.parametrize("motor", [0, 3])
+def test_hexa_loses_a_motor_holds_position_and_lands_under_control(motor):
+    from hexa_support import hexa_airframe
+    f = fly(airframe=hexa_airframe())  # noise and the EKF, as sitl run flies
+    takeoff(f, 10.0)
+    f.run(2.0)
+    hold = f.truth.position_ned
+    f.sim.vehicle.motor_failed[motor] = True
+    worst_m = worst_tilt = 0.0
+    for _ in range(100):  # 10 s of hold on five motors
+        f.run(0.1)
+        worst_m = max(worst_m, math.dist(f.truth.position_ned, hold))
+        worst_tilt = max(worst_tilt, tilt_deg(f.truth))
+    texts = statustexts(f)
+    assert f"Motor {motor + 1} failure detected" in texts
+    assert f"Motor {motor + 1} removed from allocation" in texts
+    assert f.ap.control.failed_motors == (motor,)
+    assert math.isnan(f.ap.commands[motor])  # the failed motor is stopped, as PX4 publishes it
+    assert worst_m < 2.0 and worst_tilt < 20.0
+    assert f.ap.land().ok
+    f.run_until(lambda: not f.ap.armed, 60)
+    c = f.sim.vehicle.contact
+    assert not c.crashed and c.last_impact_speed_m_s < 1.5
+    assert math.dist(f.truth.position_ned[:2], hold[:2]) < 2.0
+    assert f.ap.control.failed_motors == ()  # disarmed: every motor back in the allocation
+
+
+@needs_hexa
+def test_hexa_without_failure_handling_falls():
+    """CA_FAILURE_MODE 0: the full allocation keeps asking for the dead motor and the hexa flips."""
+    from hexa_support import hexa_airframe
+    f = fly(airframe=hexa_airframe(), params={"CA_FAILURE_MODE": 0}, noise=False)
+    takeoff(f, 10.0)
+    f.sim.vehicle.motor_failed[0] = True
+    f.run(12.0)
+    assert "Motor 1 failure detected" in statustexts(f) and f.ap.control.failed_motors == ()
+    assert f.sim.vehicle.contact.crashed

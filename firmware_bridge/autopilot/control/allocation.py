@@ -150,6 +150,29 @@ def normalized_mix(b: np.ndarray, scale: np.ndarray | None = None) -> tuple[np.n
     return mix, scale
 
 
+def failure_mix(b: np.ndarray, failed: tuple[int, ...], scale: np.ndarray) -> np.ndarray:
+    """The normalized mix (n x 6) without the failed rotors' columns, keeping the full scale.
+
+    Roll, pitch and thrust come from the pseudo-inverse of the reduced matrix without its yaw
+    row, yaw from that of the whole reduced matrix. Departure from PX4, which inverts the four
+    axes together: for a hexa X (alternating spins, PX4's 6001) the only zero-yaw hover left
+    after a failure has the opposite rotor at exactly zero thrust, so that pseudo-inverse leaves
+    no roll margin one way and the desaturation gives the roll up (the vehicle flips). Solved
+    without yaw, roll / pitch / thrust keep every remaining rotor inside its range with margin,
+    and yaw, mixed last and desaturated first as the sequential desaturation always does it,
+    takes what is left: the vehicle yaws slowly but holds its attitude, as PX4's hexacopters do
+    after a motor failure.
+    """
+    reduced = b.copy()
+    reduced[:, list(failed)] = 0.0
+    mix, _ = normalized_mix(reduced, scale)
+    without_yaw = reduced.copy()
+    without_yaw[2, :] = 0.0
+    mix_rpt, _ = normalized_mix(without_yaw, scale)
+    mix_rpt[:, 2] = mix[:, 2]
+    return mix_rpt
+
+
 class ControlAllocator:
     """Sequential-desaturation allocator for n rotors, in plain floats.
 
@@ -167,9 +190,7 @@ class ControlAllocator:
         if n:
             mix, scale = normalized_mix(full)
             if self.failed:
-                reduced = full.copy()
-                reduced[:, list(self.failed)] = 0.0
-                mix, scale = normalized_mix(reduced, scale)
+                mix = failure_mix(full, self.failed, scale)
         else:
             mix, scale = np.zeros((0, 6)), np.ones(6)
         self.full_effectiveness = full

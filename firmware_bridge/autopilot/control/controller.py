@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import logging
 import math
+from dataclasses import replace
 
 from sitl.airframe import Airframe
 
@@ -145,6 +146,12 @@ class MulticopterControl:
                 pos, vel = (math.nan, math.nan, pos[2]), (math.nan, math.nan, vel[2])
             if not est.altitude_valid:
                 pos, vel = (pos[0], pos[1], math.nan), (vel[0], vel[1], math.nan)
+            if self._failed and sp.yaw_rad == sp.yaw_rad:
+                # A motor is out: the heading cannot be held (a hexa X then lacks yaw authority
+                # one way), so the yaw setpoint follows the vehicle and the rate loop only damps
+                # the spin. Holding a heading would, every half turn, drive the spin faster the
+                # other way round.
+                sp = replace(sp, yaw_rad=math.nan)
             yaw = sp.yaw_rad  # the current yaw is only needed when the setpoint leaves it free
             target = self._position.attitude_target(dt_s, pos, vel, yaw if yaw == yaw else est.yaw_rad,
                                                     sp, landed)
