@@ -11,8 +11,8 @@ motors at full speed).
    ct = CA_ROTORi_CT and moment ratio km = CA_ROTORi_KM gives the column
    moment = ct p_i x a - ct km a (= ct (-py, px, km) for an upright rotor), thrust = ct a,
    exactly as PX4 computes it.
-   The parameter values are used, not the airframe's true geometry (PX4 cannot know it either;
-   the x500 parameters differ from the Gazebo model, and the loops close the difference).
+   The parameter values are used, not the airframe's true geometry (PX4 cannot know it either);
+   airframe_params derives them from the airframe file, and a saved or set value wins.
 2. Pseudo-inverse and PX4's normalization (ControlAllocationPseudoInverse): roll and pitch
    columns share one scale, yaw is scaled by its largest entry, thrust by the mean row norm,
    so thrust 1 puts every motor at 1 and entries below 1e-3 are zeroed.

@@ -576,8 +576,8 @@ class CommandService:
         """DO_SET_ACTUATOR: p1..p6 values in [-1, 1] (NaN: unchanged) of actuator set p7.
 
         Choice, after PX4: these drive only outputs assigned to "Peripheral via Actuator Set"
-        (PX4 >= 1.13; AUX passthrough before), never the motors of a quad, whose outputs are
-        Motor 1-4 in the x500 airframe. So the values are stored in `actuator_set` and ACCEPTED,
+        (PX4 >= 1.13; AUX passthrough before), never the motors of a multirotor, whose outputs
+        are Motor 1..n. So the values are stored in `actuator_set` and ACCEPTED,
         and nothing spins; use DO_MOTOR_TEST to spin a motor."""
         index = _integer(cmd.p(7), "actuator set", 0, 255, default=0)
         values = {}
