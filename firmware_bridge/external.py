@@ -1,9 +1,11 @@
 """Shared pieces of the bridges to real firmware (PX4's simulator MAVLink API, ArduPilot's
-JSON backend): the world without the built-in autopilot, the quad-X motor table, the
-sensor noise floor, and the truth CSV / tlog writers.
+JSON backend): the world without the built-in autopilot, matching our rotors to a
+firmware's motor table, the thrust-curve fit both firmwares' parameters use, the sensor
+noise floor, and the truth CSV / tlog writers.
 
 What a bridge owns is only its protocol and its clock; everything here is the same for
-both (firmware_bridge.md A.9 and B.5: PX4's and ArduPilot's quad-X motor order agree).
+both. PX4 takes our rotor order as its own (the exported CA_ROTORn_* are our rotors in our
+order); ArduPilot has fixed motor tables per frame (ardupilot/frames.py), matched by motor_map.
 
 Frames and units as everywhere: NED world, FRD body, SI; motor commands normalized to
 [0, 1] with NaN = stopped (sitl/airframe.py).
@@ -22,6 +24,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, BinaryIO, TextIO
 
 from sitl import Airframe, Environment, SensorConfig, Simulation, WindConfig
+from sitl.airframe import MAX_ROTORS, presets
 from sitl.battery import Battery, BatteryConfig
 
 if TYPE_CHECKING:  # the composition root's options; imported for types only
@@ -31,54 +34,120 @@ log = logging.getLogger(__name__)
 
 SPAWN_SPACING_M = 3.0  # as sitl_cli.run.SPACING_M: instance i spawns 3 i metres east of home
 TRUTH_CSV_PERIOD_US = 20_000  # 50 Hz, as sitl_cli.run.CSV_PERIOD_US
-TRUTH_CSV_COLUMNS = ("t_s", "north_m", "east_m", "down_m", "vn_m_s", "ve_m_s", "vd_m_s",
-                     "qw", "qx", "qy", "qz", "p_rad_s", "q_rad_s", "r_rad_s",
-                     "w1_rad_s", "w2_rad_s", "w3_rad_s", "w4_rad_s", "on_ground")
+STATE_CSV_COLUMNS = ("t_s", "north_m", "east_m", "down_m", "vn_m_s", "ve_m_s", "vd_m_s",
+                     "qw", "qx", "qy", "qz", "p_rad_s", "q_rad_s", "r_rad_s")
+FIT_SAMPLES = 1001  # points of the thrust-curve fits on [0, 1]
+
+
+def truth_csv_columns(rotors: int) -> tuple[str, ...]:
+    """The truth CSV's header: time, the 13 rigid-body states, w1..wn (rad/s) of n rotors, on_ground."""
+    return (*STATE_CSV_COLUMNS, *(f"w{i + 1}_rad_s" for i in range(rotors)), "on_ground")
+
+
+TRUTH_CSV_COLUMNS = truth_csv_columns(4)  # a quad's, as before any other rotor count flew
 
 # --------------------------------------------------------------------------- motor order
 
 
 @dataclass(frozen=True)
 class MotorSlot:
-    """One firmware output of a quad-X: where its rotor sits (signs in body FRD) and its spin."""
+    """One firmware motor output: where its rotor sits (bearing from the nose) and its spin."""
 
-    output: int  # index in PX4's HIL_ACTUATOR_CONTROLS.controls / ArduPilot's pwm[]
-    name: str
-    front: int  # +1 in front of the centre of mass (FRD x > 0), -1 behind
-    right: int  # +1 right of it (FRD y > 0), -1 left
+    output: int  # 0-based index in the firmware's outputs (ArduPilot's pwm[], SERVO output + 1)
+    bearing_deg: float  # from the nose (FRD +x) toward the right (+y): atan2(y, x) in degrees
     spin: int  # +1 counter-clockwise seen from above (PX4 CA_ROTORn_KM > 0), -1 clockwise
 
-
-# PX4 10016_none_iris / 4001_gz_x500 (spec A.9) and ArduCopter FRAME_TYPE 1 (spec B.5): the same order.
-QUAD_X: tuple[MotorSlot, ...] = (
-    MotorSlot(0, "front right", +1, +1, +1),
-    MotorSlot(1, "rear left", -1, -1, +1),
-    MotorSlot(2, "front left", +1, -1, -1),
-    MotorSlot(3, "rear right", -1, +1, -1),
-)
+    def describe(self) -> str:
+        return f"{'CCW' if self.spin > 0 else 'CW'} at {self.bearing_deg:g} deg"
 
 
-def motor_map(airframe: Airframe, table: Sequence[MotorSlot] = QUAD_X) -> tuple[int, ...]:
-    """Our rotor index for each firmware output of `table`, matched by quadrant and spin.
+def rotor_bearing_deg(airframe: Airframe, index: int) -> float | None:
+    """Bearing of rotor `index` from the nose in degrees ((-180, 180], right positive); None on the centre line."""
+    x, y = airframe.rotors[index].position_frd_m[:2]
+    if math.hypot(x, y) < 1e-6:
+        return None
+    return math.degrees(math.atan2(y, x))
 
-    For our x500 (rotors in PX4 order) this is the identity (0, 1, 2, 3). Raises
-    ValueError, naming the airframe, when a rotor has no slot (e.g. the '+' seed_plus):
-    the firmware's mixer would then fly the wrong motors.
+
+def _angle_between_deg(a: float, b: float) -> float:
+    return abs((a - b + 180.0) % 360.0 - 180.0)
+
+
+def motor_map(airframe: Airframe, table: Sequence[MotorSlot], frame: str = "the firmware's frame") -> tuple[int, ...]:
+    """Our rotor index for each firmware output of `table` (mapping[k] is driven by output k).
+
+    A rotor fills a slot when it spins the same way and its bearing from the nose lies within
+    a quarter of the spacing between neighbouring motors (22.5 deg for 4, 15 for 6, 11.25 for
+    8), so a frame a little wider or longer than the firmware's regular one (PX4's iris, 13 deg
+    off) still matches, and no rotor can fill two slots. Raises ValueError, naming the
+    airframe and the first slot no rotor fills, when the rotors are not `frame` (e.g. the
+    '+' seed_plus against a quad X): the firmware's mixer would then fly the wrong motors.
     """
+    n = airframe.num_rotors
+    name = f"airframe {airframe.name} ({airframe_path(airframe)})"
+    if n != len(table):
+        raise ValueError(f"{name} has {n} rotors, {frame} has {len(table)} motors")
+    tolerance = 360.0 / n / 4
+    bearings = [rotor_bearing_deg(airframe, i) for i in range(n)]
     out: list[int] = []
     for slot in table:
-        found = [i for i, r in enumerate(airframe.rotors)
-                 if math.copysign(1, r.position_frd_m[0]) == slot.front and r.position_frd_m[0] != 0
-                 and math.copysign(1, r.position_frd_m[1]) == slot.right and r.position_frd_m[1] != 0
-                 and r.spin == slot.spin]
+        found = [i for i, b in enumerate(bearings) if b is not None and airframe.rotors[i].spin == slot.spin
+                 and _angle_between_deg(b, slot.bearing_deg) <= tolerance]
         if len(found) != 1:
-            raise ValueError(
-                f"airframe {airframe.name} ({airframe.source}) is not a quad-X in the firmware's motor order: "
-                f"no single {'CCW' if slot.spin > 0 else 'CW'} rotor {slot.name} for output {slot.output + 1}")
+            raise ValueError(f"{name} is not {frame}: no single rotor {slot.describe()} (within {tolerance:g} deg) "
+                             f"for its motor {slot.output + 1}")
         out.append(found[0])
-    if sorted(out) != list(range(len(airframe.rotors))):
-        raise ValueError(f"airframe {airframe.name}: rotors do not match the quad-X table one to one")
+    if sorted(out) != list(range(n)):
+        raise ValueError(f"{name}: its rotors do not match {frame} one to one")
     return tuple(out)
+
+
+def describe_rotors(airframe: Airframe) -> str:
+    """'1: CCW at 0 deg, 2: CW at 90 deg, ...': each rotor's spin and bearing from the nose."""
+    parts = []
+    for i, r in enumerate(airframe.rotors):
+        b = rotor_bearing_deg(airframe, i)
+        parts.append(f"{i + 1}: {'CCW' if r.spin > 0 else 'CW'} at {'the centre' if b is None else f'{b:.4g} deg'}")
+    return ", ".join(parts)
+
+
+def thrust_curve_fit(airframe: Airframe, lo: float = 0.0, hi: float = 1.0) -> tuple[float, float, float, float]:
+    """The least-squares f of our thrust against a firmware's model (1 - f) s + f s^2, s in [0, 1].
+
+    The firmware's actuator is lo + (hi - lo) s (a command u in our [0, 1]); our thrust is
+    k_f w(u)^2 with w linear in u, normalized by the thrust at u = hi. PX4's THR_MDL_FAC is
+    this fit over the whole range (lo 0, hi 1); ArduPilot's MOT_THST_EXPO over MOT_SPIN_MIN..MAX.
+    Returns (f, RMS residual, worst residual, s of the worst), residuals as fractions of full thrust.
+    """
+    if not 0.0 <= lo < hi <= 1.0:
+        raise ValueError(f"need 0 <= lo < hi <= 1, got {lo}, {hi}")
+    top = airframe.speed_for_command(hi) ** 2
+    num = den = 0.0
+    pts = []
+    for i in range(FIT_SAMPLES):
+        s = i / (FIT_SAMPLES - 1)
+        f = airframe.speed_for_command(lo + (hi - lo) * s) ** 2 / top
+        g = s * s - s  # f - s = e (s^2 - s) + residual
+        num += (f - s) * g
+        den += g * g
+        pts.append((s, f))
+    e = num / den
+    res = [(abs(f - ((1 - e) * s + e * s * s)), s) for s, f in pts]
+    worst, at = max(res)
+    rms = (sum(r * r for r, _ in res) / len(res)) ** 0.5
+    return e, rms, worst, at
+
+
+def airframe_ref(af: Airframe) -> str:
+    """How to name the airframe on the command line: a preset's name, else the file it came from."""
+    stem = af.source[:-5] if af.source.endswith(".toml") else ""
+    return stem if "/" not in af.source and stem in presets() else af.source
+
+
+def airframe_path(af: Airframe) -> str:
+    """Where the airframe's file is, for people: sitl/airframes/NAME.toml for a preset."""
+    ref = airframe_ref(af)
+    return f"sitl/airframes/{af.source}" if ref != af.source else af.source
 
 
 def commands_from_outputs(outputs: Sequence[float], mapping: Sequence[int]) -> list[float]:
@@ -150,20 +219,30 @@ def build_world(opts: "RunOptions", index: int = 0, *, sensors: SensorConfig | N
 
 
 class TruthCsv:
-    """The true state at 50 Hz of simulated time, the columns of `sitl run --log`'s truth CSV."""
+    """The true state at 50 Hz of simulated time, the columns of `sitl run --log`'s truth CSV
+    (truth_csv_columns: one w column per rotor).
 
-    def __init__(self, path: Path):
+    rotors: the vehicle's rotor count, for the header; None writes the header with the first
+    row, from the vehicle it logs.
+    """
+
+    def __init__(self, path: Path, rotors: int | None = None):
         path.parent.mkdir(parents=True, exist_ok=True)
         self.path = path
         self._file: TextIO | None = open(path, "w", newline="")
         self._writer = csv.writer(self._file)
-        self._writer.writerow(TRUTH_CSV_COLUMNS)
+        self._header = rotors is None
+        if rotors is not None:
+            self._writer.writerow(truth_csv_columns(rotors))
         self._flushed = time.monotonic()
 
     def write(self, sim: Simulation) -> None:
         """One row if sim.t_us is on the 50 Hz grid (call it after every physics step)."""
         if self._file is None or sim.t_us % TRUTH_CSV_PERIOD_US:
             return
+        if self._header:
+            self._writer.writerow(truth_csv_columns(sim.vehicle.airframe.num_rotors))
+            self._header = False
         x = sim.vehicle.packed_state
         self._writer.writerow([f"{sim.t_us * 1e-6:.3f}", *(f"{v:.6g}" for v in x), int(sim.vehicle.state.on_ground)])
         if time.monotonic() - self._flushed >= 1.0:
@@ -237,10 +316,12 @@ class Injection:
             sim.sensors.set_fault(self.target, self.fault)
 
 
-def parse_injection(text: str, motor_count: int = 4) -> Injection:
+def parse_injection(text: str, motor_count: int = MAX_ROTORS) -> Injection:
     """`WHAT:FAULT[@SECONDS]`, e.g. `gps:off@30`, `mag:stuck@10`, `motor2:off@20`, `gps:ok@40`.
 
-    WHAT is gyro, accel, imu (both), mag, baro, gps, motor (all) or motorN (1-based);
+    WHAT is gyro, accel, imu (both), mag, baro, gps, motor (all) or motorN (1-based, up to
+    motor_count: the airframe's rotors; the default, the most any airframe has, checks only the
+    syntax before an airframe is loaded);
     FAULT is off, stuck (sensors only) or ok; SECONDS (default 0) is simulated time since
     the vehicle (re)started. Raises ValueError with the reason.
     """

@@ -103,6 +103,8 @@ def build_parser() -> argparse.ArgumentParser:
     bench.add_argument("--cpu-seconds", type=float, default=10.0, help="link: wall seconds of CPU measured per count")
     bench.add_argument("--scenario-jobs", type=_items(int), default="1,2",
                        help="scenarios: job counts to fly the library with, comma-separated (default 1,2)")
+    from .airframe_cli import add_parser as add_airframe_parser
+    add_airframe_parser(sub)
     scenario = sub.add_parser("scenario", help="regression flights from TOML files (scenarios/)")
     scenario_sub = scenario.add_subparsers(dest="scenario_command", required=True)
     scenario_run = scenario_sub.add_parser("run", help="fly scenario files and check their expectations")
@@ -176,6 +178,9 @@ def main(argv: list[str] | None = None) -> int:
             print_link(commands=args.commands, stream_s=args.stream_seconds,
                        speeds=args.flight_speeds, instances=args.cpu_instances, cpu_s=args.cpu_seconds,
                        flight_wall_s=args.flight_wall)
+        elif args.command == "airframe":
+            from .airframe_cli import airframe_cli
+            return airframe_cli(args)
         elif args.command == "scenario" and args.scenario_command == "sweep":
             from .sweep_cli import sweep_cli
             return sweep_cli(args)

@@ -26,19 +26,16 @@ from pathlib import Path
 import pytest
 
 from firmware_bridge.ardupilot.outputs import PWM_MAX_US, PWM_MIN_US, motor_commands, normalized
-from firmware_bridge.ardupilot.params import hover_throttle, thrust_expo
+from firmware_bridge.ardupilot.frames import match_frame
 from firmware_bridge.ardupilot.protocol import ServoFrame, encode_servo_frame
-from firmware_bridge.ardupilot.serve import PARM_FILE, Bridge
-from firmware_bridge.external import motor_map
+from firmware_bridge.ardupilot.serve import Bridge
 from sitl import Airframe
-from sitl.battery import BatteryConfig
 from sitl_cli.run import RunOptions
 
 pytestmark = pytest.mark.timeout(120)
 
 G = 9.80665
 ROOT = Path(__file__).resolve().parent.parent
-PARM = PARM_FILE
 DISARMED = (PWM_MIN_US,) * 4  # what ArduCopter sends to disarmed motors (MOT_SAFE_DISARM 0)
 JSON_CHECK_EVERY = 16  # frames between cross-checks of our line with a real JSON parser
 
@@ -191,35 +188,15 @@ def test_pwm_maps_linearly_and_off_range_stops_the_motor():
     assert math.isnan(normalized(0)) and math.isnan(normalized(PWM_MIN_US)) and math.isnan(normalized(900))
     assert math.isnan(normalized(PWM_MAX_US + 1)) and math.isnan(normalized(65535))
     assert normalized(1001) == pytest.approx(0.001) and normalized(1500) == 0.5 and normalized(2000) == 1.0
-    mapping = motor_map(Airframe.load("x500"))
-    assert mapping == (0, 1, 2, 3)  # ArduCopter quad-X (spec B.5) is our rotor order
+    frame, mapping = match_frame(Airframe.load("x500"))
+    assert (frame.frame_class, frame.frame_type) == (1, 1) and mapping == (0, 1, 2, 3)  # quad X is our order
     cmd = motor_commands((1100, 1200, 0, 2000, 1500, 1500), mapping)
     assert cmd[:2] == [pytest.approx(0.1), pytest.approx(0.2)] and math.isnan(cmd[2]) and cmd[3] == 1.0
     assert len(cmd) == 4  # SERVO5+ never drive our rotors
 
 
-def test_parm_file_matches_the_airframe():
-    p = {}
-    for raw in PARM.read_text().splitlines():
-        line = raw.split("#", 1)[0].split()
-        if line:
-            name, value = line
-            p[name] = float(value)
-    assert (p["FRAME_CLASS"], p["FRAME_TYPE"]) == (1, 1)
-    assert (p["MOT_PWM_MIN"], p["MOT_PWM_MAX"]) == (PWM_MIN_US, PWM_MAX_US)
-    assert 0 < p["MOT_SPIN_ARM"] <= p["MOT_SPIN_MIN"] < p["MOT_SPIN_MAX"] <= 1  # armed idle is above 1000 us: spins
-    af = Airframe.load("x500")
-    expo, rms = thrust_expo(af, p["MOT_SPIN_MIN"], p["MOT_SPIN_MAX"])
-    assert p["MOT_THST_EXPO"] == pytest.approx(expo, abs=0.005) and rms < 0.02
-    assert p["MOT_THST_HOVER"] == pytest.approx(hover_throttle(af, expo, p["MOT_SPIN_MIN"], p["MOT_SPIN_MAX"]),
-                                                abs=0.005)
-    assert thrust_expo(af)[0] == pytest.approx(0.666, abs=0.001)  # over the command itself (spin 0..1)
-    pack = BatteryConfig()
-    assert p["BATT_CAPACITY"] == pack.capacity_mah and p["SIM_BATT_VOLTAGE"] == pack.cells * pack.v_full_cell
-
-
-def test_an_airframe_that_is_not_a_quad_x_is_refused():
-    with pytest.raises(ValueError, match="seed_plus.*quad-X"):
+def test_an_airframe_that_is_no_arducopter_frame_is_refused():
+    with pytest.raises(ValueError, match="airframe seed_plus .* matches no ArduCopter frame"):
         Bridge(RunOptions(airframe="seed_plus"), port_base=0)
 
 

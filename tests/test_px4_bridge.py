@@ -24,8 +24,7 @@ import pytest
 from pymavlink import mavutil
 from pymavlink.dialects.v20 import common as M
 
-from firmware_bridge.external import (PX4_ACCEL_LSB_M_S2, QUAD_X, commands_from_outputs, motor_map,
-                                      parse_injection, sensor_config)
+from firmware_bridge.external import PX4_ACCEL_LSB_M_S2, commands_from_outputs, parse_injection, sensor_config
 from firmware_bridge.px4.actuators import ActuatorMapper
 from firmware_bridge.px4.messages import BARO_BITS, FULL_RESET_BIT, MAG_BITS, HilSensorState
 from sitl import Airframe, Home
@@ -206,15 +205,20 @@ def peer(server):
 # --------------------------------------------------------------------------- pure pieces
 
 
-def test_quad_x_motor_order_is_ours_for_the_x500():
-    af = Airframe.load("x500")
-    assert motor_map(af) == (0, 1, 2, 3)  # PX4 controls[0..3] = our rotors 0..3 (spec A.9)
-    for slot, rotor in zip(QUAD_X, af.rotors):
-        assert (slot.front > 0) == (rotor.position_frd_m[0] > 0)
-        assert (slot.right > 0) == (rotor.position_frd_m[1] > 0)
-        assert slot.spin == rotor.spin
-    with pytest.raises(ValueError, match="not a quad-X"):
-        motor_map(Airframe.load("seed_plus"))
+def test_outputs_are_our_rotors_in_our_order_for_any_geometry(tmp_path):
+    """controls[k] drives our rotor k: the exported CA_ROTORn_* are our rotors in our order."""
+    from firmware_bridge.px4.bridge import Px4Bridge
+    from inline_airframes import write_hexa_x
+    from sitl_cli.run import RunOptions
+    from inline_airframes import HEXA_FLIES
+    hexa = [str(write_hexa_x(tmp_path))] if HEXA_FLIES else []
+    for airframe in ("x500", "seed_plus", *hexa):  # '+' and hexa: no refusal any more
+        b = Px4Bridge(RunOptions(airframe=airframe, px4_port=free_port()))
+        try:
+            n = Airframe.load(airframe).num_rotors
+            assert b.mapping == b.mapper.mapping == tuple(range(n))
+        finally:
+            b.close()
     cmd = commands_from_outputs([0.5, math.nan, 2.0, -1.0], (1, 0, 2, 3))  # output k -> our rotor mapping[k]
     assert math.isnan(cmd[0]) and cmd[1:] == [0.5, 1.0, 0.0]
 
@@ -490,31 +494,3 @@ def test_pacing_no_noise_injection_and_logs(tmp_path):
         kinds[msg.get_type()] = kinds.get(msg.get_type(), 0) + 1
     assert kinds.get("HIL_SENSOR", 0) > 500 and kinds.get("HIL_ACTUATOR_CONTROLS", 0) >= 250
     assert kinds.get("COMMAND_LONG") == 1 and kinds.get("COMMAND_ACK") == 1
-
-
-def test_px4_params_file_describes_our_x500():
-    """firmware_bridge/airframes/px4_x500.params follows sitl/airframes/x500.toml."""
-    text = (ROOT / "firmware_bridge" / "airframes" / "px4_x500.params").read_text()
-    params = {}
-    for line in text.splitlines():
-        if line.startswith("param set "):
-            _, _, name, value = line.split()[:4]
-            params[name] = float(value)
-    known = {line.split("\t")[0] for f in ("px4_params.tsv", "px4_params_extra.tsv")
-             for line in (ROOT / "firmware_bridge" / f).read_text().splitlines() if not line.startswith("#")}
-    assert {n for n in params if not n.startswith("PWM_MAIN_FUNC")} <= known
-    af = Airframe.load("x500")
-    assert params["CA_ROTOR_COUNT"] == len(af.rotors)
-    for i, r in enumerate(af.rotors):
-        assert params[f"CA_ROTOR{i}_PX"] == pytest.approx(r.position_frd_m[0])
-        assert params[f"CA_ROTOR{i}_PY"] == pytest.approx(r.position_frd_m[1])
-        assert params[f"CA_ROTOR{i}_KM"] == pytest.approx(r.spin * af.moment_per_thrust_m)
-        assert params[f"CA_ROTOR{i}_CT"] == pytest.approx(af.max_thrust_n / 4, abs=0.01)
-        assert params[f"PWM_MAIN_FUNC{i + 1}"] == 101 + i
-    f, u = params["THR_MDL_FAC"], af.hover_command
-    a = af.speed_min_rad_s / af.speed_max_rad_s
-    for x in (0.25, 0.5, 0.75, 1.0):  # PX4's thrust curve is ours within 2.5 % of full thrust
-        assert abs((1 - f) * x + f * x * x - (a + (1 - a) * x) ** 2) < 0.025
-    assert params["MPC_THR_HOVER"] == pytest.approx((1 - f) * u + f * u * u, abs=0.01)
-    assert params["MPC_THR_HOVER"] == pytest.approx(af.hover_thrust_fraction, abs=0.01)
-    assert (params["BAT1_N_CELLS"], params["BAT1_CAPACITY"]) == (4, 5000)

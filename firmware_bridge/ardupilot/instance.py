@@ -30,11 +30,12 @@ from dataclasses import replace
 from fractions import Fraction
 from typing import Sequence
 
-from firmware_bridge.external import FaultSchedule, Injection, TruthCsv, build_world, log_paths, motor_map
+from firmware_bridge.external import FaultSchedule, Injection, TruthCsv, build_world, log_paths
 from sitl import Airframe
 from sitl.clock import Pacer
 
-from .outputs import MOTORS, MotorCheck, motor_commands
+from .frames import match_frame
+from .outputs import MotorCheck, motor_commands
 from .protocol import MAX_DATAGRAM_BYTES, BadFrame, ServoFrame, parse_servo_frame, state_line
 
 log = logging.getLogger(__name__)
@@ -51,10 +52,13 @@ class Instance:
         self.opts = opts
         self.index = index
         self.name = f"vehicle {index + 1}"
-        self.mapping = motor_map(Airframe.load(opts.airframe))  # ArduPilot's quad-X motor k+1 -> our rotor
+        airframe = Airframe.load(opts.airframe)
+        # ArduPilot's motor k + 1 (SERVOk+1) drives our rotor mapping[k]; an airframe that is no
+        # ArduCopter frame (frames.py) is refused here, before anything binds
+        self.frame, self.mapping = match_frame(airframe)
         self.schedule = FaultSchedule([replace(j, motors=tuple(self.mapping[m] for m in j.motors))
                                        for j in injections])
-        self.motor_check = MotorCheck(self.name)
+        self.motor_check = MotorCheck(self.name, airframe.name, self.frame)
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         try:
             self.sock.bind((opts.bind, port))
@@ -89,7 +93,7 @@ class Instance:
             self._csv = None
         if self.opts.log_dir is not None:
             what = "ardupilot" if self.runs == 1 else f"ardupilot-run{self.runs}"
-            self._csv = TruthCsv(log_paths(self.opts.log_dir, self.index, what)[1])
+            self._csv = TruthCsv(log_paths(self.opts.log_dir, self.index, what)[1], len(self.mapping))
             self._csv.write(self.sim)
 
     def close(self) -> None:
@@ -150,7 +154,7 @@ class Instance:
         """Advance 1/frame_rate with the frame's motor outputs; the JSON answer (None if it cannot be made)."""
         sim, vehicle = self.sim, self.sim.vehicle
         self.motor_check.observe(vehicle.t_us, frame.pwm_us)
-        commands = motor_commands(frame.pwm_us[:MOTORS], self.mapping)
+        commands = motor_commands(frame.pwm_us, self.mapping)
         self.t_exact_s += Fraction(1, frame.frame_rate_hz)
         start_us = vehicle.t_us
         target_us = round(self.t_exact_s * 1_000_000)

@@ -1,4 +1,4 @@
-"""ArduCopter's servo outputs as our motor commands, and the check that it drives a quad.
+"""ArduCopter's servo outputs as our motor commands, and the check that it drives our frame.
 
 PWM (microseconds) -> normalized command u = (pwm - PWM_MIN_US) / (PWM_MAX_US - PWM_MIN_US)
 for PWM_MIN_US < pwm <= PWM_MAX_US (MOT_PWM_MIN/MAX of ardupilot_x500.parm). Anything
@@ -10,8 +10,8 @@ at that one value on purpose: our motor idles at speed_min for any u >= 0, so re
 SITL motor model, stops at its minimum. Armed, ArduPilot never sends PWM_MIN_US: it
 idles at MOT_SPIN_ARM and flies above MOT_SPIN_MIN (both > 0 in our .parm).
 
-SERVO1..4 are ArduCopter quad-X motors 1..4 (spec B.5), matched to our rotors by
-firmware_bridge.external.motor_map.
+SERVO1..n are ArduCopter's motors 1..n of its frame (FRAME_CLASS / FRAME_TYPE), matched to
+our rotors by bearing and spin (frames.match_frame).
 """
 
 from __future__ import annotations
@@ -19,14 +19,17 @@ from __future__ import annotations
 import logging
 import math
 from collections.abc import Sequence
+from typing import TYPE_CHECKING
 
 from firmware_bridge.external import commands_from_outputs
+
+if TYPE_CHECKING:
+    from .frames import Frame
 
 log = logging.getLogger(__name__)
 
 PWM_MIN_US = 1000
 PWM_MAX_US = 2000
-MOTORS = 4
 SPOOL_WINDOW_US = 10_000  # motors that start within this much simulated time start together
 
 
@@ -43,8 +46,8 @@ def normalized(pwm_us: int) -> float:
 
 
 def motor_commands(pwm_us: Sequence[int], mapping: Sequence[int]) -> list[float]:
-    """Our rotor commands (rotor order, [0, 1], NaN = stopped) from SERVO1..4; mapping[k] is
-    the rotor that ArduPilot's motor k + 1 drives (external.motor_map)."""
+    """Our rotor commands (rotor order, [0, 1], NaN = stopped) from SERVO1..n; mapping[k] is
+    the rotor that ArduPilot's motor k + 1 drives (frames.match_frame). SERVOn+1.. are ignored."""
     return commands_from_outputs([normalized(p) for p in pwm_us[:len(mapping)]], mapping)
 
 
@@ -53,15 +56,20 @@ class MotorCheck:
 
     Rule: ArduPilot spools up all motors of its frame in the same output frame (from
     PWM_MIN_US or 0 to MOT_SPIN_ARM and above). When motors start spinning, every
-    channel that starts within SPOOL_WINDOW_US of the first is one of its motors. Any of
-    SERVO5+ among them means a frame with more than four motors (FRAME_CLASS is not 1);
-    two or three of SERVO1..4 means fewer (or SERVOn_FUNCTION moved a motor). A single
-    motor starting alone is ArduPilot's motor test and is not judged. Channels that
-    never spin (0, or a servo sitting at its trim) are never counted.
+    channel that starts within SPOOL_WINDOW_US of the first is one of its motors. Any
+    channel beyond our n motors among them means a frame with more motors than ours (its
+    FRAME_CLASS is not ours); two to n - 1 of SERVO1..n mean fewer (or SERVOn_FUNCTION moved
+    a motor). A single motor starting alone is ArduPilot's motor test and is not judged.
+    Channels that never spin (0, or a servo sitting at its trim) are never counted. The
+    error names the FRAME_CLASS / FRAME_TYPE our airframe is (frames.match_frame).
     """
 
-    def __init__(self, name: str):
+    def __init__(self, name: str, airframe_name: str = "x500", frame: "Frame | None" = None):
+        from .frames import FRAMES
         self.name = name
+        self.airframe_name = airframe_name
+        self.frame = frame if frame is not None else FRAMES[1]  # quad X, the x500's
+        self.motors = len(self.frame.motors)
         self.reported: set[str] = set()  # once per process, across ArduPilot restarts
         self.restart()
 
@@ -80,7 +88,7 @@ class MotorCheck:
             return
         started = {k for k, (a, b) in enumerate(zip(prev, pwm_us)) if is_spinning(b) and not is_spinning(a)}
         if self._window_end_us is None:
-            if not started & set(range(MOTORS)):
+            if not started & set(range(self.motors)):
                 return
             self._window_end_us = t_us + SPOOL_WINDOW_US
         self._started |= started
@@ -89,16 +97,19 @@ class MotorCheck:
             self._window_end_us, self._started = None, set()
 
     def _judge(self, pwm_us: Sequence[int]) -> None:
-        extra = sorted(k for k in self._started if k >= MOTORS)
-        ours = sorted(k for k in self._started if k < MOTORS)
+        n, f = self.motors, self.frame
+        extra = sorted(k for k in self._started if k >= n)
+        ours = sorted(k for k in self._started if k < n)
+        setting = (f"set FRAME_CLASS {f.frame_class} and FRAME_TYPE {f.frame_type} ({f.name}; `sitl airframe "
+                   f"export {self.airframe_name} --ardupilot` writes the .parm)")
         if extra and "more" not in self.reported:
             self.reported.add("more")
-            log.error("%s: ArduPilot spun up %d motors (SERVO%s), but this airframe is a quad: set FRAME_CLASS 1 "
-                      "(quad) and FRAME_TYPE 1 (X); only SERVO1-4 are flown", self.name, len(ours) + len(extra),
-                      ",".join(str(k + 1) for k in ours + extra))
-        elif not extra and 2 <= len(ours) < MOTORS and "fewer" not in self.reported:
+            log.error("%s: ArduPilot spun up %d motors (SERVO%s), but airframe %s has %d: %s; only SERVO1-%d "
+                      "are flown", self.name, len(ours) + len(extra), ",".join(str(k + 1) for k in ours + extra),
+                      self.airframe_name, n, setting, n)
+        elif not extra and 2 <= len(ours) < n and "fewer" not in self.reported:
             self.reported.add("fewer")
-            idle = [k + 1 for k in range(MOTORS) if not is_spinning(pwm_us[k])]
-            log.error("%s: ArduPilot spun up only motors %s of 4 (%s): check FRAME_CLASS 1, FRAME_TYPE 1 and "
-                      "SERVO1-4_FUNCTION 33-36 (Motor1-4)", self.name, ",".join(str(k + 1) for k in ours),
-                      ", ".join(f"SERVO{k} at {pwm_us[k - 1]} us" for k in idle))
+            idle = [k + 1 for k in range(n) if not is_spinning(pwm_us[k])]
+            log.error("%s: ArduPilot spun up only motors %s of airframe %s's %d (%s): %s, and SERVO1-%d_FUNCTION "
+                      "%d-%d (Motor1-%d)", self.name, ",".join(str(k + 1) for k in ours), self.airframe_name, n,
+                      ", ".join(f"SERVO{k} at {pwm_us[k - 1]} us" for k in idle), setting, n, 33, 32 + n, n)

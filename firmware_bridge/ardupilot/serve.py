@@ -19,7 +19,8 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from firmware_bridge.external import Injection, parse_injection
+from firmware_bridge.external import Injection, airframe_ref, parse_injection
+from sitl import Airframe
 
 from .instance import Instance
 
@@ -31,7 +32,17 @@ log = logging.getLogger(__name__)
 DEFAULT_PORT = 9002  # ArduPilot's --sim-port-out default
 INSTANCE_PORT_STEP = 10  # ArduPilot's -I N adds 10 N to its ports
 IDLE_POLL_S = 0.1
-PARM_FILE = Path(__file__).resolve().parent.parent / "airframes" / "ardupilot_x500.parm"  # our x500
+AIRFRAMES_DIR = Path(__file__).resolve().parent.parent / "airframes"
+PARM_FILE = AIRFRAMES_DIR / "ardupilot_x500.parm"  # our x500
+
+
+def parm_file_hint(airframe: str) -> str:
+    """Where the airframe's .parm is: the shipped file of a preset, else the command that writes it."""
+    ref = airframe_ref(Airframe.load(airframe))
+    shipped = AIRFRAMES_DIR / f"ardupilot_{ref}.parm"
+    if shipped.is_file():
+        return f"the parameters in {shipped}"
+    return f"the parameters of `sitl airframe export {ref} --ardupilot -o FILE`"
 
 
 def instance_port(base: int, index: int) -> int:
@@ -45,7 +56,7 @@ class Bridge:
     def __init__(self, opts: "RunOptions", *, port_base: int = DEFAULT_PORT):
         self.opts = opts
         self.instances: list[Instance] = []
-        injections = motor_injections(opts.inject)
+        injections = motor_injections(opts.inject, Airframe.load(opts.airframe).num_rotors)
         try:
             for i in range(opts.instances):
                 self.instances.append(Instance(opts, i, instance_port(port_base, i), injections))
@@ -60,7 +71,7 @@ class Bridge:
 
     def describe(self) -> str:
         return "\n".join([inst.describe() for inst in self.instances] + [
-            f"start ArduCopter with --model JSON:{self.opts.bind} and the parameters in {PARM_FILE} "
+            f"start ArduCopter with --model JSON:{self.opts.bind} and {parm_file_hint(self.opts.airframe)} "
             f"(README, 'ArduPilot'); it runs once a MAVLink client is on its TCP 5760+10i; Ctrl-C to stop"])
 
     def run(self) -> None:
@@ -100,10 +111,11 @@ class Bridge:
             inst.close()
 
 
-def motor_injections(specs: Sequence[str]) -> list[Injection]:
-    """The --inject specs for ArduPilot: motors only. Its sensors are its own, made from our
-    kinematics (spec B.3), so their failures are its SIM_* parameters (e.g. SIM_GPS1_ENABLE 0)."""
-    out = [parse_injection(s) for s in specs]
+def motor_injections(specs: Sequence[str], motor_count: int = 4) -> list[Injection]:
+    """The --inject specs for ArduPilot: motors only (motor1..motor<motor_count>, numbered as ArduPilot's).
+    Its sensors are its own, made from our kinematics (spec B.3), so their failures are its SIM_*
+    parameters (e.g. SIM_GPS1_ENABLE 0)."""
+    out = [parse_injection(s, motor_count) for s in specs]
     for spec, inj in zip(specs, out):
         if inj.target != "motor":
             raise ValueError(f"--inject {spec!r}: with --firmware ardupilot only motors can be failed; ArduPilot "

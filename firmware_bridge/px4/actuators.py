@@ -5,13 +5,14 @@ PX4 sends controls[16]: motors scaled to [0, 1] from PWM_MAIN_MIN..MAX, servos t
 
 * disarmed (mode without MAV_MODE_FLAG_SAFETY_ARMED): every motor stopped (NaN), as
   gazebo-classic's zero_position_disarmed;
-* armed: controls[k] -> our rotor motor_map[k] (the identity for the x500; spec A.9),
+* armed: controls[k] -> our rotor mapping[k] (the identity: the exported CA_ROTORn_* are
+  our rotors in our order, so PX4's motor k + 1 is our rotor k for any geometry),
   u = 0 is idle, not stopped: speed_min of the airframe (150 rad/s on the x500, PX4's
   SIM_GZ_EC_MIN), as gazebo-classic's zero_position_armed. Values are clamped to [0, 1];
   NaN stops that motor.
 
 A firmware set up for another airframe gets one clear error each (logged once per
-connection): nonzero outputs beyond our motor count (a hexa mixer, PWM_MAIN_FUNC5..),
+connection): nonzero outputs beyond our motor count (e.g. a hexa's PWM_MAIN_FUNC5, 6 on a quad),
 motor outputs outside [0, 1] (a servo or reversible function on a motor output), or,
 armed and flying, fewer motors driven than we have (one output held at exactly 0 for
 MISSING_MOTOR_S while another is above MISSING_MOTOR_OTHER).
@@ -58,9 +59,8 @@ class ActuatorMapper:
         extra = [k + 1 for k in range(n, len(controls)) if not abs(controls[k]) <= EXTRA_OUTPUT_EPS]
         if extra:
             self._error("extra", f"PX4 drives output(s) {', '.join(map(str, extra))} but airframe {self.airframe_name} "
-                        f"has {n} motors on outputs 1..{n}: use airframe 10016 (none_iris) or set CA_ROTOR_COUNT {n} "
-                        f"and PWM_MAIN_FUNC{n + 1}.. 0 (firmware_bridge/airframes/px4_x500.params); "
-                        f"those outputs are ignored")
+                        f"has {n} motors on outputs 1..{n}: set CA_ROTOR_COUNT {n} and PWM_MAIN_FUNC{n + 1}.. 0 "
+                        f"(`sitl airframe export {self.airframe_name} --px4` writes them); those outputs are ignored")
         motors = [float(c) for c in controls[:n]]
         bad = [k + 1 for k, u in enumerate(motors) if not 0.0 <= u <= 1.0]
         if bad:
@@ -74,7 +74,8 @@ class ActuatorMapper:
                 idle = [k + 1 for k, u in enumerate(motors) if u == 0.0]
                 self._error("fewer", f"PX4 drives fewer motors than airframe {self.airframe_name} has: output(s) "
                             f"{', '.join(map(str, idle))} stayed at 0 for {MISSING_MOTOR_S:g} s while the others "
-                            f"fly; check CA_ROTOR_COUNT {n} and PWM_MAIN_FUNC1..{n} = 101..{100 + n}")
+                            f"fly; check CA_ROTOR_COUNT {n} and PWM_MAIN_FUNC1..{n} = 101..{100 + n} "
+                            f"(`sitl airframe export {self.airframe_name} --px4` writes them)")
         else:
             self._missing_since_us = None
 

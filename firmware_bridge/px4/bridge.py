@@ -34,8 +34,8 @@ from typing import Any
 
 from pymavlink.dialects.v20 import common as mavlink
 
-from firmware_bridge.external import (FaultSchedule, Injection, Tlog, TruthCsv, build_world, log_paths,
-                                      motor_map, parse_injection)
+from firmware_bridge.external import (FaultSchedule, Injection, Tlog, TruthCsv, airframe_ref, build_world,
+                                      log_paths, parse_injection)
 from sitl.clock import Pacer
 from sitl.sensors import GpsReading
 
@@ -64,8 +64,9 @@ class Px4Bridge:
         self.index = index
         self.port = getattr(opts, "px4_port", 4560) + index
         world = build_world(opts, index)  # a bad airframe or option fails here, before we listen
-        self.mapping = motor_map(world.vehicle.airframe)
-        # motorN is PX4's motor N (output N), i.e. our rotor mapping[N - 1]
+        # PX4's motor k + 1 (controls[k]) is our rotor k for any geometry: the exported CA_ROTORn_*
+        # (`sitl airframe export NAME --px4`) are our rotors in our order, and PWM_MAIN_FUNCk is motor k.
+        self.mapping = tuple(range(world.vehicle.airframe.num_rotors))
         self.injections: list[Injection] = [
             replace(j, motors=tuple(self.mapping[m] for m in j.motors))
             for j in (parse_injection(s, len(self.mapping)) for s in getattr(opts, "inject", ()))]
@@ -84,7 +85,7 @@ class Px4Bridge:
         self.lockstep = False
         self.armed = False
         self.heartbeat_seen = False
-        self.mapper = ActuatorMapper(self.mapping, world.vehicle.airframe.name)
+        self.mapper = ActuatorMapper(self.mapping, airframe_ref(world.vehicle.airframe))
         self._tlog: Tlog | None = None
         self._csv: TruthCsv | None = None
 
@@ -134,9 +135,9 @@ class Px4Bridge:
         if self.opts.log_dir is not None:
             tlog_path, csv_path = log_paths(Path(self.opts.log_dir), self.index,
                                             "px4" if self.connections == 1 else f"px4-{self.connections}")
-            self._tlog, self._csv = Tlog(tlog_path), TruthCsv(csv_path)
+            self._tlog, self._csv = Tlog(tlog_path), TruthCsv(csv_path, len(self.mapping))
         self.conn = Px4Connection(sock, addr, self.mav, self._tlog)
-        self.mapper = ActuatorMapper(self.mapping, self.sim.vehicle.airframe.name)  # errors once per connection
+        self.mapper = ActuatorMapper(self.mapping, airframe_ref(self.sim.vehicle.airframe))  # errors once per connection
         self._reset_world()
         log.info("vehicle %d: PX4 connected from %s:%d; vehicle at its start state", self.index + 1, *addr)
 
