@@ -25,8 +25,8 @@ from pathlib import Path
 
 import pytest
 
-from firmware_bridge.ardupilot.outputs import PWM_MAX_US, PWM_MIN_US, motor_commands, normalized
-from firmware_bridge.ardupilot.frames import match_frame
+from firmware_bridge.ardupilot.outputs import PWM_MAX_US, PWM_MIN_US, MotorCheck, motor_commands, normalized
+from firmware_bridge.ardupilot.frames import FRAMES, match_frame
 from firmware_bridge.ardupilot.protocol import ServoFrame, encode_servo_frame
 from firmware_bridge.ardupilot.serve import Bridge
 from sitl import Airframe
@@ -198,6 +198,34 @@ def test_pwm_maps_linearly_and_off_range_stops_the_motor():
 def test_an_airframe_that_is_no_arducopter_frame_is_refused():
     with pytest.raises(ValueError, match="airframe seed_plus .* matches no ArduCopter frame"):
         Bridge(RunOptions(airframe="seed_plus"), port_base=0)
+
+
+def test_the_motor_check_names_the_frame_class_of_a_hexa(caplog):
+    """ArduPilot spinning up 4 or 8 motors for our hexa X: one error each, naming FRAME_CLASS 2, FRAME_TYPE 1."""
+    caplog.set_level(logging.ERROR, "firmware_bridge.ardupilot")
+    check = MotorCheck("vehicle 1", "hex", next(f for f in FRAMES if (f.frame_class, f.frame_type) == (2, 1)))
+    t = 0
+
+    def spool(off, on):
+        nonlocal t
+        for pwm in (off,) * 5 + (on,) * 30:
+            check.observe(t, pwm + (0,) * (16 - len(pwm)))
+            t += 833
+    for _ in range(2):
+        spool((1000,) * 6, (1000, 1000, 1300, 1000, 1000, 1000))  # the motor test: one alone, fine
+        spool((1000,) * 6, (1100,) * 6)  # the right frame
+    assert not caplog.records
+    for _ in range(2):
+        spool((1000,) * 4, (1100,) * 4)  # FRAME_CLASS 1
+    check.restart()  # ArduPilot restarted with FRAME_CLASS 3
+    for _ in range(2):
+        spool((1000,) * 8, (1100,) * 8)
+    errors = [rec.getMessage() for rec in caplog.records]
+    assert len(errors) == 2, errors
+    assert "only motors 1,2,3,4 of airframe hex's 6" in errors[0] and "SERVO5 at 0 us" in errors[0]
+    assert "SERVO1-6_FUNCTION 33-38" in errors[0]
+    assert "spun up 8 motors" in errors[1] and "airframe hex has 6" in errors[1]
+    assert all("set FRAME_CLASS 2 and FRAME_TYPE 1 (hexa X" in e for e in errors)
 
 
 def test_sensor_failures_are_refused_motor_failures_accepted():

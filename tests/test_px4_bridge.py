@@ -234,6 +234,19 @@ def test_actuator_mapping_disarmed_stops_armed_zero_idles():
     assert sum("output(s) 5" in e for e in m.errors) == 1 and len(m.errors) == 2  # once
 
 
+def test_a_hexa_mapper_drives_six_and_tells_of_seven_or_five():
+    m = ActuatorMapper(tuple(range(6)), "hex")
+    u = [0.1, 0.2, 0.3, 0.4, 0.5, 0.6]
+    assert m.commands(u + [0.0] * 10, ARMED, 0) == u and not m.errors  # controls[k] -> our rotor k
+    m.commands(u + [0.4] + [0.0] * 9, ARMED, 4000)
+    assert len(m.errors) == 1 and "output(s) 7 but airframe hex has 6 motors" in m.errors[0]
+    assert "CA_ROTOR_COUNT 6 and PWM_MAIN_FUNC7.. 0" in m.errors[0]
+    for t in range(0, 1_100_000, 4000):
+        m.commands(u[:5] + [0.0] * 11, ARMED, 8000 + t)
+    assert len(m.errors) == 2 and "output(s) 6 stayed at 0" in m.errors[1]
+    assert "PWM_MAIN_FUNC1..6 = 101..106" in m.errors[1] and "sitl airframe export hex --px4" in m.errors[1]
+
+
 def test_injection_specs():
     assert parse_injection("gps:off@30").t_us == 30_000_000
     assert parse_injection("motor2:off@1.5").motors == (1,)

@@ -30,7 +30,7 @@ from dataclasses import replace
 from fractions import Fraction
 from typing import Sequence
 
-from firmware_bridge.external import FaultSchedule, Injection, TruthCsv, build_world, log_paths
+from firmware_bridge.external import FaultSchedule, Injection, TruthCsv, airframe_ref, build_world, log_paths
 from sitl import Airframe
 from sitl.clock import Pacer
 
@@ -58,7 +58,7 @@ class Instance:
         self.frame, self.mapping = match_frame(airframe)
         self.schedule = FaultSchedule([replace(j, motors=tuple(self.mapping[m] for m in j.motors))
                                        for j in injections])
-        self.motor_check = MotorCheck(self.name, airframe.name, self.frame)
+        self.motor_check = MotorCheck(self.name, airframe_ref(airframe), self.frame)
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         try:
             self.sock.bind((opts.bind, port))
