@@ -56,7 +56,7 @@ def params_file(af: Airframe) -> str:
     derived = derived_px4_params(af)
     n, ref = af.num_rotors, airframe_ref(af)
     f, _, worst, worst_at = thrust_curve_fit(af)
-    fac = round(f, 2)
+    fac = float(dict(af.px4_params).get("THR_MDL_FAC", round(f, 2)))  # the hover below is on the curve PX4 flies
     u = af.hover_command
     hover_curve = (1 - fac) * u + fac * u * u
     thr_hover = round(min(max(hover_curve, THR_HOVER_MIN), THR_HOVER_MAX), 2)
