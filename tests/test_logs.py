@@ -53,3 +53,22 @@ def test_tlog_and_truth_csv_are_readable(tmp_path):
     (truth,) = tmp_path.glob("*-truth.csv")
     rows = list(csv.DictReader(truth.open()))
     assert len(rows) >= 150 and float(rows[-1]["t_s"]) > 3.0  # 50 Hz of simulated time
+
+
+def test_truth_csv_has_one_speed_column_per_rotor(tmp_path):
+    """TruthCsv(path, n): w1..wn; without n the header comes with the first row, from the vehicle logged."""
+    from firmware_bridge.external import TruthCsv
+    from sitl import Airframe, Environment, SensorConfig, Simulation
+    six = TruthCsv(tmp_path / "hexa.csv", 6)
+    six.close()
+    header = (tmp_path / "hexa.csv").read_text().splitlines()[0].split(",")
+    assert header[:2] == ["t_s", "north_m"] and header[14:] == [f"w{i}_rad_s" for i in range(1, 7)] + ["on_ground"]
+    sim = Simulation(Airframe.load("x500"), Environment(), SensorConfig.noise_free())
+    lazy = TruthCsv(tmp_path / "x500.csv")
+    for _ in range(40):
+        sim.step([0.3] * 4)
+        lazy.write(sim)
+    lazy.close()
+    rows = list(csv.DictReader((tmp_path / "x500.csv").open()))
+    assert len(rows) == 2 and list(rows[0])[14:] == ["w1_rad_s", "w2_rad_s", "w3_rad_s", "w4_rad_s", "on_ground"]
+    assert float(rows[-1]["w4_rad_s"]) > 150  # the speeds are in their columns
