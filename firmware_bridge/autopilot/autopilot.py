@@ -1,9 +1,10 @@
 """The built-in autopilot: PX4's commander, navigator and controllers behind sitl's
 Firmware interface.
 
-Each control tick: estimate from the sensor readings -> failsafes -> the active mode's
-setpoint (navigator task, sticks, or offboard) -> land detector -> controllers ->
-motor commands. Commands from a ground station or script (arm, modes, takeoff, missions,
+Each control tick: estimate from the sensor readings -> motor failure check on ESC telemetry
+(failure_detector.py; with CA_FAILURE_MODE 1 the allocator drops a failed motor) -> failsafes
+-> the active mode's setpoint (navigator task, sticks, or offboard) -> land detector ->
+controllers -> one motor command per rotor. Commands from a ground station or script (arm, modes, takeoff, missions,
 ...) are methods that answer with a `Result` (MAV_RESULT semantics and the reason a
 ground station shows) and take effect on the next tick. Everything the ground station
 should hear about (mode and arming changes, mission progress, warnings) is queued in
@@ -28,6 +29,7 @@ from ..airframe_params import px4_defaults
 from ..params import ParamStore, load_definitions
 from .control.controller import MulticopterControl
 from .estimator import Estimator, TruthEstimator
+from .failure_detector import MotorCheckConfig, MotorFailureDetector
 from .failsafe import Action, battery_action, geofence_action, link_loss_action, offboard_loss_action
 from .geofence import Zone, breach
 from .land_detector import IN_AIR, LANDING, ON_GROUND, TAKEOFF, LandDetector
@@ -40,8 +42,6 @@ from .types import NAN, EstimatedState, Setpoint, TrajectorySetpoint
 
 log = logging.getLogger(__name__)
 FORCE_MAGIC = 21196  # PX4: arm/disarm with this param2 skips the checks (and kills in the air)
-NAN4 = (NAN, NAN, NAN, NAN)
-IDLE4 = (0.0, 0.0, 0.0, 0.0)
 MISSION, FENCE, RALLY = 0, 1, 2  # MAV_MISSION_TYPE
 MONITOR_PERIOD_US = 20_000
 
@@ -107,6 +107,9 @@ class Autopilot:
         `defaults` as their defaults (what a saved or set value overrides), kept in
         state_dir/parameters.tsv when there is a state dir."""
         self.airframe = airframe
+        self.num_motors = airframe.num_rotors  # motor outputs, PX4's order (CA_ROTORn)
+        self._stopped = (NAN,) * self.num_motors  # disarmed: every motor stopped
+        self._idle = (0.0,) * self.num_motors  # armed on the ground: every motor at idle
         self.origin = home or Home()
         self.state_dir = Path(state_dir) if state_dir is not None else None
         if self.state_dir is not None:
@@ -127,6 +130,8 @@ class Autopilot:
         else:
             raise ValueError(f"estimator must be 'ekf' or 'truth', got {estimator!r}")
         self.control = MulticopterControl(airframe, params)
+        self.motor_check = MotorFailureDetector(self.num_motors, airframe.speed_min_rad_s, airframe.speed_max_rad_s)
+        self._esc_checked: object = None  # the EscReading last checked
         self.land_detector = LandDetector(self.param)
         self.manual = ManualModes(self.param)
         self.events: deque[tuple[str, dict]] = deque(maxlen=1000)
@@ -145,7 +150,7 @@ class Autopilot:
         self.home_set = False
         self.est: EstimatedState | None = None
         self.t_us = 0
-        self.commands: tuple[float, float, float, float] = NAN4
+        self.commands: tuple[float, ...] = self._stopped
         self._task = None
         self._pending_mode: Mode | None = None
         self._armed_us = 0
@@ -167,6 +172,10 @@ class Autopilot:
         self.est = est
         if readings:
             self._battery(readings)
+            esc = self.last_readings.get("EscReading")
+            if esc is not None and esc is not self._esc_checked:
+                self._esc_checked = esc
+                self._check_motors(esc)
         # commander work (failsafes, land detector) at 50 Hz, as PX4's land detector runs
         monitor = t_us - self._monitor_us >= MONITOR_PERIOD_US
         if monitor:
@@ -355,10 +364,10 @@ class Autopilot:
             self._emit("statustext", severity=6, text="Data link regained")
 
     def motor_test(self, motor: int, command: float, duration_s: float) -> Result:
-        """DO_MOTOR_TEST: spin one motor (0-based) on the ground while disarmed."""
+        """DO_MOTOR_TEST: spin one motor (0-based, of num_motors) on the ground while disarmed."""
         if self.armed:
             return self._deny("Motor test denied: vehicle armed")
-        if not (0 <= motor < 4 and 0.0 <= command <= 1.0 and 0 < duration_s <= 10):
+        if not (0 <= motor < self.num_motors and 0.0 <= command <= 1.0 and 0 < duration_s <= 10):
             return self._deny("Motor test denied: invalid motor, value or duration")
         self._motor_test = (motor, command, self.t_us + round(duration_s * 1e6))
         return OK
@@ -388,7 +397,7 @@ class Autopilot:
         plan = PlanFile(self.missions[MISSION], self.missions[FENCE], self.missions[RALLY], self.home_geodetic)
         tmp = path.with_suffix(".tmp")
         try:
-            to_plan(plan, tmp)
+            to_plan(plan, tmp, vehicle_type=int(self.param("MAV_TYPE")))
             tmp.replace(path)
         except OSError as e:
             log.warning("could not save missions to %s: %s", path, e)
@@ -442,9 +451,25 @@ class Autopilot:
         if announce:
             self._emit("statustext", severity=6, text="Home position set")
 
+    def _check_motors(self, esc) -> None:
+        """PX4's failure detector on one ESC reading, against the commands the motors had; a
+        newly failed motor is announced, and handed to the allocator (CA_FAILURE_MODE decides)."""
+        airborne = self.armed and self.landed_state != ON_GROUND
+        new = self.motor_check.update(esc.t_us, esc.rotor_speeds_rad_s, self.commands,
+                                      MotorCheckConfig.from_params(self.param), airborne)
+        for i in new:
+            self._emit("statustext", severity=2, text=f"Motor {i + 1} failure detected")
+            self._emit("motor_failure", motor=i + 1)
+        if new:
+            removed = self.control.motor_failures(self.motor_check.failed)
+            if removed:
+                self._emit("statustext", severity=4, text=f"Motor {removed[0] + 1} removed from allocation")
+
     def _disarm(self, text: str) -> None:
         self.armed = False
         self._motor_test = None
+        self.motor_check.reset()
+        self.control.motor_failures(())  # all motors back in the allocation (PX4: failure cleared)
         self.control.reset()
         self._emit("armed", armed=False)
         self._emit("statustext", severity=6, text=text)
@@ -547,9 +572,9 @@ class Autopilot:
         if not self.armed:
             mt = self._motor_test
             if mt is not None and self.t_us < mt[2]:
-                return tuple(mt[1] if i == mt[0] else NAN for i in range(4))
+                return tuple(mt[1] if i == mt[0] else NAN for i in range(self.num_motors))
             self._motor_test = None
-            return NAN4
+            return self._stopped
         mode = self.mode
         spooling = (self.t_us - self._armed_us) * 1e-6 < self.param("COM_SPOOLUP_TIME")
         taking_off = mode is Mode.AUTO_TAKEOFF or (isinstance(self._task, MissionTask) and landed) \
@@ -558,7 +583,7 @@ class Autopilot:
             if mode is Mode.AUTO_TAKEOFF and isinstance(self._task, TakeoffTask) and spooling:
                 self._task = TakeoffTask(self.nav, est, self._task.target[2])  # start the climb after spool-up
             self.control.reset()
-            return IDLE4
+            return self._idle
         return self.control.update(dt, est, sp, landed)
 
     def _update_landed_state(self, landed: bool, est: EstimatedState) -> None:
