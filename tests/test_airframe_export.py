@@ -4,6 +4,7 @@ alone, and the shipped firmware_bridge/airframes/* are exactly what the command 
 from __future__ import annotations
 
 import math
+import os
 import subprocess
 import sys
 from pathlib import Path
@@ -221,3 +222,18 @@ time_constant_down_s = 0.025
         got, mapping = match_frame(af)
         assert got == frame and mapping == tuple(range(n - 1, -1, -1)), frame.name
         assert motor_map(af, frame.motors) == mapping
+
+
+@pytest.mark.skipif(not os.environ.get("SITL_PX4_PARAMETERS_JSON"),
+                    reason="set SITL_PX4_PARAMETERS_JSON to a PX4 SITL build's build/<target>/parameters.json")
+def test_every_exported_px4_parameter_exists_in_a_real_build(tmp_path):
+    """Opt-in: each `param set` of the shipped files and of a hexa is a parameter of that build, in its range."""
+    import json
+    meta = {p["name"]: p for p in json.loads(Path(os.environ["SITL_PX4_PARAMETERS_JSON"]).read_text())["parameters"]}
+    texts = [p.read_text() for p in SHIPPED.glob("px4_*.params")]
+    texts.append(export_text(str(write_hexa_x(tmp_path)), "px4"))
+    for text in texts:
+        for name, value in px4_values(text).items():
+            assert name in meta, name
+            lo, hi = meta[name].get("min"), meta[name].get("max")
+            assert (lo is None or value >= lo) and (hi is None or value <= hi), (name, value, lo, hi)
