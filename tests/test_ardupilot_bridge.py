@@ -25,20 +25,17 @@ from pathlib import Path
 
 import pytest
 
-from firmware_bridge.ardupilot.outputs import PWM_MAX_US, PWM_MIN_US, motor_commands, normalized
-from firmware_bridge.ardupilot.params import hover_throttle, thrust_expo
+from firmware_bridge.ardupilot.outputs import PWM_MAX_US, PWM_MIN_US, MotorCheck, motor_commands, normalized
+from firmware_bridge.ardupilot.frames import FRAMES, match_frame
 from firmware_bridge.ardupilot.protocol import ServoFrame, encode_servo_frame
-from firmware_bridge.ardupilot.serve import PARM_FILE, Bridge
-from firmware_bridge.external import motor_map
+from firmware_bridge.ardupilot.serve import Bridge
 from sitl import Airframe
-from sitl.battery import BatteryConfig
 from sitl_cli.run import RunOptions
 
 pytestmark = pytest.mark.timeout(120)
 
 G = 9.80665
 ROOT = Path(__file__).resolve().parent.parent
-PARM = PARM_FILE
 DISARMED = (PWM_MIN_US,) * 4  # what ArduCopter sends to disarmed motors (MOT_SAFE_DISARM 0)
 JSON_CHECK_EVERY = 16  # frames between cross-checks of our line with a real JSON parser
 
@@ -191,36 +188,44 @@ def test_pwm_maps_linearly_and_off_range_stops_the_motor():
     assert math.isnan(normalized(0)) and math.isnan(normalized(PWM_MIN_US)) and math.isnan(normalized(900))
     assert math.isnan(normalized(PWM_MAX_US + 1)) and math.isnan(normalized(65535))
     assert normalized(1001) == pytest.approx(0.001) and normalized(1500) == 0.5 and normalized(2000) == 1.0
-    mapping = motor_map(Airframe.load("x500"))
-    assert mapping == (0, 1, 2, 3)  # ArduCopter quad-X (spec B.5) is our rotor order
+    frame, mapping = match_frame(Airframe.load("x500"))
+    assert (frame.frame_class, frame.frame_type) == (1, 1) and mapping == (0, 1, 2, 3)  # quad X is our order
     cmd = motor_commands((1100, 1200, 0, 2000, 1500, 1500), mapping)
     assert cmd[:2] == [pytest.approx(0.1), pytest.approx(0.2)] and math.isnan(cmd[2]) and cmd[3] == 1.0
     assert len(cmd) == 4  # SERVO5+ never drive our rotors
 
 
-def test_parm_file_matches_the_airframe():
-    p = {}
-    for raw in PARM.read_text().splitlines():
-        line = raw.split("#", 1)[0].split()
-        if line:
-            name, value = line
-            p[name] = float(value)
-    assert (p["FRAME_CLASS"], p["FRAME_TYPE"]) == (1, 1)
-    assert (p["MOT_PWM_MIN"], p["MOT_PWM_MAX"]) == (PWM_MIN_US, PWM_MAX_US)
-    assert 0 < p["MOT_SPIN_ARM"] <= p["MOT_SPIN_MIN"] < p["MOT_SPIN_MAX"] <= 1  # armed idle is above 1000 us: spins
-    af = Airframe.load("x500")
-    expo, rms = thrust_expo(af, p["MOT_SPIN_MIN"], p["MOT_SPIN_MAX"])
-    assert p["MOT_THST_EXPO"] == pytest.approx(expo, abs=0.005) and rms < 0.02
-    assert p["MOT_THST_HOVER"] == pytest.approx(hover_throttle(af, expo, p["MOT_SPIN_MIN"], p["MOT_SPIN_MAX"]),
-                                                abs=0.005)
-    assert thrust_expo(af)[0] == pytest.approx(0.666, abs=0.001)  # over the command itself (spin 0..1)
-    pack = BatteryConfig()
-    assert p["BATT_CAPACITY"] == pack.capacity_mah and p["SIM_BATT_VOLTAGE"] == pack.cells * pack.v_full_cell
-
-
-def test_an_airframe_that_is_not_a_quad_x_is_refused():
-    with pytest.raises(ValueError, match="seed_plus.*quad-X"):
+def test_an_airframe_that_is_no_arducopter_frame_is_refused():
+    with pytest.raises(ValueError, match="airframe seed_plus .* matches no ArduCopter frame"):
         Bridge(RunOptions(airframe="seed_plus"), port_base=0)
+
+
+def test_the_motor_check_names_the_frame_class_of_a_hexa(caplog):
+    """ArduPilot spinning up 4 or 8 motors for our hexa X: one error each, naming FRAME_CLASS 2, FRAME_TYPE 1."""
+    caplog.set_level(logging.ERROR, "firmware_bridge.ardupilot")
+    check = MotorCheck("vehicle 1", "hex", next(f for f in FRAMES if (f.frame_class, f.frame_type) == (2, 1)))
+    t = 0
+
+    def spool(off, on):
+        nonlocal t
+        for pwm in (off,) * 5 + (on,) * 30:
+            check.observe(t, pwm + (0,) * (16 - len(pwm)))
+            t += 833
+    for _ in range(2):
+        spool((1000,) * 6, (1000, 1000, 1300, 1000, 1000, 1000))  # the motor test: one alone, fine
+        spool((1000,) * 6, (1100,) * 6)  # the right frame
+    assert not caplog.records
+    for _ in range(2):
+        spool((1000,) * 4, (1100,) * 4)  # FRAME_CLASS 1
+    check.restart()  # ArduPilot restarted with FRAME_CLASS 3
+    for _ in range(2):
+        spool((1000,) * 8, (1100,) * 8)
+    errors = [rec.getMessage() for rec in caplog.records]
+    assert len(errors) == 2, errors
+    assert "only motors 1,2,3,4 of airframe hex's 6" in errors[0] and "SERVO5 at 0 us" in errors[0]
+    assert "SERVO1-6_FUNCTION 33-38" in errors[0]
+    assert "spun up 8 motors" in errors[1] and "airframe hex has 6" in errors[1]
+    assert all("set FRAME_CLASS 2 and FRAME_TYPE 1 (hexa X" in e for e in errors)
 
 
 def test_sensor_failures_are_refused_motor_failures_accepted():
