@@ -11,8 +11,8 @@ motors at full speed).
    ct = CA_ROTORi_CT and moment ratio km = CA_ROTORi_KM gives the column
    moment = ct p_i x a - ct km a (= ct (-py, px, km) for an upright rotor), thrust = ct a,
    exactly as PX4 computes it.
-   The parameter values are used, not the airframe's true geometry (PX4 cannot know it either;
-   the x500 parameters differ from the Gazebo model, and the loops close the difference).
+   The parameter values are used, not the airframe's true geometry (PX4 cannot know it either);
+   airframe_params derives them from the airframe file, and a saved or set value wins.
 2. Pseudo-inverse and PX4's normalization (ControlAllocationPseudoInverse): roll and pitch
    columns share one scale, yaw is scaled by its largest entry, thrust by the mean row norm,
    so thrust 1 puts every motor at 1 and entries below 1e-3 are zeroed.
@@ -150,6 +150,29 @@ def normalized_mix(b: np.ndarray, scale: np.ndarray | None = None) -> tuple[np.n
     return mix, scale
 
 
+def failure_mix(b: np.ndarray, failed: tuple[int, ...], scale: np.ndarray) -> np.ndarray:
+    """The normalized mix (n x 6) without the failed rotors' columns, keeping the full scale.
+
+    Roll, pitch and thrust come from the pseudo-inverse of the reduced matrix without its yaw
+    row, yaw from that of the whole reduced matrix. Departure from PX4, which inverts the four
+    axes together: for a hexa X (alternating spins, PX4's 6001) the only zero-yaw hover left
+    after a failure has the opposite rotor at exactly zero thrust, so that pseudo-inverse leaves
+    no roll margin one way and the desaturation gives the roll up (the vehicle flips). Solved
+    without yaw, roll / pitch / thrust keep every remaining rotor inside its range with margin,
+    and yaw, mixed last and desaturated first as the sequential desaturation always does it,
+    takes what is left: the vehicle yaws slowly but holds its attitude, as PX4's hexacopters do
+    after a motor failure.
+    """
+    reduced = b.copy()
+    reduced[:, list(failed)] = 0.0
+    mix, _ = normalized_mix(reduced, scale)
+    without_yaw = reduced.copy()
+    without_yaw[2, :] = 0.0
+    mix_rpt, _ = normalized_mix(without_yaw, scale)
+    mix_rpt[:, 2] = mix[:, 2]
+    return mix_rpt
+
+
 class ControlAllocator:
     """Sequential-desaturation allocator for n rotors, in plain floats.
 
@@ -167,9 +190,7 @@ class ControlAllocator:
         if n:
             mix, scale = normalized_mix(full)
             if self.failed:
-                reduced = full.copy()
-                reduced[:, list(self.failed)] = 0.0
-                mix, scale = normalized_mix(reduced, scale)
+                mix = failure_mix(full, self.failed, scale)
         else:
             mix, scale = np.zeros((0, 6)), np.ones(6)
         self.full_effectiveness = full
