@@ -127,7 +127,7 @@ def check_px4_file(af: Airframe, text: str) -> dict[str, float]:
         assert p[f"CA_ROTOR{i}_PX"] == pytest.approx(r.position_frd_m[0], abs=1e-6)
         assert p[f"CA_ROTOR{i}_KM"] == pytest.approx(r.spin * af.moment_per_thrust_m)
         assert p[f"CA_ROTOR{i}_CT"] == pytest.approx(af.max_thrust_n / n, abs=0.001)
-    assert [p[f"PWM_MAIN_FUNC{k + 1}"] for k in range(max(n, 4))] == [101 + k if k < n else 0 for k in range(max(n, 4))]
+    assert [p[f"PWM_MAIN_FUNC{k + 1}"] for k in range(8)] == [101 + k if k < n else 0 for k in range(8)]
     f, u = p["THR_MDL_FAC"], af.hover_command
     a = af.speed_min_rad_s / af.speed_max_rad_s
     for x in (0.0, 0.25, 0.5, 0.75, 1.0):  # PX4's thrust curve is ours within 2.5 % of full thrust

@@ -12,12 +12,14 @@ Outputs: simulator_mavlink sends PX4's actuator_outputs_sim as HIL_ACTUATOR_CONT
 controls[0..15]. pwm_out_sim publishes it, and on the px4_sitl board its outputs are the
 PWM_MAIN group (PWMSim.hpp: PARAM_PREFIX "PWM_MAIN" under CONFIG_ARCH_BOARD_PX4_SITL; HIL_ACT
 only for HITL boards), 16 channels; motor function MotorK is 100 + K. 10016 sets
-PWM_MAIN_FUNC1..4 = 101..104, so a hexa needs 5 and 6 set, a tri needs 4 cleared.
+PWM_MAIN_FUNC1..4 = 101..104, so a hexa needs 5 and 6 set, a tri needs 4 cleared; the file
+clears every output from n + 1 to 8, as `param set` values persist in parameters.bson.
 """
 
 from __future__ import annotations
 
 from sitl import Airframe
+from sitl.airframe import MAX_ROTORS
 from sitl.battery import Battery, rotor_power_w
 
 from firmware_bridge.airframe_params import (THR_HOVER_MAX, THR_HOVER_MIN, derived_px4_params, px4_defaults,
@@ -26,7 +28,7 @@ from firmware_bridge.external import airframe_path, airframe_ref, thrust_curve_f
 from firmware_bridge.params import Value
 
 MOTOR1_FUNCTION = 101  # PX4's OutputFunction Motor1
-NONE_IRIS_MOTORS = 4  # PWM_MAIN_FUNC1..4 that airframe 10016 sets
+CLEARED_OUTPUTS = MAX_ROTORS  # outputs n+1..8 are cleared: 10016 sets 1..4, an earlier airframe's parameters.bson more
 DRAIN_STEP_S = 0.1
 DRAIN_ROUND_S = 10
 MAV_TYPE_NAMES = {2: "quadrotor", 13: "hexarotor", 14: "octorotor", 15: "tricopter"}
@@ -99,11 +101,12 @@ def params_file(af: Airframe) -> str:
         "",
         f"# Outputs 1..{n} are motors 1..{n} (PWM_MAIN_FUNCn = {MOTOR1_FUNCTION}..{MOTOR1_FUNCTION + n - 1}): "
         f"simulator_mavlink sends them as",
-        f"# HIL_ACTUATOR_CONTROLS.controls[0..{n - 1}], which drive our rotors 1..{n}"
-        + (" (10016 sets 1..4; the unused ones are cleared)." if n < NONE_IRIS_MOTORS else "."),
+        f"# HIL_ACTUATOR_CONTROLS.controls[0..{n - 1}], which drive our rotors 1..{n}."
+        + (f" Outputs {n + 1}..{CLEARED_OUTPUTS} are cleared: 10016 sets" if n < CLEARED_OUTPUTS else ""),
+        *(["# 1..4, and a parameters.bson saved with another airframe may set more."] if n < CLEARED_OUTPUTS else []),
     ]
     out += [(f"PWM_MAIN_FUNC{k + 1}", MOTOR1_FUNCTION + k) for k in range(n)]
-    out += [(f"PWM_MAIN_FUNC{k + 1}", 0) for k in range(n, NONE_IRIS_MOTORS)]
+    out += [(f"PWM_MAIN_FUNC{k + 1}", 0) for k in range(n, CLEARED_OUTPUTS)]
     out += [
         "",
         f"# Thrust curve. A command u asks for w = {af.speed_min_rad_s:g} + {span:g} u rad/s and thrust is "
