@@ -105,6 +105,8 @@ def build_parser() -> argparse.ArgumentParser:
     bench.add_argument("--cpu-seconds", type=float, default=10.0, help="link: wall seconds of CPU measured per count")
     bench.add_argument("--scenario-jobs", type=_items(int), default="1,2",
                        help="scenarios: job counts to fly the library with, comma-separated (default 1,2)")
+    from .airframe_cli import add_parser as add_airframe_parser
+    add_airframe_parser(sub)
     scenario = sub.add_parser("scenario", help="regression flights from TOML files (scenarios/)")
     scenario_sub = scenario.add_subparsers(dest="scenario_command", required=True)
     scenario_run = scenario_sub.add_parser("run", help="fly scenario files and check their expectations")
@@ -117,6 +119,9 @@ def build_parser() -> argparse.ArgumentParser:
                               help="fly N scenarios at once, each in its own process (default 1)")
     scenario_run.add_argument("--speed", type=_speed, default=None,
                               help="times real time (0.5..100); default: lockstep as fast as possible")
+    scenario_run.add_argument("--airframe", default=None, metavar="NAME|FILE",
+                              help="fly every scenario on this preset or airframe TOML file instead of its "
+                                   "[vehicle] airframe; scenarios that declare it out of scope are skipped")
     sweep = scenario_sub.add_parser("sweep", help="a campaign: one scenario over a grid of keys and seeds, on Dask")
     sweep.add_argument("file", type=Path, metavar="FILE", help="the scenario .toml file")
     sweep.add_argument("--vary", action="append", default=[], metavar="KEY=SPEC",
@@ -178,6 +183,9 @@ def main(argv: list[str] | None = None) -> int:
             print_link(commands=args.commands, stream_s=args.stream_seconds,
                        speeds=args.flight_speeds, instances=args.cpu_instances, cpu_s=args.cpu_seconds,
                        flight_wall_s=args.flight_wall)
+        elif args.command == "airframe":
+            from .airframe_cli import airframe_cli
+            return airframe_cli(args)
         elif args.command == "scenario" and args.scenario_command == "sweep":
             from .sweep_cli import sweep_cli
             return sweep_cli(args)
@@ -185,7 +193,8 @@ def main(argv: list[str] | None = None) -> int:
             from .scenario_cli import run_cli
             if args.jobs < 1:
                 raise ValueError("--jobs must be at least 1")
-            return run_cli(args.paths, args.report, args.check_determinism, jobs=args.jobs, speed=args.speed)
+            return run_cli(args.paths, args.report, args.check_determinism, jobs=args.jobs, speed=args.speed,
+                           airframe=args.airframe)
         elif args.command == "bench" and args.what == "scenarios":
             from .bench_scenarios import print_scenarios
             print_scenarios(jobs=args.scenario_jobs)
