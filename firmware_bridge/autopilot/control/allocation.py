@@ -33,6 +33,8 @@ motors at full speed).
    normalization scale of the full one (PX4 recomputes the scale only on a configuration
    change, not on a motor-activation update), so the same normalized torque asks the same of
    the remaining rotors; the failed motor's output is NaN (stopped), as PX4 publishes it.
+   Roll, pitch and thrust are inverted without the yaw row (failure_mix: a departure from
+   PX4 that a hexa X needs to keep roll margin), yaw mixed last as always.
 """
 
 from __future__ import annotations
