@@ -51,7 +51,7 @@ def _peer(text: str) -> tuple[str, int]:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="sitl", description="MAVLink SITL quadrotor in pure Python")
+    p = argparse.ArgumentParser(prog="sitl", description="MAVLink SITL multirotor in pure Python")
     sub = p.add_subparsers(dest="command", required=True)
     run = sub.add_parser("run", help="run the vehicle for QGroundControl and MAVSDK, as PX4 SITL")
     run.add_argument("--airframe", default="x500", help="preset name or TOML file (default x500)")
@@ -87,7 +87,7 @@ def build_parser() -> argparse.ArgumentParser:
                           "ArduPilot's --sim-port-out; 0: ephemeral ports)")
     run.add_argument("--inject", action="append", default=[], metavar="WHAT:FAULT[@S]",
                      help="--firmware px4/ardupilot: a failure at S simulated seconds after the firmware connects: "
-                          "WHAT gps, mag, baro, accel, gyro, imu, motor or motor1..4; FAULT off, stuck (sensors) "
+                          "WHAT gps, mag, baro, accel, gyro, imu, motor or motor1..motorN (N rotors); FAULT off, stuck (sensors) "
                           "or ok; e.g. gps:off@30 motor2:off@20 (repeat the option for several)")
     bench = sub.add_parser("bench", help="print performance figures")
     bench.add_argument("what", choices=["physics", "flight", "link", "scenarios", "campaign"])
