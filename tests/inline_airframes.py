@@ -1,16 +1,19 @@
-"""Airframes written inline for the bridge and export tests: a hexacopter X at the x500's scale
-(until a hexa preset exists) whose rotors are listed in an order of our own, not ArduCopter's.
+"""Hexacopters X written inline for the tests, at the x500's scale (the x500's motors and
+propellers, six of them 0.25 m from the centre), so a test's vehicle does not change with a preset.
 
-Rotor i of HEXA_X sits at HEXA_BEARINGS_DEG[i] from the nose (right positive), 0.25 m out,
-spinning HEXA_SPINS[i]: clockwise from the front right, alternating CCW / CW.
+- `hexa_x_toml` / `write_hexa_x`: rotors listed in an order of our own, not ArduCopter's (the
+  bridges must match them by bearing and spin): rotor i sits at HEXA_BEARINGS_DEG[i] from the
+  nose (right positive), spinning HEXA_SPINS[i]: clockwise from the front right, alternating.
+- `hexa_airframe` / `write_hexa`: rotors in PX4's hexa X motor order (airframe 6001: 1 right CW,
+  2 left CCW, 3 front-left CW, 4 rear-right CCW, 5 front-right CCW, 6 rear-left CW), 2.5 kg with
+  a 6000 mAh 4S pack, and CA_FAILURE_MODE 1 so the allocator removes a motor the failure
+  detector reports, as the hex_x preset does.
 """
 
 from __future__ import annotations
 
 import math
 from pathlib import Path
-
-import pytest
 
 from sitl import Airframe
 
@@ -56,16 +59,45 @@ def write_hexa_x(folder: Path, name: str = "hexa_test", extra: str = "") -> Path
     return path
 
 
-def _hexa_flies() -> bool:
-    """Whether sitl's physics steps a 6-rotor vehicle (n-rotor dynamics arrive on the physics branch)."""
-    from sitl import Environment, Vehicle
-    try:
-        v = Vehicle(Airframe.from_toml(hexa_x_toml()), Environment())
-        v.step(0.001, [0.5] * 6)
-    except (ValueError, IndexError, TypeError):
-        return False
-    return True
+def hexa_airframe() -> Airframe:
+    """The PX4-order test hexa (module docstring)."""
+    return Airframe.from_toml(hexa_px4_toml(), source="hexa_test.toml")
 
 
-HEXA_FLIES = _hexa_flies()
-needs_hexa_physics = pytest.mark.skipif(not HEXA_FLIES, reason="sitl's physics does not step 6 rotors yet")
+def write_hexa(folder: Path) -> Path:
+    """The PX4-order test hexa as a file (for `sitl run --airframe FILE` and scenarios)."""
+    path = Path(folder) / "hexa_test.toml"
+    path.write_text(hexa_px4_toml())
+    return path
+
+
+def hexa_px4_toml() -> str:
+    bearings_spins = ((90, "cw"), (-90, "ccw"), (-30, "cw"), (150, "ccw"), (30, "ccw"), (-150, "cw"))
+    rotors = "".join(
+        f"\n[[rotors]]\nposition_frd_m = [{ARM_M * math.cos(math.radians(b)):.6f}, "
+        f"{ARM_M * math.sin(math.radians(b)):.6f}, 0.0]\nspin = \"{sp}\"\n" for b, sp in bearings_spins)
+    return f'''name = "hexa_test"
+description = "x500-scale hexacopter X in PX4's motor order (tests)"
+
+[body]
+mass_kg = 2.5
+inertia_kg_m2 = [[0.033, 0.0, 0.0], [0.0, 0.033, 0.0], [0.0, 0.0, 0.060]]
+drag_linear_n_s_m = [0.10, 0.10, 0.20]
+drag_quadratic_n_s2_m2 = [0.02, 0.02, 0.05]
+
+[motors]
+thrust_coefficient_n_s2_rad2 = 8.54858e-6
+moment_per_thrust_m = 0.016
+speed_min_rad_s = 150.0
+speed_max_rad_s = 1000.0
+time_constant_up_s = 0.0125
+time_constant_down_s = 0.025
+rotor_drag_n_s_m_rad = 8.06428e-5
+
+[battery]
+capacity_mah = 6000.0
+cells = 4
+
+[px4]
+CA_FAILURE_MODE = 1
+{rotors}'''

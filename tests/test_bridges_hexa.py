@@ -11,12 +11,12 @@ import logging
 
 import pytest
 
-from inline_airframes import HEXA_ARDUPILOT_MAP, HEXA_BEARINGS_DEG, needs_hexa_physics, write_hexa_x
+from inline_airframes import HEXA_ARDUPILOT_MAP, HEXA_BEARINGS_DEG, write_hexa_x
 from sitl import Airframe
 from test_ardupilot_bridge import AltitudePid, _spool, fly_altitude, serve  # noqa: F401 (serve: a fixture)
 from test_px4_bridge import Server
 
-pytestmark = [pytest.mark.timeout(120), needs_hexa_physics]
+pytestmark = pytest.mark.timeout(120)
 
 
 def test_px4_controls_drive_our_rotors_in_our_order_and_mismatches_are_told(tmp_path):

@@ -3,7 +3,7 @@ package: it takes off, MAVSDK's failure plugin stops motor 1 (MAV_CMD_INJECT_FAI
 autopilot detects it from ESC telemetry and drops it from the allocation, and the hexa holds
 its position and lands under control, as a MAVSDK script would see it on PX4 SITL.
 
-The airframe is the inline x500-scale hexa X of hexa_support (CA_FAILURE_MODE 1 in its [px4]).
+The airframe is the inline x500-scale hexa X of inline_airframes (CA_FAILURE_MODE 1 in its [px4]).
 """
 
 from __future__ import annotations
@@ -18,7 +18,7 @@ mavsdk = pytest.importorskip("mavsdk")
 
 from mavsdk.plugins.failure import Failure, FailureType, FailureUnit  # noqa: E402
 
-from hexa_support import write_hexa  # noqa: E402
+from inline_airframes import write_hexa  # noqa: E402
 from mavsdk_e2e_support import Drone, Sitl, distance_m, free_udp_ports, in_thread, ok  # noqa: E402
 
 SPEED = 4.0

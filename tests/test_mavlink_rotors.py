@@ -22,7 +22,7 @@ from sitl import Airframe, Simulation
 from sitl.geodesy import Home
 from sitl_cli.run import FaultInjector
 
-from hexa_support import hexa_airframe
+from inline_airframes import hexa_airframe
 from test_mavlink_commands import Gcs
 
 NAN = math.nan

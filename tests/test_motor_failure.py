@@ -100,28 +100,14 @@ def test_quad_motor_failure_is_detected_and_it_still_falls():
     assert f.sim.vehicle.contact.crashed
 
 
-def n_rotor_physics() -> bool:
-    """Whether sitl's physics flies a six-rotor airframe (the n-rotor vehicle, branch physics)."""
-    from hexa_support import hexa_airframe
-    try:
-        sim = Simulation(hexa_airframe())
-    except (ValueError, TypeError):
-        return False
-    return len(sim.vehicle.motor_failed) == 6
-
-
-needs_hexa = pytest.mark.skipif(not n_rotor_physics(), reason="the physics does not fly six rotors yet")
-
-
 def tilt_deg(state) -> float:
     r, p, _ = state.euler
     return math.degrees(math.acos(max(-1.0, min(1.0, math.cos(r) * math.cos(p)))))
 
 
-@needs_hexa
 @pytest.mark.parametrize("motor", [0, 3])
 def test_hexa_loses_a_motor_holds_position_and_lands_under_control(motor):
-    from hexa_support import hexa_airframe
+    from inline_airframes import hexa_airframe
     f = fly(airframe=hexa_airframe())  # noise and the EKF, as sitl run flies
     takeoff(f, 10.0)
     f.run(2.0)
@@ -146,10 +132,9 @@ def test_hexa_loses_a_motor_holds_position_and_lands_under_control(motor):
     assert f.ap.control.failed_motors == ()  # disarmed: every motor back in the allocation
 
 
-@needs_hexa
 def test_hexa_without_failure_handling_falls():
     """CA_FAILURE_MODE 0: the full allocation keeps asking for the dead motor and the hexa flips."""
-    from hexa_support import hexa_airframe
+    from inline_airframes import hexa_airframe
     f = fly(airframe=hexa_airframe(), params={"CA_FAILURE_MODE": 0}, noise=False)
     takeoff(f, 10.0)
     f.sim.vehicle.motor_failed[0] = True

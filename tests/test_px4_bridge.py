@@ -210,9 +210,7 @@ def test_outputs_are_our_rotors_in_our_order_for_any_geometry(tmp_path):
     from firmware_bridge.px4.bridge import Px4Bridge
     from inline_airframes import write_hexa_x
     from sitl_cli.run import RunOptions
-    from inline_airframes import HEXA_FLIES
-    hexa = [str(write_hexa_x(tmp_path))] if HEXA_FLIES else []
-    for airframe in ("x500", "seed_plus", *hexa):  # '+' and hexa: no refusal any more
+    for airframe in ("x500", "seed_plus", "hex_x", str(write_hexa_x(tmp_path))):  # '+' and hexa: no refusal any more
         b = Px4Bridge(RunOptions(airframe=airframe, px4_port=free_port()))
         try:
             n = Airframe.load(airframe).num_rotors
