@@ -11,7 +11,7 @@ and its sample index: faults do not change the noise that follows them.
 
 ESC telemetry (EscReading, 50 Hz by default) reports each rotor's speed in rad/s, as a real
 ESC's RPM telemetry does (PX4's esc_status), from a source the owner of the vehicle attaches
-(SensorSuite.attach_esc: e.g. lambda: vehicle.state.rotor_speeds); it is noise-free and draws
+(SensorSuite.attach_esc; Simulation.attach does it for the firmware it attaches); it is noise-free and draws
 no random numbers, so attaching it changes no other sensor's noise. Without a source there is
 no ESC telemetry (a vehicle without telemetry-capable ESCs).
 

@@ -61,9 +61,12 @@ class Simulation:
         self._pending: list[Reading] = []
 
     def attach(self, firmware: Firmware, control_rate_hz: float = 250.0) -> None:
-        """Let firmware fly: it is ticked every control period with the readings since the last."""
+        """Let firmware fly: it is ticked every control period with the readings since the last,
+        ESC telemetry (each rotor's speed, for its motor failure detector) among them."""
         self._control_period_us = ticks_per(control_rate_hz, self.physics_dt_us, "control rate") * self.physics_dt_us
         self.firmware = firmware
+        vehicle = self.vehicle
+        self.sensors.attach_esc(lambda: vehicle.state.rotor_speeds)
         self._pending = []
 
     @property

@@ -128,9 +128,6 @@ class Vehicle:
             battery = Battery(battery, soc=opts.battery_remaining)
         self.sim = Simulation(af, env, SensorConfig() if opts.noise else SensorConfig.noise_free(),
                               seed=opts.seed + index, position_ned=(0.0, SPACING_M * index, 0.0), battery=battery)
-        # ESC telemetry (each rotor's speed) for the autopilot's motor failure detector
-        sim = self.sim
-        sim.sensors.attach_esc(lambda: sim.vehicle.state.rotor_speeds)
         self.sim.attach(self.autopilot, CONTROL_RATE_HZ)
         links = [
             UdpLink(f"gcs{sysid}", (opts.bind, _port(opts.gcs_bind_port, index)), opts.gcs),

@@ -75,7 +75,6 @@ def fly(*, noise: bool = True, environment: Environment | None = None, estimator
     env = environment or Environment()
     kwargs = {"battery": battery} if battery is not None else {}
     sim = Simulation(af, env, SensorConfig() if noise else SensorConfig.noise_free(), seed=seed, **kwargs)
-    sim.sensors.attach_esc(lambda: sim.vehicle.state.rotor_speeds)  # ESC telemetry, as sitl run has it
     defaults = X500_DEFAULTS if airframe is None else px4_defaults(af)
     store = ParamStore(load_definitions(defaults), (state_dir / "parameters.tsv") if state_dir else None)
     for k, v in (params or {}).items():

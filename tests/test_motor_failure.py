@@ -31,6 +31,23 @@ def test_esc_telemetry_reports_every_rotor_at_50_hz_once_attached():
     assert last.rotor_speeds_rad_s == pytest.approx([sim.vehicle.airframe.speed_for_command(0.5)] * 4, rel=1e-3)
 
 
+def test_an_attached_firmware_gets_esc_telemetry():
+    class Recorder:  # a Firmware (sitl.firmware): keeps what it is given
+        def __init__(self):
+            self.seen = []
+
+        def tick(self, t_us, readings, truth):
+            self.seen += readings
+            return (0.5,) * 4
+
+    sim = Simulation(Airframe.load("x500"), Environment(), SensorConfig.noise_free())
+    fw = Recorder()
+    sim.attach(fw)
+    sim.advance(0.1)
+    esc = [r for r in fw.seen if isinstance(r, EscReading)]
+    assert 5 <= len(esc) <= 6 and len(esc[-1].rotor_speeds_rad_s) == 4
+
+
 def test_esc_telemetry_changes_no_other_reading():
     def run(attach):
         sim = Simulation(Airframe.load("x500"), Environment(), SensorConfig(), seed=4)

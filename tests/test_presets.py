@@ -166,13 +166,12 @@ def test_the_readme_example_hovers_within_a_decimetre(tmp_path):
 
 @pytest.mark.parametrize("motor", [1, 3])  # a side motor (yaw authority left one way) and a corner one
 def test_hex_x_holds_position_after_losing_a_motor(motor):
-    """CA_FAILURE_MODE 1 and MC_AIRMODE 1 of hex_x: 10 s after motor `motor` stops in a 10 m
+    """CA_FAILURE_MODE 1 of hex_x: 10 s after motor `motor` stops in a 10 m
     hover it is still in the air within a few metres of where it was."""
     af, env = Airframe.load("hex_x"), Environment()
     sim = Simulation(af, env, SensorConfig(), seed=2)
     ap = Autopilot(af, env.home)
-    sim.attach(ap)
-    sim.sensors.attach_esc(lambda: sim.vehicle.state.rotor_speeds)  # the failure detector's input
+    sim.attach(ap)  # with ESC telemetry, the failure detector's input
     sim.advance(2.0)
     assert ap.arm().ok and ap.takeoff(env.home.alt_m + 10.0).ok
     sim.advance(15.0)
