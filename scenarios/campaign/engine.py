@@ -128,6 +128,12 @@ def fly_campaign(client: Any, c: Campaign, flights: list[Flight], on_row: Callab
         batch = ac.next_batch(block=False) if ac.has_ready() else []
         for fut in batch:
             flight = futures.pop(fut)
+            if fut.status in ("lost", "pending"):
+                # it finished, but its result died with a worker before we read it: the scheduler
+                # computes it again (we still hold the future), so wait for it once more
+                futures[fut] = flight
+                ac.add(fut)
+                continue
             if fut.status != "finished":
                 exc = fut.exception() if fut.status == "error" else fut.status
                 errors.append((flight, f"{type(exc).__name__}: {exc}" if isinstance(exc, BaseException) else exc))
