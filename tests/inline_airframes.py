@@ -23,6 +23,15 @@ ARM_M = 0.25
 # ArduCopter's hexa X (AP_MotorsMatrix.cpp): motor k at (bearing, spin) -> our rotor:
 #   1 (90, CW) -> 2, 2 (-90, CCW) -> 5, 3 (-30, CW) -> 6, 4 (150, CCW) -> 3, 5 (30, CCW) -> 1, 6 (-150, CW) -> 4
 HEXA_ARDUPILOT_MAP = (1, 4, 5, 2, 0, 3)  # 0-based: ArduPilot's motor k + 1 drives our rotor MAP[k]
+# The x500's motors and propellers (sitl/airframes/x500.toml), for every test vehicle here
+X500_MOTORS = '''[motors]
+thrust_coefficient_n_s2_rad2 = 8.54858e-6
+moment_per_thrust_m = 0.016
+speed_min_rad_s = 150.0
+speed_max_rad_s = 1000.0
+time_constant_up_s = 0.0125
+time_constant_down_s = 0.025
+'''
 
 
 def hexa_x_toml(name: str = "hexa_test", extra: str = "") -> str:
@@ -38,14 +47,7 @@ mass_kg = 2.8
 inertia_kg_m2 = [0.035, 0.035, 0.060]
 drag_linear_n_s_m = [0.10, 0.10, 0.20]
 
-[motors]
-thrust_coefficient_n_s2_rad2 = 8.54858e-6
-moment_per_thrust_m = 0.016
-speed_min_rad_s = 150.0
-speed_max_rad_s = 1000.0
-time_constant_up_s = 0.0125
-time_constant_down_s = 0.025
-
+{X500_MOTORS}
 [battery]
 capacity_mah = 6000.0
 cells = 6
@@ -85,14 +87,7 @@ inertia_kg_m2 = [[0.033, 0.0, 0.0], [0.0, 0.033, 0.0], [0.0, 0.0, 0.060]]
 drag_linear_n_s_m = [0.10, 0.10, 0.20]
 drag_quadratic_n_s2_m2 = [0.02, 0.02, 0.05]
 
-[motors]
-thrust_coefficient_n_s2_rad2 = 8.54858e-6
-moment_per_thrust_m = 0.016
-speed_min_rad_s = 150.0
-speed_max_rad_s = 1000.0
-time_constant_up_s = 0.0125
-time_constant_down_s = 0.025
-rotor_drag_n_s_m_rad = 8.06428e-5
+{X500_MOTORS}rotor_drag_n_s_m_rad = 8.06428e-5
 
 [battery]
 capacity_mah = 6000.0

@@ -16,7 +16,7 @@ from firmware_bridge.ardupilot.frames import FRAMES, match_frame
 from firmware_bridge.ardupilot.params import hover_throttle, thrust_expo
 from firmware_bridge.external import motor_map
 from firmware_bridge.px4.params_file import hover_endurance_s
-from inline_airframes import HEXA_ARDUPILOT_MAP, write_hexa_x
+from inline_airframes import HEXA_ARDUPILOT_MAP, X500_MOTORS, write_hexa_x
 from sitl import Airframe
 from sitl.airframe import presets
 from sitl_cli.airframe_cli import export_text
@@ -211,14 +211,7 @@ def test_arducopter_frames_match_themselves_and_each_order_of_rotors():
 [body]
 mass_kg = {0.5 * n}
 inertia_kg_m2 = [0.03, 0.03, 0.05]
-[motors]
-thrust_coefficient_n_s2_rad2 = 8.54858e-6
-moment_per_thrust_m = 0.016
-speed_min_rad_s = 150.0
-speed_max_rad_s = 1000.0
-time_constant_up_s = 0.0125
-time_constant_down_s = 0.025
-{rotors}''', source=f"<{frame.name}>")
+{X500_MOTORS}{rotors}''', source=f"<{frame.name}>")
         got, mapping = match_frame(af)
         assert got == frame and mapping == tuple(range(n - 1, -1, -1)), frame.name
         assert motor_map(af, frame.motors) == mapping
