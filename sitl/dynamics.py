@@ -39,8 +39,9 @@ Structure: the rotors enter the rigid body only through their wrench (body force
 and sum of speeds for rotor drag), a function of the rotor speeds alone. RK4's two
 mid-step stages see the same rotor speeds, so one step computes the wrench three times
 (at t, t + h/2, t + h) rather than four, reuses the last step's end-of-step wrench as the
-next one's start, and reuses it outright when the speeds did not change. The wrench and the motor lag come in a general n-rotor form and, for the common
-upright quadrotor, unrolled (measured faster: see FAST_QUAD); both give the same numbers.
+next one's start, and reuses it outright when the speeds did not change. The wrench and the
+motor lag come in a general n-rotor form and, for the common upright quadrotor, unrolled
+(measured faster: see FAST_QUAD); both give the same numbers.
 """
 
 from __future__ import annotations
@@ -76,7 +77,7 @@ class Dynamics(NamedTuple):
         rd = k_rd sum(w_i) (N s/m), the rotor-drag coefficient at those speeds.
     body(x, wrench, inp, k=None, h=0.0) -> the 13 rigid-body derivatives at x + h k.
     lag(cmd, w, decay) -> (w at t + h/2, w at t + h): the exact motor lag over a step.
-    step(x, speed_cmd, inp, dt, decay, cache=None) -> the packed state at t + dt (step_state).
+    step(x, speed_cmd, inp, dt, decay, cache=None) -> the packed state at t + dt (_stepper).
     """
 
     num_rotors: int
@@ -86,22 +87,23 @@ class Dynamics(NamedTuple):
     step: Callable
 
 
-def make_dynamics(af: Airframe, gravity_m_s2: float, fast_quad: bool = True) -> Dynamics:
-    """The dynamics of af in gravity_m_s2; fast_quad=False forces the general n-rotor code
-    (tests use it to check the unrolled quadrotor path against it)."""
-    quad = fast_quad and FAST_QUAD and af.num_rotors == 4
+def make_dynamics(af: Airframe, gravity_m_s2: float) -> Dynamics:
+    """The dynamics of af in gravity_m_s2 (the unrolled quadrotor code where FAST_QUAD allows)."""
+    quad = FAST_QUAD and af.num_rotors == 4
     wrench = _quad_wrench(af) if quad and af.upright else _rotor_wrench(af)
     body, lag = _rigid_body(af, gravity_m_s2), _quad_lag if quad else _lag
     return Dynamics(af.num_rotors, wrench, body, lag, _stepper(wrench, body, lag))
 
 
-def make_derivative(af: Airframe, gravity_m_s2: float):
-    """Return f(x, w, inputs, k=None, h=0.0) -> dx/dt of the 13 rigid-body states at rotor speeds w.
+def make_derivative(af: Airframe, gravity_m_s2: float, dyn: Dynamics | None = None):
+    """Return f(x, w, inputs, k=None, h=0.0) -> dx/dt of the 13 rigid-body states at rotor speeds w
+    (of `dyn`, when the caller has already made af's dynamics).
 
     The closures bind the airframe's constants once, keeping the hot path free of
     attribute look-ups; it is still a pure function of its arguments.
     """
-    dyn = make_dynamics(af, gravity_m_s2)
+    if dyn is None:
+        dyn = make_dynamics(af, gravity_m_s2)
     wrench, body = dyn.wrench, dyn.body
 
     def derivative(x, w, inp: Inputs, k=None, h=0.0):
@@ -284,25 +286,20 @@ def _quad_lag(cmd, w, decay):
             (t0 + (w0 - t0) * e0, t1 + (w1 - t1) * e1, t2 + (w2 - t2) * e2, t3 + (w3 - t3) * e3))
 
 
-def step_state(dyn: Dynamics, x, speed_cmd, inp: Inputs, dt: float, decay, cache: list | None = None):
-    """Advance the (13 + n)-float packed state by dt with inputs held.
-
-    Rotor speeds follow their first-order lag exactly; the 13 rigid-body states take
-    one classical RK4 step, fed the exact rotor speeds at t, t + dt/2 and t + dt.
-    speed_cmd is a tuple of the n rotor speed targets (rad/s); decay is motor_decay(af, dt).
-
-    cache (optional, a 3-list owned by the caller) keeps [w, inp, wrench(w, inp)] of the
-    last step's end: the next step starts at those speeds, so its first wrench is reused
-    when the speeds are equal and inp is the same object. The result is the same either way.
-    (dyn.step is this function with dyn bound: the vehicle's hot path calls that.)
-    """
-    return dyn.step(x, speed_cmd, inp, dt, decay, cache)
-
-
 def _stepper(wrench, body, lag):
-    """step_state with the dynamics' functions bound as closure variables (no look-ups per step)."""
+    """Dynamics.step, with the dynamics' functions bound as closure variables (no look-ups per step)."""
 
     def step(x, speed_cmd, inp: Inputs, dt: float, decay, cache: list | None = None):
+        """Advance the (13 + n)-float packed state by dt with inputs held.
+
+        Rotor speeds follow their first-order lag exactly; the 13 rigid-body states take
+        one classical RK4 step, fed the exact rotor speeds at t, t + dt/2 and t + dt.
+        speed_cmd is a tuple of the n rotor speed targets (rad/s); decay is motor_decay(af, dt).
+
+        cache (optional, a 3-list owned by the caller) keeps [w, inp, wrench(w, inp)] of the
+        last step's end: the next step starts at those speeds, so its first wrench is reused
+        when the speeds are equal and inp is the same object. The result is the same either way.
+        """
         wa = x[13:]
         if speed_cmd == wa:  # motors at their targets (stopped, ideal or settled): no lag to apply
             wm = wb = wa

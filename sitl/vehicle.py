@@ -97,9 +97,10 @@ class Vehicle:
         if position_ned[2] > GROUND_DOWN_M:
             raise ValueError(f"position_ned down = {position_ned[2]} m is below the ground (down <= 0)")
         self._x = normalize_quaternion(tuple(float(v) for v in values))
-        self._step_state = make_dynamics(airframe, self.environment.gravity_m_s2).step
-        self._wrench_cache: list = [None, None, None]  # step_state's last end-of-step wrench
-        self._f = make_derivative(airframe, self.environment.gravity_m_s2)
+        dyn = make_dynamics(airframe, self.environment.gravity_m_s2)
+        self._step_state = dyn.step
+        self._wrench_cache: list = [None, None, None]  # the last step's end-of-step wrench (Dynamics.step)
+        self._f = make_derivative(airframe, self.environment.gravity_m_s2, dyn)
         self._ideal_motors = airframe.time_constant_up_s == 0 or airframe.time_constant_down_s == 0
         self._random = random if random is not None else RunRandom(seed)
         self._wind_model = WindModel(self.environment.wind, self._random.generator("wind"))
@@ -152,7 +153,7 @@ class Vehicle:
         inp = self._inputs  # wind and air density change in _update_air, which renews the inputs
         if inp.force_ext_frd_n is not self.force_ext_frd_n or inp.moment_ext_frd_nm is not self.moment_ext_frd_nm:
             inp = self._renew_inputs()
-        x_new = self._step_state(x, cmd, inp, dt, self._step_decay, self._wrench_cache)  # dynamics.step_state
+        x_new = self._step_state(x, cmd, inp, dt, self._step_decay, self._wrench_cache)  # Dynamics.step
         self._x_prev, self._dt_prev_s = x, dt
         if x_new[2] >= GROUND_DOWN_M:
             self._contact(x, x_new, dt)
