@@ -44,8 +44,6 @@ def truth_csv_columns(rotors: int) -> tuple[str, ...]:
     return (*STATE_CSV_COLUMNS, *(f"w{i + 1}_rad_s" for i in range(rotors)), "on_ground")
 
 
-TRUTH_CSV_COLUMNS = truth_csv_columns(4)  # a quad's, as before any other rotor count flew
-
 # --------------------------------------------------------------------------- motor order
 
 

@@ -64,12 +64,11 @@ class MotorCheck:
     error names the FRAME_CLASS / FRAME_TYPE our airframe is (frames.match_frame).
     """
 
-    def __init__(self, name: str, airframe_name: str = "x500", frame: "Frame | None" = None):
-        from .frames import FRAMES
+    def __init__(self, name: str, airframe_name: str, frame: "Frame"):
         self.name = name
         self.airframe_name = airframe_name
-        self.frame = frame if frame is not None else FRAMES[1]  # quad X, the x500's
-        self.motors = len(self.frame.motors)
+        self.frame = frame
+        self.motors = len(frame.motors)
         self.reported: set[str] = set()  # once per process, across ArduPilot restarts
         self.restart()
 

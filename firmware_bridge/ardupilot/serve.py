@@ -33,7 +33,6 @@ DEFAULT_PORT = 9002  # ArduPilot's --sim-port-out default
 INSTANCE_PORT_STEP = 10  # ArduPilot's -I N adds 10 N to its ports
 IDLE_POLL_S = 0.1
 AIRFRAMES_DIR = Path(__file__).resolve().parent.parent / "airframes"
-PARM_FILE = AIRFRAMES_DIR / "ardupilot_x500.parm"  # our x500
 
 
 def parm_file_hint(airframe: str) -> str:
