@@ -218,29 +218,21 @@ def build_world(opts: "RunOptions", index: int = 0, *, sensors: SensorConfig | N
 
 class TruthCsv:
     """The true state at 50 Hz of simulated time, the columns of `sitl run --log`'s truth CSV
-    (truth_csv_columns: one w column per rotor).
-
-    rotors: the vehicle's rotor count, for the header; None writes the header with the first
-    row, from the vehicle it logs.
+    (truth_csv_columns: one w column for each of the vehicle's `rotors`).
     """
 
-    def __init__(self, path: Path, rotors: int | None = None):
+    def __init__(self, path: Path, rotors: int):
         path.parent.mkdir(parents=True, exist_ok=True)
         self.path = path
         self._file: TextIO | None = open(path, "w", newline="")
         self._writer = csv.writer(self._file)
-        self._header = rotors is None
-        if rotors is not None:
-            self._writer.writerow(truth_csv_columns(rotors))
+        self._writer.writerow(truth_csv_columns(rotors))
         self._flushed = time.monotonic()
 
     def write(self, sim: Simulation) -> None:
         """One row if sim.t_us is on the 50 Hz grid (call it after every physics step)."""
         if self._file is None or sim.t_us % TRUTH_CSV_PERIOD_US:
             return
-        if self._header:
-            self._writer.writerow(truth_csv_columns(sim.vehicle.airframe.num_rotors))
-            self._header = False
         x = sim.vehicle.packed_state
         self._writer.writerow([f"{sim.t_us * 1e-6:.3f}", *(f"{v:.6g}" for v in x), int(sim.vehicle.state.on_ground)])
         if time.monotonic() - self._flushed >= 1.0:

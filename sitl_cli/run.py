@@ -139,7 +139,7 @@ class Vehicle:
             opts.log_dir.mkdir(parents=True, exist_ok=True)
             stamp = time.strftime("%Y%m%d-%H%M%S")
             tlog = opts.log_dir / f"{stamp}-vehicle{sysid}.tlog"
-            self._truth = TruthCsv(opts.log_dir / f"{stamp}-vehicle{sysid}-truth.csv")
+            self._truth = TruthCsv(opts.log_dir / f"{stamp}-vehicle{sysid}-truth.csv", af.num_rotors)
         self.node = VehicleNode(self.autopilot, links, sysid=sysid, faults=FaultInjector(self.sim), tlog=tlog)
         self.node.commands.on_reboot = self.reboot
 

@@ -56,19 +56,19 @@ def test_tlog_and_truth_csv_are_readable(tmp_path):
 
 
 def test_truth_csv_has_one_speed_column_per_rotor(tmp_path):
-    """TruthCsv(path, n): w1..wn; without n the header comes with the first row, from the vehicle logged."""
+    """TruthCsv(path, n): w1..wn, each holding its rotor's speed."""
     from firmware_bridge.external import TruthCsv
     from sitl import Airframe, Environment, SensorConfig, Simulation
-    six = TruthCsv(tmp_path / "hexa.csv", 6)
-    six.close()
-    header = (tmp_path / "hexa.csv").read_text().splitlines()[0].split(",")
-    assert header[:2] == ["t_s", "north_m"] and header[14:] == [f"w{i}_rad_s" for i in range(1, 7)] + ["on_ground"]
-    sim = Simulation(Airframe.load("x500"), Environment(), SensorConfig.noise_free())
-    lazy = TruthCsv(tmp_path / "x500.csv")
-    for _ in range(40):
-        sim.step([0.3] * 4)
-        lazy.write(sim)
-    lazy.close()
-    rows = list(csv.DictReader((tmp_path / "x500.csv").open()))
-    assert len(rows) == 2 and list(rows[0])[14:] == ["w1_rad_s", "w2_rad_s", "w3_rad_s", "w4_rad_s", "on_ground"]
-    assert float(rows[-1]["w4_rad_s"]) > 150  # the speeds are in their columns
+    af = Airframe.load("hex_x")
+    sim = Simulation(af, Environment(), SensorConfig.noise_free())
+    log = TruthCsv(tmp_path / "hexa.csv", af.num_rotors)
+    commands = [0.1 * (i + 1) for i in range(6)]  # a different speed on each rotor
+    for _ in range(100):
+        sim.step(commands)
+        log.write(sim)
+    log.close()
+    rows = list(csv.DictReader((tmp_path / "hexa.csv").open()))
+    assert len(rows) == 5 and list(rows[0])[:2] == ["t_s", "north_m"]
+    assert list(rows[0])[14:] == [f"w{i}_rad_s" for i in range(1, 7)] + ["on_ground"]
+    speeds = [float(rows[-1][f"w{i}_rad_s"]) for i in range(1, 7)]
+    assert speeds == sorted(speeds) and speeds[0] > af.speed_min_rad_s  # each rotor in its own column
