@@ -12,6 +12,7 @@ still wins over all of these, as in PX4.
 from __future__ import annotations
 
 from collections.abc import Mapping
+from dataclasses import replace
 
 from sitl.airframe import UP_FRD, Airframe, AirframeError
 
@@ -57,15 +58,21 @@ def px4_defaults(af: Airframe) -> dict[str, Value]:
     Raises AirframeError naming the file and the `px4.NAME` key for an override PX4 does not
     know or whose value is outside PX4's range, so a bad file is refused before anything flies.
     """
-    values: dict[str, Value] = {**SITL_DEFAULTS, **derived_px4_params(af)}
-    for name, value in af.px4_params:
+    definitions = {d.name: d for d in load_definitions()}
+
+    def check(name: str, value: Value, key: str) -> None:
+        d = definitions.get(name)
+        if d is None:
+            raise AirframeError(f"{af.source}: {key}: PX4 has no parameter {name!r}")
         try:
-            load_definitions({name: value})
+            replace(d, default=value)  # a ParamDef checks its default's type and range
         except ParamDefinitionError as e:
-            raise AirframeError(f"{af.source}: px4.{name}: {e}") from None
+            raise AirframeError(f"{af.source}: {key}: {e}") from None
+
+    values: dict[str, Value] = {**SITL_DEFAULTS, **derived_px4_params(af)}
+    for name, value in values.items():  # out of PX4's range: the file's numbers (e.g. its hover thrust)
+        check(name, value, f"derived {name}")
+    for name, value in af.px4_params:
+        check(name, value, f"px4.{name}")
         values[name] = value
-    try:
-        load_definitions(values)
-    except ParamDefinitionError as e:  # a derived value out of PX4's range: the file's numbers
-        raise AirframeError(f"{af.source}: {e}") from None
     return values
