@@ -4,9 +4,9 @@ Firmware interface.
 Each control tick: estimate from the sensor readings -> motor failure check on ESC telemetry
 (failure_detector.py; with CA_FAILURE_MODE 1 the allocator drops a failed motor) -> failsafes
 -> the active mode's setpoint (navigator task, sticks, or offboard) -> land detector ->
-controllers -> one motor command per rotor. Commands from a ground station or script (arm, modes, takeoff, missions,
-...) are methods that answer with a `Result` (MAV_RESULT semantics and the reason a
-ground station shows) and take effect on the next tick. Everything the ground station
+controllers -> one motor command per rotor. Commands from a ground station or script
+(arm, modes, takeoff, missions, ...) are methods that answer with a `Result` (MAV_RESULT
+semantics and the reason a ground station shows) and take effect on the next tick. Everything the ground station
 should hear about (mode and arming changes, mission progress, warnings) is queued in
 `events` as (kind, data) for the MAVLink layer.
 """

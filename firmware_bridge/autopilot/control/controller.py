@@ -8,9 +8,9 @@
 A setpoint enters the cascade at its own level (an ActuatorSetpoint passes straight through).
 NED world, FRD body, SI units and radians; thrust is a fraction of full thrust (1.0 = all
 motors at full speed). There are as many motor commands as the airframe has rotors, in PX4's
-motor order (the CA_ROTORn order); a motor the allocation does not cover gets NaN (stopped). Parameters come from the store in PX4's units, are converted once per
-change (a subscription marks them stale; the next update rebuilds them), and so take effect
-at the next control step.
+motor order (the CA_ROTORn order); a motor the allocation does not cover gets NaN (stopped).
+Parameters come from the store in PX4's units, are converted once per change (a subscription
+marks them stale; the next update rebuilds them), and so take effect at the next control step.
 
 Defaults: PX4's gains, with the airframe file's [px4] overrides on top (the x500 flies well on
 PX4's defaults; a small or large vehicle sets its own, as PX4's airframe scripts do).
