@@ -559,20 +559,33 @@ def with_airframe(sc: "Scenario", airframe: str) -> "Scenario":
     return replace(sc, vehicle=replace(sc.vehicle, airframe=airframe))
 
 
-def check_airframe(sc: "Scenario", key: str = "vehicle.airframe") -> Airframe:
-    """Load the scenario's airframe, with the PX4 parameters it implies (a bad file or [px4]
-    override is refused here, before anything flies), and check the motor failures against
-    its rotor count. ScenarioError names the scenario file and `key`."""
+def load_airframe(ref: str, where: str) -> Airframe:
+    """The airframe `ref` (preset or file) with the PX4 parameters it implies checked, so a bad
+    file or [px4] override is refused before anything flies; ScenarioError says `where`."""
     from firmware_bridge.airframe_params import px4_defaults
     try:
-        af = Airframe.load(sc.vehicle.airframe)
+        af = Airframe.load(ref)
         px4_defaults(af)
     except (ConfigError, ValueError) as e:
-        raise ScenarioError(f"{sc.source}: {key}: {e}") from None
+        raise ScenarioError(f"{where}: {e}") from None
+    return af
+
+
+def missing_motor(sc: "Scenario", af: Airframe) -> str | None:
+    """What an inject_failure step of `sc` asks of a motor `af` does not have, or None."""
     for st, motor in motor_instances(sc):
         if motor > af.num_rotors:
-            raise ScenarioError(f"{sc.source}: {st.where}.instance: motor {motor}, but airframe {af.name} has "
-                                f"{af.num_rotors} motors")
+            return f"{st.where}.instance: motor {motor}, but airframe {af.name} has {af.num_rotors} motors"
+    return None
+
+
+def check_airframe(sc: "Scenario", key: str = "vehicle.airframe") -> Airframe:
+    """Load the scenario's own airframe (load_airframe) and check its motor failures against the
+    rotor count. ScenarioError names the scenario file and `key`."""
+    af = load_airframe(sc.vehicle.airframe, f"{sc.source}: {key}")
+    missing = missing_motor(sc, af)
+    if missing is not None:
+        raise ScenarioError(f"{sc.source}: {missing}")
     return af
 
 

@@ -52,19 +52,12 @@ def plan(scenarios: list, airframe: str | None = None) -> list[Planned]:
     Raises ScenarioError (nothing flies) for an airframe that cannot be loaded, a [px4] override
     PX4 would refuse, or a scenario whose own airframe lacks a motor it fails."""
     schema, _ = _import_scenarios()
-    from sitl.airframe import Airframe
-    from sitl.strict_toml import ConfigError
     af = None
     if airframe is not None:
         path = Path(airframe)
         if path.suffix == ".toml" or path.exists():
             airframe = str(path.resolve())  # worker processes and report files see the same file
-        try:
-            af = Airframe.load(airframe)
-            from firmware_bridge.airframe_params import px4_defaults
-            px4_defaults(af)
-        except (ConfigError, ValueError) as e:
-            raise schema.ScenarioError(f"--airframe: {e}") from None
+        af = schema.load_airframe(airframe, "--airframe")
     out = []
     for sc in scenarios:
         if af is None:
@@ -73,10 +66,9 @@ def plan(scenarios: list, airframe: str | None = None) -> list[Planned]:
             continue
         sc = schema.with_airframe(sc, airframe)
         skip = schema.not_applicable(sc, af)
-        missing = [(st, m) for st, m in schema.motor_instances(sc) if m > af.num_rotors]
-        if skip is None and missing:
-            st, m = missing[0]
-            skip = f"not for {af.name}: {st.where} fails motor {m}, and {af.name} has {af.num_rotors} motors"
+        missing = schema.missing_motor(sc, af)
+        if skip is None and missing is not None:
+            skip = f"not for {af.name}: {missing}"
         out.append(Planned(sc, af.name, skip))
     return out
 

@@ -107,7 +107,7 @@ instance = 6
     assert "steps[4].instance: motor 6, but airframe x500 has 4 motors" in capsys.readouterr().err
     out = io.StringIO()
     assert run_cli([str(f)], out=out, airframe="cf2") == 0
-    assert "SKIP motor6" in out.getvalue() and "fails motor 6, and cf2 has 4 motors" in out.getvalue()
+    assert "SKIP motor6" in out.getvalue() and "instance: motor 6, but airframe cf2 has 4 motors" in out.getvalue()
 
 
 def test_main_passes_airframe_to_scenario_run():
