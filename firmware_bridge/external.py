@@ -142,6 +142,17 @@ def airframe_ref(af: Airframe) -> str:
     return stem if "/" not in af.source and stem in presets() else af.source
 
 
+SHIPPED_DIR = Path(__file__).resolve().parent / "airframes"  # the exported files of the presets
+
+
+def firmware_file_hint(af: Airframe, firmware: str) -> str:
+    """Where a firmware's parameter file for af is ('px4' or 'ardupilot'): the shipped file of a
+    preset, else the `sitl airframe export` command that writes it."""
+    ref = airframe_ref(af)
+    shipped = SHIPPED_DIR / (f"px4_{ref}.params" if firmware == "px4" else f"ardupilot_{ref}.parm")
+    return str(shipped) if shipped.is_file() else f"`sitl airframe export {ref} --{firmware} -o FILE`"
+
+
 def airframe_path(af: Airframe) -> str:
     """Where the airframe's file is, for people: sitl/airframes/NAME.toml for a preset."""
     ref = airframe_ref(af)

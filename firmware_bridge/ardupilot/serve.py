@@ -16,10 +16,9 @@ import select
 import signal
 import sys
 from collections.abc import Sequence
-from pathlib import Path
 from typing import TYPE_CHECKING
 
-from firmware_bridge.external import Injection, airframe_ref, parse_injection
+from firmware_bridge.external import Injection, firmware_file_hint, parse_injection
 from sitl import Airframe
 
 from .instance import Instance
@@ -32,18 +31,6 @@ log = logging.getLogger(__name__)
 DEFAULT_PORT = 9002  # ArduPilot's --sim-port-out default
 INSTANCE_PORT_STEP = 10  # ArduPilot's -I N adds 10 N to its ports
 IDLE_POLL_S = 0.1
-AIRFRAMES_DIR = Path(__file__).resolve().parent.parent / "airframes"
-
-
-def parm_file_hint(airframe: str) -> str:
-    """Where the airframe's .parm is: the shipped file of a preset, else the command that writes it."""
-    ref = airframe_ref(Airframe.load(airframe))
-    shipped = AIRFRAMES_DIR / f"ardupilot_{ref}.parm"
-    if shipped.is_file():
-        return f"the parameters in {shipped}"
-    return f"the parameters of `sitl airframe export {ref} --ardupilot -o FILE`"
-
-
 def instance_port(base: int, index: int) -> int:
     """UDP port of vehicle `index`: base + 10 index, or 0 (an ephemeral port each) for base 0."""
     return 0 if base == 0 else base + INSTANCE_PORT_STEP * index
@@ -70,7 +57,7 @@ class Bridge:
 
     def describe(self) -> str:
         return "\n".join([inst.describe() for inst in self.instances] + [
-            f"start ArduCopter with --model JSON:{self.opts.bind} and {parm_file_hint(self.opts.airframe)} "
+            f"start ArduCopter with --model JSON:{self.opts.bind} and the parameters of {firmware_file_hint(Airframe.load(self.opts.airframe), 'ardupilot')} "
             f"(README, 'ArduPilot'); it runs once a MAVLink client is on its TCP 5760+10i; Ctrl-C to stop"])
 
     def run(self) -> None:

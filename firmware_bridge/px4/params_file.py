@@ -67,7 +67,6 @@ def params_file(af: Airframe) -> str:
     a = af.speed_min_rad_s / af.speed_max_rad_s
     span = af.speed_max_rad_s - af.speed_min_rad_s
     mav_type = derived["MAV_TYPE"]
-    ct = derived["CA_ROTOR0_CT"]
     out: list[str | tuple[str, Value]] = [
         "#!/bin/sh",
         f"# PX4 parameters for airframe {af.name} ({airframe_path(af)}), when real PX4 SITL flies it through",

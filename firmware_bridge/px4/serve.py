@@ -13,25 +13,13 @@ import logging
 import signal
 import sys
 import threading
-from pathlib import Path
 from typing import Any
 
-from firmware_bridge.external import airframe_ref
-from sitl import Airframe
+from firmware_bridge.external import firmware_file_hint
 
 from .bridge import Px4Bridge
 
 log = logging.getLogger("firmware_bridge.px4")
-
-
-AIRFRAMES_DIR = Path(__file__).resolve().parent.parent / "airframes"
-
-
-def params_file_hint(af: Airframe) -> str:
-    """The shipped px4_NAME.params of a preset, else the command that writes the airframe's."""
-    ref = airframe_ref(af)
-    shipped = AIRFRAMES_DIR / f"px4_{ref}.params"
-    return str(shipped) if shipped.is_file() else f"`sitl airframe export {ref} --px4 -o px4-rc.params`"
 
 
 def run_px4(opts: Any) -> None:
@@ -48,7 +36,7 @@ def run_px4(opts: Any) -> None:
     lines = [f"vehicle {b.index + 1}: waiting for PX4 on TCP {b.listener.address[0]}:{b.listener.address[1]} "
              f"(PX4_SYS_AUTOSTART=10016 px4 -i {b.index}); its GCS and API links are PX4's own (14550, {14540 + b.index})"
              for b in bridges]
-    lines.append(f"PX4's parameters for this airframe: {params_file_hint(bridges[0].sim.vehicle.airframe)}, "
+    lines.append(f"PX4's parameters for this airframe: {firmware_file_hint(bridges[0].sim.vehicle.airframe, 'px4')}, "
                  "as px4-rc.params in a folder first on PX4's PATH (README, 'PX4')")
     if opts.inject:
         lines.append("failures: " + ", ".join(opts.inject))
