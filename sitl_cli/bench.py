@@ -18,12 +18,8 @@ def bench_physics(seconds: float = 20.0, airframe: str = "x500") -> dict[str, fl
     af = Airframe.load(airframe)
     n = af.num_rotors
     results = {}
-    # hover: every rotor at the common hover speed (a symmetric frame), else each at its own
-    speeds = af.hover_speeds_rad_s
-    if max(speeds) - min(speeds) < 1e-9 * af.hover_speed_rad_s:
-        speeds, cmds = [af.hover_speed_rad_s] * n, [af.hover_command] * n
-    else:
-        cmds = [af.command_for_speed(w) for w in speeds]
+    speeds = af.hover_speeds_rad_s  # hover: each rotor at its own hover speed
+    cmds = [af.command_for_speed(w) for w in speeds]
     sim = Simulation(af, _windy(), SensorConfig(), seed=1, position_ned=(0, 0, -50), rotor_speeds=speeds)
     steps = round(seconds * 1000)
     readings = 0
@@ -45,7 +41,8 @@ def bench_physics(seconds: float = 20.0, airframe: str = "x500") -> dict[str, fl
 def print_physics(seconds: float, airframe: str = "x500") -> None:
     r = bench_physics(seconds, airframe)
     full = r["full_steps_per_s"]
-    print(f"physics 1 kHz, {airframe} ({r['rotors']:.0f} rotors), wind 5 m/s + moderate turbulence + gust, drag, IMU/mag/baro/GPS with noise:")
+    print(f"physics 1 kHz, {airframe} ({r['rotors']:.0f} rotors), wind 5 m/s + moderate turbulence + gust, drag, "
+          "IMU/mag/baro/GPS with noise:")
     print(f"  {full:,.0f} steps/s  = {full / 1000:.1f}x real time  ({1e6 / full:.1f} us/step, "
           f"{seconds:g} s simulated, {r['sensor_readings']:.0f} sensor readings)")
     rb = r["rigid_body_only_steps_per_s"]
