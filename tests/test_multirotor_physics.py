@@ -87,6 +87,16 @@ def test_hexa_torque_free_tumble_conserves_momentum_and_energy():
     assert v.state.rotor_speeds == (0.0,) * 6
 
 
+def hover(af, steps: int):
+    """The vehicle's state after `steps` 1 ms steps at its hover speeds, started at rest 10 m up."""
+    speeds = af.hover_speeds_rad_s
+    v = Vehicle(af, Environment(), position_ned=(0, 0, -10), rotor_speeds=speeds)
+    cmds = [af.command_for_speed(w) for w in speeds]
+    for _ in range(steps):
+        v.step(0.001, cmds)
+    return v.state
+
+
 @pytest.mark.parametrize("offset", [(0.0, 0.0, 0.0), (0.03, -0.02, 0.0)], ids=["centred", "mass-off-centre"])
 def test_hexa_at_its_hover_speeds_holds_position(offset):
     """At Airframe.hover_speeds_rad_s (equal when centred, unequal when the mass is off-centre)
@@ -94,11 +104,7 @@ def test_hexa_at_its_hover_speeds_holds_position(offset):
     af = airframe(HEXA_X, com_offset_frd=offset)
     speeds = af.hover_speeds_rad_s
     assert (max(speeds) - min(speeds) > 10.0) == (offset != (0.0, 0.0, 0.0))
-    v = Vehicle(af, Environment(), position_ned=(0, 0, -10), rotor_speeds=speeds)
-    cmds = [af.command_for_speed(w) for w in speeds]
-    for _ in range(5000):
-        v.step(0.001, cmds)
-    s = v.state
+    s = hover(af, 5000)
     assert max(abs(a - b) for a, b in zip(s.position_ned, (0, 0, -10))) < 1e-6
     assert max(map(abs, s.rate_frd)) < 1e-9 and max(map(abs, s.euler)) < 1e-9
 
@@ -170,11 +176,7 @@ def test_tilted_hexa_hovers_in_place():
     speeds = af.hover_speeds_rad_s
     assert max(speeds) - min(speeds) < 1e-6
     assert speeds[0] == pytest.approx(math.sqrt(af.mass_kg * G / (6 * KF * math.cos(TILT))), rel=1e-9)
-    v = Vehicle(af, Environment(), position_ned=(0, 0, -10), rotor_speeds=speeds)
-    cmds = [af.command_for_speed(w) for w in speeds]
-    for _ in range(3000):
-        v.step(0.001, cmds)
-    s = v.state
+    s = hover(af, 3000)
     assert max(abs(a - b) for a, b in zip(s.position_ned, (0, 0, -10))) < 1e-6
     assert max(map(abs, s.rate_frd)) < 1e-9
 
