@@ -1,7 +1,7 @@
 """Shared pieces of the bridges to real firmware (PX4's simulator MAVLink API, ArduPilot's
 JSON backend): the world without the built-in autopilot, matching our rotors to a
 firmware's motor table, the thrust-curve fit both firmwares' parameters use, the sensor
-noise floor, and the truth CSV / tlog writers.
+noise floor, and the world as a bridge gets it.
 
 What a bridge owns is only its protocol and its clock; everything here is the same for
 both. PX4 takes our rotor order as its own (the exported CA_ROTORn_* are our rotors in our
@@ -13,35 +13,22 @@ Frames and units as everywhere: NED world, FRD body, SI; motor commands normaliz
 
 from __future__ import annotations
 
-import csv
 import logging
 import math
-import struct
-import time
 from collections.abc import Sequence
 from dataclasses import dataclass, replace
 from pathlib import Path
-from typing import TYPE_CHECKING, BinaryIO, TextIO
+from typing import Any
 
-from sitl import Airframe, Environment, SensorConfig, Simulation, WindConfig
-from sitl.airframe import MAX_ROTORS, presets
-from sitl.battery import Battery, BatteryConfig
-
-if TYPE_CHECKING:  # the composition root's options; imported for types only
-    from sitl_cli.run import RunOptions
+from sitl import Airframe, SensorConfig, Simulation
+from sitl import world as sitl_world
+from sitl.airframe import presets
+from sitl.battery import BatteryConfig
+from sitl.world import WorldSpec
 
 log = logging.getLogger(__name__)
 
-SPAWN_SPACING_M = 3.0  # as sitl_cli.run.SPACING_M: instance i spawns 3 i metres east of home
-TRUTH_CSV_PERIOD_US = 20_000  # 50 Hz, as sitl_cli.run.CSV_PERIOD_US
-STATE_CSV_COLUMNS = ("t_s", "north_m", "east_m", "down_m", "vn_m_s", "ve_m_s", "vd_m_s",
-                     "qw", "qx", "qy", "qz", "p_rad_s", "q_rad_s", "r_rad_s")
 FIT_SAMPLES = 1001  # points of the thrust-curve fits on [0, 1]
-
-
-def truth_csv_columns(rotors: int) -> tuple[str, ...]:
-    """The truth CSV's header: time, the 13 rigid-body states, w1..wn (rad/s) of n rotors, on_ground."""
-    return (*STATE_CSV_COLUMNS, *(f"w{i + 1}_rad_s" for i in range(rotors)), "on_ground")
 
 
 # --------------------------------------------------------------------------- motor order
@@ -202,173 +189,14 @@ def sensor_config(noise: bool, floor: bool = True) -> SensorConfig:
 # --------------------------------------------------------------------------- the world
 
 
-def build_world(opts: "RunOptions", index: int = 0, *, sensors: SensorConfig | None = None,
-                battery: BatteryConfig | None = BatteryConfig()) -> Simulation:
-    """The Simulation of vehicle `index` as `sitl run` builds it, without the built-in autopilot.
-
-    Airframe, home, wind, turbulence and gusts, seed (opts.seed + index, as sitl run), noise
-    (sensor_config(opts.noise) unless `sensors` is given), spawn point SPAWN_SPACING_M x
-    index east of home, and a battery (the BatteryConfig defaults, which the BAT1_* of the
-    firmware parameter files describe, at opts.battery_remaining; None for an ideal supply).
-    Nothing is attached: the bridge steps it with sim.step(commands). Calling it again
-    gives the start state.
-    """
-    af = Airframe.load(opts.airframe)
-    env = Environment(home=opts.home, wind=WindConfig(opts.wind_ned_m_s, opts.turbulence,
-                                                      tuple(opts.gusts)))
-    pack: BatteryConfig | Battery | None = battery
-    soc = opts.battery_remaining
-    if battery is not None and soc != 1.0:
-        pack = Battery(battery, soc=soc)
-    return Simulation(af, env, sensors if sensors is not None else sensor_config(opts.noise),
-                      seed=opts.seed + index, position_ned=(0.0, SPAWN_SPACING_M * index, 0.0), battery=pack)
+def world_spec(opts: Any) -> WorldSpec:
+    """The WorldSpec of run options (sitl_cli.run.RunOptions: the fields of the same names)."""
+    return WorldSpec(airframe=opts.airframe, home=opts.home, seed=opts.seed, wind_ned_m_s=opts.wind_ned_m_s,
+                     turbulence=opts.turbulence, gusts=tuple(opts.gusts), battery_remaining=opts.battery_remaining)
 
 
-# --------------------------------------------------------------------------- logs
-
-
-class TruthCsv:
-    """The true state at 50 Hz of simulated time, the columns of `sitl run --log`'s truth CSV
-    (truth_csv_columns: one w column for each of the vehicle's `rotors`).
-    """
-
-    def __init__(self, path: Path, rotors: int):
-        path.parent.mkdir(parents=True, exist_ok=True)
-        self.path = path
-        self._file: TextIO | None = open(path, "w", newline="")
-        self._writer = csv.writer(self._file)
-        self._writer.writerow(truth_csv_columns(rotors))
-        self._flushed = time.monotonic()
-
-    def write(self, sim: Simulation) -> None:
-        """One row if sim.t_us is on the 50 Hz grid (call it after every physics step)."""
-        if self._file is None or sim.t_us % TRUTH_CSV_PERIOD_US:
-            return
-        x = sim.vehicle.packed_state
-        self._writer.writerow([f"{sim.t_us * 1e-6:.3f}", *(f"{v:.6g}" for v in x), int(sim.vehicle.state.on_ground)])
-        if time.monotonic() - self._flushed >= 1.0:
-            self._file.flush()
-            self._flushed = time.monotonic()
-
-    def close(self) -> None:
-        if self._file is not None:
-            self._file.close()
-            self._file = None
-
-
-class Tlog:
-    """A .tlog: each MAVLink frame after its 8-byte big-endian Unix time in microseconds
-    (the format of pymavlink's tools and QGroundControl's replay, as VehicleNode writes)."""
-
-    def __init__(self, path: Path):
-        path.parent.mkdir(parents=True, exist_ok=True)
-        self.path = path
-        self._file: BinaryIO | None = open(path, "ab")
-        self._flushed = time.monotonic()
-
-    def write(self, frame: bytes) -> None:
-        if self._file is None:
-            return
-        self._file.write(struct.pack(">Q", int(time.time() * 1e6)) + bytes(frame))
-        if time.monotonic() - self._flushed >= 1.0:
-            self._file.flush()
-            self._flushed = time.monotonic()
-
-    def close(self) -> None:
-        if self._file is not None:
-            self._file.close()
-            self._file = None
-
-
-def log_paths(log_dir: Path, index: int, what: str) -> tuple[Path, Path]:
-    """(tlog, truth CSV) paths for vehicle index in log_dir, named as sitl run names them;
-    `what` tells the link apart (e.g. "px4", "ardupilot")."""
-    stamp = time.strftime("%Y%m%d-%H%M%S")
-    base = f"{stamp}-vehicle{index + 1}-{what}"
-    return log_dir / f"{base}.tlog", log_dir / f"{base}-truth.csv"
-
-
-# --------------------------------------------------------------------------- failure injection
-
-INJECT_SENSORS = ("gyro", "accel", "imu", "mag", "baro", "gps")
-INJECT_FAULTS = {"ok": None, "off": "off", "stuck": "stuck"}
-
-
-@dataclass(frozen=True)
-class Injection:
-    """A failure at t_us of simulated time: a sensor ok/off/stuck, or motors (0-based) failed off / ok.
-
-    The same effects as MAV_CMD_INJECT_FAILURE on the built-in autopilot (sitl_cli.run.FaultInjector):
-    SensorSuite.set_fault and Vehicle.motor_failed.
-    """
-
-    t_us: int
-    target: str  # a sensor of INJECT_SENSORS, or "motor"
-    fault: str | None  # None (healthy again), "off", "stuck"
-    motors: tuple[int, ...] = ()
-
-    def apply(self, sim: Simulation) -> None:
-        if self.target == "motor":
-            for i in self.motors:
-                sim.vehicle.motor_failed[i] = self.fault == "off"
-            log.info("t = %.3f s: motor(s) %s %s", sim.t_us * 1e-6, ",".join(str(i + 1) for i in self.motors),
-                     "failed" if self.fault == "off" else "restored")
-        else:
-            sim.sensors.set_fault(self.target, self.fault)
-
-
-def parse_injection(text: str, motor_count: int = MAX_ROTORS) -> Injection:
-    """`WHAT:FAULT[@SECONDS]`, e.g. `gps:off@30`, `mag:stuck@10`, `motor2:off@20`, `gps:ok@40`.
-
-    WHAT is gyro, accel, imu (both), mag, baro, gps, motor (all) or motorN (1-based, up to
-    motor_count: the airframe's rotors; the default, the most any airframe has, checks only the
-    syntax before an airframe is loaded);
-    FAULT is off, stuck (sensors only) or ok; SECONDS (default 0) is simulated time since
-    the vehicle (re)started. Raises ValueError with the reason.
-    """
-    spec = text.strip()
-    head, _, when = spec.partition("@")
-    what, sep, fault = head.partition(":")
-    what, fault = what.strip().lower(), fault.strip().lower()
-    if not sep or fault not in INJECT_FAULTS:
-        raise ValueError(f"--inject {text!r}: expected WHAT:FAULT[@SECONDS] with FAULT off, stuck or ok")
-    try:
-        t_s = float(when) if when.strip() else 0.0
-    except ValueError:
-        t_s = math.nan
-    if not (math.isfinite(t_s) and t_s >= 0):
-        raise ValueError(f"--inject {text!r}: the time after @ must be seconds >= 0")
-    t_us = round(t_s * 1e6)
-    if what in INJECT_SENSORS:
-        return Injection(t_us, what, INJECT_FAULTS[fault])
-    if what.startswith("motor"):
-        if fault == "stuck":
-            raise ValueError(f"--inject {text!r}: motors can only be off or ok")
-        number = what[5:]
-        if not number:
-            motors = tuple(range(motor_count))
-        elif number.isdigit() and 1 <= int(number) <= motor_count:
-            motors = (int(number) - 1,)
-        else:
-            raise ValueError(f"--inject {text!r}: no motor {number!r} (1..{motor_count})")
-        return Injection(t_us, "motor", INJECT_FAULTS[fault], motors)
-    raise ValueError(f"--inject {text!r}: unknown {what!r}; expected one of {', '.join(INJECT_SENSORS)}, "
-                     f"motor, motor1..motor{motor_count}")
-
-
-class FaultSchedule:
-    """Injections applied when the simulated clock reaches them; restart() rewinds it for a new world."""
-
-    def __init__(self, injections: Sequence[Injection] = ()):
-        self.injections = sorted(injections, key=lambda j: j.t_us)
-        self._next = 0
-
-    def restart(self) -> None:
-        self._next = 0
-
-    def apply_due(self, sim: Simulation) -> None:
-        """Apply every injection due at or before sim.t_us (call it once per step)."""
-        inj = self.injections
-        while self._next < len(inj) and inj[self._next].t_us <= sim.t_us:
-            inj[self._next].apply(sim)
-            self._next += 1
+def build_world(opts: Any, index: int = 0) -> Simulation:
+    """The world a firmware bridge flies: sitl.world.build_world with the floored sensors of
+    sensor_config(opts.noise) and the BatteryConfig defaults (which the BAT1_* of the
+    firmware parameter files describe)."""
+    return sitl_world.build_world(world_spec(opts), index, sensors=sensor_config(opts.noise), battery=BatteryConfig())

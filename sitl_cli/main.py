@@ -162,7 +162,7 @@ def main(argv: list[str] | None = None) -> int:
                 raise ValueError("--inject is for --firmware px4 or ardupilot; the built-in autopilot takes "
                                  "MAV_CMD_INJECT_FAILURE (e.g. MAVSDK's failure plugin)")
             if args.firmware == "px4":
-                from firmware_bridge.external import parse_injection
+                from sitl.faults import parse_injection
                 from firmware_bridge.px4.serve import run_px4
                 if not 0 < args.px4_port < 65536 - args.instances:
                     raise ValueError(f"--px4-port {args.px4_port} is out of range")

@@ -30,23 +30,23 @@ import os
 import select
 import signal
 import sys
-import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
 from firmware_bridge.autopilot.autopilot import Autopilot
-from firmware_bridge.external import TruthCsv
+from firmware_bridge.inject_failure import FaultInjector
 from firmware_bridge.mavlink.link import UdpLink
 from firmware_bridge.mavlink.node import VehicleNode
 from firmware_bridge.params import SITL_DEFAULTS, load_definitions
-from sitl import Airframe, Environment, Home, SensorConfig, Simulation, WindConfig
-from sitl.battery import Battery
+from firmware_bridge.external import world_spec
+from sitl import Airframe, Home, SensorConfig
 from sitl.clock import Pacer
+from sitl.truth_csv import TruthCsv, log_paths
+from sitl.world import build_world
 
 log = logging.getLogger("sitl.run")
 CONTROL_RATE_HZ = 250
-SPACING_M = 3.0  # instances spawn this far apart along east, as PX4's multi-vehicle SITL
 VEHICLES_PER_PROCESS = 16  # at 1x (fewer at a higher speed factor): each costs a few % of a core
 # PX4 init.d-posix/rcS: multiplied by PX4_SIM_SPEED_FACTOR
 SPEED_SCALED_TIMEOUTS = ("COM_DL_LOSS_T", "COM_RC_LOSS_T", "COM_OF_LOSS_T", "COM_OBC_LOSS_T")
@@ -80,54 +80,20 @@ class RunOptions:
     inject: tuple[str, ...] = ()  # --firmware px4/ardupilot: failures WHAT:FAULT@S (firmware_bridge.external)
 
 
-class FaultInjector:
-    """MAV_CMD_INJECT_FAILURE onto the simulated sensors and motors (mavsdk.md section 10)."""
-
-    SENSORS = {0: "gyro", 1: "accel", 2: "mag", 3: "baro", 4: "gps"}
-    TYPES = {0: None, 1: "off", 2: "stuck"}
-
-    def __init__(self, sim: Simulation):
-        self.sim = sim
-
-    def __call__(self, unit: int, failure_type: int, instance: int) -> tuple[bool, str]:
-        if unit in self.SENSORS:
-            if failure_type not in self.TYPES:
-                return False, f"failure type {failure_type} is not simulated for sensors (ok, off, stuck)"
-            self.sim.sensors.set_fault(self.SENSORS[unit], self.TYPES[failure_type])
-            return True, ""
-        if unit == 101:  # motor: instance 1..n in PX4's motor order, 0 all
-            if failure_type not in (0, 1):
-                return False, "motors can only be failed off (1) or restored (0)"
-            failed = self.sim.vehicle.motor_failed
-            n = len(failed)
-            motors = range(n) if instance == 0 else [instance - 1] if 1 <= instance <= n else []
-            if not motors:
-                return False, f"no motor {instance}: this vehicle has motors 1..{n}"
-            for i in motors:
-                self.sim.vehicle.motor_failed[i] = failure_type == 1
-            return True, ""
-        return False, f"failure unit {unit} is not simulated"
-
-
 class Vehicle:
     """One simulated vehicle with its autopilot, MAVLink node and logs."""
 
     def __init__(self, opts: RunOptions, index: int):
         self.index = index
         sysid = 1 + index
-        af = Airframe.load(opts.airframe)
-        env = Environment(home=opts.home, wind=WindConfig(opts.wind_ned_m_s, opts.turbulence, tuple(opts.gusts)))
         state_dir = opts.state_dir / f"vehicle{sysid}" if opts.state_dir and opts.instances > 1 else opts.state_dir
         scaled = speed_scaled_timeouts(opts.speed) if opts.scale_timeouts else {}
-        self.autopilot = Autopilot(af, env.home, magnetic=env.magnetic, estimator=opts.estimator,
-                                   state_dir=state_dir, defaults=scaled)
         # the pack is the airframe file's [battery]; the autopilot's BAT1_* are derived from it
         # (airframe_params), so what it estimates and what drains agree
-        battery = af.battery
-        if opts.battery_remaining != 1.0:
-            battery = Battery(battery, soc=opts.battery_remaining)
-        self.sim = Simulation(af, env, SensorConfig() if opts.noise else SensorConfig.noise_free(),
-                              seed=opts.seed + index, position_ned=(0.0, SPACING_M * index, 0.0), battery=battery)
+        self.sim = build_world(world_spec(opts), index, sensors=SensorConfig() if opts.noise else SensorConfig.noise_free())
+        af, env = self.sim.vehicle.airframe, self.sim.environment
+        self.autopilot = Autopilot(af, env.home, magnetic=env.magnetic, estimator=opts.estimator,
+                                   state_dir=state_dir, defaults=scaled)
         self.sim.attach(self.autopilot, CONTROL_RATE_HZ)
         links = [
             UdpLink(f"gcs{sysid}", (opts.bind, _port(opts.gcs_bind_port, index)), opts.gcs),
@@ -137,9 +103,8 @@ class Vehicle:
         self._truth: TruthCsv | None = None
         if opts.log_dir is not None:
             opts.log_dir.mkdir(parents=True, exist_ok=True)
-            stamp = time.strftime("%Y%m%d-%H%M%S")
-            tlog = opts.log_dir / f"{stamp}-vehicle{sysid}.tlog"
-            self._truth = TruthCsv(opts.log_dir / f"{stamp}-vehicle{sysid}-truth.csv", af.num_rotors)
+            tlog, truth = log_paths(opts.log_dir, index)
+            self._truth = TruthCsv(truth, af.num_rotors)
         self.node = VehicleNode(self.autopilot, links, sysid=sysid, faults=FaultInjector(self.sim), tlog=tlog)
         self.node.commands.on_reboot = self.reboot
 

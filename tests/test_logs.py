@@ -57,7 +57,7 @@ def test_tlog_and_truth_csv_are_readable(tmp_path):
 
 def test_truth_csv_has_one_speed_column_per_rotor(tmp_path):
     """TruthCsv(path, n): w1..wn, each holding its rotor's speed."""
-    from firmware_bridge.external import TruthCsv
+    from sitl.truth_csv import TruthCsv
     from sitl import Airframe, Environment, SensorConfig, Simulation
     af = Airframe.load("hex_x")
     sim = Simulation(af, Environment(), SensorConfig.noise_free())

@@ -20,7 +20,7 @@ from firmware_bridge.mavlink.services.commands import CommandService
 from firmware_bridge.mavlink.services.telemetry import TelemetryService
 from sitl import Airframe, Simulation
 from sitl.geodesy import Home
-from sitl_cli.run import FaultInjector
+from firmware_bridge.inject_failure import FaultInjector
 
 from inline_airframes import hexa_airframe
 from test_mavlink_commands import Gcs

@@ -24,7 +24,8 @@ import pytest
 from pymavlink import mavutil
 from pymavlink.dialects.v20 import common as M
 
-from firmware_bridge.external import PX4_ACCEL_LSB_M_S2, commands_from_outputs, parse_injection, sensor_config
+from firmware_bridge.external import PX4_ACCEL_LSB_M_S2, commands_from_outputs, sensor_config
+from sitl.faults import parse_injection
 from firmware_bridge.px4.actuators import ActuatorMapper
 from firmware_bridge.px4.messages import BARO_BITS, FULL_RESET_BIT, MAG_BITS, HilSensorState
 from sitl import Airframe, Home

@@ -30,7 +30,9 @@ from dataclasses import replace
 from fractions import Fraction
 from typing import Sequence
 
-from firmware_bridge.external import FaultSchedule, Injection, TruthCsv, airframe_ref, build_world, log_paths
+from firmware_bridge.external import airframe_ref, build_world
+from sitl.faults import FaultSchedule, Injection
+from sitl.truth_csv import TruthCsv, log_paths
 from sitl import Airframe
 from sitl.clock import Pacer
 

@@ -18,7 +18,8 @@ import sys
 from collections.abc import Sequence
 from typing import TYPE_CHECKING
 
-from firmware_bridge.external import Injection, firmware_file_hint, parse_injection
+from firmware_bridge.external import firmware_file_hint
+from sitl.faults import Injection, parse_injection
 from sitl import Airframe
 
 from .instance import Instance

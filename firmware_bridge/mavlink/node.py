@@ -11,10 +11,8 @@ raise out of here: a bad datagram is logged and dropped.
 from __future__ import annotations
 
 import logging
-import struct
-import time
 from pathlib import Path
-from typing import Any, BinaryIO
+from typing import Any
 
 from pymavlink.dialects.v20 import common as mavlink
 
@@ -24,9 +22,9 @@ from .services.commands import CommandService
 from .services.mission import MissionService
 from .services.params import ParamService
 from .services.telemetry import TelemetryService
+from .tlog import Tlog
 
 log = logging.getLogger(__name__)
-TLOG_FLUSH_S = 1.0
 
 
 class VehicleNode:
@@ -43,8 +41,7 @@ class VehicleNode:
                 self.handlers.setdefault(name, []).append(handler)
         self._decoders = {id(link): self._decoder() for link in links}
         self._peer_link: dict[Peer, UdpLink] = {}
-        self._tlog: BinaryIO | None = open(tlog, "ab") if tlog is not None else None
-        self._tlog_flushed = time.monotonic()
+        self._tlog = Tlog(tlog) if tlog is not None else None
         self.rx_count = 0
         self.rx_errors = 0
 
@@ -131,13 +128,10 @@ class VehicleNode:
                 else:
                     for link in self.links:
                         link.send(frame, to)
-        if self._tlog is not None and time.monotonic() - self._tlog_flushed >= TLOG_FLUSH_S:
-            self._tlog.flush()
-            self._tlog_flushed = time.monotonic()
 
     def _log(self, frame: bytes) -> None:
         if self._tlog is not None:
-            self._tlog.write(struct.pack(">Q", int(time.time() * 1e6)) + bytes(frame))
+            self._tlog.write(frame)
 
     def close(self) -> None:
         if self._tlog is not None:

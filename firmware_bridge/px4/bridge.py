@@ -34,8 +34,10 @@ from typing import Any
 
 from pymavlink.dialects.v20 import common as mavlink
 
-from firmware_bridge.external import (FaultSchedule, Injection, Tlog, TruthCsv, airframe_ref, build_world,
-                                      log_paths, parse_injection)
+from firmware_bridge.external import airframe_ref, build_world
+from firmware_bridge.mavlink.tlog import Tlog
+from sitl.faults import FaultSchedule, Injection, parse_injection
+from sitl.truth_csv import TruthCsv, log_paths
 from sitl.clock import Pacer
 from sitl.sensors import GpsReading
 

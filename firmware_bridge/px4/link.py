@@ -19,7 +19,7 @@ from typing import Any
 
 from pymavlink.dialects.v20 import common as mavlink
 
-from firmware_bridge.external import Tlog
+from firmware_bridge.mavlink.tlog import Tlog
 
 log = logging.getLogger(__name__)
 RECV_BYTES = 65536
