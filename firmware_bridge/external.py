@@ -190,7 +190,7 @@ def sensor_config(noise: bool, floor: bool = True) -> SensorConfig:
 
 
 def world_spec(opts: Any) -> WorldSpec:
-    """The WorldSpec of run options (sitl_cli.run.RunOptions: the fields of the same names)."""
+    """The WorldSpec of run options (sitl_runtime.options.RunOptions: the fields of the same names)."""
     return WorldSpec(airframe=opts.airframe, home=opts.home, seed=opts.seed, wind_ned_m_s=opts.wind_ned_m_s,
                      turbulence=opts.turbulence, gusts=tuple(opts.gusts), battery_remaining=opts.battery_remaining)
 

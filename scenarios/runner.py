@@ -611,7 +611,7 @@ def _fly(sc: Scenario, result: ScenarioResult, log_dir: Path | None, speed: floa
         veh = _build_vehicle(sc, gcs.port, api_sink.getsockname()[1], log_dir)
         sim = veh.sim
         result.airframe = sim.vehicle.airframe.name
-        from sitl_cli.run import CONTROL_RATE_HZ
+        from sitl_runtime.options import CONTROL_RATE_HZ
         period_us = 1_000_000 // CONTROL_RATE_HZ
         steps = period_us // sim.physics_dt_us
         client = Client(gcs, sc, veh, period_us)

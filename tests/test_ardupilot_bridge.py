@@ -30,7 +30,7 @@ from firmware_bridge.ardupilot.frames import FRAMES, match_frame
 from firmware_bridge.ardupilot.protocol import ServoFrame, encode_servo_frame
 from firmware_bridge.ardupilot.serve import Bridge
 from sitl import Airframe
-from sitl_cli.run import RunOptions
+from sitl_runtime.options import RunOptions
 
 pytestmark = pytest.mark.timeout(120)
 

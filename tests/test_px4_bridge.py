@@ -210,7 +210,7 @@ def test_outputs_are_our_rotors_in_our_order_for_any_geometry(tmp_path):
     """controls[k] drives our rotor k: the exported CA_ROTORn_* are our rotors in our order."""
     from firmware_bridge.px4.bridge import Px4Bridge
     from inline_airframes import write_hexa_x
-    from sitl_cli.run import RunOptions
+    from sitl_runtime.options import RunOptions
     for airframe in ("x500", "seed_plus", "hex_x", str(write_hexa_x(tmp_path))):  # '+' and hexa: no refusal any more
         b = Px4Bridge(RunOptions(airframe=airframe, px4_port=free_port()))
         try:

@@ -25,7 +25,7 @@ from sitl import Airframe
 from .instance import Instance
 
 if TYPE_CHECKING:
-    from sitl_cli.run import RunOptions
+    from sitl_runtime.options import RunOptions
 
 log = logging.getLogger(__name__)
 
