@@ -3,7 +3,8 @@
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import asdict, dataclass, field
+from typing import Any, TypeVar
 
 from firmware_bridge.autopilot.autopilot import Autopilot
 from firmware_bridge.autopilot.mission import MissionItem
@@ -12,6 +13,7 @@ from sitl import Airframe, Environment, SensorConfig, Simulation
 from sitl.geodesy import ned_to_geodetic
 from firmware_bridge.airframe_params import px4_defaults
 
+E = TypeVar("E")
 X500_DEFAULTS = px4_defaults(Airframe.load("x500"))  # what the built-in autopilot flies the x500 with
 
 
@@ -49,8 +51,12 @@ class Flight:
             self.run(every_s, every_s)
         return self.t - start
 
-    def events(self, kind: str) -> list[dict]:
-        return [d for k, d in self.ap.events if k == kind]
+    def events(self, kind: type[E] | str) -> list[Any]:
+        """The events of a class (events.py) queued so far; by kind name (e.g. "statustext"),
+        their fields as dicts."""
+        if isinstance(kind, str):
+            return [asdict(e) for e in self.ap.events if e.kind == kind]
+        return [e for e in self.ap.events if isinstance(e, kind)]
 
     def geodetic(self, north: float, east: float, alt_rel_m: float):
         home = self.sim.environment.home

@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 
 from autopilot_harness import fly, takeoff
+from firmware_bridge.autopilot.events import Failsafe, ItemReached, StatusText
 from firmware_bridge.autopilot.land_detector import ON_GROUND
 from firmware_bridge.autopilot.manual import Sticks
 from firmware_bridge.autopilot.modes import Mode
@@ -69,7 +70,7 @@ def test_square_mission_with_rtl_lands_home_and_disarms():
     assert f.ap.upload(items).ok
     assert f.ap.arm().ok and f.ap.start_mission().ok
     f.run_until(lambda: not f.ap.armed, 240)
-    reached = [d["seq"] for d in f.events("item_reached")]
+    reached = [e.seq for e in f.events(ItemReached)]
     assert reached[:5] == [0, 1, 2, 3, 4]
     assert math.dist(f.truth.position_ned[:2], (0, 0)) < 1.0
     assert f.truth.on_ground
@@ -109,7 +110,7 @@ def test_refused_arming_says_why():
     f.run(0.1)
     r = f.ap.arm()
     assert not r.ok and "throttle above center" in r.reason
-    assert any("throttle above center" in d["text"] for d in f.events("statustext"))
+    assert any("throttle above center" in e.text for e in f.events(StatusText))
 
 
 def test_data_link_loss_triggers_return():
@@ -133,7 +134,7 @@ def test_offboard_loss_falls_back():
     assert f.ap.mode is Mode.OFFBOARD
     f.run(f.ap.param("COM_OF_LOSS_T") + 0.5)
     assert f.ap.mode is not Mode.OFFBOARD and f.ap.armed
-    assert any("offboard" in d["reason"] for d in f.events("failsafe"))
+    assert any("offboard" in e.reason for e in f.events(Failsafe))
 
 
 def test_manual_control_loss_in_position_mode():
@@ -189,7 +190,7 @@ def test_low_battery_returns_then_lands():
     lat, lon, alt = f.geodetic(30.0, 0.0, 10.0)
     assert f.ap.goto(lat, lon, alt).ok
     f.run_until(lambda: f.ap.mode is Mode.AUTO_RTL, 300)
-    assert any(d["reason"] == "battery critical" for d in f.events("failsafe"))
+    assert any(e.reason == "battery critical" for e in f.events(Failsafe))
     f.run_until(lambda: not f.ap.armed, 120)
     assert math.dist(f.truth.position_ned[:2], (0, 0)) < 2.0
 
@@ -247,7 +248,7 @@ def test_polygon_fence_breach():
     takeoff(f, 5.0)
     lat, lon, alt = f.geodetic(60.0, 0.0, 5.0)
     assert f.ap.goto(lat, lon, alt).ok
-    f.run_until(lambda: any("geofence" in d["reason"] for d in f.events("failsafe")), 30)
+    f.run_until(lambda: any("geofence" in e.reason for e in f.events(Failsafe)), 30)
     f.run(10)
     assert f.truth.position_ned[0] < 40  # GF_ACTION 2: hold near the fence
 
@@ -271,7 +272,7 @@ def test_mission_jump_repeats_and_timed_items():
              f.waypoint(4, 0, 0, 0.0, command=21)]
     assert f.ap.upload(items).ok and f.ap.arm().ok and f.ap.start_mission().ok
     f.run_until(lambda: not f.ap.armed, 150)
-    assert [d["seq"] for d in f.events("item_reached")][:5] == [0, 1, 2, 1, 2]
+    assert [e.seq for e in f.events(ItemReached)][:5] == [0, 1, 2, 1, 2]
 
 
 def test_manual_modes_fly_with_sticks():

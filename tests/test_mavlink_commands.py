@@ -10,6 +10,7 @@ import pytest
 from pymavlink.dialects.v20 import common as mavlink
 
 from autopilot_harness import fly
+from firmware_bridge.autopilot.events import StatusText
 from firmware_bridge.autopilot.autopilot import Autopilot
 from firmware_bridge.autopilot.manual import Sticks
 from firmware_bridge.autopilot.modes import Mode
@@ -241,7 +242,7 @@ def test_arm_refused_says_why_and_disarm_on_the_ground(bench):
     ap = ctx.autopilot
     result = gcs.long(PX4_ARM, 1)
     assert result == mavlink.MAV_RESULT_DENIED and not ap.armed
-    texts = [d["text"] for k, d in ap.events if k == "statustext"]
+    texts = [e.text for e in ap.events if isinstance(e, StatusText)]
     assert any(t.startswith("Arming denied") for t in texts), texts
     assert gcs.long(PX4_ARM, 0) == 0  # disarming a disarmed vehicle is fine
     # PX4 (Commander: arm(command_external, !forced)): the force magic skips the checks

@@ -5,6 +5,7 @@ import math
 import pytest
 from pymavlink.dialects.v20 import common as mavlink
 
+from firmware_bridge.autopilot.events import ItemReached, MissionCurrent, MissionFinished, ModeChanged, StatusText
 from firmware_bridge.autopilot.autopilot import Autopilot
 from firmware_bridge.autopilot.mission import MissionItem
 from firmware_bridge.autopilot.modes import Mode
@@ -494,10 +495,10 @@ def test_set_current(bench):
     (cur,) = bench.sent()
     assert (cur.get_type(), cur.seq, cur.total) == ("MISSION_CURRENT", 3, 5)
     assert bench.ap.mission_current == 3
-    assert ("mission_current", {"seq": 3}) in bench.ap.events
+    assert MissionCurrent(3) in bench.ap.events
     g.send("mission_set_current", 1, 1, 5)  # out of range: nothing changes, PX4 sends no MISSION_CURRENT
     assert bench.sent("MISSION_CURRENT") == [] and bench.ap.mission_current == 3
-    assert any(k == "statustext" and "does not exist" in d["text"] for k, d in bench.ap.events)
+    assert any(isinstance(e, StatusText) and "does not exist" in e.text for e in bench.ap.events)
     assert g.download()[3].current and not g.download()[0].current
 
 
@@ -523,12 +524,12 @@ def test_mission_current_state_follows_mode_and_events(bench):
     g.upload(five_items())
     assert current() == (0, 5, M.MISSION_STATE_NOT_STARTED, 2)
     ap.mode = Mode.AUTO_MISSION  # the commander entered Mission mode
-    svc.on_event("mode", {"mode": ap.mode}, bench.t_us)
+    svc.on_event(ModeChanged(ap.mode), bench.t_us)
     bench.tick(0.004)  # the next control tick
     (m,) = bench.sent("MISSION_CURRENT")
     assert (m.mission_state, m.mission_mode) == (M.MISSION_STATE_ACTIVE, 1)  # on change, not at 1 Hz
-    svc.on_event("item_reached", {"seq": 0}, bench.t_us)
-    svc.on_event("mission_current", {"seq": 1}, bench.t_us)
+    svc.on_event(ItemReached(0), bench.t_us)
+    svc.on_event(MissionCurrent(1), bench.t_us)
     bench.tick(0.004)
     out = bench.out()
     reached = [m for m, _ in out if m.get_type() == "MISSION_ITEM_REACHED"]
@@ -539,9 +540,9 @@ def test_mission_current_state_follows_mode_and_events(bench):
     (m,) = bench.sent("MISSION_CURRENT")
     assert (m.seq, m.mission_state, m.mission_mode) == (1, M.MISSION_STATE_PAUSED, 2)
     ap.mode = Mode.AUTO_MISSION
-    svc.on_event("mission_current", {"seq": 4}, bench.t_us)
-    svc.on_event("item_reached", {"seq": 4}, bench.t_us)
-    svc.on_event("mission_finished", {}, bench.t_us)
+    svc.on_event(MissionCurrent(4), bench.t_us)
+    svc.on_event(ItemReached(4), bench.t_us)
+    svc.on_event(MissionFinished(), bench.t_us)
     ap.mode = Mode.AUTO_LOITER
     bench.out()
     assert current()[:3] == (4, 5, M.MISSION_STATE_COMPLETE)
@@ -553,7 +554,7 @@ def test_mission_current_at_1_hz_and_item_reached_repeated(bench):
     g = bench.gcs()
     g.upload(five_items())
     bench.out()
-    bench.svc.on_event("item_reached", {"seq": 0}, bench.t_us)
+    bench.svc.on_event(ItemReached(0), bench.t_us)
     assert len(bench.sent("MISSION_ITEM_REACHED")) == 1
     currents = reached = 0
     for _ in range(300):  # 15 s at 20 Hz
@@ -570,7 +571,7 @@ def test_events_drive_mission_current_without_bursts_of_duplicates(bench):
     g.upload(five_items())
     bench.out()
     for seq in (1, 2, 2, 3):
-        bench.svc.on_event("mission_current", {"seq": seq}, bench.t_us)
+        bench.svc.on_event(MissionCurrent(seq), bench.t_us)
     bench.tick(0.004)
     bench.tick(0.004)
     assert [m.seq for m in bench.sent("MISSION_CURRENT")] == [3]
@@ -582,8 +583,8 @@ def test_the_end_of_a_mission_is_reported_complete_without_a_transient_pause(ben
     bench.ap.mode = Mode.AUTO_MISSION
     bench.tick(0.004)
     bench.out()
-    for kind, data in (("item_reached", {"seq": 4}), ("mission_finished", {}), ("mode", {"mode": Mode.AUTO_LOITER})):
-        bench.svc.on_event(kind, data, bench.t_us)
+    for event in (ItemReached(4), MissionFinished(), ModeChanged(Mode.AUTO_LOITER)):
+        bench.svc.on_event(event, bench.t_us)
     bench.ap.mode = Mode.AUTO_LOITER
     bench.tick(0.004)
     assert [m.mission_state for m in bench.sent("MISSION_CURRENT")] == [M.MISSION_STATE_COMPLETE]
@@ -643,9 +644,8 @@ def test_handlers_survive_garbage(bench):
     for h in bench.svc.handlers.values():
         h(object(), QGC, bench.t_us)
         h(None, QGC, bench.t_us)
-    bench.svc.on_event("item_reached", {}, bench.t_us)
-    bench.svc.on_event("mission_current", {"seq": "x"}, bench.t_us)
-    bench.svc.on_event("unknown", {}, bench.t_us)
+    bench.svc.on_event(ItemReached(-1), bench.t_us)  # a seq no mission has
+    bench.svc.on_event(object(), bench.t_us)  # type: ignore[arg-type]  (not an event at all)
     bench.tick(10)
     bench.out()  # everything still encodes
 

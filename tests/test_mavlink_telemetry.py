@@ -8,6 +8,8 @@ import math
 import pytest
 from pymavlink.dialects.v20 import common as mavlink
 
+from firmware_bridge.autopilot.events import StatusText
+from sitl.sensors import GpsReading
 from firmware_bridge.autopilot.autopilot import Autopilot
 from firmware_bridge.autopilot.modes import Mode
 from firmware_bridge.mavlink import units as u
@@ -42,8 +44,7 @@ class Node:
         out = self.ap.tick(t_us, readings, truth)
         events = self.ap.events
         while events:
-            kind, data = events.popleft()
-            self.svc.on_event(kind, data, t_us)
+            self.svc.on_event(events.popleft(), t_us)
         self.svc.tick(t_us)
         self.collect(t_us, truth)
         return out
@@ -177,10 +178,10 @@ def test_base_mode_flags_per_mode_as_px4(mode, flags):
     ap = Autopilot(Airframe.load("x500"))
     svc = TelemetryService(NodeContext(new_encoder(1), ap))
     ap.mode = mode
-    hb = svc._heartbeat(0, True)
+    hb = svc.messages.heartbeat(0, True)
     assert hb.base_mode == 1 | flags and hb.custom_mode == mode.custom_mode
     ap.terminated = True
-    hb = svc._heartbeat(0, True)
+    hb = svc.messages.heartbeat(0, True)
     assert hb.base_mode == 1 and hb.system_status == mavlink.MAV_STATE_FLIGHT_TERMINATION
 
 
@@ -371,7 +372,7 @@ def test_no_battery_no_battery_status():
 
 def test_gps_raw_int_and_home_position(idle):
     node, _ = idle
-    g = node.ap.last_readings["GpsReading"]
+    g = node.ap.reading(GpsReading)
     raw, _ = node.last("GPS_RAW_INT")
     assert raw.fix_type == 3 and raw.satellites_visible == g.satellites
     assert abs(u.from_deg_e7(raw.lat) - g.lat_deg) < 1e-6 and abs(u.from_mm(raw.alt) - g.alt_m) < 0.2
@@ -435,11 +436,11 @@ def test_statustext_chunking():
     ap = Autopilot(Airframe.load("x500"))
     ctx = NodeContext(new_encoder(1), ap)
     svc = TelemetryService(ctx)
-    svc.on_event("statustext", {"severity": 4, "text": "short"}, 0)
+    svc.on_event(StatusText(4, "short"), 0)
     long_text = "".join(chr(ord("a") + i % 26) for i in range(120))
-    svc.on_event("statustext", {"severity": 2, "text": long_text}, 0)
+    svc.on_event(StatusText(2, long_text), 0)
     exact = "x" * 100
-    svc.on_event("statustext", {"severity": 6, "text": exact}, 0)
+    svc.on_event(StatusText(6, exact), 0)
     msgs = _decode([m.pack(ctx.mav) for m, _ in ctx.outbox])
     assert [(m.severity, m.text, m.id, m.chunk_seq) for m in msgs[:1]] == [(4, "short", 0, 0)]
     chunks = msgs[1:4]
@@ -465,7 +466,7 @@ def test_statustext_for_every_autopilot_event():
 def test_every_message_packs_and_decodes(flying):
     node = flying
     svc = node.svc
-    svc.on_event("statustext", {"severity": 3, "text": "y" * 77}, node.t_us)
+    svc.on_event(StatusText(3, "y" * 77), node.t_us)
     svc.request_message(tm.AUTOPILOT_VERSION, PEER, node.t_us, ())
     svc.request_message(tm.MESSAGE_INTERVAL, PEER, node.t_us, (33,))
     svc.request_message(tm.ACTUATOR_OUTPUT_STATUS, PEER, node.t_us, ())

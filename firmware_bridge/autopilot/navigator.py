@@ -17,6 +17,7 @@ from sitl.geodesy import Home, geodetic_to_ned
 
 from .modes import Mode
 from .trajectory import LineReference
+from .events import Event, HomeChanged, ItemReached, MissionCurrent, MissionFinished, StatusText
 from .types import NAN, EstimatedState, TrajectorySetpoint, Vec3
 
 DEG = math.pi / 180.0
@@ -38,7 +39,7 @@ class NavContext:
     param: Callable[[str], float]
     origin: Home  # the estimator's NED origin (lat, lon, alt AMSL)
     home_ned: Vec3  # home in local NED (set at arming, or by DO_SET_HOME)
-    emit: Callable[..., None]  # emit(kind, **data): events for the ground station
+    emit: Callable[[Event], None]  # events for the ground station (events.py)
     cruise_speed: float = NAN  # DO_CHANGE_SPEED / set_current_speed override (m/s), NaN = MPC_XY_CRUISE
     rally_ned: tuple[Vec3, ...] = ()
 
@@ -185,7 +186,7 @@ class RtlTask(Task):
         self.land: LandTask | None = None
         self.wait_until = NAN
         self.t = 0.0
-        ctx.emit("statustext", severity=6, text="RTL: climbing to return altitude" if far else "RTL: returning")
+        ctx.emit(StatusText(6, "RTL: climbing to return altitude" if far else "RTL: returning"))
 
     def update(self, dt, est):
         self.t += dt
@@ -217,7 +218,7 @@ class RtlTask(Task):
             if self.t >= self.wait_until:
                 self.phase = "land"
                 self.land = LandTask(self.ctx, est, (self.dest[0], self.dest[1]))
-                self.ctx.emit("statustext", severity=6, text="RTL: landing")
+                self.ctx.emit(StatusText(6, "RTL: landing"))
             return sp
         return self.land.update(dt, est)  # type: ignore[union-attr]
 
@@ -293,7 +294,7 @@ class MissionTask(Task):
         while self.seq < len(self.items):
             item = self.items[self.seq]
             cmd = item.command
-            self.ctx.emit("mission_current", seq=self.seq)
+            self.ctx.emit(MissionCurrent(self.seq))
             if cmd == DO_JUMP:
                 target, repeat = int(item.param1), int(item.param2)
                 done = self.jumps_done.get(self.seq, 0)
@@ -313,7 +314,7 @@ class MissionTask(Task):
                     self.ctx.home_ned = self.ctx.item_ned(item.frame, item.lat_deg, item.lon_deg, item.z)
                 else:
                     self.ctx.home_ned = est.position_ned
-                self.ctx.emit("home_changed")
+                self.ctx.emit(HomeChanged())
                 self.seq += 1
                 continue
             if cmd == CONDITION_YAW:
@@ -346,11 +347,11 @@ class MissionTask(Task):
             self.sub = RtlTask(self.ctx, est)
 
     def _finish(self) -> None:
-        self.ctx.emit("mission_finished")
+        self.ctx.emit(MissionFinished())
         self.done, self.next_mode, self.hold_target = True, Mode.AUTO_LOITER, self.ref.position
 
     def _advance(self, est: EstimatedState) -> None:
-        self.ctx.emit("item_reached", seq=self.seq)
+        self.ctx.emit(ItemReached(self.seq))
         self.seq += 1
         self.ref = LineReference(self.ref.position, self.ref.velocity)
         self._enter(est)

@@ -6,9 +6,10 @@ message type name (``msg.get_type()``, e.g. "PARAM_SET"); each handler is called
 from and the simulated time in integer microseconds. It answers by building messages
 with ``ctx.mav.<name>_encode(...)`` and calling ``ctx.send(msg, to=peer)`` (``to=None``:
 every connected peer, as PX4 sends streams and broadcasts). ``tick(t_us)`` is called
-between control ticks for periodic output and protocol timeouts, and ``on_event(kind,
-data, t_us)`` receives the autopilot's events (see Autopilot.events). Bad input is
-answered with the protocol's own refusal and logged; a handler never raises.
+between control ticks for periodic output and protocol timeouts, and ``on_event(event,
+t_us)`` receives the autopilot's events (firmware_bridge/autopilot/events.py). The autopilot
+is seen only through its narrow interface (autopilot/api.py: status records and commands).
+Bad input is answered with the protocol's own refusal and logged; a handler never raises.
 """
 
 from __future__ import annotations
@@ -18,6 +19,9 @@ from dataclasses import dataclass, field
 from typing import Any, Protocol
 
 from pymavlink.dialects.v20 import common as mavlink
+
+from ..autopilot.api import AutopilotApi
+from ..autopilot.events import Event
 
 Peer = tuple[str, int]  # (host, port) of the UDP peer a message came from
 
@@ -32,7 +36,7 @@ class FaultInjector(Protocol):
 @dataclass
 class NodeContext:
     mav: mavlink.MAVLink  # encoder only: srcSystem = sysid, srcComponent = 1
-    autopilot: Any  # firmware_bridge.autopilot.autopilot.Autopilot
+    autopilot: AutopilotApi
     sysid: int = 1
     compid: int = 1
     faults: FaultInjector | None = None
@@ -48,7 +52,7 @@ class Service(Protocol):
     def tick(self, t_us: int) -> None:
         ...
 
-    def on_event(self, kind: str, data: dict, t_us: int) -> None:
+    def on_event(self, event: Event, t_us: int) -> None:
         ...
 
 
@@ -56,4 +60,4 @@ def new_encoder(sysid: int, compid: int = 1) -> mavlink.MAVLink:
     """A pymavlink MAVLink 2 codec that only encodes (its file is unused)."""
     mav = mavlink.MAVLink(None, srcSystem=sysid, srcComponent=compid)
     mav.robust_parsing = True
-    return mav
+    return mav  # type: ignore[no-any-return]

@@ -12,11 +12,11 @@ from __future__ import annotations
 
 import logging
 from pathlib import Path
-from typing import Any
 
 from pymavlink.dialects.v20 import common as mavlink
 
-from .context import FaultInjector, NodeContext, Peer, new_encoder
+from ..autopilot.api import AutopilotApi
+from .context import FaultInjector, NodeContext, Peer, Service, new_encoder
 from .link import UdpLink
 from .services.commands import CommandService
 from .services.mission import MissionService
@@ -28,13 +28,13 @@ log = logging.getLogger(__name__)
 
 
 class VehicleNode:
-    def __init__(self, autopilot: Any, links: list[UdpLink], *, sysid: int = 1,
+    def __init__(self, autopilot: AutopilotApi, links: list[UdpLink], *, sysid: int = 1,
                  faults: FaultInjector | None = None, tlog: Path | None = None):
         self.links = links
         self.ctx = NodeContext(new_encoder(sysid), autopilot, sysid=sysid, faults=faults)
         self.telemetry = TelemetryService(self.ctx)
         self.commands = CommandService(self.ctx, telemetry=self.telemetry)
-        self.services = [self.telemetry, self.commands, ParamService(self.ctx), MissionService(self.ctx)]
+        self.services: list[Service] = [self.telemetry, self.commands, ParamService(self.ctx), MissionService(self.ctx)]
         self.handlers: dict[str, list] = {}
         for service in self.services:
             for name, handler in service.handlers.items():
@@ -90,17 +90,14 @@ class VehicleNode:
 
     # ------------------------------------------------------------------ outgoing
     def tick(self, t_us: int) -> None:
-        ap = self.ctx.autopilot
-        events = ap.events
+        events = self.ctx.autopilot.events
         while events:
-            kind, data = events.popleft()
+            event = events.popleft()
             for service in self.services:
-                on_event = getattr(service, "on_event", None)
-                if on_event is not None:
-                    try:
-                        on_event(kind, data, t_us)
-                    except Exception:
-                        log.exception("event %s failed in %s", kind, type(service).__name__)
+                try:
+                    service.on_event(event, t_us)
+                except Exception:
+                    log.exception("event %s failed in %s", event, type(service).__name__)
         for service in self.services:
             try:
                 service.tick(t_us)

@@ -64,6 +64,7 @@ from firmware_bridge.autopilot.mission import (
     ACCEPTED, ERROR, FENCE, FRAME_GLOBAL, FRAME_GLOBAL_INT, FRAME_RELATIVE, FRAME_RELATIVE_INT,
     GLOBAL_FRAMES, MAX_ITEMS, MISSION, NO_SPACE, RALLY, UNSUPPORTED, UNSUPPORTED_FRAME, MissionItem,
     MissionProblem, result_name, validate_mission)
+from firmware_bridge.autopilot.events import Event, ItemReached, MissionCurrent, MissionFinished
 from firmware_bridge.autopilot.modes import Mode
 
 from ..context import NodeContext, Peer
@@ -183,8 +184,8 @@ class MissionService:
         self._downloads: dict[Partner, _Download] = {}
         self._last_done: _Done | None = None
         ap = ctx.autopilot
-        self._seq = int(getattr(ap, "mission_current", 0))
-        self._mission_ref = ap.missions.get(MISSION, ())
+        self._seq = ap.vehicle_status().mission_current
+        self._mission_ref = ap.mission_items(MISSION)
         self._started = False
         self._finished = False
         self._last_reached = -1
@@ -204,11 +205,11 @@ class MissionService:
         except Exception:  # a service never takes the node down
             log.exception("mission service tick failed")
 
-    def on_event(self, kind: str, data: dict, t_us: int) -> None:
+    def on_event(self, event: Event, t_us: int) -> None:
         try:
-            self._on_event(kind, data, t_us)
+            self._on_event(event, t_us)
         except Exception:
-            log.exception("mission service failed on event %r %r", kind, data)
+            log.exception("mission service failed on event %r", event)
 
     # ------------------------------------------------------------------ plumbing
     def _guard(self, name: str, fn: Callable[[Any, Partner, int], None]) -> Callable[[Any, Peer, int], None]:
@@ -248,7 +249,7 @@ class MissionService:
             self.ctx.send(self._mav.statustext_encode(severity, chunk, self._text_id, n), to=to)
 
     def _items(self, mission_type: int) -> tuple:
-        return tuple(self.ctx.autopilot.missions.get(mission_type, ()))
+        return tuple(self.ctx.autopilot.mission_items(mission_type))
 
     def _forget(self, p: Partner) -> None:
         """Drop p's own transfers: a new request from a peer supersedes its unfinished one."""
@@ -374,7 +375,7 @@ class MissionService:
             log.warning("autopilot refused a validated list of type %d: %s", mission_type, r.reason)
             return ERROR
         if mission_type == MISSION:
-            self._seq = int(ap.mission_current)
+            self._seq = ap.vehicle_status().mission_current
         return ACCEPTED
 
     # ------------------------------------------------------------------ download
@@ -485,19 +486,19 @@ class MissionService:
         self._send_current(force=True)
 
     # ------------------------------------------------------------------ progress
-    def _on_event(self, kind: str, data: dict, t_us: int) -> None:
+    def _on_event(self, event: Event, t_us: int) -> None:
         """Progress is noted here and reported by the next tick, so that a burst of events
         (the item reached, the next current item, the end, the mode change) gives one
         MISSION_CURRENT with the state they add up to, not a transient one per event."""
-        if kind == "mission_current":
-            self._seq = int(data.get("seq", self._seq))
+        if isinstance(event, MissionCurrent):
+            self._seq = event.seq
             self._finished = False
-        elif kind == "item_reached":
-            seq = int(data["seq"])
+        elif isinstance(event, ItemReached):
+            seq = event.seq
             self._started = True
             self._last_reached, self._reached_repeats = seq, 0
             self.ctx.send(self._mav.mission_item_reached_encode(seq & 0xFFFF))
-        elif kind == "mission_finished":
+        elif isinstance(event, MissionFinished):
             self._finished = True
 
     def _tick(self, t_us: int) -> None:
@@ -526,7 +527,7 @@ class MissionService:
             self._send_current()
 
     def _total(self) -> int:
-        return len(self.ctx.autopilot.missions.get(MISSION, ()))
+        return len(self.ctx.autopilot.mission_items(MISSION))
 
     def _current_seq(self) -> int:
         total = self._total()
@@ -535,12 +536,12 @@ class MissionService:
     def _state(self) -> tuple[int, int]:
         """(mission_state, mission_mode) of MISSION_CURRENT."""
         ap = self.ctx.autopilot
-        items = ap.missions.get(MISSION, ())
+        items = ap.mission_items(MISSION)
         if items is not self._mission_ref:  # a new mission: nothing flown of it yet
             self._mission_ref = items
             self._started = self._finished = False
             self._last_reached, self._reached_repeats = -1, REACHED_REPEATS
-        in_mission = ap.mode is Mode.AUTO_MISSION
+        in_mission = ap.vehicle_status().mode is Mode.AUTO_MISSION
         mode = MISSION_MODE_ACTIVE if in_mission else MISSION_MODE_SUSPENDED
         if not items:
             return STATE_NO_MISSION, mode

@@ -56,6 +56,7 @@ from ...params import (
     MAX_NAME_LENGTH, ParamDef, SetResult, SetStatus, Value, decode_bytewise_bytes,
     encode_bytewise_bytes,
 )
+from ...autopilot.events import Event
 from ..context import NodeContext, Peer
 
 logger = logging.getLogger(__name__)
@@ -150,7 +151,7 @@ class ParamService:
         except Exception:
             logger.exception("parameter service tick failed")
 
-    def on_event(self, kind: str, data: dict, t_us: int) -> None:
+    def on_event(self, event: Event, t_us: int) -> None:
         """No autopilot event concerns parameters (changes arrive through the store)."""
 
     def close(self) -> None:
