@@ -1,7 +1,7 @@
 """The command service, sans-I/O: a pymavlink encoder plays the ground station (255/190), every
 message goes through a real pack/parse, and a real Autopilot flies in lockstep on the real
 Simulation (autopilot_harness.fly) while the test inspects ctx.outbox
-(mavsdk.md 4-6, 8, 10; qgc.md 2, 5, 8)."""
+(mavsdk.md 4-6, 8, 10; qgc.md 2, 5, 8). Sticks and setpoints: test_mavlink_setpoints.py."""
 
 import logging
 import math
@@ -9,91 +9,13 @@ import math
 import pytest
 from pymavlink.dialects.v20 import common as mavlink
 
-from autopilot_harness import fly
+from command_bench import (API, GCS, MASK_POSITION, MASK_VELOCITY, NAN, PX4_ARM, FakeTelemetry, Gcs, in_flight,
+                           level_estimate, new_bench, on_wire, take_off)
 from firmware_bridge.autopilot.events import StatusText
-from firmware_bridge.autopilot.autopilot import Autopilot
 from firmware_bridge.autopilot.manual import Sticks
 from firmware_bridge.autopilot.modes import Mode
-from firmware_bridge.autopilot.types import (ActuatorSetpoint, AttitudeSetpoint, EstimatedState,
-                                             RateSetpoint, TrajectorySetpoint)
-from firmware_bridge.mavlink.context import NodeContext, new_encoder
-from firmware_bridge.mavlink.services.commands import CommandService
 from sitl.airframe import Airframe
-from sitl.geodesy import Home, ned_to_geodetic
-from sitl.rotation import euler_to_quat
-
-NAN = math.nan
-GCS = ("127.0.0.1", 14550)
-API = ("127.0.0.1", 14540)
-SETPOINT_PERIOD_S = 0.05  # MAVSDK offboard resend period (20 Hz)
-# MAVSDK offboard type masks (mavsdk.md 8)
-MASK_POSITION, MASK_VELOCITY, MASK_POS_VEL, MASK_POS_VEL_ACC = 2552, 2503, 2496, 2048
-MASK_ACCELERATION, MASK_VELOCITY_BODY = 3135, 1479
-PX4_ARM = 400
-
-
-# ---------------------------------------------------------------------- helpers
-def on_wire(msg, sender):
-    parsed = mavlink.MAVLink(None).parse_buffer(msg.pack(sender))
-    assert parsed is not None and len(parsed) == 1
-    return parsed[0]
-
-
-class Gcs:
-    """A ground station (or MAVSDK) talking to one CommandService, message by message."""
-
-    def __init__(self, svc, ctx, clock=lambda: 0, sysid=255, compid=190, peer=GCS):
-        self.svc, self.ctx, self.clock, self.peer = svc, ctx, clock, peer
-        self.mav = new_encoder(sysid, compid)
-
-    def send(self, msg):
-        self.svc.handlers[msg.get_type()](on_wire(msg, self.mav), self.peer, self.clock())
-
-    def outgoing(self):
-        """Everything the service queued since the last call, decoded as a GCS would."""
-        out = [(on_wire(m, self.ctx.mav), to) for m, to in self.ctx.outbox]
-        self.ctx.outbox.clear()
-        return out
-
-    def acks(self):
-        out = self.outgoing()
-        assert all(m.get_type() == "COMMAND_ACK" for m, _ in out), out
-        return [m for m, _ in out]
-
-    def long(self, command, *params, target=(1, 1)):
-        p = list(params) + [NAN] * (7 - len(params))
-        self.send(self.mav.command_long_encode(*target, command, 0, *p))
-        return self.one_ack(command)
-
-    def int_(self, command, frame, p1=NAN, p2=NAN, p3=NAN, p4=NAN, x=0, y=0, z=NAN, target=(1, 1)):
-        self.send(self.mav.command_int_encode(*target, frame, command, 0, 0, p1, p2, p3, p4, x, y, z))
-        return self.one_ack(command)
-
-    def one_ack(self, command):
-        acks = self.acks()
-        assert len(acks) == 1, f"expected exactly one ACK, got {acks}"
-        ack = acks[0]
-        assert ack.command == command
-        assert (ack.target_system, ack.target_component) == (self.mav.srcSystem, self.mav.srcComponent)
-        assert ack.get_srcSystem() == 1 and ack.get_srcComponent() == 1
-        return ack.result
-
-    def velocity_ned(self, vn, ve, vd, yaw=0.0):
-        self.send(self.mav.set_position_target_local_ned_encode(
-            0, 1, 1, mavlink.MAV_FRAME_LOCAL_NED, MASK_VELOCITY, 0, 0, 0, vn, ve, vd, 0, 0, 0, yaw, 0))
-
-
-class FakeTelemetry:
-    def __init__(self, result=mavlink.MAV_RESULT_ACCEPTED):
-        self.result, self.calls = result, []
-
-    def request_message(self, msg_id, peer, t_us, params):
-        self.calls.append(("request", msg_id, peer, params))
-        return self.result
-
-    def set_interval(self, msg_id, interval_us, peer, t_us):
-        self.calls.append(("interval", msg_id, interval_us, peer))
-        return self.result
+from sitl.geodesy import ned_to_geodetic
 
 
 @pytest.fixture(scope="module")
@@ -103,35 +25,7 @@ def airframe():
 
 @pytest.fixture
 def bench(airframe):
-    """A service on an autopilot that has not flown (no estimate yet)."""
-    ctx = NodeContext(new_encoder(1), Autopilot(airframe, Home()))
-    svc = CommandService(ctx)
-    return svc, ctx, Gcs(svc, ctx)
-
-
-def in_flight(**kw):
-    f = fly(**kw)
-    ctx = NodeContext(new_encoder(1), f.ap)
-    svc = CommandService(ctx)
-    return f, svc, ctx, Gcs(svc, ctx, clock=lambda: f.sim.t_us)
-
-
-def level_estimate(yaw=0.0, t_us=0):
-    return EstimatedState(t_us, (0.0, 0.0, -5.0), (0.0, 0.0, 0.0), euler_to_quat(0.0, 0.0, yaw), (0.0, 0.0, 0.0))
-
-
-def stream(f, gcs, seconds, send):
-    """Fly for `seconds`, calling send() every 50 ms as MAVSDK's offboard plugin does."""
-    for _ in range(round(seconds / SETPOINT_PERIOD_S)):
-        send()
-        f.run(SETPOINT_PERIOD_S, SETPOINT_PERIOD_S)
-
-
-def take_off(f, gcs, alt=5.0):
-    home = f.sim.environment.home
-    assert gcs.long(mavlink.MAV_CMD_NAV_TAKEOFF, -1, 0, 0, 0, NAN, NAN, home.alt_m + alt) == 0
-    assert gcs.long(PX4_ARM, 1) == 0
-    f.run_until(lambda: f.ap.mode is Mode.AUTO_LOITER and abs(f.alt - alt) < 0.3, 20)
+    return new_bench(airframe)
 
 
 # ---------------------------------------------------------------------- protocol rules
@@ -296,178 +190,6 @@ def test_do_set_mode_and_set_mode_message():
     gcs.send(gcs.mav.set_mode_encode(1, 1, (4 << 16) | (99 << 24)))
     assert gcs.one_ack(mavlink.MAV_CMD_DO_SET_MODE) == mavlink.MAV_RESULT_DENIED
     assert f.ap.mode is Mode.AUTO_RTL
-
-
-# ---------------------------------------------------------------------- offboard
-def test_offboard_velocity_ned_flies_then_hold():
-    f, _, _, gcs = in_flight()
-    take_off(f, gcs, 5.0)
-    stream(f, gcs, 0.3, lambda: gcs.velocity_ned(0, 0, 0))
-    assert gcs.long(mavlink.MAV_CMD_DO_SET_MODE, 1, 6, 0) == 0  # MAVSDK offboard.start()
-    stream(f, gcs, 6.0, lambda: gcs.velocity_ned(2.0, 0.0, 0.0, 0.0))
-    assert f.ap.mode is Mode.OFFBOARD
-    vn, ve, vd = f.truth.velocity_ned
-    assert abs(vn - 2.0) < 0.2 and abs(ve) < 0.2 and abs(vd) < 0.2
-    assert f.truth.position_ned[0] > 8.0
-    assert gcs.long(mavlink.MAV_CMD_DO_SET_MODE, 1, 4, 3) == 0  # offboard.stop(): Hold
-    f.run(0.1)
-    assert f.ap.mode is Mode.AUTO_LOITER
-
-
-def test_offboard_position_and_body_velocity_masks_fly():
-    f, _, _, gcs = in_flight()
-    take_off(f, gcs, 5.0)
-    pos = lambda: gcs.send(gcs.mav.set_position_target_local_ned_encode(
-        0, 1, 1, mavlink.MAV_FRAME_LOCAL_NED, MASK_POSITION, 0.0, 5.0, -7.0, 0, 0, 0, 0, 0, 0, 0.0, 0))
-    stream(f, gcs, 0.3, pos)
-    assert gcs.long(mavlink.MAV_CMD_DO_SET_MODE, 1, 6, 0) == 0
-    stream(f, gcs, 10.0, pos)
-    assert math.dist(f.truth.position_ned, (0.0, 5.0, -7.0)) < 0.5
-    # velocity_body: forward 1.5 m/s with a yaw rate of 0, from a north heading: flies north
-    body = lambda: gcs.send(gcs.mav.set_position_target_local_ned_encode(
-        0, 1, 1, mavlink.MAV_FRAME_BODY_NED, MASK_VELOCITY_BODY, 0, 0, 0, 1.5, 0.0, 0.0, 0, 0, 0, 0, 0.0))
-    north0 = f.truth.position_ned[0]
-    stream(f, gcs, 5.0, body)
-    assert f.ap.mode is Mode.OFFBOARD
-    assert abs(f.truth.velocity_ned[0] - 1.5) < 0.25 and f.truth.position_ned[0] - north0 > 4.0
-
-
-def test_every_mavsdk_local_mask_maps_to_a_trajectory_setpoint(bench):
-    _, ctx, gcs = bench
-    ap = ctx.autopilot
-    ap.est = level_estimate()
-    cases = {
-        MASK_POSITION: ((1, 2, 3), (NAN,) * 3, (NAN,) * 3, 0.5, NAN),
-        MASK_VELOCITY: ((NAN,) * 3, (4, 5, 6), (NAN,) * 3, 0.5, NAN),
-        MASK_POS_VEL: ((1, 2, 3), (4, 5, 6), (NAN,) * 3, 0.5, NAN),
-        MASK_POS_VEL_ACC: ((1, 2, 3), (4, 5, 6), (7, 8, 9), 0.5, NAN),
-        MASK_ACCELERATION: ((NAN,) * 3, (NAN,) * 3, (7, 8, 9), NAN, NAN),
-    }
-    for mask, (p, v, a, yaw, rate) in cases.items():
-        gcs.send(gcs.mav.set_position_target_local_ned_encode(0, 1, 1, 1, mask, 1, 2, 3, 4, 5, 6, 7, 8, 9, 0.5, 0.25))
-        sp = ap.health.offboard_sp
-        assert isinstance(sp, TrajectorySetpoint), mask
-        for got, want in ((sp.position_ned, p), (sp.velocity_ned, v), (sp.acceleration_ned, a),
-                          ((sp.yaw_rad, sp.yaw_rate_rad_s), (yaw, rate))):
-            assert all((g != g and w != w) or g == pytest.approx(w) for g, w in zip(got, want)), (mask, got, want)
-
-
-def test_body_ned_rotates_velocity_by_the_current_yaw(bench):
-    _, ctx, gcs = bench
-    ap = ctx.autopilot
-    ap.est = level_estimate(yaw=math.pi / 2)  # facing east
-    gcs.send(gcs.mav.set_position_target_local_ned_encode(
-        0, 1, 1, mavlink.MAV_FRAME_BODY_NED, MASK_VELOCITY_BODY, 0, 0, 0, 2.0, 1.0, -0.5, 0, 0, 0, 0, 0.3))
-    sp = ap.health.offboard_sp
-    assert sp.velocity_ned == pytest.approx((-1.0, 2.0, -0.5), abs=1e-6)  # forward = east, right = south
-    assert all(v != v for v in sp.position_ned) and sp.yaw_rad != sp.yaw_rad
-    assert sp.yaw_rate_rad_s == pytest.approx(0.3)
-
-
-def test_global_int_setpoint_frames_convert_to_local_ned(bench):
-    _, ctx, gcs = bench
-    ap = ctx.autopilot
-    home = ap.origin
-    ap.health.offboard_sp = None
-    gcs.send(gcs.mav.set_position_target_global_int_encode(0, 1, 1, 6, MASK_POSITION, 473977420, 85455940, 5.0,
-                                                           0, 0, 0, 0, 0, 0, 1.0, 0))
-    assert ap.health.offboard_sp is None  # relative altitude, but no home yet
-    assert ap.set_home(home.lat_deg, home.lon_deg, home.alt_m).ok
-    lat, lon, _ = ned_to_geodetic(home, 30.0, -20.0, 0.0)
-    x, y = round(lat * 1e7), round(lon * 1e7)
-    for frame, alt, down in ((mavlink.MAV_FRAME_GLOBAL_INT, home.alt_m + 12.0, -12.0), (0, home.alt_m + 12.0, -12.0),
-                             (mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, 12.0, -12.0), (3, 12.0, -12.0)):
-        ap.health.offboard_sp = None
-        gcs.send(gcs.mav.set_position_target_global_int_encode(0, 1, 1, frame, MASK_POSITION, x, y, alt,
-                                                               0, 0, 0, 0, 0, 0, 1.0, 0))
-        sp = ap.health.offboard_sp
-        assert sp.position_ned == pytest.approx((30.0, -20.0, down), abs=0.02), frame
-        assert sp.yaw_rad == pytest.approx(1.0)
-
-
-def test_nan_or_infinite_setpoints_are_ignored(bench):
-    _, ctx, gcs = bench
-    ap = ctx.autopilot
-    ap.est = level_estimate()
-    gcs.velocity_ned(1.0, 0.0, 0.0)
-    good = ap.health.offboard_sp
-    gcs.velocity_ned(NAN, 0.0, 0.0)
-    gcs.velocity_ned(math.inf, 0.0, 0.0)
-    gcs.velocity_ned(1.0, 0.0, 0.0, yaw=math.inf)
-    gcs.send(gcs.mav.set_position_target_local_ned_encode(0, 1, 1, 1, MASK_POSITION, NAN, 0, -5, 0, 0, 0, 0, 0, 0, 0, 0))
-    gcs.send(gcs.mav.set_position_target_local_ned_encode(0, 1, 1, 1, 0xFFF, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0))
-    gcs.send(gcs.mav.set_position_target_local_ned_encode(0, 1, 1, 7, MASK_VELOCITY, 0, 0, 0, 1, 0, 0, 0, 0, 0, 0, 0))
-    gcs.send(gcs.mav.set_position_target_global_int_encode(0, 1, 1, 5, MASK_POSITION, 950000000, 0, 500, *[0] * 8))
-    gcs.send(gcs.mav.set_attitude_target_encode(0, 1, 1, 7, [NAN, 0, 0, 0], 0, 0, 0, 0.5))
-    gcs.send(gcs.mav.set_attitude_target_encode(0, 1, 1, 7, [1, 0, 0, 0], 0, 0, 0, 1.5))
-    gcs.send(gcs.mav.set_attitude_target_encode(0, 1, 1, 128, [1, 0, 0, 0], NAN, 0, 0, 0.5))
-    gcs.send(gcs.mav.set_actuator_control_target_encode(0, 0, 1, 1, [NAN, 0, 0, 0, 0, 0, 0, 0]))
-    assert ap.health.offboard_sp is good  # the last good one, untouched
-
-
-def test_attitude_rate_and_actuator_targets(bench):
-    _, ctx, gcs = bench
-    ap = ctx.autopilot
-    q = euler_to_quat(0.1, -0.2, 0.3)
-    gcs.send(gcs.mav.set_attitude_target_encode(0, 1, 1, 7, list(q), 0, 0, 0, 0.6))  # MAVSDK set_attitude
-    sp = ap.health.offboard_sp
-    assert isinstance(sp, AttitudeSetpoint) and sp.thrust == pytest.approx(0.6)
-    assert sp.quaternion == pytest.approx(q, abs=1e-6) and sp.yaw_rate_ff_rad_s == 0.0
-    gcs.send(gcs.mav.set_attitude_target_encode(0, 1, 1, 128, [1, 0, 0, 0], 0.1, -0.2, 0.3, 0.55))  # set_attitude_rate
-    sp = ap.health.offboard_sp
-    assert isinstance(sp, RateSetpoint)
-    assert sp.rate_frd == pytest.approx((0.1, -0.2, 0.3)) and sp.thrust == pytest.approx(0.55)
-    gcs.send(gcs.mav.set_actuator_control_target_encode(0, 0, 1, 1, [0.1, 0.2, -0.3, 1.0, 0, 0, 0, 0]))
-    sp = ap.health.offboard_sp
-    assert isinstance(sp, ActuatorSetpoint)
-    assert sp.motors == pytest.approx((0.1, 0.2, 0.0, 1.0))
-
-
-# ---------------------------------------------------------------------- sticks, link
-def test_manual_control_scaling(bench):
-    _, ctx, gcs = bench
-    ap = ctx.autopilot
-    gcs.send(gcs.mav.manual_control_encode(1, 500, -250, 750, 1000, 0))
-    assert ap.health.sticks == Sticks(x=0.5, y=-0.25, z=0.75, r=1.0)
-    gcs.send(gcs.mav.manual_control_encode(1, -1000, 1000, 0, -1000, 0))
-    assert ap.health.sticks == Sticks(x=-1.0, y=1.0, z=0.0, r=-1.0)
-    gcs.send(gcs.mav.manual_control_encode(1, 200, 0, 32767, 0, 0))  # INT16_MAX: unused axis -> centred
-    assert ap.health.sticks == Sticks(x=0.2, y=0.0, z=0.5, r=0.0)
-    gcs.send(gcs.mav.manual_control_encode(1, 32767, 32767, -1, 32767, 0))  # nothing usable
-    assert ap.health.sticks == Sticks(x=0.2, y=0.0, z=0.5, r=0.0)
-
-
-def test_virtual_joystick_flies_position_mode():
-    f, _, _, gcs = in_flight()
-    take_off(f, gcs, 5.0)
-    sticks = lambda x: gcs.send(gcs.mav.manual_control_encode(1, x, 0, 500, 0, 0))
-    stream(f, gcs, 0.2, lambda: sticks(0))
-    assert gcs.long(mavlink.MAV_CMD_DO_SET_MODE, 1, 3, 0) == 0  # Position
-    stream(f, gcs, 5.0, lambda: sticks(1000))  # full forward at 20 Hz
-    assert f.ap.mode is Mode.POSCTL
-    assert f.truth.velocity_ned[0] > 3.0 and abs(f.alt - 5.0) < 0.7
-
-
-def test_gcs_heartbeat_feeds_the_data_link_other_vehicles_do_not(bench):
-    svc, ctx, gcs = bench
-    ap = ctx.autopilot
-    other = Gcs(svc, ctx, sysid=2, compid=1)
-    other.send(other.mav.heartbeat_encode(mavlink.MAV_TYPE_QUADROTOR, 12, 1, 0, 3))
-    assert ap.health.gcs_seen_us is None
-    companion = Gcs(svc, ctx, sysid=255, compid=42)
-    companion.send(companion.mav.heartbeat_encode(mavlink.MAV_TYPE_GCS, 8, 192, 0, 4))
-    assert ap.health.gcs_seen_us == ap.t_us
-    assert gcs.outgoing() == []
-
-
-def test_ping_request_is_echoed_to_its_sender(bench):
-    _, ctx, gcs = bench
-    gcs.send(gcs.mav.ping_encode(123456789, 42, 0, 0))
-    (reply, to), = gcs.outgoing()
-    assert reply.get_type() == "PING" and to == GCS
-    assert (reply.time_usec, reply.seq, reply.target_system, reply.target_component) == (123456789, 42, 255, 190)
-    gcs.send(gcs.mav.ping_encode(1, 1, 1, 1))  # an answer to a ping of ours: not answered again
-    assert gcs.outgoing() == []
 
 
 # ---------------------------------------------------------------------- navigation commands

@@ -56,8 +56,9 @@ class BatteryEstimator:
         by_voltage = max(0.0, min(1.0, (v_cell - empty) / (full - empty)))
         cap = self.param("BAT1_CAPACITY")
         if cap <= 0:
-            return by_voltage
+            return float(by_voltage)
         if self._start is None:
             self._start = (by_voltage, r.consumed_mah)
         start, consumed0 = self._start
-        return max(0.0, min(1.0, start - (r.consumed_mah - consumed0) / cap))
+        remaining: float = max(0.0, min(1.0, start - (r.consumed_mah - consumed0) / cap))
+        return remaining

@@ -18,7 +18,7 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any, Protocol
 
-from pymavlink.dialects.v20 import common as mavlink
+from pymavlink.dialects.v20 import common as mavlink  # type: ignore[import-untyped]
 
 from ..autopilot.api import AutopilotApi
 from ..autopilot.events import Event
@@ -60,4 +60,4 @@ def new_encoder(sysid: int, compid: int = 1) -> mavlink.MAVLink:
     """A pymavlink MAVLink 2 codec that only encodes (its file is unused)."""
     mav = mavlink.MAVLink(None, srcSystem=sysid, srcComponent=compid)
     mav.robust_parsing = True
-    return mav  # type: ignore[no-any-return]
+    return mav
