@@ -43,7 +43,7 @@ from .modes import Mode
 from .navigator import HoldTask, LandTask, MissionTask, NavContext, OrbitTask, RtlTask, TakeoffTask
 from .status import (OK, Ack, ActuatorOutputs, BatteryEstimate, CommanderStatus, HomeStatus, Result,
                      VehicleStatus)
-from .types import NAN, EstimatedState, Setpoint, TrajectorySetpoint
+from .types import NAN, EstimatedState, Setpoint, TrajectorySetpoint, Vec3
 
 __all__ = ["Ack", "Autopilot", "FENCE", "MISSION", "OK", "RALLY", "Result"]
 log = logging.getLogger(__name__)
@@ -502,8 +502,9 @@ class Autopilot:
     def _to_ned(self, lat: float, lon: float, alt_amsl: float) -> tuple[float, float, float]:
         return geodetic_to_ned(self.origin, lat, lon, alt_amsl)
 
-    def _set_home(self, ned: Sequence[float], announce: bool = True) -> None:
-        self.nav.home_ned = tuple(ned)
+    def _set_home(self, ned: Vec3, announce: bool = True) -> None:
+        n, e, d = ned
+        self.nav.home_ned = (n, e, d)
         self.home_set = True
         self._emit(HomeChanged())
         if announce:

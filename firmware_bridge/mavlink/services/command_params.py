@@ -139,10 +139,10 @@ def integer(v: float, what: str, lo: int, hi: int, default: int | None = None) -
     return n
 
 
-def answer(r: Result | int) -> tuple[int, str]:
-    """An Autopilot Result (or a bare MAV_RESULT) as (MAV_RESULT, reason)."""
-    ack = getattr(r, "ack", r)
-    reason = getattr(r, "reason", "")
+def answer(r: Result | int | object) -> tuple[int, str]:
+    """An Autopilot Result (or a bare MAV_RESULT) as (MAV_RESULT, reason); anything else is FAILED."""
+    ack: Any = r.ack if isinstance(r, Result) else r
+    reason = r.reason if isinstance(r, Result) else ""
     try:
         value = int(ack)
     except (TypeError, ValueError):
