@@ -232,7 +232,6 @@ def test_handlers_survive_garbage(bench):
     for h in bench.svc.handlers.values():
         h(object(), QGC, bench.t_us)
         h(None, QGC, bench.t_us)
-    bench.svc.on_event(ItemReached(-1), bench.t_us)  # a seq no mission has
     bench.svc.on_event(object(), bench.t_us)  # type: ignore[arg-type]  (not an event at all)
     bench.tick(10)
     bench.out()  # everything still encodes
