@@ -24,6 +24,9 @@ valid global position estimate, LOCAL_POSITION_NED a valid horizontal one, ATTIT
 ATTITUDE_QUATERNION a valid attitude, HOME_POSITION a home, BATTERY_STATUS a battery,
 GPS_RAW_INT and HIGHRES_IMU a new GPS or IMU sample since they were last sent (so GPS
 off stops GPS_RAW_INT). A gated message that is due is skipped, not delayed.
+
+This module schedules; the messages are built in telemetry_messages.py from the autopilot's
+status records (autopilot/status.py) and readings.
 """
 
 from __future__ import annotations
