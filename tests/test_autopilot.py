@@ -4,11 +4,9 @@
 import math
 
 import numpy as np
-import pytest
 
 from autopilot_harness import fly, takeoff
 from firmware_bridge.autopilot.events import Failsafe, ItemReached, StatusText
-from firmware_bridge.autopilot.land_detector import ON_GROUND
 from firmware_bridge.autopilot.manual import Sticks
 from firmware_bridge.autopilot.modes import Mode
 from firmware_bridge.autopilot.types import TrajectorySetpoint

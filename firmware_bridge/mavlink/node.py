@@ -11,9 +11,11 @@ raise out of here: a bad datagram is logged and dropped.
 from __future__ import annotations
 
 import logging
+from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
-from pymavlink.dialects.v20 import common as mavlink
+from pymavlink.dialects.v20 import common as mavlink  # type: ignore[import-untyped]
 
 from ..autopilot.api import AutopilotApi
 from .context import FaultInjector, NodeContext, Peer, Service, new_encoder
@@ -35,7 +37,7 @@ class VehicleNode:
         self.telemetry = TelemetryService(self.ctx)
         self.commands = CommandService(self.ctx, telemetry=self.telemetry)
         self.services: list[Service] = [self.telemetry, self.commands, ParamService(self.ctx), MissionService(self.ctx)]
-        self.handlers: dict[str, list] = {}
+        self.handlers: dict[str, list[Callable[[Any, Peer, int], None]]] = {}
         for service in self.services:
             for name, handler in service.handlers.items():
                 self.handlers.setdefault(name, []).append(handler)
@@ -119,9 +121,9 @@ class VehicleNode:
                 for link in self.links:
                     link.send(frame)
             else:
-                link = self._peer_link.get(to)
-                if link is not None:
-                    link.send(frame, to)
+                peer_link = self._peer_link.get(to)
+                if peer_link is not None:
+                    peer_link.send(frame, to)
                 else:
                     for link in self.links:
                         link.send(frame, to)
