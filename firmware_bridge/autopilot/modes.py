@@ -64,6 +64,15 @@ class Mode(Enum):
         """The name PX4 and QGroundControl show."""
         return LABELS[self]
 
+    @property
+    def short_name(self) -> str:
+        """The upper-case name scenario files and test logs use (PX4's nav-state style: HOLD, RTL)."""
+        return SHORT_NAMES[self]
+
+    @classmethod
+    def from_short_name(cls, name: str) -> "Mode | None":
+        return BY_SHORT_NAME.get(name)
+
 
 MANUAL_MODES = frozenset({Mode.MANUAL, Mode.STABILIZED, Mode.ACRO, Mode.ALTCTL, Mode.POSCTL})
 POSITION_MODES = frozenset({Mode.POSCTL, Mode.ORBIT, Mode.AUTO_TAKEOFF, Mode.AUTO_LOITER, Mode.AUTO_MISSION,
@@ -74,3 +83,11 @@ LABELS = {
     Mode.AUTO_RTL: "Return", Mode.AUTO_LAND: "Land", Mode.ACRO: "Acro", Mode.OFFBOARD: "Offboard",
     Mode.STABILIZED: "Stabilized",
 }
+# scenario-file names, in Mode order (scenarios/README.md lists them in this order)
+SHORT_NAMES = {
+    Mode.MANUAL: "MANUAL", Mode.ALTCTL: "ALTCTL", Mode.POSCTL: "POSCTL", Mode.ORBIT: "ORBIT",
+    Mode.AUTO_READY: "READY", Mode.AUTO_TAKEOFF: "TAKEOFF", Mode.AUTO_LOITER: "HOLD", Mode.AUTO_MISSION: "MISSION",
+    Mode.AUTO_RTL: "RTL", Mode.AUTO_LAND: "LAND", Mode.ACRO: "ACRO", Mode.OFFBOARD: "OFFBOARD",
+    Mode.STABILIZED: "STABILIZED",
+}
+BY_SHORT_NAME = {name: mode for mode, name in SHORT_NAMES.items()}
