@@ -3,8 +3,10 @@
 Everything is checked before flying: an unknown key, a wrong type, a value out of its range,
 an unknown step action, wait_until condition, mode, failure or expectation type, and steps
 that cannot work in their order (an inject_failure without SYS_FAILURE_EN = 1, a
-restore_link without a cut) are refused with '<file>: <key>: what was expected'. The
-schema is documented in scenarios/README.md.
+restore_link without a cut) are refused with '<file>: <key>: what was expected'. Each step
+and expectation type is a class of scenarios.steps / scenarios.expectations (its keys, its
+checks, its README row); this module holds the dataclasses and reads the file's tables.
+The schema is documented in scenarios/README.md.
 """
 
 from __future__ import annotations
@@ -21,145 +23,17 @@ from sitl.geodesy import Home
 from sitl.strict_toml import ConfigError, Table, parse
 from sitl.wind import Gust
 
+from .expectations import EXPECTS
+from .keys import MODES, REQ, ScenarioError, check_param, read_value
+from .steps import STEPS, Timeline
+from .steps.faults import FAILURE_TYPES, FAILURE_UNITS
+from .steps.mission import MissionItemSpec
+from .steps.waits import Condition, parse_condition
 
-class ScenarioError(ConfigError):
-    """A bad scenario file; the message names the file and the key."""
-
-
-# PX4 mode names a scenario may use -> (main, sub) of firmware_bridge.autopilot.modes.Mode
-MODES: dict[str, tuple[int, int]] = {
-    "MANUAL": (1, 0), "ALTCTL": (2, 0), "POSCTL": (3, 0), "ORBIT": (3, 1), "READY": (4, 1),
-    "TAKEOFF": (4, 2), "HOLD": (4, 3), "MISSION": (4, 4), "RTL": (4, 5), "LAND": (4, 6),
-    "ACRO": (5, 0), "OFFBOARD": (6, 0), "STABILIZED": (7, 0),
-}
-MODE_BY_CUSTOM = {(main << 16) | (sub << 24): name for name, (main, sub) in MODES.items()}
-
-
-def custom_mode(name: str) -> int:
-    main, sub = MODES[name]
-    return (main << 16) | (sub << 24)
-
-
-_NAN = float("nan")
-_REQ = object()
-# action -> {key: (kind, default)}; kinds: number, integer, text, any (number/bool), items
-STEPS: dict[str, dict[str, tuple[str, Any]]] = {
-    "wait_ready": {"timeout_s": ("number", 60.0)},
-    "arm": {},
-    "disarm": {},
-    "takeoff": {"alt_m": ("number", _NAN)},
-    "goto": {"north_m": ("number", None), "east_m": ("number", None), "lat": ("number", None),
-             "lon": ("number", None), "alt_m": ("number", _REQ), "speed_m_s": ("number", _NAN)},
-    "upload_mission": {"items": ("items", None), "plan": ("text", None)},
-    "start_mission": {},
-    "hold": {},
-    "rtl": {},
-    "land": {},
-    "set_mode": {"mode": ("text", _REQ)},
-    "set_param": {"name": ("text", _REQ), "value": ("any", _REQ)},
-    "wait": {"s": ("number", _REQ)},
-    "wait_until": {"condition": ("text", _REQ), "timeout_s": ("number", 60.0)},
-    # streams (sent at STREAM_RATE_HZ of simulated time by the runner, see README)
-    "offboard_position": {"north_m": ("number", _REQ), "east_m": ("number", _REQ), "alt_m": ("number", _REQ),
-                          "yaw_deg": ("number", None), "duration_s": ("number", _REQ), "start": ("bool", True),
-                          "keep": ("bool", False)},
-    "offboard_velocity": {"vn_m_s": ("number", None), "ve_m_s": ("number", None), "vd_m_s": ("number", None),
-                          "yaw_deg": ("number", None), "pattern": ("text", None), "radius_m": ("number", None),
-                          "period_s": ("number", None), "heading_deg": ("number", None),
-                          "duration_s": ("number", _REQ), "start": ("bool", True), "keep": ("bool", False)},
-    "offboard_attitude": {"roll_deg": ("number", 0.0), "pitch_deg": ("number", 0.0), "yaw_deg": ("number", 0.0),
-                          "thrust": ("number", _REQ), "duration_s": ("number", _REQ), "start": ("bool", True),
-                          "keep": ("bool", False)},
-    "offboard_stop": {},
-    "manual_sticks": {"x": ("number", 0.0), "y": ("number", 0.0), "z": ("number", 0.5), "r": ("number", 0.0),
-                      "duration_s": ("number", _REQ), "mode": ("text", None), "keep": ("bool", False)},
-    "manual_stop": {},
-    "inject_failure": {"unit": ("text", _REQ), "type": ("text", "off"), "instance": ("integer", 0)},
-    "cut_link": {},
-    "restore_link": {},
-}
-STREAM_ACTIONS = ("offboard_position", "offboard_velocity", "offboard_attitude", "manual_sticks")
-PATTERNS = ("figure_eight",)
-MANUAL_MODE_NAMES = ("MANUAL", "STABILIZED", "ACRO", "ALTCTL", "POSCTL")
-# MAV_CMD_INJECT_FAILURE p1 / p2 (MAVLink FAILURE_UNIT / FAILURE_TYPE) that the simulator applies
-FAILURE_UNITS = {"gyro": 0, "accel": 1, "mag": 2, "baro": 3, "gps": 4, "motor": 101}
-FAILURE_TYPES = {"ok": 0, "off": 1, "stuck": 2}
-MOTORS = MAX_ROTORS  # motor instances 1..n (0: all); checked against the airframe's n (check_airframe)
-# the autopilot's failsafe actions (firmware_bridge.autopilot.failsafe.Action), as expectations name them
-FAILSAFE_ACTIONS = ("ANY", "WARN", "HOLD", "RTL", "LAND", "TERMINATE", "DISARM", "POSCTL", "ALTCTL", "MANUAL")
-ITEM_COMMANDS = ("waypoint", "takeoff", "land", "rtl", "loiter_time")
-# type -> {key: (kind, default)}
-EXPECTS: dict[str, dict[str, tuple[str, Any]]] = {
-    "reach": {"north_m": ("number", _REQ), "east_m": ("number", _REQ), "alt_m": ("number", None),
-              "radius_m": ("number", 2.0), "by_s": ("number", None)},
-    "altitude_band": {"min_m": ("number", _REQ), "max_m": ("number", _REQ), "from_s": ("number", 0.0),
-                      "to_s": ("number", None)},
-    "max_tilt_deg": {"value": ("number", _REQ), "from_s": ("number", 0.0), "to_s": ("number", None)},
-    "max_speed_m_s": {"value": ("number", _REQ), "from_s": ("number", 0.0), "to_s": ("number", None)},
-    "land_near_home": {"radius_m": ("number", 2.0), "by_s": ("number", None)},
-    "final_disarmed": {},
-    "mission_finished": {"by_s": ("number", None)},
-    "statustext_seen": {"text": ("text", _REQ), "by_s": ("number", None)},
-    "modes_sequence": {"modes": ("modes", _REQ)},
-    "failsafe": {"action": ("text", "ANY"), "reason": ("text", ""), "happens": ("bool", True),
-                 "from_s": ("number", 0.0), "to_s": ("number", None)},
-    "inside_fence": {"radius_m": ("number", None), "max_alt_m": ("number", None), "margin_m": ("number", 0.0),
-                     "from_s": ("number", 0.0), "to_s": ("number", None)},
-    "battery_above": {"value": ("number", _REQ), "from_s": ("number", 0.0), "to_s": ("number", None)},
-    "crash_detected": {"from_s": ("number", 0.0), "by_s": ("number", None)},
-}
-_COND_RE = re.compile(r"^\s*(?:(landed|in_air|armed|disarmed|mission_finished)"
-                      r"|mode\s*==\s*([A-Z_]+)"
-                      r"|altitude\s*(>|<|above|below)\s*(-?[0-9.]+)"
-                      r"|time\s*>=?\s*([0-9.]+))\s*$")
-
-
-@dataclass(frozen=True)
-class Condition:
-    kind: str  # landed, in_air, armed, disarmed, mission_finished, mode, altitude_above, altitude_below, time
-    mode: str = ""
-    value_m: float = 0.0
-
-    def __str__(self) -> str:
-        if self.kind == "mode":
-            return f"mode == {self.mode}"
-        if self.kind.startswith("altitude"):
-            return f"altitude {self.kind.split('_')[1]} {self.value_m:g} m"
-        if self.kind == "time":
-            return f"time >= {self.value_m:g} s"
-        return self.kind
-
-
-def parse_condition(text: str) -> Condition | None:
-    m = _COND_RE.match(text)
-    if m is None:
-        return None
-    if m.group(1):
-        return Condition(m.group(1))
-    if m.group(2):
-        return Condition("mode", mode=m.group(2)) if m.group(2) in MODES else None
-    if m.group(5):
-        try:
-            return Condition("time", value_m=float(m.group(5)))  # value: seconds of simulated time
-        except ValueError:
-            return None
-    try:
-        v = float(m.group(4))
-    except ValueError:
-        return None
-    return Condition("altitude_above" if m.group(3) in (">", "above") else "altitude_below", value_m=v)
-
-
-@dataclass(frozen=True)
-class MissionItemSpec:
-    command: str = "waypoint"
-    north_m: float | None = None
-    east_m: float | None = None
-    lat: float | None = None
-    lon: float | None = None
-    alt_m: float = 10.0  # above home
-    hold_s: float = 0.0
-    acceptance_radius_m: float = 0.0  # 0: the autopilot's default
+__all__ = ["EXPECTS", "FAILURE_TYPES", "FAILURE_UNITS", "MODES", "STEPS", "Condition", "Expectation",
+           "Metadata", "MissionItemSpec", "Scenario", "ScenarioError", "Step", "VehicleSpec", "check_airframe",
+           "load_airframe", "load_scenario", "loads_scenario", "missing_motor", "motor_instances",
+           "not_applicable", "parse_condition", "read_scenario_data", "scenario_from_data", "with_airframe"]
 
 
 @dataclass(frozen=True)
@@ -234,287 +108,42 @@ class Scenario:
     @property
     def expects_crash(self) -> bool:
         """A crash_detected expectation makes a crash the expected outcome, not a failure."""
-        return any(e.type == "crash_detected" for e in self.expect)
+        return any(EXPECTS[e.type].crash_is_outcome for e in self.expect)
 
 
 # ---------------------------------------------------------------------------- reading
-def _value(t: Table, key: str, kind: str, default: Any) -> Any:
-    if not t.has(key):
-        if default is _REQ:
-            t.raw(key)  # raises 'missing key'
-        t.used.add(key)
-        return default
-    if kind == "number":
-        return t.number(key)
-    if kind == "integer":
-        return t.integer(key)
-    if kind == "text":
-        return t.text(key)
-    if kind == "bool":
-        return t.boolean(key)
-    if kind == "any":
-        v = t.raw(key)
-        if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
-            raise t.fail(key, f"expected a finite number, got {v!r}")
-        return v
-    if kind == "modes":
-        v = t.raw(key)
-        if not isinstance(v, list) or not v or not all(isinstance(m, str) and m in MODES for m in v):
-            raise t.fail(key, f"expected a non-empty list of mode names ({', '.join(MODES)}), got {v!r}")
-        return tuple(v)
-    raise AssertionError(kind)
-
-
-def _item(t: Table) -> MissionItemSpec:
-    command = t.text("command", "waypoint")
-    if command not in ITEM_COMMANDS:
-        raise t.fail("command", f"expected one of {', '.join(ITEM_COMMANDS)}, got {command!r}")
-    north = t.number("north_m") if t.has("north_m") else None
-    east = t.number("east_m") if t.has("east_m") else None
-    lat = t.number("lat") if t.has("lat") else None
-    lon = t.number("lon") if t.has("lon") else None
-    t.used.update({"north_m", "east_m", "lat", "lon"})
-    if command in ("waypoint", "loiter_time") and not _position_given(north, east, lat, lon):
-        raise t.fail("north_m", "expected north_m and east_m, or lat and lon")
-    if (north is None) != (east is None) or (lat is None) != (lon is None) or (north is not None and lat is not None):
-        raise t.fail("north_m", "expected north_m and east_m, or lat and lon (not both, not half)")
-    item = MissionItemSpec(command, north, east, lat, lon, t.number("alt_m", 10.0), t.number("hold_s", 0.0),
-                           t.number("acceptance_radius_m", 0.0))
-    t.done()
-    return item
-
-
-def _position_given(north, east, lat, lon) -> bool:
-    return (north is not None and east is not None) or (lat is not None and lon is not None)
-
-
 def _step(t: Table, base: Path | None) -> Step:
     action = t.text("action")
-    spec = STEPS.get(action)
-    if spec is None:
+    kind = STEPS.get(action)
+    if kind is None:
         raise t.fail("action", f"unknown step {action!r}; expected one of {', '.join(STEPS)}")
-    args: list[tuple[str, Any]] = []
-    for key, (kind, default) in spec.items():
-        if kind == "items":
-            if t.has(key):
-                items = tuple(_item(it) for it in t.tables(key))
-                if not items:
-                    raise t.fail(key, "expected at least one item")
-                args.append((key, items))
-            else:
-                t.used.add(key)
-                args.append((key, None))
-            continue
-        args.append((key, _value(t, key, kind, default)))
-    t.done()
-    a = dict(args)
-    if action == "goto":
-        if not _position_given(a["north_m"], a["east_m"], a["lat"], a["lon"]):
-            raise t.fail("north_m", "expected north_m and east_m, or lat and lon")
-        if a["north_m"] is not None and a["lat"] is not None:
-            raise t.fail("lat", "expected north_m/east_m or lat/lon, not both")
-    if action == "upload_mission":
-        if (a["items"] is None) == (a["plan"] is None):
-            raise t.fail("items", "expected either items = [...] or plan = 'file.plan'")
-        if a["plan"] is not None:
-            plan = Path(a["plan"])
-            if not plan.is_absolute() and base is not None:
-                plan = base / plan
-            from firmware_bridge.autopilot.mission import PlanError, parse_plan
-            try:
-                parse_plan(plan)
-            except PlanError as e:
-                raise t.fail("plan", f"bad plan file: {e}") from None
-            args = [(k, str(plan) if k == "plan" else v) for k, v in args]
-    if action == "set_mode" and a["mode"] not in MODES:
-        raise t.fail("mode", f"unknown mode {a['mode']!r}; expected one of {', '.join(MODES)}")
-    if action == "wait_until":
-        cond = parse_condition(a["condition"])
-        if cond is None:
-            raise t.fail("condition", "expected landed, in_air, armed, disarmed, mission_finished, "
-                                      f"'mode == NAME', 'altitude > M' / 'altitude < M' or 'time >= S', got {a['condition']!r}")
-        args = [(k, cond if k == "condition" else v) for k, v in args]
-    if action == "set_param":
-        _check_param(t, a["name"], a["value"], "name")
-    for key in ("timeout_s", "s"):
-        if key in a and a[key] is not None and a[key] < 0:
-            raise t.fail(key, f"expected a duration >= 0 s, got {a[key]!r}")
-    if action in STREAM_ACTIONS:
-        args = _stream_args(t, action, args)
-    if action == "inject_failure":
-        _check_failure(t, a)
-    return Step(action, tuple(args), t.where)
-
-
-def _in_range(t: Table, key: str, v: float, lo: float, hi: float, what: str, open_: bool = False) -> None:
-    ok = lo < v < hi if open_ else lo <= v <= hi
-    if not ok:
-        raise t.fail(key, f"expected {what}, got {v!r}")
-
-
-def _stream_args(t: Table, action: str, args: list) -> list:
-    """Range checks of a stream step; offboard_velocity's defaults resolved by whether it has a pattern."""
-    a = dict(args)
-    if not a["duration_s"] > 0:
-        raise t.fail("duration_s", f"expected a duration > 0 s, got {a['duration_s']!r}")
-    if action == "manual_sticks":
-        for key in ("x", "y", "r"):
-            _in_range(t, key, a[key], -1.0, 1.0, "a stick position in -1..1")
-        _in_range(t, "z", a["z"], 0.0, 1.0, "a throttle in 0..1 (0.5: centre)")
-        if a["mode"] is not None and a["mode"] not in MANUAL_MODE_NAMES:
-            raise t.fail("mode", f"expected a manual mode ({', '.join(MANUAL_MODE_NAMES)}), got {a['mode']!r}")
-    elif action == "offboard_attitude":
-        for key in ("roll_deg", "pitch_deg"):
-            _in_range(t, key, a[key], -90.0, 90.0, "an angle between -90 and 90 degrees (exclusive)", open_=True)
-        _in_range(t, "thrust", a["thrust"], 0.0, 1.0, "a collective thrust in 0..1")
-    elif action == "offboard_velocity":
-        if a["pattern"] is None:
-            for key in ("radius_m", "period_s", "heading_deg"):
-                if a[key] is not None:
-                    raise t.fail(key, "only with a pattern (pattern = 'figure_eight')")
-            a.update({k: a[k] if a[k] is not None else 0.0 for k in ("vn_m_s", "ve_m_s", "vd_m_s")})
-        else:
-            if a["pattern"] not in PATTERNS:
-                raise t.fail("pattern", f"unknown pattern {a['pattern']!r}; expected one of {', '.join(PATTERNS)}")
-            for key in ("vn_m_s", "ve_m_s"):
-                if a[key] is not None:
-                    raise t.fail(key, "not with a pattern: the pattern gives the horizontal velocity")
-            for key in ("radius_m", "period_s"):
-                if a[key] is None:
-                    t.raw(key)  # raises 'missing key'
-                if not a[key] > 0:
-                    raise t.fail(key, f"expected a value > 0, got {a[key]!r}")
-            a["vd_m_s"] = a["vd_m_s"] if a["vd_m_s"] is not None else 0.0
-            a["heading_deg"] = a["heading_deg"] if a["heading_deg"] is not None else 0.0
-    return [(k, a[k]) for k, _ in args]
-
-
-def _check_failure(t: Table, a: dict) -> None:
-    unit, kind, instance = a["unit"], a["type"], a["instance"]
-    if unit not in FAILURE_UNITS:
-        raise t.fail("unit", f"unknown or unsimulated failure unit {unit!r}; "
-                             f"expected one of {', '.join(FAILURE_UNITS)}")
-    if kind not in FAILURE_TYPES:
-        raise t.fail("type", f"unknown or unsimulated failure type {kind!r}; "
-                             f"expected one of {', '.join(FAILURE_TYPES)}")
-    if unit == "motor" and kind == "stuck":
-        raise t.fail("type", "a motor can only be failed 'off' or restored 'ok'")
-    hi = MOTORS if unit == "motor" else 255
-    if not 0 <= instance <= hi:
-        raise t.fail("instance", f"expected an instance in 0..{hi} (0: all), got {instance!r}")
-
-
-def _check_param(t: Table, name: str, value: Any, key: str) -> None:
-    from firmware_bridge.params import SITL_DEFAULTS, load_definitions
-    defs = {d.name: d for d in load_definitions(SITL_DEFAULTS)}
-    if name not in defs:
-        raise t.fail(key, f"unknown PX4 parameter {name!r}")
-    if defs[name].type == "INT32" and (isinstance(value, float) and not value.is_integer()):
-        raise t.fail(key, f"{name} is an INT32 parameter, got {value!r}")
+    return Step(action, tuple(kind.parse(t, base).items()), t.where)
 
 
 def _expect(t: Table) -> Expectation:
-    kind = t.text("type")
-    spec = EXPECTS.get(kind)
-    if spec is None:
-        raise t.fail("type", f"unknown expectation {kind!r}; expected one of {', '.join(EXPECTS)}")
-    args = tuple((key, _value(t, key, k, d)) for key, (k, d) in spec.items())
-    t.done()
-    a = dict(args)
-    if kind == "altitude_band" and a["min_m"] > a["max_m"]:
-        raise t.fail("max_m", "expected max_m >= min_m")
-    if "radius_m" in a and a["radius_m"] is not None and a["radius_m"] <= 0:
-        raise t.fail("radius_m", "expected a radius > 0 m")
-    if kind == "failsafe":
-        action = a["action"].upper()
-        if action not in FAILSAFE_ACTIONS:
-            raise t.fail("action", f"unknown failsafe action {a['action']!r}; expected one of "
-                                   f"{', '.join(FAILSAFE_ACTIONS)}")
-        args = tuple((k, action if k == "action" else v) for k, v in args)
-    if kind == "inside_fence":
-        if a["margin_m"] < 0:
-            raise t.fail("margin_m", f"expected a margin >= 0 m, got {a['margin_m']!r}")
-        if a["max_alt_m"] is not None and a["max_alt_m"] <= 0:
-            raise t.fail("max_alt_m", "expected an altitude > 0 m")
-    if kind == "battery_above":
-        _in_range(t, "value", a["value"], 0.0, 1.0, "a charge fraction in 0..1")
-    for key in ("from_s", "to_s", "by_s"):
-        if a.get(key) is not None and a[key] < 0:
-            raise t.fail(key, f"expected a time >= 0 s, got {a[key]!r}")
-    if a.get("to_s") is not None and a["to_s"] < a.get("from_s", 0.0):
-        raise t.fail("to_s", "expected to_s >= from_s")
-    return Expectation(kind, args, t.where)
-
-
-def _param_value(params: tuple, steps: tuple, name: str, before: int | None = None) -> float | None:
-    """The last value the scenario gives parameter `name` ([vehicle.params], then set_param
-    steps, those before step index `before` only if given); None if it never sets it."""
-    value = dict(params).get(name)
-    for i, st in enumerate(steps):
-        if before is not None and i >= before:
-            break
-        if st.action == "set_param" and st.get("name") == name:
-            value = st.get("value")
-    return value
-
-
-# steps that talk to the vehicle: it must have been heard first (the ground station learns its address)
-_SILENT_STEPS = frozenset({"wait", "wait_until", "wait_ready", "cut_link", "restore_link"})
-# step -> (an earlier step it needs, one of them, and why)
-_NEEDS: dict[str, tuple[tuple[str, ...], str]] = {
-    "takeoff": (("arm",), "the vehicle refuses NAV_TAKEOFF while disarmed"),
-    "goto": (("arm",), "the vehicle refuses DO_REPOSITION while it is not flying"),
-    "start_mission": (("upload_mission",), "there is no mission to start"),
-    "offboard_stop": (("offboard_position", "offboard_velocity", "offboard_attitude"), "no offboard stream was started"),
-    "manual_stop": (("manual_sticks",), "no stick stream was started"),
-}
-
-
-def _check_order(source: str, st: Step, seen: set[str]) -> None:
-    """Refuse a step the vehicle could not do at that point of the timeline."""
-    if st.action not in _SILENT_STEPS and "wait_ready" not in seen:
-        raise ScenarioError(f"{source}: {st.where}.action: {st.action} before any wait_ready step "
-                            f"(the ground station has not heard the vehicle yet)")
-    needs = _NEEDS.get(st.action)
-    if needs is not None and not seen.intersection(needs[0]):
-        raise ScenarioError(f"{source}: {st.where}.action: {st.action} needs an earlier {' or '.join(needs[0])} "
-                            f"step ({needs[1]})")
+    type_ = t.text("type")
+    kind = EXPECTS.get(type_)
+    if kind is None:
+        raise t.fail("type", f"unknown expectation {type_!r}; expected one of {', '.join(EXPECTS)}")
+    return Expectation(type_, tuple(kind.parse(t).items()), t.where)
 
 
 def _check_timeline(source: str, vehicle: VehicleSpec, steps: tuple, expect: tuple) -> tuple:
-    """Checks across steps and expectations; returns the expectations with the fence defaults filled in."""
-    cut = False
+    """Checks across steps and expectations: every step where it stands (heard the vehicle
+    first, its `needs` before it, its own on_timeline); returns the expectations completed."""
+    tl = Timeline(source, vehicle.params, steps)
     seen: set[str] = set()
     for i, st in enumerate(steps):
-        _check_order(source, st, seen)
+        kind = STEPS[st.action]
+        tl.index = i
+        if not kind.silent and "wait_ready" not in seen:
+            raise tl.fail(st, f"{st.action} before any wait_ready step (the ground station has not heard the "
+                              f"vehicle yet)")
+        if kind.needs is not None and not seen.intersection(kind.needs[0]):
+            raise tl.fail(st, f"{st.action} needs an earlier {' or '.join(kind.needs[0])} step ({kind.needs[1]})")
         seen.add(st.action)
-        if st.action == "inject_failure" and _param_value(vehicle.params, steps, "SYS_FAILURE_EN", i) != 1:
-            raise ScenarioError(f"{source}: {st.where}.action: inject_failure needs SYS_FAILURE_EN = 1 (the vehicle "
-                                f"refuses MAV_CMD_INJECT_FAILURE otherwise, as PX4): set it in [vehicle] params")
-        if st.action == "cut_link":
-            if cut:
-                raise ScenarioError(f"{source}: {st.where}.action: the link is already cut")
-            cut = True
-        if st.action == "restore_link":
-            if not cut:
-                raise ScenarioError(f"{source}: {st.where}.action: restore_link without a cut_link before it")
-            cut = False
-    out = []
-    for e in expect:
-        if e.type == "inside_fence":
-            a = dict(e.args)
-            if a["radius_m"] is None:
-                r = _param_value(vehicle.params, steps, "GF_MAX_HOR_DIST")
-                if r is None or r <= 0:
-                    raise ScenarioError(f"{source}: {e.where}.radius_m: expected radius_m, or GF_MAX_HOR_DIST > 0 "
-                                        f"set in [vehicle] params or a set_param step")
-                a["radius_m"] = float(r)
-            if a["max_alt_m"] is None:
-                v = _param_value(vehicle.params, steps, "GF_MAX_VER_DIST")
-                a["max_alt_m"] = float(v) if v is not None and v > 0 else None
-            e = Expectation(e.type, tuple((k, a[k]) for k, _ in e.args), e.where)
-        out.append(e)
-    return tuple(out)
+        kind.on_timeline(tl, st)
+    return tuple(EXPECTS[e.type].complete(e, tl) for e in expect)
 
 
 _AIRFRAME_NAME_RE = re.compile(r"^[A-Za-z0-9_.-]+$")
@@ -655,8 +284,8 @@ def _scenario(top: Table, source: str, base: Path | None) -> Scenario:
     if v.has("params"):
         p = v.table("params")
         for name in list(p.data):
-            value = _value(p, name, "any", _REQ)
-            _check_param(p, name, value, name)
+            value = read_value(p, name, "any", REQ)
+            check_param(p, name, value, name)
             params.append((name, value))
         p.done()
     battery_remaining = v.number("battery_remaining", 1.0)
