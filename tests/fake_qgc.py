@@ -28,16 +28,20 @@ from typing import Any
 from pymavlink.dialects.v20 import common as mavlink
 from pymavlink.generator.mavcrc import x25crc
 
+from firmware_bridge.autopilot.modes import Mode
+
 ROOT = Path(__file__).resolve().parents[1]
 NAN = float("nan")
 SPEED = 4  # the vehicle runs at 4x real time: its 1 Hz streams arrive at 4 Hz
 
-# PX4 custom modes (qgc.md 5.1)
-MANUAL, ALTITUDE, POSITION = 0x00010000, 0x00020000, 0x00030000
-TAKEOFF, HOLD, MISSION, RETURN, LAND = 0x02040000, 0x03040000, 0x04040000, 0x05040000, 0x06040000
-OFFBOARD, STABILIZED = 0x00060000, 0x00070000
-PX4_MODES = {0x00010000, 0x00020000, 0x00030000, 0x01030000, 0x01040000, TAKEOFF, HOLD, MISSION, RETURN, LAND,
-             0x07040000, 0x08040000, 0x09040000, 0x00050000, OFFBOARD, STABILIZED}
+# PX4 custom modes (main << 16 | sub << 24), from the product's one mode table
+MANUAL, ALTITUDE, POSITION = Mode.MANUAL.custom_mode, Mode.ALTCTL.custom_mode, Mode.POSCTL.custom_mode
+TAKEOFF, HOLD, MISSION = Mode.AUTO_TAKEOFF.custom_mode, Mode.AUTO_LOITER.custom_mode, Mode.AUTO_MISSION.custom_mode
+RETURN, LAND = Mode.AUTO_RTL.custom_mode, Mode.AUTO_LAND.custom_mode
+OFFBOARD, STABILIZED = Mode.OFFBOARD.custom_mode, Mode.STABILIZED.custom_mode
+# every custom mode PX4 may report: the simulator's, and AUTO follow-target, precision land and VTOL
+# takeoff (sub modes 7, 8, 9), which it does not fly
+PX4_MODES = {m.custom_mode for m in Mode} | {(4 << 16) | (sub << 24) for sub in (7, 8, 9)}
 ON_GROUND, IN_AIR, TAKING_OFF, LANDING = 1, 2, 3, 4  # MAV_LANDED_STATE
 SAFETY_ARMED = mavlink.MAV_MODE_FLAG_SAFETY_ARMED
 

@@ -1,11 +1,23 @@
-"""Scenario expectations: one class per type (registry.ExpectationKind), one module per family,
-all in EXPECTS; `evaluate` gives an expectation's verdict on a flown ScenarioResult."""
+"""Scenario expectations: one class per type (registry.ExpectationKind), all in EXPECTS;
+`evaluate` gives an expectation's verdict on a flown ScenarioResult.
 
-# the families register in this order, the order of the README's table and of the error messages
-from . import motion  # noqa: F401  (reach, altitude_band, max_tilt_deg, max_speed_m_s, land_near_home)
-from . import record  # noqa: F401  (final_disarmed, mission_finished, statustext_seen, modes_sequence, failsafe)
-from . import limits  # noqa: F401  (inside_fence, battery_above, crash_detected)
-from .record import failsafes
+Adding an expectation is one class with @register in a new module of this package (and its test).
+"""
+
+import importlib
+import pkgutil
+
 from .registry import EXPECTS, TRACE_FIELDS, ExpectationKind, evaluate, register
 
-__all__ = ["EXPECTS", "TRACE_FIELDS", "ExpectationKind", "evaluate", "failsafes", "register"]
+# the families first, in the order of the README's table and of the error messages ...
+FAMILIES = ("motion",  # reach, altitude_band, max_tilt_deg, max_speed_m_s, land_near_home
+            "record",  # final_disarmed, mission_finished, statustext_seen, modes_sequence, failsafe
+            "limits")  # inside_fence, battery_above, crash_detected
+# ... then every other module of the package, by name
+for _name in (*FAMILIES, *sorted(m.name for m in pkgutil.iter_modules(__path__))):
+    if _name != "registry":
+        importlib.import_module(f"{__name__}.{_name}")
+
+from .record import failsafes  # noqa: E402
+
+__all__ = ["EXPECTS", "FAMILIES", "TRACE_FIELDS", "ExpectationKind", "evaluate", "failsafes", "register"]

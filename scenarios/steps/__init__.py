@@ -1,17 +1,26 @@
-"""Scenario steps: one class per action (registry.StepKind), one module per family, all in STEPS.
+"""Scenario steps: one class per action (registry.StepKind), all in STEPS.
 
-Adding a step is one class with @register in a module imported here (and its test); schema.py,
-the runner's Client and the README's step table (python -m scenarios.readme) pick it up.
+Adding a step is one class with @register in a new module of this package (and its test):
+the package imports every module in it, and schema.py, the runner's Client and the README's
+step table (python -m scenarios.readme) pick the class up.
 """
 
-# the families register in this order, the order of the README's table and of the error messages
-from . import vehicle  # noqa: F401  (wait_ready, arm, disarm, takeoff, goto)
-from . import mission  # noqa: F401  (upload_mission, start_mission)
-from . import flight  # noqa: F401  (hold, rtl, land, set_mode)
-from . import params  # noqa: F401  (set_param)
-from . import waits  # noqa: F401  (wait, wait_until)
-from . import streams  # noqa: F401  (offboard_*, manual_*)
-from . import faults  # noqa: F401  (inject_failure, cut_link, restore_link)
+import importlib
+import pkgutil
+
 from .registry import STEPS, StepFailed, StepKind, Ticks, Timeline, param_value, register
 
-__all__ = ["STEPS", "StepFailed", "StepKind", "Ticks", "Timeline", "param_value", "register"]
+# the families first, in the order of the README's table and of the error messages ...
+FAMILIES = ("vehicle",  # wait_ready, arm, disarm, takeoff, goto
+            "mission",  # upload_mission, start_mission
+            "flight",  # hold, rtl, land, set_mode
+            "params",  # set_param
+            "waits",  # wait, wait_until
+            "streams",  # offboard_*, manual_*
+            "faults")  # inject_failure, cut_link, restore_link
+# ... then every other module of the package, by name
+for _name in (*FAMILIES, *sorted(m.name for m in pkgutil.iter_modules(__path__))):
+    if _name != "registry":
+        importlib.import_module(f"{__name__}.{_name}")
+
+__all__ = ["FAMILIES", "STEPS", "StepFailed", "StepKind", "Ticks", "Timeline", "param_value", "register"]
