@@ -118,7 +118,7 @@ class Client:
         yield from self.command(f"set_mode {name}", mavlink.MAV_CMD_DO_SET_MODE,
                                 (mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, main, sub))
 
-    def set_param(self, name: str, value: float | int) -> Ticks:
+    def set_param(self, name: str, value: float) -> Ticks:
         from firmware_bridge.params import encode_bytewise_bytes
         d = self.veh.autopilot.params.definition(name) if hasattr(self.veh.autopilot, "params") else None
         ptype = d.type if d is not None else ("INT32" if isinstance(value, int) else "FLOAT")

@@ -27,8 +27,9 @@ from typing import Any
 
 from sitl.clock import Pacer
 
-from .client import ACK_TIMEOUT_US, ACK_TRIES, STREAM_LEAD_US, STREAM_PERIOD_US, Client, Stream, StepFailed
-from .expectations import TRACE_FIELDS, evaluate, failsafes
+from .client import ACK_TIMEOUT_US, ACK_TRIES, STREAM_LEAD_US, STREAM_PERIOD_US, Client, StepFailed, Stream
+from .expectations import TRACE_FIELDS, evaluate
+from .expectations.record import failsafes
 from .ground import ARMED, HEARTBEAT_PERIOD_US, STATUSTEXT_CHUNK, GroundStation
 from .results import CheckResult, ScenarioResult
 from .schema import Scenario

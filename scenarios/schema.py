@@ -168,7 +168,7 @@ def _not_for(t: Table) -> tuple[tuple[str, str], ...]:
     return tuple(out)
 
 
-def not_applicable(sc: "Scenario", af: Airframe) -> str | None:
+def not_applicable(sc: Scenario, af: Airframe) -> str | None:
     """Why `sc` does not apply to airframe `af` (its [metadata.not_for] entry for the airframe's
     name or its rotor count), or None when it applies."""
     for selector, reason in sc.metadata.not_for:
@@ -177,13 +177,13 @@ def not_applicable(sc: "Scenario", af: Airframe) -> str | None:
     return None
 
 
-def motor_instances(sc: "Scenario") -> list[tuple[Step, int]]:
+def motor_instances(sc: Scenario) -> list[tuple[Step, int]]:
     """The inject_failure steps on one motor (instance > 0), with the motor number (1-based)."""
     return [(st, st.get("instance")) for st in sc.steps
             if st.action == "inject_failure" and st.get("unit") == "motor" and st.get("instance")]
 
 
-def with_airframe(sc: "Scenario", airframe: str) -> "Scenario":
+def with_airframe(sc: Scenario, airframe: str) -> Scenario:
     """The scenario flown on another airframe (`sitl scenario run --airframe`)."""
     return replace(sc, vehicle=replace(sc.vehicle, airframe=airframe))
 
@@ -200,7 +200,7 @@ def load_airframe(ref: str, where: str) -> Airframe:
     return af
 
 
-def missing_motor(sc: "Scenario", af: Airframe) -> str | None:
+def missing_motor(sc: Scenario, af: Airframe) -> str | None:
     """What an inject_failure step of `sc` asks of a motor `af` does not have, or None."""
     for st, motor in motor_instances(sc):
         if motor > af.num_rotors:
@@ -208,7 +208,7 @@ def missing_motor(sc: "Scenario", af: Airframe) -> str | None:
     return None
 
 
-def check_airframe(sc: "Scenario", key: str = "vehicle.airframe") -> Airframe:
+def check_airframe(sc: Scenario, key: str = "vehicle.airframe") -> Airframe:
     """Load the scenario's own airframe (load_airframe) and check its motor failures against the
     rotor count. ScenarioError names the scenario file and `key`."""
     af = load_airframe(sc.vehicle.airframe, f"{sc.source}: {key}")

@@ -4,11 +4,10 @@ wait_message on a MAVLink field (steps/wait_message.py), each flown through the 
 from __future__ import annotations
 
 import pytest
+from short_flights import takeoff_then
 
 from scenarios import ScenarioError, loads_scenario
 from scenarios.runner import run_scenario
-
-from short_flights import takeoff_then
 
 
 def test_set_param_mid_flight_is_confirmed_by_its_param_value():

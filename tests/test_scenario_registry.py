@@ -22,7 +22,7 @@ def test_the_readme_tables_are_what_the_registries_render():
 
 
 def test_render_replaces_a_stale_table_and_refuses_missing_markers():
-    begin, end = readme.MARKERS["steps"]
+    begin, _ = readme.MARKERS["steps"]
     stale = readme.README.read_text(encoding="utf-8").replace("| `wait_ready` |", "| `wait_ready_old` |")
     assert readme.render(stale) != stale and "wait_ready_old" not in readme.render(stale)
     with pytest.raises(ValueError, match="markers of the steps table"):

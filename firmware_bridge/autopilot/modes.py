@@ -70,7 +70,7 @@ class Mode(Enum):
         return SHORT_NAMES[self]
 
     @classmethod
-    def from_short_name(cls, name: str) -> "Mode | None":
+    def from_short_name(cls, name: str) -> Mode | None:
         return BY_SHORT_NAME.get(name)
 
 

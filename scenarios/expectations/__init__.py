@@ -18,6 +18,4 @@ for _name in (*FAMILIES, *sorted(m.name for m in pkgutil.iter_modules(__path__))
     if _name != "registry":
         importlib.import_module(f"{__name__}.{_name}")
 
-from .record import failsafes  # noqa: E402
-
-__all__ = ["EXPECTS", "FAMILIES", "TRACE_FIELDS", "ExpectationKind", "evaluate", "failsafes", "register"]
+__all__ = ["EXPECTS", "FAMILIES", "TRACE_FIELDS", "ExpectationKind", "evaluate", "register"]

@@ -3,8 +3,9 @@
 from __future__ import annotations
 
 import math
+from typing import ClassVar
 
-from ..keys import REQ, ScenarioError, in_range
+from ..keys import REQ, Keys, ScenarioError, in_range
 from ..results import CheckResult
 from .registry import ExpectationKind, register, where, where_at, window
 
@@ -12,8 +13,8 @@ from .registry import ExpectationKind, register, where, where_at, window
 @register
 class InsideFence(ExpectationKind):
     type = "inside_fence"
-    keys = {"radius_m": ("number", None), "max_alt_m": ("number", None), "margin_m": ("number", 0.0),
-            "from_s": ("number", 0.0), "to_s": ("number", None)}
+    keys: ClassVar[Keys] = {"radius_m": ("number", None), "max_alt_m": ("number", None), "margin_m": ("number", 0.0),
+                            "from_s": ("number", 0.0), "to_s": ("number", None)}
     doc_keys = ("`radius_m` (unset: the scenario's GF_MAX_HOR_DIST, which must then be > 0), `max_alt_m` "
                 "(unset: GF_MAX_VER_DIST when > 0, else not checked), `margin_m` (0), `from_s` (0), `to_s` (end)")
     doc = ("the truth never went farther than `radius_m + margin_m` from home horizontally, nor higher than "
@@ -63,7 +64,7 @@ class InsideFence(ExpectationKind):
 @register
 class BatteryAbove(ExpectationKind):
     type = "battery_above"
-    keys = {"value": ("number", REQ), "from_s": ("number", 0.0), "to_s": ("number", None)}
+    keys: ClassVar[Keys] = {"value": ("number", REQ), "from_s": ("number", 0.0), "to_s": ("number", None)}
     doc_keys = "`value` (required, 0..1), `from_s` (0), `to_s` (end)"
     doc = "the pack's true state of charge (the trace's `battery_remaining`) never went below it"
 
@@ -84,7 +85,7 @@ class BatteryAbove(ExpectationKind):
 @register
 class CrashDetected(ExpectationKind):
     type = "crash_detected"
-    keys = {"from_s": ("number", 0.0), "by_s": ("number", None)}
+    keys: ClassVar[Keys] = {"from_s": ("number", 0.0), "by_s": ("number", None)}
     doc_keys = "`from_s` (0), `by_s` (unset)"
     doc = "the vehicle crashed, between `from_s` and `by_s`"
     crash_is_outcome = True

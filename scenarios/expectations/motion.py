@@ -3,8 +3,9 @@
 from __future__ import annotations
 
 import math
+from typing import ClassVar
 
-from ..keys import REQ
+from ..keys import REQ, Keys
 from ..results import CheckResult
 from .registry import ExpectationKind, register, where, window
 
@@ -14,8 +15,8 @@ _WINDOW = {"from_s": ("number", 0.0), "to_s": ("number", None)}
 @register
 class Reach(ExpectationKind):
     type = "reach"
-    keys = {"north_m": ("number", REQ), "east_m": ("number", REQ), "alt_m": ("number", None),
-            "radius_m": ("number", 2.0), "by_s": ("number", None)}
+    keys: ClassVar[Keys] = {"north_m": ("number", REQ), "east_m": ("number", REQ), "alt_m": ("number", None),
+                            "radius_m": ("number", 2.0), "by_s": ("number", None)}
     doc_keys = ("`north_m`, `east_m` (required), `alt_m` (unset: horizontal only), `radius_m` (2), "
                 "`by_s` (unset: any time)")
     doc = "the vehicle came within `radius_m` of the point"
@@ -41,7 +42,7 @@ class Reach(ExpectationKind):
 @register
 class AltitudeBand(ExpectationKind):
     type = "altitude_band"
-    keys = {"min_m": ("number", REQ), "max_m": ("number", REQ), **_WINDOW}
+    keys: ClassVar[Keys] = {"min_m": ("number", REQ), "max_m": ("number", REQ), **_WINDOW}
     doc_keys = "`min_m`, `max_m` (required), `from_s` (0), `to_s` (end)"
     doc = "the altitude above home stayed within [min, max] in the window"
 
@@ -85,7 +86,7 @@ class _Peak(ExpectationKind):
 @register
 class MaxTilt(_Peak):
     type = "max_tilt_deg"
-    keys = {"value": ("number", REQ), **_WINDOW}
+    keys: ClassVar[Keys] = {"value": ("number", REQ), **_WINDOW}
     doc_keys = "`value` (required, degrees), `from_s` (0), `to_s` (end)"
     doc = "the tilt (angle of body z from vertical) never exceeded it"
     unit = "deg"
@@ -97,7 +98,7 @@ class MaxTilt(_Peak):
 @register
 class MaxSpeed(_Peak):
     type = "max_speed_m_s"
-    keys = {"value": ("number", REQ), **_WINDOW}
+    keys: ClassVar[Keys] = {"value": ("number", REQ), **_WINDOW}
     doc_keys = "`value` (required), `from_s` (0), `to_s` (end)"
     doc = "the 3-D ground speed never exceeded it"
     unit = "m/s"
@@ -109,7 +110,7 @@ class MaxSpeed(_Peak):
 @register
 class LandNearHome(ExpectationKind):
     type = "land_near_home"
-    keys = {"radius_m": ("number", 2.0), "by_s": ("number", None)}
+    keys: ClassVar[Keys] = {"radius_m": ("number", 2.0), "by_s": ("number", None)}
     doc_keys = "`radius_m` (2), `by_s` (unset)"
     doc = ("on the ground at the end, after having flown, within `radius_m` of home horizontally, "
            "touched down by `by_s`")

@@ -4,8 +4,9 @@ statustext_seen, modes_sequence, failsafe."""
 from __future__ import annotations
 
 from collections.abc import Iterator
+from typing import ClassVar
 
-from ..keys import REQ
+from ..keys import REQ, Keys
 from ..results import CheckResult
 from .registry import ExpectationKind, register, where_at
 
@@ -43,7 +44,7 @@ class FinalDisarmed(ExpectationKind):
 @register
 class MissionFinished(ExpectationKind):
     type = "mission_finished"
-    keys = {"by_s": ("number", None)}
+    keys: ClassVar[Keys] = {"by_s": ("number", None)}
     doc_keys = "`by_s` (unset)"
     doc = "MISSION_CURRENT reported MISSION_STATE_COMPLETE (by `by_s`)"
 
@@ -58,7 +59,7 @@ class MissionFinished(ExpectationKind):
 @register
 class StatustextSeen(ExpectationKind):
     type = "statustext_seen"
-    keys = {"text": ("text", REQ), "by_s": ("number", None)}
+    keys: ClassVar[Keys] = {"text": ("text", REQ), "by_s": ("number", None)}
     doc_keys = "`text` (required; substring, case-insensitive), `by_s` (unset)"
     doc = "a STATUSTEXT contained it"
 
@@ -74,7 +75,7 @@ class StatustextSeen(ExpectationKind):
 @register
 class ModesSequence(ExpectationKind):
     type = "modes_sequence"
-    keys = {"modes": ("modes", REQ)}
+    keys: ClassVar[Keys] = {"modes": ("modes", REQ)}
     doc_keys = "`modes` (required, list of mode names)"
     doc = ("the modes from HEARTBEAT custom_mode, repeats collapsed, contain the list in order "
            "(others may come between)")
@@ -90,8 +91,8 @@ class ModesSequence(ExpectationKind):
 @register
 class Failsafe(ExpectationKind):
     type = "failsafe"
-    keys = {"action": ("text", "ANY"), "reason": ("text", ""), "happens": ("bool", True),
-            "from_s": ("number", 0.0), "to_s": ("number", None)}
+    keys: ClassVar[Keys] = {"action": ("text", "ANY"), "reason": ("text", ""), "happens": ("bool", True),
+                            "from_s": ("number", 0.0), "to_s": ("number", None)}
     doc_keys = (f"`action` (`ANY`; `{' '.join(FAILSAFE_ACTIONS[1:])}`, any case), `reason` (`\"\"`; substring, "
                 "case-insensitive, e.g. `data link`, `battery critical`, `geofence`, `no position estimate`, "
                 "`offboard`), `happens` (true), `from_s` (0), `to_s` (end)")

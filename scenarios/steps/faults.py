@@ -2,11 +2,13 @@
 
 from __future__ import annotations
 
+from typing import ClassVar
+
 from pymavlink.dialects.v20 import common as mavlink
 
 from sitl.airframe import MAX_ROTORS
 
-from ..keys import REQ
+from ..keys import REQ, Keys
 from .registry import StepKind, Ticks, register
 
 # MAV_CMD_INJECT_FAILURE p1 / p2 (MAVLink FAILURE_UNIT / FAILURE_TYPE) that the simulator applies
@@ -18,7 +20,7 @@ MOTORS = MAX_ROTORS  # motor instances 1..n (0: all); checked against the airfra
 @register
 class InjectFailure(StepKind):
     action = "inject_failure"
-    keys = {"unit": ("text", REQ), "type": ("text", "off"), "instance": ("integer", 0)}
+    keys: ClassVar[Keys] = {"unit": ("text", REQ), "type": ("text", "off"), "instance": ("integer", 0)}
     doc_keys = ("`unit` (required: `gps gyro accel mag baro motor`), `type` (`off`; `off stuck ok`, motors "
                 "`off ok`), `instance` (0: all; motors 1..n in the airframe's (PX4's) order, n its rotor count)")
     doc = ("COMMAND_LONG INJECT_FAILURE (MAVSDK's `failure.inject`): p1 FAILURE_UNIT, p2 FAILURE_TYPE, p3 "

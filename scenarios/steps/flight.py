@@ -2,9 +2,11 @@
 
 from __future__ import annotations
 
+from typing import ClassVar
+
 from pymavlink.dialects.v20 import common as mavlink
 
-from ..keys import MODES, REQ
+from ..keys import MODES, REQ, Keys
 from .registry import StepKind, Ticks, register
 
 
@@ -38,7 +40,7 @@ class Land(StepKind):
 @register
 class SetMode(StepKind):
     action = "set_mode"
-    keys = {"mode": ("text", REQ)}
+    keys: ClassVar[Keys] = {"mode": ("text", REQ)}
     doc_keys = "`mode` (required)"
     doc = f"DO_SET_MODE; one of `{' '.join(MODES)}`"
 

@@ -4,14 +4,14 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, ClassVar
 
 from pymavlink.dialects.v20 import common as mavlink
 
 from sitl.geodesy import geodetic_to_ned
 from sitl.strict_toml import Table
 
-from ..keys import position_given, read_keys
+from ..keys import Keys, position_given, read_keys
 from .registry import StepFailed, StepKind, Ticks, register
 
 MISSION_TIMEOUT_US = 2_000_000
@@ -61,7 +61,7 @@ def _item(t: Table) -> MissionItemSpec:
 @register
 class UploadMission(StepKind):
     action = "upload_mission"
-    keys = {"items": ("items", None), "plan": ("text", None)}
+    keys: ClassVar[Keys] = {"items": ("items", None), "plan": ("text", None)}
     doc_keys = "`items = [ ... ]` or `plan = \"file.plan\"` (relative to the scenario file)"
     doc = "MISSION_COUNT / MISSION_REQUEST_INT / MISSION_ITEM_INT / MISSION_ACK"
 

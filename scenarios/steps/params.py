@@ -2,14 +2,16 @@
 
 from __future__ import annotations
 
-from ..keys import REQ, check_param
+from typing import ClassVar
+
+from ..keys import REQ, Keys, check_param
 from .registry import StepKind, Ticks, register
 
 
 @register
 class SetParam(StepKind):
     action = "set_param"
-    keys = {"name": ("text", REQ), "value": ("any", REQ)}
+    keys: ClassVar[Keys] = {"name": ("text", REQ), "value": ("any", REQ)}
     doc_keys = "`name`, `value` (required)"
     doc = "PARAM_SET, then PARAM_VALUE must show the value (INT32 byte-wise)"
 

@@ -5,13 +5,13 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
-from typing import Any
+from typing import Any, ClassVar
 
 from pymavlink.dialects.v20 import common as mavlink
 
 from sitl.rotation import euler_to_quat
 
-from ..keys import REQ, in_range
+from ..keys import REQ, Keys, in_range
 from .registry import StepKind, Ticks, register
 
 # SET_POSITION_TARGET_LOCAL_NED type masks as MAVSDK's set_position_ned / set_velocity_ned send them
@@ -66,9 +66,9 @@ class Offboard(StepKind):
 @register
 class OffboardPosition(Offboard):
     action = "offboard_position"
-    keys = {"north_m": ("number", REQ), "east_m": ("number", REQ), "alt_m": ("number", REQ),
-            "yaw_deg": ("number", None), "duration_s": ("number", REQ), "start": ("bool", True),
-            "keep": ("bool", False)}
+    keys: ClassVar[Keys] = {"north_m": ("number", REQ), "east_m": ("number", REQ), "alt_m": ("number", REQ),
+                            "yaw_deg": ("number", None), "duration_s": ("number", REQ), "start": ("bool", True),
+                            "keep": ("bool", False)}
     doc_keys = ("`north_m`, `east_m`, `alt_m` (required), `yaw_deg` (unset: the heading is kept), "
                 "`duration_s` (required), `start` (true), `keep` (false)")
     doc = ("SET_POSITION_TARGET_LOCAL_NED, frame LOCAL_NED, type mask 0x09F8 as MAVSDK's `set_position_ned` "
@@ -85,10 +85,10 @@ class OffboardPosition(Offboard):
 @register
 class OffboardVelocity(Offboard):
     action = "offboard_velocity"
-    keys = {"vn_m_s": ("number", None), "ve_m_s": ("number", None), "vd_m_s": ("number", None),
-            "yaw_deg": ("number", None), "pattern": ("text", None), "radius_m": ("number", None),
-            "period_s": ("number", None), "heading_deg": ("number", None),
-            "duration_s": ("number", REQ), "start": ("bool", True), "keep": ("bool", False)}
+    keys: ClassVar[Keys] = {"vn_m_s": ("number", None), "ve_m_s": ("number", None), "vd_m_s": ("number", None),
+                            "yaw_deg": ("number", None), "pattern": ("text", None), "radius_m": ("number", None),
+                            "period_s": ("number", None), "heading_deg": ("number", None),
+                            "duration_s": ("number", REQ), "start": ("bool", True), "keep": ("bool", False)}
     doc_keys = ("`vn_m_s`, `ve_m_s`, `vd_m_s` (0 each), or `pattern = \"figure_eight\"` with `radius_m`, "
                 "`period_s` (required), `heading_deg` (0), `vd_m_s` (0); `yaw_deg` (unset), `duration_s` "
                 "(required), `start` (true), `keep` (false)")
@@ -142,9 +142,9 @@ class OffboardVelocity(Offboard):
 @register
 class OffboardAttitude(Offboard):
     action = "offboard_attitude"
-    keys = {"roll_deg": ("number", 0.0), "pitch_deg": ("number", 0.0), "yaw_deg": ("number", 0.0),
-            "thrust": ("number", REQ), "duration_s": ("number", REQ), "start": ("bool", True),
-            "keep": ("bool", False)}
+    keys: ClassVar[Keys] = {"roll_deg": ("number", 0.0), "pitch_deg": ("number", 0.0), "yaw_deg": ("number", 0.0),
+                            "thrust": ("number", REQ), "duration_s": ("number", REQ), "start": ("bool", True),
+                            "keep": ("bool", False)}
     doc_keys = ("`roll_deg`, `pitch_deg` (0; within ±90), `yaw_deg` (0), `thrust` (required, 0..1 of full "
                 "thrust; the x500 hovers near 0.6), `duration_s` (required), `start` (true), `keep` (false)")
     doc = "SET_ATTITUDE_TARGET, mask 7 (body rates ignored) as `set_attitude`"
@@ -177,8 +177,8 @@ class OffboardStop(StepKind):
 @register
 class ManualSticks(StepKind):
     action = "manual_sticks"
-    keys = {"x": ("number", 0.0), "y": ("number", 0.0), "z": ("number", 0.5), "r": ("number", 0.0),
-            "duration_s": ("number", REQ), "mode": ("text", None), "keep": ("bool", False)}
+    keys: ClassVar[Keys] = {"x": ("number", 0.0), "y": ("number", 0.0), "z": ("number", 0.5), "r": ("number", 0.0),
+                            "duration_s": ("number", REQ), "mode": ("text", None), "keep": ("bool", False)}
     doc_keys = ("`x` (pitch, forward +), `y` (roll, right +), `r` (yaw, right +): -1..1 (0); `z` (throttle 0..1, "
                 f"0.5: centre, hold altitude); `duration_s` (required); `mode` (unset; one of "
                 f"`{' '.join(MANUAL_MODE_NAMES)}`); `keep` (false)")

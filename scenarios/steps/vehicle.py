@@ -2,16 +2,19 @@
 
 from __future__ import annotations
 
+import math
+from typing import ClassVar
+
 from pymavlink.dialects.v20 import common as mavlink
 
-from ..keys import NAN, REQ, position_given
+from ..keys import NAN, REQ, Keys, position_given
 from .registry import StepFailed, StepKind, Ticks, register
 
 
 @register
 class WaitReady(StepKind):
     action = "wait_ready"
-    keys = {"timeout_s": ("number", 60.0)}
+    keys: ClassVar[Keys] = {"timeout_s": ("number", 60.0)}
     doc_keys = "`timeout_s` (60)"
     doc = "until HEARTBEAT, HOME_POSITION, GLOBAL_POSITION_INT and a 3D GPS fix are seen"
     silent = True
@@ -52,7 +55,7 @@ class Disarm(StepKind):
 @register
 class Takeoff(StepKind):
     action = "takeoff"
-    keys = {"alt_m": ("number", NAN)}
+    keys: ClassVar[Keys] = {"alt_m": ("number", NAN)}
     doc_keys = "`alt_m` (unset: MIS_TAKEOFF_ALT)"
     doc = "NAV_TAKEOFF, p7 AMSL; returns at the ACK (MAVSDK `takeoff()`)"
     needs = (("arm",), "the vehicle refuses NAV_TAKEOFF while disarmed")
@@ -60,14 +63,14 @@ class Takeoff(StepKind):
     def run(self, client, step) -> Ticks:
         alt = step.get("alt_m")
         yield from client.command("takeoff", mavlink.MAV_CMD_NAV_TAKEOFF,
-                                  (NAN, 0, 0, NAN, NAN, NAN, client.home.alt_m + alt if alt == alt else NAN))
+                                  (NAN, 0, 0, NAN, NAN, NAN, NAN if math.isnan(alt) else client.home.alt_m + alt))
 
 
 @register
 class Goto(StepKind):
     action = "goto"
-    keys = {"north_m": ("number", None), "east_m": ("number", None), "lat": ("number", None),
-            "lon": ("number", None), "alt_m": ("number", REQ), "speed_m_s": ("number", NAN)}
+    keys: ClassVar[Keys] = {"north_m": ("number", None), "east_m": ("number", None), "lat": ("number", None),
+                            "lon": ("number", None), "alt_m": ("number", REQ), "speed_m_s": ("number", NAN)}
     doc_keys = "`north_m` + `east_m`, or `lat` + `lon`; `alt_m` (required); `speed_m_s` (unset: cruise)"
     doc = "COMMAND_INT DO_REPOSITION with CHANGE_MODE (switches to Hold), frame GLOBAL; returns at the ACK"
     needs = (("arm",), "the vehicle refuses DO_REPOSITION while it is not flying")

@@ -3,10 +3,11 @@
 from __future__ import annotations
 
 import operator
+from typing import ClassVar
 
 from pymavlink.dialects.v20 import common as mavlink
 
-from ..keys import REQ
+from ..keys import REQ, Keys
 from .registry import StepFailed, StepKind, Ticks, register
 
 OPS = {">": operator.gt, ">=": operator.ge, "<": operator.lt, "<=": operator.le, "==": operator.eq,
@@ -24,8 +25,8 @@ def _numeric_fields(cls) -> list[str]:
 @register
 class WaitMessage(StepKind):
     action = "wait_message"
-    keys = {"message": ("text", REQ), "field": ("text", REQ), "op": ("text", REQ), "value": ("any", REQ),
-            "timeout_s": ("number", 60.0)}
+    keys: ClassVar[Keys] = {"message": ("text", REQ), "field": ("text", REQ), "op": ("text", REQ),
+                            "value": ("any", REQ), "timeout_s": ("number", 60.0)}
     doc_keys = ("`message`, `field` (required: a MAVLink message of the common dialect and one of its numeric "
                 f"fields), `op` (required: `{' '.join(OPS)}`), `value` (required, in the field's MAVLink units, "
                 "e.g. mm for GLOBAL_POSITION_INT's relative_alt), `timeout_s` (60)")

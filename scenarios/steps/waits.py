@@ -4,10 +4,11 @@ from __future__ import annotations
 
 import re
 from dataclasses import dataclass
+from typing import ClassVar
 
 from pymavlink.dialects.v20 import common as mavlink
 
-from ..keys import MODES, REQ
+from ..keys import MODES, REQ, Keys
 from .registry import StepFailed, StepKind, Ticks, register
 
 _COND_RE = re.compile(r"^\s*(?:(landed|in_air|armed|disarmed|mission_finished)"
@@ -76,7 +77,7 @@ def parse_condition(text: str) -> Condition | None:
 @register
 class Wait(StepKind):
     action = "wait"
-    keys = {"s": ("number", REQ)}
+    keys: ClassVar[Keys] = {"s": ("number", REQ)}
     doc_keys = "`s` (required)"
     doc = "nothing for `s` seconds"
     silent = True
@@ -90,7 +91,7 @@ class Wait(StepKind):
 @register
 class WaitUntil(StepKind):
     action = "wait_until"
-    keys = {"condition": ("text", REQ), "timeout_s": ("number", 60.0)}
+    keys: ClassVar[Keys] = {"condition": ("text", REQ), "timeout_s": ("number", 60.0)}
     doc_keys = "`condition` (required), `timeout_s` (60)"
     doc = "polls the received telemetry each control tick"
     silent = True
