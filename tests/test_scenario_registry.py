@@ -6,13 +6,14 @@ from __future__ import annotations
 
 import pytest
 
-from firmware_bridge.autopilot.modes import Mode
+from firmware_bridge.autopilot.modes import MANUAL_MODES, Mode
 from scenarios import ScenarioError, loads_scenario, readme
 from scenarios.expectations import EXPECTS, ExpectationKind
 from scenarios.expectations import register as register_expectation
 from scenarios.ground import MODE_NAMES
 from scenarios.keys import MODES
 from scenarios.steps import STEPS, StepKind, register
+from scenarios.steps.streams import MANUAL_MODE_NAMES
 
 
 def test_the_readme_tables_are_what_the_registries_render():
@@ -63,6 +64,7 @@ def test_the_scenario_side_uses_the_one_mode_table():
     assert MODES == tuple(m.short_name for m in Mode)
     assert MODE_NAMES == {m.custom_mode: m.short_name for m in Mode}
     assert Mode.from_short_name("HOLD") is Mode.AUTO_LOITER and Mode.from_short_name("nope") is None
+    assert {Mode.from_short_name(n) for n in MANUAL_MODE_NAMES} == MANUAL_MODES  # manual_sticks' modes
     msg = _refused('[[steps]]\naction = "set_mode"\nmode = "LOITER"\n')
     assert "unknown mode 'LOITER'" in msg and ", ".join(MODES) in msg
 
