@@ -78,6 +78,11 @@ class Mode(Enum):
         return BY_NAME.get(name)
 
     @classmethod
+    def from_short_name(cls, name: str) -> Mode | None:
+        """A mode by its short name only (HOLD, RTL): what a scenario file may say."""
+        return BY_SHORT_NAME.get(name)
+
+    @classmethod
     def decode(cls, main: int, sub: int) -> Mode:
         """PX4 commander's reading of a custom mode (SET_MODE, DO_SET_MODE): AUTO sub 0 is
         Mission, outside AUTO the sub mode is ignored (Position/Orbit -> Position). A mode PX4
@@ -115,6 +120,7 @@ LABELS = {
     Mode.AUTO_RTL: "Return", Mode.AUTO_LAND: "Land", Mode.ACRO: "Acro", Mode.OFFBOARD: "Offboard",
     Mode.STABILIZED: "Stabilized",
 }
+# scenario-file names, in Mode order (scenarios/README.md lists them in this order)
 SHORT_NAMES = {
     Mode.MANUAL: "MANUAL", Mode.ALTCTL: "ALTCTL", Mode.POSCTL: "POSCTL", Mode.ORBIT: "ORBIT",
     Mode.AUTO_READY: "READY", Mode.AUTO_TAKEOFF: "TAKEOFF", Mode.AUTO_LOITER: "HOLD", Mode.AUTO_MISSION: "MISSION",
@@ -123,6 +129,7 @@ SHORT_NAMES = {
 }
 BY_NAME: dict[str, Mode] = {**{m.label: m for m in Mode}, **{m.name: m for m in Mode},
                             **{n: m for m, n in SHORT_NAMES.items()}}
+BY_SHORT_NAME: dict[str, Mode] = {n: m for m, n in SHORT_NAMES.items()}
 
 AUTO_MAIN = 4
 _AUTO_BY_SUB = {0: Mode.AUTO_MISSION, **{m.sub: m for m in Mode if m.main == AUTO_MAIN}}
