@@ -1,0 +1,215 @@
+"""Upload validation of mission, fence and rally lists (MAV_MISSION_RESULT codes) and DO_JUMP resolution.
+
+`validate_mission` lists every problem, `check_mission` raises the first; `Mission` is a validated
+list that knows its flight order (DO_JUMP as PX4: see mission_items).
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from collections.abc import Iterator, Mapping, Sequence
+from dataclasses import dataclass
+
+from .mission_fence import FenceShape, fence_shapes, scan_fence
+from .mission_items import (
+    CONDITION_YAW,
+    DO_CHANGE_SPEED,
+    DO_JUMP,
+    DO_SET_HOME,
+    ERROR,
+    FENCE,
+    FENCE_CIRCLES,
+    FENCE_POLYGONS,
+    GLOBAL_FRAMES,
+    INVALID_PARAM1,
+    INVALID_PARAM2,
+    INVALID_PARAM3,
+    INVALID_PARAM4,
+    INVALID_PARAM5_X,
+    INVALID_PARAM6_Y,
+    INVALID_PARAM7,
+    INVALID_SEQUENCE,
+    MAX_ITEMS,
+    MAX_JUMP_CHAIN,
+    MISSION,
+    NAV_DELAY,
+    NAV_LAND,
+    NAV_LOITER_TIME,
+    NAV_TAKEOFF,
+    NAV_WAYPOINT,
+    NO_SPACE,
+    NON_POSITION_FRAMES,
+    POSITION_NAV,
+    RALLY,
+    UNSUPPORTED,
+    UNSUPPORTED_FRAME,
+    Handling,
+    MissionError,
+    MissionItem,
+    MissionProblem,
+    command_name,
+    handling,
+)
+
+logger = logging.getLogger(__name__)
+
+
+# ---- validation ----
+def is_whole(v: float) -> bool:
+    return math.isfinite(v) and float(v).is_integer()
+
+
+def _check_item(it: MissionItem, n: int, mission_type: int) -> MissionProblem | None:
+    s, c, f = it.seq, it.command, it.frame
+    how = handling(c, mission_type)
+    if how is Handling.UNSUPPORTED:
+        kind = {MISSION: "a mission", FENCE: "a fence", RALLY: "rally points"}.get(mission_type, "this list")
+        return MissionProblem(s, UNSUPPORTED, f"{command_name(c)} ({c}) is not supported in {kind}")
+    positioned = c in POSITION_NAV or mission_type in (FENCE, RALLY) or (c == DO_SET_HOME and it.param1 != 1)
+    frames = GLOBAL_FRAMES if positioned else NON_POSITION_FRAMES
+    if f not in frames:
+        return MissionProblem(
+            s,
+            UNSUPPORTED_FRAME,
+            f"{command_name(c)} cannot use frame {f}; use {', '.join(str(x) for x in sorted(frames))}",
+        )
+    if positioned:
+        if not -900_000_000 <= it.x <= 900_000_000:
+            return MissionProblem(s, INVALID_PARAM5_X, f"latitude {it.lat_deg:g} deg is beyond +-90")
+        if not -1_800_000_000 <= it.y <= 1_800_000_000:
+            return MissionProblem(s, INVALID_PARAM6_Y, f"longitude {it.lon_deg:g} deg is beyond +-180")
+        if c not in FENCE_POLYGONS | FENCE_CIRCLES and not math.isfinite(it.z):
+            return MissionProblem(s, INVALID_PARAM7, f"altitude {it.z} is not a finite number")
+    p1, p2, p3, p4 = it.param1, it.param2, it.param3, it.param4
+    if c in (NAV_WAYPOINT, NAV_LOITER_TIME) and not (math.isfinite(p1) and p1 >= 0):
+        return MissionProblem(s, INVALID_PARAM1, f"hold time {p1:g} s must be >= 0")
+    if c == NAV_WAYPOINT and not (math.isfinite(p2) and p2 >= 0):
+        return MissionProblem(s, INVALID_PARAM2, f"acceptance radius {p2:g} m must be >= 0")
+    if c in (NAV_WAYPOINT, NAV_TAKEOFF, NAV_LAND) and math.isinf(p4):
+        return MissionProblem(s, INVALID_PARAM4, "yaw must be finite (or NaN to keep it)")
+    if c == NAV_DELAY and not (math.isfinite(p1) and p1 >= 0):
+        return MissionProblem(s, INVALID_PARAM1, f"delay {p1:g} s must be >= 0 (time-of-day delays are not supported)")
+    if c == DO_JUMP:
+        if not (is_whole(p1) and 0 <= p1 < n):
+            return MissionProblem(s, INVALID_PARAM1, f"DO_JUMP target {p1:g} is not an item 0..{n - 1}")
+        if p1 == s:
+            return MissionProblem(s, INVALID_PARAM1, "DO_JUMP jumps to itself")
+        if not (is_whole(p2) and p2 >= -1):
+            return MissionProblem(s, INVALID_PARAM2, f"DO_JUMP repeat count {p2:g} must be a whole number >= -1")
+    if c == DO_CHANGE_SPEED and not (math.isfinite(p2) and (p2 >= 0 or p2 in (-1.0, -2.0))):
+        return MissionProblem(s, INVALID_PARAM2, f"speed {p2:g} m/s must be >= 0, -1 (keep) or -2 (default)")
+    if c == CONDITION_YAW:
+        if not math.isfinite(p1):
+            return MissionProblem(s, INVALID_PARAM1, "yaw angle must be finite")
+        if not (math.isfinite(p2) and p2 >= 0):
+            return MissionProblem(s, INVALID_PARAM2, f"yaw rate {p2:g} deg/s must be >= 0")
+        if p3 not in (-1.0, 0.0, 1.0):
+            return MissionProblem(s, INVALID_PARAM3, f"direction {p3:g} must be -1, 0 or 1")
+        if p4 not in (0.0, 1.0):
+            return MissionProblem(s, INVALID_PARAM4, f"relative flag {p4:g} must be 0 or 1")
+    return None
+
+
+def _jump_chain(items: Sequence[MissionItem], seq: int, jumps_done: dict[int, int]) -> int | None:
+    """From seq, follow DO_JUMPs (counting them in jumps_done) to an item to execute or None at the end."""
+    for _ in range(MAX_JUMP_CHAIN):
+        if seq >= len(items):
+            return None
+        it = items[seq]
+        if it.command != DO_JUMP:
+            return seq
+        repeat, done = int(it.param2), jumps_done.get(seq, 0)
+        if repeat < 0 or done < repeat:
+            jumps_done[seq] = done + 1
+            seq = int(it.param1)
+        else:
+            seq += 1
+    raise MissionError(seq, INVALID_PARAM1, f"DO_JUMPs loop more than {MAX_JUMP_CHAIN} times without an item to fly")
+
+
+def validate_mission(items: Sequence[MissionItem], mission_type: int = MISSION) -> list[MissionProblem]:
+    """Every reason to refuse these items at upload (empty: accept). Each unpacks as (seq, result, reason)."""
+    items = tuple(items)
+    if mission_type not in MAX_ITEMS:
+        return [MissionProblem(0, UNSUPPORTED, f"mission type {mission_type} is not supported")]
+    limit = MAX_ITEMS[mission_type]
+    if len(items) > limit:
+        return [MissionProblem(limit, NO_SPACE, f"{len(items)} items do not fit: at most {limit}")]
+    problems: list[MissionProblem] = []
+    for i, it in enumerate(items):
+        if it.seq != i:
+            problems.append(MissionProblem(i, INVALID_SEQUENCE, f"item {i} carries seq {it.seq}"))
+            continue
+        if it.mission_type != mission_type:
+            problems.append(
+                MissionProblem(i, ERROR, f"item has mission type {it.mission_type}, the list is type {mission_type}")
+            )
+            continue
+        p = _check_item(it, len(items), mission_type)
+        if p is not None:
+            problems.append(p)
+    if problems:
+        return problems
+    if mission_type == FENCE:
+        problems.extend(scan_fence(items)[1])
+    elif mission_type == MISSION:
+        for it in items:
+            if it.command == DO_JUMP:
+                try:
+                    _jump_chain(items, it.seq, {})
+                except MissionError as e:
+                    problems.append(MissionProblem(it.seq, e.result, e.reason))
+    return problems
+
+
+def check_mission(items: Sequence[MissionItem], mission_type: int = MISSION) -> None:
+    """Raise MissionError for the first reason to refuse the items."""
+    problems = validate_mission(items, mission_type)
+    if problems:
+        p = problems[0]
+        raise MissionError(p.seq, p.result, p.reason)
+
+
+@dataclass(frozen=True)
+class Mission:
+    """A validated list of items of one mission type (MissionError if refused)."""
+
+    items: tuple[MissionItem, ...] = ()
+    mission_type: int = MISSION
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "items", tuple(self.items))
+        check_mission(self.items, self.mission_type)
+
+    def __len__(self) -> int:
+        return len(self.items)
+
+    def __getitem__(self, seq: int) -> MissionItem:
+        return self.items[seq]
+
+    def __iter__(self) -> Iterator[MissionItem]:
+        return iter(self.items)
+
+    def nav_items(self) -> tuple[MissionItem, ...]:
+        """The NAV items the navigator flies, in stored order."""
+        return tuple(it for it in self.items if it.is_nav)
+
+    def resolve(self, seq: int, jumps_done: Mapping[int, int]) -> tuple[int | None, dict[int, int]]:
+        """The item to execute at seq after following DO_JUMPs (None: past the end), and the new counts."""
+        counts = dict(jumps_done)
+        return _jump_chain(self.items, seq, counts), counts
+
+    def flight_order(self, start_seq: int = 0) -> Iterator[MissionItem]:
+        """The items in the order they execute, DO_JUMPs resolved (endless for repeat -1)."""
+        counts: dict[int, int] = {}
+        seq: int | None = start_seq
+        while True:
+            seq = _jump_chain(self.items, seq, counts)
+            if seq is None:
+                return
+            yield self.items[seq]
+            seq += 1
+
+    def fence_shapes(self) -> tuple[FenceShape, ...]:
+        return fence_shapes(self.items) if self.mission_type == FENCE else ()
