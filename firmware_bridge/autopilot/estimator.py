@@ -44,141 +44,33 @@ import logging
 import math
 from collections import deque
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, fields
 
 from sitl.atmosphere import pressure_altitude_m
 from sitl.geodesy import Home, geodetic_to_ned
 from sitl.magnetic import MagneticField
 from sitl.sensors import BaroReading, GpsReading, ImuReading, MagReading, Reading, Truth
 
+from .estimator_config import GPS_3D_FIX, EstimatorConfig
+from .estimator_math import (
+    History,
+    field_ne,
+    fuse,
+    history_at,
+    integrate_bias,
+    predict,
+    propagate,
+    quat_from_euler,
+    rotate_world,
+    wrap_pi,
+)
+from .truth_estimator import TruthEstimator
 from .types import EstimatedState, Quat, Vec3
+
+__all__ = ["GPS_3D_FIX", "Estimator", "EstimatorConfig", "TruthEstimator"]
 
 log = logging.getLogger(__name__)
 
 _NEVER = -(1 << 62)
-_TWO_PI = 2.0 * math.pi
-GPS_3D_FIX = 3
-
-
-@dataclass(frozen=True)
-class EstimatorConfig:
-    """Gains (1/s), noises (SI, 1-sigma), gates and timeouts (s) of Estimator."""
-
-    gravity_m_s2: float = 9.80665
-    # attitude (Mahony)
-    tilt_gain: float = 0.5  # 1/s, tilt correction from accel (GPS-aided or gravity)
-    heading_gain: float = 0.5  # 1/s, yaw correction from the magnetometer
-    bias_gain: float = 0.05  # 1/s^2, gyro-bias integral gain
-    tilt_baseline_s: float = 1.0  # GPS-aided tilt: velocity change compared over this long
-    align_s: float = 1.0  # after initialisation: gains x align_gain, no bias learning
-    align_gain: float = 5.0
-    bias_limit_rad_s: float = 0.1  # |gyro bias| clamp per axis
-    accel_gate_full: float = 0.05  # gravity reference at full weight while ||f| - g| < this * g
-    accel_gate_zero: float = 0.15  # ... fading to zero weight at this * g
-    mag_wait_s: float = 0.5  # initialise with heading 0 if no magnetometer by then
-    # position / velocity Kalman filters
-    accel_noise_m_s2_sqrt_hz: float = 0.05  # process noise on the NED acceleration
-    baro_offset_noise_m_sqrt_s: float = 0.01  # random walk of the baro offset
-    baro_offset_init_m: float = 1.0  # initial 1-sigma of the baro offset
-    baro_noise_m: float = 0.15
-    gps_pos_noise_min_m: float = 0.3  # floor under the fix's eph / epv
-    gps_vel_noise_m_s: float = 0.1  # horizontal
-    gps_vel_down_noise_m_s: float = 0.15
-    gps_alt_correlation_s: float = 60.0  # correlation time of the GPS altitude error
-    init_vel_noise_m_s: float = 0.5  # vertical velocity 1-sigma when baro initialises it
-    innovation_gate: float = 5.0  # reject a measurement beyond this many sigma
-    # validity
-    gps_timeout_s: float = 1.0
-    alt_timeout_s: float = 0.5
-    gyro_timeout_s: float = 0.1
-    max_dt_s: float = 0.02  # longest IMU interval integrated in one step
-    history_len: int = 256  # IMU samples kept for delayed fusion (~1 s at 250 Hz)
-
-    def __post_init__(self) -> None:
-        for f in fields(self):
-            v = getattr(self, f.name)
-            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v < 0:
-                raise ValueError(f"EstimatorConfig.{f.name} must be a finite number >= 0, got {v!r}")
-        if not 0.0 <= self.accel_gate_full < self.accel_gate_zero:
-            raise ValueError("EstimatorConfig: need 0 <= accel_gate_full < accel_gate_zero")
-        if not isinstance(self.history_len, int) or self.history_len < 2:
-            raise ValueError("EstimatorConfig.history_len must be an int >= 2")
-        for name in ("gravity_m_s2", "gps_timeout_s", "alt_timeout_s", "gyro_timeout_s", "max_dt_s",
-                     "innovation_gate", "baro_noise_m", "gps_pos_noise_min_m", "gps_vel_noise_m_s",
-                     "gps_vel_down_noise_m_s"):
-            if getattr(self, name) <= 0:
-                raise ValueError(f"EstimatorConfig.{name} must be > 0")
-
-
-# --------------------------------------------------------------------------- helpers
-
-
-def _propagate(p: list[float], dt: float, qa: float, qo: float) -> None:
-    """P <- F P F^T + Q for state (pos, vel, offset), F = [[1, dt, 0], [0, 1, 0], [0, 0, 1]].
-
-    p is the symmetric 3x3 as [pp, pv, po, vv, vo, oo]; qa (m^2/s^3) is the white
-    acceleration noise density, qo (m^2/s) the offset random walk; exact for any dt.
-    """
-    pp, pv, po, vv, vo, oo = p
-    p[0] = min(pp + dt * (2.0 * pv + dt * vv) + qa * dt * dt * dt / 3.0, 1e8)
-    p[1] = pv + dt * vv + 0.5 * qa * dt * dt
-    p[2] = po + dt * vo
-    p[3] = min(vv + qa * dt, 1e4)
-    p[5] = oo + qo * dt
-
-
-def _fuse(p: list[float], x: list[float], h0: float, h1: float, h2: float, y: float, r: float,
-          gate: float) -> bool:
-    """Scalar Kalman update of x = (pos, vel, offset) with row H = (h0, h1, h2).
-
-    y is the innovation, r the measurement variance; rejected (False, nothing changed)
-    when y^2 > gate^2 S. gate <= 0 disables the check.
-    """
-    pp, pv, po, vv, vo, oo = p
-    a0 = pp * h0 + pv * h1 + po * h2
-    a1 = pv * h0 + vv * h1 + vo * h2
-    a2 = po * h0 + vo * h1 + oo * h2
-    s = h0 * a0 + h1 * a1 + h2 * a2 + r
-    if gate > 0.0 and y * y > gate * gate * s:
-        return False
-    k0, k1, k2 = a0 / s, a1 / s, a2 / s
-    x[0] += k0 * y
-    x[1] += k1 * y
-    x[2] += k2 * y
-    p[0] = pp - k0 * a0
-    p[1] = pv - k0 * a1
-    p[2] = po - k0 * a2
-    p[3] = vv - k1 * a1
-    p[4] = vo - k1 * a2
-    p[5] = oo - k2 * a2
-    return True
-
-
-def _quat_from_euler(roll: float, pitch: float, yaw: float) -> Quat:
-    cr, sr = math.cos(roll / 2), math.sin(roll / 2)
-    cp, sp = math.cos(pitch / 2), math.sin(pitch / 2)
-    cy, sy = math.cos(yaw / 2), math.sin(yaw / 2)
-    return (cr * cp * cy + sr * sp * sy, sr * cp * cy - cr * sp * sy,
-            cr * sp * cy + sr * cp * sy, cr * cp * sy - sr * sp * cy)
-
-
-def _rotate_world(q: Quat, ax: float, ay: float, az: float) -> Quat:
-    """q rotated by the small NED rotation vector (ax, ay, az) rad: exp(a) * q, normalised."""
-    dx, dy, dz = 0.5 * ax, 0.5 * ay, 0.5 * az
-    w, x, y, z = q
-    nw = w - dx * x - dy * y - dz * z
-    nx = dx * w + x + dy * z - dz * y
-    ny = dy * w - dx * z + y + dz * x
-    nz = dz * w + dx * y - dy * x + z
-    n = 1.0 / math.sqrt(nw * nw + nx * nx + ny * ny + nz * nz)
-    return (nw * n, nx * n, ny * n, nz * n)
-
-
-def _wrap_pi(a: float) -> float:
-    return (a + math.pi) % _TWO_PI - math.pi
-
-
-# --------------------------------------------------------------------------- estimator
 
 
 class Estimator:
@@ -188,15 +80,16 @@ class Estimator:
     ``update(t_us, readings)`` processes readings in order and returns the estimate.
     """
 
-    def __init__(self, home: Home | None = None, magnetic: MagneticField | None = None,
-                 config: EstimatorConfig | None = None) -> None:
+    def __init__(
+        self, home: Home | None = None, magnetic: MagneticField | None = None, config: EstimatorConfig | None = None
+    ) -> None:
         self.home = home if home is not None else Home()
         self.magnetic = magnetic if magnetic is not None else MagneticField()
         self.config = config if config is not None else EstimatorConfig()
         c = self.config
         self._g = c.gravity_m_s2
-        self._qa = c.accel_noise_m_s2_sqrt_hz ** 2
-        self._qo = c.baro_offset_noise_m_sqrt_s ** 2
+        self._qa = c.accel_noise_m_s2_sqrt_hz**2
+        self._qo = c.baro_offset_noise_m_sqrt_s**2
         self._gps_timeout_us = round(c.gps_timeout_s * 1e6)
         self._alt_timeout_us = round(c.alt_timeout_s * 1e6)
         self._gyro_timeout_us = round(c.gyro_timeout_s * 1e6)
@@ -234,8 +127,7 @@ class Estimator:
         self._v_init = False
         self._baro_seen = False
         # (t_us, VN, VE, VD, PN, PE, PD): IMU-integrated velocity / position increments
-        self._hist: deque[tuple[int, float, float, float, float, float, float]] = deque(
-            maxlen=self.config.history_len)
+        self._hist: History = deque(maxlen=self.config.history_len)
         # recent fixes for the tilt baseline: (measured t_us, VN, VE, VD at that time, v_gps)
         self._gps_fixes: deque[tuple[int, float, float, float, Vec3]] = deque()
         # timestamps of the last fusion of each kind
@@ -254,8 +146,9 @@ class Estimator:
 
     # ------------------------------------------------------------------ public
 
-    def update(self, t_us: int, readings: Sequence[Reading],
-               truth_fn: Callable[[], Truth] | None = None) -> EstimatedState:
+    def update(
+        self, t_us: int, readings: Sequence[Reading], truth_fn: Callable[[], Truth] | None = None
+    ) -> EstimatedState:
         """Process readings in order (IMU predicts; mag, baro, GPS correct); the estimate at t_us.
 
         Other reading types (e.g. battery) are skipped; truth_fn is ignored (the
@@ -291,8 +184,9 @@ class Estimator:
         return {
             "t_us": t,
             "attitude_initialised": self._att_init,
-            "tilt_source": ("gps" if t - self._t_gps_tilt <= self._gps_timeout_us
-                            else "gravity" if self._att_init else "none"),
+            "tilt_source": (
+                "gps" if t - self._t_gps_tilt <= self._gps_timeout_us else "gravity" if self._att_init else "none"
+            ),
             "accel_weight": self._accel_weight,
             "gyro_bias_rad_s": self.gyro_bias,
             "baro_offset_m": self._xd[2],
@@ -325,8 +219,8 @@ class Estimator:
             self._rate,
             self._att_init and t_us - self._t_gyro <= self._gyro_timeout_us,
             self._h_init and t_us - self._t_gps <= self._gps_timeout_us,
-            self._v_init and (t_us - self._t_baro <= self._alt_timeout_us
-                              or t_us - self._t_gps_alt <= self._gps_timeout_us),
+            self._v_init
+            and (t_us - self._t_baro <= self._alt_timeout_us or t_us - self._t_gps_alt <= self._gps_timeout_us),
             self._h_init and t_us - self._t_gps <= self._gps_timeout_us,
         )
 
@@ -360,7 +254,7 @@ class Estimator:
                 b = self._bias
                 self._rate = (gyr[0] - b[0], gyr[1] - b[1], gyr[2] - b[2])
                 self._t_gyro = t
-            self._append_history(t, dt, 0.0, 0.0, 0.0)
+            predict(self._xn, self._xe, self._xd, self._hist, t, dt, 0.0, 0.0, 0.0)
             return
 
         w, x, y, z = self._q
@@ -381,14 +275,18 @@ class Estimator:
                 else:
                     s, c = 0.5, 1.0 - th2 * 0.125
                 dx, dy, dz = ax * s, ay * s, az * s
-                w, x, y, z = (w * c - x * dx - y * dy - z * dz, w * dx + x * c + y * dz - z * dy,
-                              w * dy - x * dz + y * c + z * dx, w * dz + x * dy - y * dx + z * c)
+                w, x, y, z = (
+                    w * c - x * dx - y * dy - z * dz,
+                    w * dx + x * c + y * dz - z * dy,
+                    w * dy - x * dz + y * c + z * dx,
+                    w * dz + x * dy - y * dx + z * c,
+                )
                 n = 1.0 / math.sqrt(w * w + x * x + y * y + z * z)
                 w, x, y, z = w * n, x * n, y * n, z * n
                 self._q = (w, x, y, z)
         self._corr = (0.0, 0.0, 0.0)
         if f is None:
-            self._append_history(t, dt, 0.0, 0.0, 0.0)
+            predict(self._xn, self._xe, self._xd, self._hist, t, dt, 0.0, 0.0, 0.0)
             return
         fx, fy, fz = f
         # R (FRD -> NED) of the propagated quaternion
@@ -398,7 +296,7 @@ class Estimator:
         an = (1.0 - 2.0 * (yy + zz)) * fx + 2.0 * (xy - wz_) * fy + 2.0 * (xz + wy_) * fz
         ae = 2.0 * (xy + wz_) * fx + (1.0 - 2.0 * (xx + zz)) * fy + 2.0 * (yz - wx_) * fz
         ad = r20 * fx + r21 * fy + r22 * fz + self._g
-        self._append_history(t, dt, an, ae, ad)
+        predict(self._xn, self._xe, self._xd, self._hist, t, dt, an, ae, ad)
 
         # tilt from gravity, only without GPS aiding and while |f| is close to g
         if t - self._t_gps_tilt > self._gps_timeout_us and gyr is not None:
@@ -418,35 +316,9 @@ class Estimator:
                 kp *= wgt
                 self._corr = (kp * ex, kp * ey, kp * ez)
                 if ki > 0.0:
-                    self._integrate_bias(ex, ey, ez, ki * wgt * dt)
+                    integrate_bias(self._bias, self.config.bias_limit_rad_s, ex, ey, ez, ki * wgt * dt)
         else:
             self._accel_weight = 0.0
-
-    def _append_history(self, t: int, dt: float, an: float, ae: float, ad: float) -> None:
-        """Predict position/velocity over dt with NED acceleration a; log the increments."""
-        hdt2 = 0.5 * dt * dt
-        xn, xe, xd = self._xn, self._xe, self._xd
-        xn[0] += xn[1] * dt + an * hdt2
-        xn[1] += an * dt
-        xe[0] += xe[1] * dt + ae * hdt2
-        xe[1] += ae * dt
-        xd[0] += xd[1] * dt + ad * hdt2
-        xd[1] += ad * dt
-        hist = self._hist
-        if hist:
-            _, vn, ve, vd, pn, pe, pd = hist[-1]
-            hist.append((t, vn + an * dt, ve + ae * dt, vd + ad * dt,
-                         pn + vn * dt + an * hdt2, pe + ve * dt + ae * hdt2, pd + vd * dt + ad * hdt2))
-        else:
-            hist.append((t, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0))
-
-    def _integrate_bias(self, ex: float, ey: float, ez: float, k: float) -> None:
-        """Gyro bias -= k e (e an FRD correction in rad), clamped."""
-        lim = self.config.bias_limit_rad_s
-        b = self._bias
-        for i, e in enumerate((ex, ey, ez)):
-            v = b[i] - k * e
-            b[i] = lim if v > lim else -lim if v < -lim else v
 
     def _init_attitude(self, f: Vec3, m: Vec3 | None) -> None:
         """Level from the specific force, heading from the field; body FRD -> NED."""
@@ -455,25 +327,20 @@ class Estimator:
         pitch = math.atan2(fx, math.hypot(fy, fz))
         yaw = 0.0
         if m is not None:
-            q = _quat_from_euler(roll, pitch, 0.0)
-            mn, me = self._field_ne(q, m)
+            q = quat_from_euler(roll, pitch, 0.0)
+            mn, me = field_ne(q, m)
             if mn * mn + me * me > 0.0:
-                yaw = _wrap_pi(self.magnetic.declination_rad - math.atan2(me, mn))
-        self._q = _quat_from_euler(roll, pitch, yaw)
+                yaw = wrap_pi(self.magnetic.declination_rad - math.atan2(me, mn))
+        self._q = quat_from_euler(roll, pitch, yaw)
         self._att_init = True
         self._corr = (0.0, 0.0, 0.0)
         self._align_until_us = (self._t_us or 0) + round(self.config.align_s * 1e6)
-        log.info("attitude initialised: roll %.1f pitch %.1f yaw %.1f deg",
-                 math.degrees(roll), math.degrees(pitch), math.degrees(yaw))
-
-    @staticmethod
-    def _field_ne(q: Quat, m: Vec3) -> tuple[float, float]:
-        """North and east components (T) of the FRD field m rotated to NED by q."""
-        w, x, y, z = q
-        mx, my, mz = m
-        mn = (1.0 - 2.0 * (y * y + z * z)) * mx + 2.0 * (x * y - w * z) * my + 2.0 * (x * z + w * y) * mz
-        me = 2.0 * (x * y + w * z) * mx + (1.0 - 2.0 * (x * x + z * z)) * my + 2.0 * (y * z - w * x) * mz
-        return mn, me
+        log.info(
+            "attitude initialised: roll %.1f pitch %.1f yaw %.1f deg",
+            math.degrees(roll),
+            math.degrees(pitch),
+            math.degrees(yaw),
+        )
 
     # ------------------------------------------------------------------ magnetometer: heading
 
@@ -491,10 +358,10 @@ class Estimator:
                 self._init_attitude(self._accel, m)
                 self._t_mag = t
             return
-        mn, me = self._field_ne(self._q, m)
+        mn, me = field_ne(self._q, m)
         if mn * mn + me * me <= 0.0:
             return
-        dpsi = _wrap_pi(self.magnetic.declination_rad - math.atan2(me, mn))
+        dpsi = wrap_pi(self.magnetic.declination_rad - math.atan2(me, mn))
         interval = 0.0 if self._t_mag == _NEVER else min((t - self._t_mag) * 1e-6, 0.1)
         self._t_mag = t
         if interval <= 0.0:
@@ -502,11 +369,17 @@ class Estimator:
         kp, ki = self.config.heading_gain, self._ki
         if t < self._align_until_us:
             kp, ki = kp * self.config.align_gain, 0.0
-        self._q = _rotate_world(self._q, 0.0, 0.0, kp * interval * dpsi)
+        self._q = rotate_world(self._q, 0.0, 0.0, kp * interval * dpsi)
         if ki > 0.0:  # bias: the correction about NED down expressed in FRD is dpsi * (R^T e_down)
             w, x, y, z = self._q
-            self._integrate_bias(2.0 * (x * z - w * y), 2.0 * (y * z + w * x), 1.0 - 2.0 * (x * x + y * y),
-                                 ki * interval * dpsi)
+            integrate_bias(
+                self._bias,
+                self.config.bias_limit_rad_s,
+                2.0 * (x * z - w * y),
+                2.0 * (y * z + w * x),
+                1.0 - 2.0 * (x * x + y * y),
+                ki * interval * dpsi,
+            )
 
     # ------------------------------------------------------------------ baro: altitude
 
@@ -520,18 +393,18 @@ class Estimator:
         t = self._t_us if self._t_us is not None else r.t_us
         d_meas = self.home.alt_m - alt  # = down - offset
         xd, pd = self._xd, self._pd
-        rb = c.baro_noise_m ** 2
+        rb = c.baro_noise_m**2
         if not self._v_init:
             # the simulated baro reads ISA altitude: offset 0 +- baro_offset_init_m
-            so = c.baro_offset_init_m ** 2
+            so = c.baro_offset_init_m**2
             xd[0], xd[1], xd[2] = d_meas, 0.0, 0.0
-            pd[:] = [rb + so, 0.0, so, c.init_vel_noise_m_s ** 2, 0.0, so]
+            pd[:] = [rb + so, 0.0, so, c.init_vel_noise_m_s**2, 0.0, so]
             self._v_init = self._baro_seen = True
             self._t_cov_v = self._t_baro = t
             log.info("altitude initialised from baro: %.2f m AMSL", alt)
             return
         if t > self._t_cov_v:
-            _propagate(pd, (t - self._t_cov_v) * 1e-6, self._qa, self._qo)
+            propagate(pd, (t - self._t_cov_v) * 1e-6, self._qa, self._qo)
             self._t_cov_v = t
         if not self._baro_seen or t - self._t_baro > self._alt_timeout_us:
             # first baro after GPS initialised the height, or back after a gap: re-align the offset
@@ -546,20 +419,12 @@ class Estimator:
             return
         y = d_meas - (xd[0] - xd[2])
         self._innov_baro = y
-        if _fuse(pd, xd, 1.0, 0.0, -1.0, y, rb, c.innovation_gate):
+        if fuse(pd, xd, 1.0, 0.0, -1.0, y, rb, c.innovation_gate):
             self._t_baro = t
         else:
             self._rejected["baro"] += 1
 
     # ------------------------------------------------------------------ GPS: position, velocity, tilt
-
-    def _find(self, t_m: int) -> tuple | None:
-        """The newest history entry at or before t_m (None if t_m is older than the history)."""
-        hist = self._hist
-        i = len(hist) - 1
-        while i >= 0 and hist[i][0] > t_m:
-            i -= 1
-        return hist[i] if i >= 0 else None
 
     def _gps(self, r: GpsReading) -> None:
         if r.fix_type < GPS_3D_FIX:
@@ -567,7 +432,7 @@ class Estimator:
         hist = self._hist
         if not hist:
             return
-        ent = self._find(r.measured_t_us)
+        ent = history_at(self._hist, r.measured_t_us)
         if ent is None:
             log.debug("GPS fix measured at %d us is older than the history: ignored", r.measured_t_us)
             return
@@ -587,9 +452,9 @@ class Estimator:
         self._t_gps_meas = r.measured_t_us
         gps_interval = 0.1 if last_meas == _NEVER else min(max((r.measured_t_us - last_meas) * 1e-6, 0.02), 1.0)
         rp = max(r.eph_m, c.gps_pos_noise_min_m) ** 2
-        rv = c.gps_vel_noise_m_s ** 2
+        rv = c.gps_vel_noise_m_s**2
         qa = self._qa
-        rp_eff = rp + qa * lag ** 3 / 3.0
+        rp_eff = rp + qa * lag**3 / 3.0
         rv_eff = rv + qa * lag
 
         # horizontal
@@ -607,8 +472,12 @@ class Estimator:
                 self._resets["horizontal"] += 1
             self._h_init = True
             self._gps_fixes.clear()
-            log.info("horizontal position %s from GPS: (%.2f, %.2f) m",
-                     "reset" if self._resets["horizontal"] else "initialised", xs[0][0], xs[1][0])
+            log.info(
+                "horizontal position %s from GPS: (%.2f, %.2f) m",
+                "reset" if self._resets["horizontal"] else "initialised",
+                xs[0][0],
+                xs[1][0],
+            )
         else:
             dt = (t - self._t_cov_h) * 1e-6
             self._t_cov_h = t
@@ -617,16 +486,16 @@ class Estimator:
             for i in range(2):
                 x, p = xs[i], ps[i]
                 if dt > 0.0:
-                    _propagate(p, dt, qa, 0.0)
+                    propagate(p, dt, qa, 0.0)
                 y = z_pos[i] - (x[0] - (x[1] - dv[i]) * lag - dp[i])
                 ip[i] = y
-                if _fuse(p, x, 1.0, -lag, 0.0, y, rp_eff, gate):
+                if fuse(p, x, 1.0, -lag, 0.0, y, rp_eff, gate):
                     fused = True
                 else:
                     self._rejected["gps_pos"] += 1
                 y = vg[i] - (x[1] - dv[i])
                 iv[i] = y
-                if _fuse(p, x, 0.0, 1.0, 0.0, y, rv_eff, gate):
+                if fuse(p, x, 0.0, 1.0, 0.0, y, rv_eff, gate):
                     fused = True
                 else:
                     self._rejected["gps_vel"] += 1
@@ -638,26 +507,26 @@ class Estimator:
         # vertical
         xd, pd = self._xd, self._pd
         rpv = max(r.epv_m, c.gps_pos_noise_min_m) ** 2
-        rvd = c.gps_vel_down_noise_m_s ** 2
+        rvd = c.gps_vel_down_noise_m_s**2
         if not self._v_init:
             xd[1] = vg[2] + dv[2]
             xd[0] = z_pos[2] + vg[2] * lag + dp[2]
             xd[2] = 0.0
-            pd[:] = [rpv + rvd * lag * lag, rvd * lag, 0.0, rvd, 0.0, c.baro_offset_init_m ** 2]
+            pd[:] = [rpv + rvd * lag * lag, rvd * lag, 0.0, rvd, 0.0, c.baro_offset_init_m**2]
             self._t_cov_v = self._t_gps_alt = t
             self._v_init = True
             log.info("altitude initialised from GPS: %.2f m AMSL", r.alt_m)
         else:
             if t > self._t_cov_v:
-                _propagate(pd, (t - self._t_cov_v) * 1e-6, qa, self._qo)
+                propagate(pd, (t - self._t_cov_v) * 1e-6, qa, self._qo)
                 self._t_cov_v = t
             baro_fresh = self._baro_seen and t - self._t_baro <= self._alt_timeout_us
             if baro_fresh:  # baro is the height reference: GPS altitude only calibrates its offset
                 rpv *= max(1.0, c.gps_alt_correlation_s / gps_interval)
             y = z_pos[2] - (xd[0] - (xd[1] - dv[2]) * lag - dp[2])
-            ok_alt = _fuse(pd, xd, 1.0, -lag, 0.0, y, rpv + qa * lag ** 3 / 3.0, 0.0 if baro_fresh else gate)
+            ok_alt = fuse(pd, xd, 1.0, -lag, 0.0, y, rpv + qa * lag**3 / 3.0, 0.0 if baro_fresh else gate)
             y_v = vg[2] - (xd[1] - dv[2])
-            ok_vel = _fuse(pd, xd, 0.0, 1.0, 0.0, y_v, rvd + qa * lag, gate)
+            ok_vel = fuse(pd, xd, 0.0, 1.0, 0.0, y_v, rvd + qa * lag, gate)
             if not ok_alt:
                 self._rejected["gps_alt"] += 1
             if not ok_vel:
@@ -704,44 +573,11 @@ class Estimator:
         en = lim if en > lim else -lim if en < -lim else en
         ee = lim if ee > lim else -lim if ee < -lim else ee
         k = self.config.tilt_gain * interval
-        self._q = _rotate_world(self._q, k * en, k * ee, 0.0)
+        self._q = rotate_world(self._q, k * en, k * ee, 0.0)
         # the same correction in FRD for the bias: R^T (en, ee, 0)
         w, x, y, z = self._q
         bx = (1.0 - 2.0 * (y * y + z * z)) * en + 2.0 * (x * y + w * z) * ee
         by = 2.0 * (x * y - w * z) * en + (1.0 - 2.0 * (x * x + z * z)) * ee
         bz = 2.0 * (x * z + w * y) * en + 2.0 * (y * z - w * x) * ee
-        self._integrate_bias(bx, by, bz, self._ki * interval)
+        integrate_bias(self._bias, self.config.bias_limit_rad_s, bx, by, bz, self._ki * interval)
         self._t_gps_tilt = self._t_us if self._t_us is not None else t_m
-
-
-# --------------------------------------------------------------------------- truth
-
-
-class TruthEstimator:
-    """The true state as the estimate (all valid), for tests that fly on ground truth.
-
-    Same call signature as Estimator; update() needs truth_fn.
-    """
-
-    def __init__(self, home: Home | None = None, magnetic: MagneticField | None = None,
-                 config: EstimatorConfig | None = None) -> None:
-        self.home = home if home is not None else Home()
-
-    def update(self, t_us: int, readings: Sequence[Reading],
-               truth_fn: Callable[[], Truth] | None = None) -> EstimatedState:
-        """EstimatedState from truth_fn() (sitl.sensors.Truth), stamped t_us; readings ignored."""
-        if truth_fn is None:
-            raise ValueError("TruthEstimator.update needs truth_fn")
-        s = truth_fn()
-        return EstimatedState(t_us, s.position_ned, s.velocity_ned, s.quaternion, s.rate_frd)
-
-    def reset(self) -> None:
-        """Nothing to forget."""
-
-    @property
-    def gyro_bias(self) -> Vec3:
-        return (0.0, 0.0, 0.0)
-
-    @property
-    def status(self) -> dict:
-        return {"source": "truth"}
