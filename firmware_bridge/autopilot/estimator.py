@@ -44,6 +44,7 @@ import logging
 import math
 from collections import deque
 from collections.abc import Callable, Sequence
+from typing import Any
 
 from sitl.atmosphere import pressure_altitude_m
 from sitl.geodesy import Home, geodetic_to_ned
@@ -53,6 +54,7 @@ from sitl.sensors import BaroReading, GpsReading, ImuReading, MagReading, Readin
 from .estimator_config import GPS_3D_FIX, EstimatorConfig
 from .estimator_math import (
     History,
+    HistoryEntry,
     field_ne,
     fuse,
     history_at,
@@ -100,6 +102,13 @@ class Estimator:
         self._ki = c.bias_gain
         self._gate_lo = c.accel_gate_full * c.gravity_m_s2
         self._gate_hi = c.accel_gate_zero * c.gravity_m_s2
+        # reading type -> fusion step (IMU predicts; mag, baro, GPS correct)
+        self._handlers: dict[type, Callable[[Any], None]] = {
+            ImuReading: self._imu,
+            MagReading: self._mag,
+            BaroReading: self._baro,
+            GpsReading: self._gps,
+        }
         self.reset()
 
     def reset(self) -> None:
@@ -154,16 +163,11 @@ class Estimator:
         Other reading types (e.g. battery) are skipped; truth_fn is ignored (the
         signature matches TruthEstimator).
         """
+        handlers = self._handlers
         for r in readings:
-            tr = type(r)
-            if tr is ImuReading:
-                self._imu(r)
-            elif tr is MagReading:
-                self._mag(r)
-            elif tr is BaroReading:
-                self._baro(r)
-            elif tr is GpsReading:
-                self._gps(r)
+            handle = handlers.get(type(r))
+            if handle is not None:
+                handle(r)
         return self._output(t_us)
 
     @property
@@ -173,7 +177,7 @@ class Estimator:
         return (b[0], b[1], b[2])
 
     @property
-    def status(self) -> dict:
+    def status(self) -> dict[str, Any]:
         """A snapshot for logging: sources, ages (s), innovations, standard deviations."""
         t = self._t_us if self._t_us is not None else 0
 
@@ -439,6 +443,7 @@ class Estimator:
         c = self.config
         gate = c.innovation_gate
         t = self._t_us
+        assert t is not None, "the IMU history is written with the state's time"
         now = hist[-1]
         lag = (now[0] - ent[0]) * 1e-6  # retro-propagation interval
         early = (r.measured_t_us - ent[0]) * 1e-6  # fix time after the entry (normally 0)
@@ -538,7 +543,7 @@ class Estimator:
 
         self._gps_tilt(r.measured_t_us, ent, vg)
 
-    def _gps_tilt(self, t_m: int, ent: tuple, vg: Vec3) -> None:
+    def _gps_tilt(self, t_m: int, ent: HistoryEntry, vg: Vec3) -> None:
         """Tilt correction: IMU specific-force integral vs GPS velocity change over a baseline.
 
         The baseline is the oldest fix of the last tilt_baseline_s (GPS velocity noise

@@ -203,13 +203,13 @@ class Mission:
     def flight_order(self, start_seq: int = 0) -> Iterator[MissionItem]:
         """The items in the order they execute, DO_JUMPs resolved (endless for repeat -1)."""
         counts: dict[int, int] = {}
-        seq: int | None = start_seq
+        seq = start_seq
         while True:
-            seq = _jump_chain(self.items, seq, counts)
-            if seq is None:
+            at = _jump_chain(self.items, seq, counts)
+            if at is None:
                 return
-            yield self.items[seq]
-            seq += 1
+            yield self.items[at]
+            seq = at + 1
 
     def fence_shapes(self) -> tuple[FenceShape, ...]:
         return fence_shapes(self.items) if self.mission_type == FENCE else ()

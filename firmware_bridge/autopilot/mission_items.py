@@ -38,7 +38,7 @@ from __future__ import annotations
 import logging
 import math
 import numbers
-from collections.abc import Mapping
+from collections.abc import Iterator, Mapping
 from dataclasses import dataclass
 from enum import Enum
 from typing import Any
@@ -274,7 +274,7 @@ class MissionProblem:
     result: int
     reason: str
 
-    def __iter__(self):  # unpacks as (seq, result, reason)
+    def __iter__(self) -> Iterator[int | str]:  # unpacks as (seq, result, reason)
         return iter((self.seq, self.result, self.reason))
 
     def __str__(self) -> str:

@@ -13,6 +13,7 @@ from pathlib import Path
 from typing import Any
 
 from pymavlink.dialects.v20 import common as mavlink
+
 from sitl.strict_toml import ConfigError, Table
 
 from .mission_check import is_whole, validate_mission

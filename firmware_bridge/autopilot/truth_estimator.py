@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from collections.abc import Callable, Sequence
+from typing import Any
 
 from sitl.geodesy import Home
 from sitl.magnetic import MagneticField
@@ -40,5 +41,5 @@ class TruthEstimator:
         return (0.0, 0.0, 0.0)
 
     @property
-    def status(self) -> dict:
+    def status(self) -> dict[str, Any]:
         return {"source": "truth"}
