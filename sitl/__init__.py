@@ -11,6 +11,17 @@ from .vehicle import Contact, Vehicle, VehicleState
 from .wind import Gust, WindConfig
 
 __all__ = [
-    "Airframe", "AirframeError", "Contact", "Environment", "Gust", "Home", "MagneticField",
-    "SensorConfig", "Simulation", "Vehicle", "VehicleState", "WindConfig", "presets",
+    "Airframe",
+    "AirframeError",
+    "Contact",
+    "Environment",
+    "Gust",
+    "Home",
+    "MagneticField",
+    "SensorConfig",
+    "Simulation",
+    "Vehicle",
+    "VehicleState",
+    "WindConfig",
+    "presets",
 ]

@@ -38,8 +38,16 @@ MIN_ROTORS, MAX_ROTORS = 3, 8
 COINCIDENT_M = 0.01  # two rotors closer than this are one rotor written twice
 UP_FRD = (0.0, 0.0, -1.0)
 PARAM_NAME_CHARS = set("ABCDEFGHIJKLMNOPQRSTUVWXYZ0123456789_")
-BATTERY_KEYS = ("capacity_mah", "cells", "internal_resistance_ohm", "v_full_cell", "v_empty_cell",
-                "motor_efficiency", "shaft_torque_scale", "avionics_current_a")
+BATTERY_KEYS = (
+    "capacity_mah",
+    "cells",
+    "internal_resistance_ohm",
+    "v_full_cell",
+    "v_empty_cell",
+    "motor_efficiency",
+    "shaft_torque_scale",
+    "avionics_current_a",
+)
 
 
 class AirframeError(ConfigError):
@@ -80,7 +88,7 @@ class Airframe:
     source: str = "<memory>"
 
     @classmethod
-    def load(cls, name_or_path: str | Path) -> "Airframe":
+    def load(cls, name_or_path: str | Path) -> Airframe:
         """A preset by name (see presets()) or a path to a TOML file."""
         text = str(name_or_path)
         path = Path(text)
@@ -98,15 +106,15 @@ class Airframe:
         return cls.from_toml(pkg.read_text(), source=f"{text}.toml")
 
     @classmethod
-    def from_toml(cls, text: str, source: str = "<string>") -> "Airframe":
+    def from_toml(cls, text: str, source: str = "<string>") -> Airframe:
         return cls.from_table(parse(text, source, AirframeError))
 
     @classmethod
-    def from_dict(cls, data: dict[str, Any], source: str = "<dict>") -> "Airframe":
+    def from_dict(cls, data: dict[str, Any], source: str = "<dict>") -> Airframe:
         return cls.from_table(Table(data, source, "", AirframeError))
 
     @classmethod
-    def from_table(cls, t: Table) -> "Airframe":
+    def from_table(cls, t: Table) -> Airframe:
         name = t.text("name")
         description = t.text("description", "")
         body, motors, rotor_tables = t.table("body"), t.table("motors"), t.tables("rotors")
@@ -120,8 +128,14 @@ class Airframe:
             drag_quadratic_n_s2_m2=body.vec3("drag_quadratic_n_s2_m2", (0.0, 0.0, 0.0)),
         )
         body.done()
-        for key in ("thrust_coefficient_n_s2_rad2", "moment_per_thrust_m", "speed_min_rad_s",
-                    "speed_max_rad_s", "time_constant_up_s", "time_constant_down_s"):
+        for key in (
+            "thrust_coefficient_n_s2_rad2",
+            "moment_per_thrust_m",
+            "speed_min_rad_s",
+            "speed_max_rad_s",
+            "time_constant_up_s",
+            "time_constant_down_s",
+        ):
             values[key] = motors.number(key)
         values["rotor_drag_n_s_m_rad"] = motors.number("rotor_drag_n_s_m_rad", 0.0)
         motors.done()
@@ -138,8 +152,16 @@ class Airframe:
             rt.done()
             unit = UP_FRD if axis == UP_FRD else tuple(c / norm for c in axis)
             rotors.append(Rotor(pos, 1 if spin == "ccw" else -1, unit))  # type: ignore[arg-type]
-        af = cls(name=name, rotors=tuple(rotors), battery=battery, px4_params=px4, ardupilot_params=ardupilot,
-                 description=description, source=t.source, **values)
+        af = cls(
+            name=name,
+            rotors=tuple(rotors),
+            battery=battery,
+            px4_params=px4,
+            ardupilot_params=ardupilot,
+            description=description,
+            source=t.source,
+            **values,
+        )
         af.validate()
         return af
 
@@ -153,22 +175,26 @@ class Airframe:
             raise AirframeError(f"{s}: body.inertia_kg_m2 must be symmetric")
         eig = np.linalg.eigvalsh(m)
         if not np.all(eig > 0):
-            raise AirframeError(
-                f"{s}: body.inertia_kg_m2 is not positive definite (eigenvalues {eig.tolist()})")
+            raise AirframeError(f"{s}: body.inertia_kg_m2 is not positive definite (eigenvalues {eig.tolist()})")
         a, b, c = sorted(eig)
         if a + b < c * (1 - 1e-9):
             raise AirframeError(
                 f"{s}: body.inertia_kg_m2 breaks the triangle inequality of a rigid body "
-                f"(principal moments {eig.tolist()})")
+                f"(principal moments {eig.tolist()})"
+            )
         n = len(self.rotors)
         if not MIN_ROTORS <= n <= MAX_ROTORS:
-            raise AirframeError(
-                f"{s}: rotors: a multirotor here has {MIN_ROTORS} to {MAX_ROTORS} [[rotors]], got {n}")
+            raise AirframeError(f"{s}: rotors: a multirotor here has {MIN_ROTORS} to {MAX_ROTORS} [[rotors]], got {n}")
         for key in ("thrust_coefficient_n_s2_rad2", "speed_max_rad_s"):
             if not getattr(self, key) > 0:
                 raise AirframeError(f"{s}: motors.{key} must be positive, got {getattr(self, key)}")
-        for key in ("moment_per_thrust_m", "speed_min_rad_s", "time_constant_up_s",
-                    "time_constant_down_s", "rotor_drag_n_s_m_rad"):
+        for key in (
+            "moment_per_thrust_m",
+            "speed_min_rad_s",
+            "time_constant_up_s",
+            "time_constant_down_s",
+            "rotor_drag_n_s_m_rad",
+        ):
             if not getattr(self, key) >= 0:
                 raise AirframeError(f"{s}: motors.{key} must be >= 0, got {getattr(self, key)}")
         if not self.speed_min_rad_s < self.speed_max_rad_s:
@@ -182,7 +208,8 @@ class Airframe:
                 if d < COINCIDENT_M:
                     raise AirframeError(
                         f"{s}: rotors[{i}].position_frd_m: rotors {j + 1} and {i + 1} coincide "
-                        f"({d * 1000:.1f} mm apart, less than {COINCIDENT_M * 1000:.0f} mm)")
+                        f"({d * 1000:.1f} mm apart, less than {COINCIDENT_M * 1000:.0f} mm)"
+                    )
         self._check_authority()
         self._check_hover()
 
@@ -193,11 +220,13 @@ class Airframe:
         if np.linalg.matrix_rank(b[[0, 1, 5]], tol=1e-9 * max(1.0, float(np.abs(b).max()))) < 3:
             raise AirframeError(
                 f"{s}: rotors.position_frd_m: the rotors cannot make roll and pitch torque independently "
-                f"(all in a line through the centre of mass?)")
+                f"(all in a line through the centre of mass?)"
+            )
         if np.linalg.matrix_rank(b[[0, 1, 2, 5]], tol=1e-9 * max(1.0, float(np.abs(b).max()))) < 4:
             raise AirframeError(
                 f"{s}: rotors.spin: no yaw authority: with these spins, positions and motors.moment_per_thrust_m "
-                f"the rotors cannot make a yaw torque without also rolling, pitching or changing thrust")
+                f"the rotors cannot make a yaw torque without also rolling, pitching or changing thrust"
+            )
 
     def _check_hover(self) -> None:
         """The least-norm hover solution (what a pseudo-inverse allocator flies) must be in range."""
@@ -207,7 +236,8 @@ class Airframe:
             raise AirframeError(
                 f"{s}: motors.speed_max_rad_s: cannot hover: full thrust {self.max_thrust_n:.2f} N "
                 f"({len(self.rotors)} x k_f x speed_max^2 along the rotor axes) is not above the weight "
-                f"{weight:.2f} N (body.mass_kg)")
+                f"{weight:.2f} N (body.mass_kg)"
+            )
         b = np.array(self.effectiveness)
         target = np.array([0.0, 0.0, 0.0, 0.0, 0.0, -weight])
         w2 = np.linalg.pinv(b) @ target
@@ -215,12 +245,14 @@ class Airframe:
         if residual > 1e-6 * weight:
             raise AirframeError(
                 f"{s}: rotors.axis_frd: cannot hover: the tilted rotors leave {residual:.3g} N or N m "
-                f"of force or torque that no combination of thrusts cancels")
+                f"of force or torque that no combination of thrusts cancels"
+            )
         for i, v in enumerate(w2):
             if v < 0:
                 raise AirframeError(
                     f"{s}: rotors[{i}].spin: spin directions do not balance: to hover with no net torque "
-                    f"rotor {i + 1} would need negative thrust")
+                    f"rotor {i + 1} would need negative thrust"
+                )
         wmin, wmax = self.speed_min_rad_s, self.speed_max_rad_s
         for i, v in enumerate(w2):
             w = math.sqrt(v)
@@ -230,7 +262,8 @@ class Airframe:
                 key = "speed_min_rad_s" if w <= wmin else "speed_max_rad_s"
                 raise AirframeError(
                     f"{s}: motors.{key}: hover throttle outside the motor range: rotor {i + 1} "
-                    f"hovers at {w:.1f} rad/s, outside ({wmin:g}, {wmax:g}) rad/s")
+                    f"hovers at {w:.1f} rad/s, outside ({wmin:g}, {wmax:g}) rad/s"
+                )
 
     # ---- derived quantities, computed once ----
     @cached_property
@@ -241,7 +274,7 @@ class Airframe:
     def max_thrust_n(self) -> float:
         """Upward (-Z) thrust of all rotors at full speed."""
         kf = self.thrust_coefficient_n_s2_rad2
-        return sum(-r.axis_frd[2] for r in self.rotors) * kf * self.speed_max_rad_s ** 2
+        return sum(-r.axis_frd[2] for r in self.rotors) * kf * self.speed_max_rad_s**2
 
     @cached_property
     def hover_speeds_rad_s(self) -> tuple[float, ...]:
@@ -290,8 +323,16 @@ class Airframe:
         cols = []
         for r in self.rotors:
             (x, y, z), (ax, ay, az), sp = r.position_frd_m, r.axis_frd, r.spin
-            cols.append((kf * (y * az - z * ay - sp * km * ax), kf * (z * ax - x * az - sp * km * ay),
-                         kf * (x * ay - y * ax - sp * km * az), kf * ax, kf * ay, kf * az))
+            cols.append(
+                (
+                    kf * (y * az - z * ay - sp * km * ax),
+                    kf * (z * ax - x * az - sp * km * ay),
+                    kf * (x * ay - y * ax - sp * km * az),
+                    kf * ax,
+                    kf * ay,
+                    kf * az,
+                )
+            )
         return tuple(tuple(c[k] for c in cols) for k in range(6))
 
     @cached_property
@@ -314,7 +355,7 @@ class Airframe:
     @cached_property
     def inertia_inverse(self) -> tuple[tuple[float, float, float], ...]:
         inv = np.linalg.inv(np.array(self.inertia_kg_m2, dtype=float))
-        return tuple(tuple(float(v) for v in row) for row in inv)
+        return tuple((float(row[0]), float(row[1]), float(row[2])) for row in inv)
 
 
 def _battery(t: Table) -> BatteryConfig:

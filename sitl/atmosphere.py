@@ -6,8 +6,6 @@ AMSL (the few-metre difference from geometric altitude is ignored). SI units.
 
 from __future__ import annotations
 
-import math
-
 SEA_LEVEL_PRESSURE_PA = 101325.0
 SEA_LEVEL_TEMPERATURE_K = 288.15
 LAPSE_RATE_K_M = 0.0065
@@ -56,6 +54,8 @@ def pressure_altitude_m(pressure_pa: float) -> float:
             f"pressure {pressure_pa!r} Pa outside the ISA troposphere range "
             f"{_MIN_PRESSURE_PA:.1f}..{_MAX_PRESSURE_PA:.1f} Pa"
         )
-    return SEA_LEVEL_TEMPERATURE_K / LAPSE_RATE_K_M * (
-        1.0 - (pressure_pa / SEA_LEVEL_PRESSURE_PA) ** (1.0 / _EXPONENT)
+    return (
+        SEA_LEVEL_TEMPERATURE_K
+        / LAPSE_RATE_K_M
+        * (1.0 - float((pressure_pa / SEA_LEVEL_PRESSURE_PA) ** (1.0 / _EXPONENT)))
     )

@@ -31,8 +31,9 @@ full to cut-off (tests/test_battery.py pins it; with the unscaled k_m it would b
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Sequence
+from typing import TYPE_CHECKING
 
 if TYPE_CHECKING:  # airframe.py builds its BatteryConfig from this module
     from .airframe import Airframe
@@ -41,9 +42,31 @@ if TYPE_CHECKING:  # airframe.py builds its BatteryConfig from this module
 # chart: 3.50 3.62 3.69 3.71 3.73 3.75 3.77 3.79 3.80 3.82 3.84 3.85 3.87 3.91 3.95
 # 3.98 4.02 4.08 4.11 4.15 4.20 V), as fractions of the span from 3.5 V to 4.2 V.
 LIPO_OCV_SHAPE: tuple[float, ...] = tuple(
-    round((v - 3.5) / 0.7, 6) for v in (
-        3.50, 3.62, 3.69, 3.71, 3.73, 3.75, 3.77, 3.79, 3.80, 3.82, 3.84,
-        3.85, 3.87, 3.91, 3.95, 3.98, 4.02, 4.08, 4.11, 4.15, 4.20))
+    round((v - 3.5) / 0.7, 6)
+    for v in (
+        3.50,
+        3.62,
+        3.69,
+        3.71,
+        3.73,
+        3.75,
+        3.77,
+        3.79,
+        3.80,
+        3.82,
+        3.84,
+        3.85,
+        3.87,
+        3.91,
+        3.95,
+        3.98,
+        4.02,
+        4.08,
+        4.11,
+        4.15,
+        4.20,
+    )
+)
 
 MAH_PER_AMP_SECOND = 1000.0 / 3600.0
 
@@ -78,8 +101,7 @@ class BatteryConfig:
         if self.motor_efficiency > 1:
             raise ValueError(f"BatteryConfig.motor_efficiency must be <= 1, got {self.motor_efficiency}")
         s = tuple(float(v) for v in self.ocv_shape)
-        if (len(s) < 2 or s[0] != 0.0 or s[-1] != 1.0
-                or any(not b >= a for a, b in zip(s, s[1:]))):
+        if len(s) < 2 or s[0] != 0.0 or s[-1] != 1.0 or any(not b >= a for a, b in zip(s, s[1:])):
             raise ValueError("BatteryConfig.ocv_shape must rise from 0.0 to 1.0 without falling")
         object.__setattr__(self, "ocv_shape", s)
 
@@ -97,13 +119,17 @@ class BatteryConfig:
         return self.cells * (self.v_empty_cell + shape * (self.v_full_cell - self.v_empty_cell))
 
 
-def rotor_power_coefficient(airframe: "Airframe", config: BatteryConfig) -> float:
+def rotor_power_coefficient(airframe: Airframe, config: BatteryConfig) -> float:
     """c (W s^3 / rad^3) in P_elec = c sum_i w_i^3: shaft_torque_scale k_m k_f / motor_efficiency."""
-    return (config.shaft_torque_scale * airframe.moment_per_thrust_m
-            * airframe.thrust_coefficient_n_s2_rad2 / config.motor_efficiency)
+    return (
+        config.shaft_torque_scale
+        * airframe.moment_per_thrust_m
+        * airframe.thrust_coefficient_n_s2_rad2
+        / config.motor_efficiency
+    )
 
 
-def rotor_power_w(airframe: "Airframe", config: BatteryConfig, rotor_speeds_rad_s: Sequence[float]) -> float:
+def rotor_power_w(airframe: Airframe, config: BatteryConfig, rotor_speeds_rad_s: Sequence[float]) -> float:
     """Electrical power (W) the motors draw at these rotor speeds (formula in the module docstring)."""
     return rotor_power_coefficient(airframe, config) * sum(w * w * w for w in rotor_speeds_rad_s)
 

@@ -47,12 +47,17 @@ motor lag come in a general n-rotor form and, for the common upright quadrotor, 
 from __future__ import annotations
 
 import math
-from typing import Callable, NamedTuple
+from collections.abc import Callable
+from typing import Any, NamedTuple, Protocol
 
 from .airframe import Airframe
 
 N_RIGID = 13  # rigid-body floats ahead of the rotor speeds in the packed state
 SEA_LEVEL_DENSITY_KG_M3 = 1.225
+
+Floats = tuple[float, ...]  # a packed state, its derivative, or n rotor speeds (rad/s)
+Wrench = tuple[float, float, float, float, float, float, float]  # (fx, fy, fz N, tx, ty, tz N m, rd N s/m), FRD
+Decay = tuple[float, float, float, float]  # motor_decay's (up_half, up_full, down_half, down_full)
 
 
 def state_size(num_rotors: int) -> int:
@@ -81,10 +86,31 @@ class Dynamics(NamedTuple):
     """
 
     num_rotors: int
-    wrench: Callable
-    body: Callable
-    lag: Callable
-    step: Callable
+    wrench: WrenchFn
+    body: BodyFn
+    lag: LagFn
+    step: StepFn
+
+
+class WrenchFn(Protocol):
+    def __call__(self, w: Floats, inp: Inputs, /) -> Wrench: ...
+
+
+class BodyFn(Protocol):
+    def __call__(self, x: Floats, wr: Wrench, inp: Inputs, k: Floats | None = None, h: float = 0.0, /) -> Floats: ...
+
+
+class DerivativeFn(Protocol):
+    def __call__(self, x: Floats, w: Floats, inp: Inputs, k: Floats | None = None, h: float = 0.0, /) -> Floats: ...
+
+
+LagFn = Callable[[Floats, Floats, Decay], tuple[Floats, Floats]]
+
+
+class StepFn(Protocol):
+    def __call__(
+        self, x: Floats, speed_cmd: Floats, inp: Inputs, dt: float, decay: Decay, cache: list[Any] | None = None, /
+    ) -> Floats: ...
 
 
 def make_dynamics(af: Airframe, gravity_m_s2: float) -> Dynamics:
@@ -95,7 +121,7 @@ def make_dynamics(af: Airframe, gravity_m_s2: float) -> Dynamics:
     return Dynamics(af.num_rotors, wrench, body, lag, _stepper(wrench, body, lag))
 
 
-def make_derivative(af: Airframe, gravity_m_s2: float, dyn: Dynamics | None = None):
+def make_derivative(af: Airframe, gravity_m_s2: float, dyn: Dynamics | None = None) -> DerivativeFn:
     """Return f(x, w, inputs, k=None, h=0.0) -> dx/dt of the 13 rigid-body states at rotor speeds w
     (of `dyn`, when the caller has already made af's dynamics).
 
@@ -106,7 +132,7 @@ def make_derivative(af: Airframe, gravity_m_s2: float, dyn: Dynamics | None = No
         dyn = make_dynamics(af, gravity_m_s2)
     wrench, body = dyn.wrench, dyn.body
 
-    def derivative(x, w, inp: Inputs, k=None, h=0.0):
+    def derivative(x: Floats, w: Floats, inp: Inputs, k: Floats | None = None, h: float = 0.0) -> Floats:
         return body(x, wrench(w, inp), inp, k, h)
 
     return derivative
@@ -119,7 +145,7 @@ def make_derivative(af: Airframe, gravity_m_s2: float, dyn: Dynamics | None = No
 FAST_QUAD = True
 
 
-def _rotor_wrench(af: Airframe):
+def _rotor_wrench(af: Airframe) -> WrenchFn:
     """The general n-rotor wrench: the moment columns of Airframe.moment_matrix and, only for a
     frame with tilted rotors, the force columns of Airframe.force_matrix. One loop over the
     rotors, summing left to right from 0.0 (as the unrolled quadrotor sums: the same numbers)."""
@@ -128,7 +154,8 @@ def _rotor_wrench(af: Airframe):
     forces = tuple(zip(*af.force_matrix))  # per rotor: (fx, fy, fz) per w^2
 
     if af.upright:
-        def wrench(w, inp: Inputs):
+
+        def wrench(w: Floats, inp: Inputs) -> Wrench:
             tx = ty = tz = s_sum = w_sum = 0.0
             for (a, b, c), v in zip(moments, w):
                 s = v * v
@@ -141,7 +168,8 @@ def _rotor_wrench(af: Airframe):
             mx, my, mz = inp.moment_ext_frd_nm
             return fx, fy, fz - kf * s_sum, tx + mx, ty + my, tz + mz, krd * w_sum
     else:
-        def wrench(w, inp: Inputs):
+
+        def wrench(w: Floats, inp: Inputs) -> Wrench:
             tx = ty = tz = gx = gy = gz = w_sum = 0.0
             for (a, b, c), (d, e, f), v in zip(moments, forces, w):
                 s = v * v
@@ -155,29 +183,35 @@ def _rotor_wrench(af: Airframe):
             fx, fy, fz = inp.force_ext_frd_n
             mx, my, mz = inp.moment_ext_frd_nm
             return fx + gx, fy + gy, fz + gz, tx + mx, ty + my, tz + mz, krd * w_sum
+
     return wrench
 
 
-def _quad_wrench(af: Airframe):
+def _quad_wrench(af: Airframe) -> WrenchFn:
     """The wrench of an upright quadrotor, unrolled: the same sums in the same order as
     _rotor_wrench (so the same numbers), without the loop."""
     kf, krd = af.thrust_coefficient_n_s2_rad2, af.rotor_drag_n_s_m_rad
     (ax0, ax1, ax2, ax3), (ay0, ay1, ay2, ay3), (az0, az1, az2, az3) = af.moment_matrix
 
-    def wrench(w, inp: Inputs):
+    def wrench(w: Floats, inp: Inputs) -> Wrench:
         w0, w1, w2, w3 = w
         s0, s1, s2, s3 = w0 * w0, w1 * w1, w2 * w2, w3 * w3
         fx, fy, fz = inp.force_ext_frd_n
         mx, my, mz = inp.moment_ext_frd_nm
-        return (fx, fy, fz - kf * (s0 + s1 + s2 + s3),
-                ax0 * s0 + ax1 * s1 + ax2 * s2 + ax3 * s3 + mx,
-                ay0 * s0 + ay1 * s1 + ay2 * s2 + ay3 * s3 + my,
-                az0 * s0 + az1 * s1 + az2 * s2 + az3 * s3 + mz,
-                krd * (w0 + w1 + w2 + w3))
+        return (
+            fx,
+            fy,
+            fz - kf * (s0 + s1 + s2 + s3),
+            ax0 * s0 + ax1 * s1 + ax2 * s2 + ax3 * s3 + mx,
+            ay0 * s0 + ay1 * s1 + ay2 * s2 + ay3 * s3 + my,
+            az0 * s0 + az1 * s1 + az2 * s2 + az3 * s3 + mz,
+            krd * (w0 + w1 + w2 + w3),
+        )
+
     return wrench
 
 
-def _rigid_body(af: Airframe, gravity_m_s2: float):
+def _rigid_body(af: Airframe, gravity_m_s2: float) -> BodyFn:
     """body(x, wrench, inp, k, h): the 13 rigid-body derivatives (independent of the rotor count)."""
     inv_m = 1.0 / af.mass_kg
     g = gravity_m_s2
@@ -190,7 +224,7 @@ def _rigid_body(af: Airframe, gravity_m_s2: float):
     # exact zeros, and adding a zero changes no sum (bar the sign of a sum that is itself zero).
     diagonal = not any((i01, i02, i10, i12, i20, i21, j01, j02, j10, j12, j20, j21))
 
-    def body(x, wr, inp: Inputs, k=None, h=0.0):
+    def body(x: Floats, wr: Wrench, inp: Inputs, k: Floats | None = None, h: float = 0.0) -> Floats:
         """dx/dt at the state x + h k (the RK4 stage point, formed here to save a pass)."""
         _, _, _, vn, ve, vd, qw, qx, qy, qz, p, q, r = x
         if k is not None:
@@ -233,7 +267,9 @@ def _rigid_body(af: Airframe, gravity_m_s2: float):
             dq = j10 * ex + j11 * ey + j12 * ez
             dr = j20 * ex + j21 * ey + j22 * ez
         return (
-            vn, ve, vd,
+            vn,
+            ve,
+            vd,
             (r00 * fx + r01 * fy + r02 * fz) * inv_m,
             (r10 * fx + r11 * fy + r12 * fz) * inv_m,
             (r20 * fx + r21 * fy + r22 * fz) * inv_m + g,
@@ -241,7 +277,9 @@ def _rigid_body(af: Airframe, gravity_m_s2: float):
             0.5 * (qw * p + qy * r - qz * q),
             0.5 * (qw * q - qx * r + qz * p),
             0.5 * (qw * r + qx * q - qy * p),
-            dp, dq, dr,
+            dp,
+            dq,
+            dr,
         )
 
     return body
@@ -252,13 +290,15 @@ def motor_decay(af: Airframe, dt_s: float) -> tuple[float, float, float, float]:
 
     A time constant of 0 is an ideal motor (the speed jumps to the command): factor 0.
     """
+
     def f(tau: float, h: float) -> float:
         return math.exp(-h / tau) if tau > 0 else 0.0
+
     up, dn = af.time_constant_up_s, af.time_constant_down_s
     return f(up, dt_s / 2), f(up, dt_s), f(dn, dt_s / 2), f(dn, dt_s)
 
 
-def _lag(cmd, w, decay):
+def _lag(cmd: Floats, w: Floats, decay: Decay) -> tuple[Floats, Floats]:
     """Rotor speeds at t + dt/2 and t + dt (tuples) from speeds w toward the targets cmd: each
     motor's lag factor is the up or the down time constant's, as its target is above or not."""
     uh, uf, dh, df = decay
@@ -273,7 +313,7 @@ def _lag(cmd, w, decay):
     return tuple(mid), tuple(end)
 
 
-def _quad_lag(cmd, w, decay):
+def _quad_lag(cmd: Floats, w: Floats, decay: Decay) -> tuple[Floats, Floats]:
     """_lag for four rotors, unrolled (the same arithmetic)."""
     uh, uf, dh, df = decay
     w0, w1, w2, w3 = w
@@ -282,14 +322,18 @@ def _quad_lag(cmd, w, decay):
     m1, e1 = (uh, uf) if t1 > w1 else (dh, df)
     m2, e2 = (uh, uf) if t2 > w2 else (dh, df)
     m3, e3 = (uh, uf) if t3 > w3 else (dh, df)
-    return ((t0 + (w0 - t0) * m0, t1 + (w1 - t1) * m1, t2 + (w2 - t2) * m2, t3 + (w3 - t3) * m3),
-            (t0 + (w0 - t0) * e0, t1 + (w1 - t1) * e1, t2 + (w2 - t2) * e2, t3 + (w3 - t3) * e3))
+    return (
+        (t0 + (w0 - t0) * m0, t1 + (w1 - t1) * m1, t2 + (w2 - t2) * m2, t3 + (w3 - t3) * m3),
+        (t0 + (w0 - t0) * e0, t1 + (w1 - t1) * e1, t2 + (w2 - t2) * e2, t3 + (w3 - t3) * e3),
+    )
 
 
-def _stepper(wrench, body, lag):
+def _stepper(wrench: WrenchFn, body: BodyFn, lag: LagFn) -> StepFn:
     """Dynamics.step, with the dynamics' functions bound as closure variables (no look-ups per step)."""
 
-    def step(x, speed_cmd, inp: Inputs, dt: float, decay, cache: list | None = None):
+    def step(
+        x: Floats, speed_cmd: Floats, inp: Inputs, dt: float, decay: Decay, cache: list[Any] | None = None
+    ) -> Floats:
         """Advance the (13 + n)-float packed state by dt with inputs held.
 
         Rotor speeds follow their first-order lag exactly; the 13 rigid-body states take
@@ -337,7 +381,10 @@ def _stepper(wrench, body, lag):
             y3 + h6 * (a3 + 2.0 * (b3 + c3) + d3),
             y4 + h6 * (a4 + 2.0 * (b4 + c4) + d4),
             y5 + h6 * (a5 + 2.0 * (b5 + c5) + d5),
-            qw * n, qx * n, qy * n, qz * n,
+            qw * n,
+            qx * n,
+            qy * n,
+            qz * n,
             y10 + h6 * (a10 + 2.0 * (b10 + c10) + d10),
             y11 + h6 * (a11 + 2.0 * (b11 + c11) + d11),
             y12 + h6 * (a12 + 2.0 * (b12 + c12) + d12),
@@ -346,7 +393,7 @@ def _stepper(wrench, body, lag):
     return step
 
 
-def ned_to_frd(q, v):
+def ned_to_frd(q: Floats, v: tuple[float, float, float]) -> tuple[float, float, float]:
     """An NED vector in body FRD: R(q)^T v, exactly as mat_t_vec(quat_to_matrix(q), v)."""
     w, x, y, z = q
     vn, ve, vd = v
@@ -357,7 +404,7 @@ def ned_to_frd(q, v):
     )
 
 
-def normalize_quaternion(x):
+def normalize_quaternion(x: Floats) -> Floats:
     """Renormalize the attitude quaternion of a packed state (after each step)."""
     qw, qx, qy, qz = x[6], x[7], x[8], x[9]
     n = math.sqrt(qw * qw + qx * qx + qy * qy + qz * qz)

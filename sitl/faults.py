@@ -49,8 +49,12 @@ class Injection:
     def apply(self, sim: Simulation) -> None:
         if self.target == "motor":
             set_motors_failed(sim, self.motors, self.fault == "off")
-            log.info("t = %.3f s: motor(s) %s %s", sim.t_us * 1e-6, ",".join(str(i + 1) for i in self.motors),
-                     "failed" if self.fault == "off" else "restored")
+            log.info(
+                "t = %.3f s: motor(s) %s %s",
+                sim.t_us * 1e-6,
+                ",".join(str(i + 1) for i in self.motors),
+                "failed" if self.fault == "off" else "restored",
+            )
         else:
             set_sensor_fault(sim, self.target, self.fault)
 
@@ -90,8 +94,10 @@ def parse_injection(text: str, motor_count: int = MAX_ROTORS) -> Injection:
         else:
             raise ValueError(f"--inject {text!r}: no motor {number!r} (1..{motor_count})")
         return Injection(t_us, "motor", INJECT_FAULTS[fault], motors)
-    raise ValueError(f"--inject {text!r}: unknown {what!r}; expected one of {', '.join(INJECT_SENSORS)}, "
-                     f"motor, motor1..motor{motor_count}")
+    raise ValueError(
+        f"--inject {text!r}: unknown {what!r}; expected one of {', '.join(INJECT_SENSORS)}, "
+        f"motor, motor1..motor{motor_count}"
+    )
 
 
 class FaultSchedule:

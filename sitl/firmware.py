@@ -18,5 +18,4 @@ from .sensors import Reading, Truth
 
 
 class Firmware(Protocol):
-    def tick(self, t_us: int, readings: Sequence[Reading], truth: Callable[[], Truth]) -> Sequence[float] | None:
-        ...
+    def tick(self, t_us: int, readings: Sequence[Reading], truth: Callable[[], Truth]) -> Sequence[float] | None: ...

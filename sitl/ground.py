@@ -14,7 +14,7 @@ from __future__ import annotations
 import math
 from typing import NamedTuple
 
-from .rotation import quat_conjugate, quat_multiply, quat_normalize
+from .rotation import Quat, Vec3, quat_conjugate, quat_multiply, quat_normalize
 
 GROUND_DOWN_M = 0.0
 SETTLE_TIME_S = 0.05  # time constant of a tilted vehicle settling onto its gear
@@ -22,13 +22,15 @@ SETTLED_RAD = 1e-4  # below this tilt it is level
 
 
 class ContactResult(NamedTuple):
-    state: tuple
+    state: tuple[float, ...]  # the packed state (dynamics.py's layout)
     in_contact: bool
     supported: bool
     impact_speed_m_s: float  # vertical speed into the ground absorbed this step
 
 
-def resolve_ground(x_prev: tuple, x: tuple, dt_s: float, friction: float, gravity_m_s2: float) -> ContactResult:
+def resolve_ground(
+    x_prev: tuple[float, ...], x: tuple[float, ...], dt_s: float, friction: float, gravity_m_s2: float
+) -> ContactResult:
     """Apply ground contact to the packed state x that a free step produced from x_prev."""
     if x[2] < GROUND_DOWN_M:
         return ContactResult(x, False, False, 0.0)
@@ -44,12 +46,12 @@ def resolve_ground(x_prev: tuple, x: tuple, dt_s: float, friction: float, gravit
     else:
         k = (speed - slowdown) / speed
         vn, ve = vn * k, ve * k
-    q, rate_frd = _settle(x[6:10], dt_s)
+    q, rate_frd = _settle((x[6], x[7], x[8], x[9]), dt_s)
     state = (pn, pe, GROUND_DOWN_M, vn, ve, 0.0, *q, *rate_frd) + x[13:]
     return ContactResult(state, True, True, impact)
 
 
-def _settle(q: tuple, dt_s: float) -> tuple[tuple, tuple]:
+def _settle(q: Quat, dt_s: float) -> tuple[Quat, Vec3]:
     """Rotate the attitude q (w, x, y, z, body to NED) toward level on its gear, keeping the
     heading; returns (q, body rates FRD rad/s of that rotation).
 

@@ -74,7 +74,7 @@ class NormalStream:
         if i + n > len(self._buf):
             return [self() for _ in range(n)]
         self._i = i + n
-        return self._buf[i:i + n]
+        return self._buf[i : i + n]
 
     def vec3(self) -> tuple[float, float, float]:
         """Three draws (the next three values of the same sequence)."""

@@ -21,21 +21,22 @@ No drag, wind or motor lag: it is the seeds' model, valid for |pitch| < pi/2.
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 
 from .airframe import Airframe
 from .rotation import euler_rates_from_body_rates
 
 
-def euler_model_derivative(X, U, af: Airframe, g: float):
+def euler_model_derivative(X: Sequence[float], U: Sequence[float], af: Airframe, g: float) -> tuple[float, ...]:
     """dX/dt for the 12-state model; U = (w1^2, ..., wn^2); diagonal inertia, upright rotors only.
 
     The seeds have 4 rotors; the sums below run over all n (the same rows for any count)."""
-    I = af.inertia_kg_m2
-    if any(I[i][j] != 0.0 for i in range(3) for j in range(3) if i != j):
+    inertia = af.inertia_kg_m2
+    if any(inertia[i][j] != 0.0 for i in range(3) for j in range(3) if i != j):
         raise ValueError("the seeds' Euler model assumes a diagonal inertia (001 eq 41)")
     if not af.upright:
         raise ValueError("the seeds' Euler model has every rotor thrusting along body -Z (no tilt)")
-    ixx, iyy, izz = I[0][0], I[1][1], I[2][2]
+    ixx, iyy, izz = inertia[0][0], inertia[1][1], inertia[2][2]
     ka = af.thrust_coefficient_n_s2_rad2
     km = af.moment_per_thrust_m * ka
     _, _, _, roll, pitch, yaw, vx, vy, vz, p, q, r = X
@@ -57,10 +58,12 @@ def euler_model_derivative(X, U, af: Airframe, g: float):
     return (vx, vy, vz, droll, dpitch, dyaw, ax, ay, az, dp, dq, dr)
 
 
-def euler_model_rk4(X, U, af: Airframe, g: float, dt: float):
+def euler_model_rk4(X: Sequence[float], U: Sequence[float], af: Airframe, g: float, dt: float) -> tuple[float, ...]:
     """One RK4 step of the reference model with U held over the step."""
-    def f(s):
+
+    def f(s: Sequence[float]) -> tuple[float, ...]:
         return euler_model_derivative(s, U, af, g)
+
     k1 = f(X)
     k2 = f([a + 0.5 * dt * b for a, b in zip(X, k1)])
     k3 = f([a + 0.5 * dt * b for a, b in zip(X, k2)])

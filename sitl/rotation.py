@@ -192,9 +192,7 @@ def mat_t_vec(m: Mat3, v: Vec3) -> Vec3:
 
 
 def mat_mul(a: Mat3, b: Mat3) -> Mat3:
-    return tuple(
-        tuple(sum(a[i][k] * b[k][j] for k in range(3)) for j in range(3)) for i in range(3)
-    )  # type: ignore[return-value]
+    return tuple(tuple(sum(a[i][k] * b[k][j] for k in range(3)) for j in range(3)) for i in range(3))  # type: ignore[return-value]
 
 
 def transpose(m: Mat3) -> Mat3:

@@ -36,6 +36,7 @@ import math
 from collections import deque
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field, fields, replace
+from typing import Any, TypeVar
 
 from .atmosphere import KELVIN_AT_0_C, isa, isa_temperature_k, pressure_altitude_m
 from .dynamics import ned_to_frd
@@ -173,6 +174,9 @@ class EscConfig:
         _check_config(self)
 
 
+_C = TypeVar("_C", ImuConfig, MagConfig, BaroConfig, GpsConfig)  # a sensor config without_noise can zero
+
+
 @dataclass(frozen=True)
 class SensorConfig:
     imu: ImuConfig = ImuConfig()
@@ -188,8 +192,10 @@ class SensorConfig:
 
     def without_noise(self) -> SensorConfig:
         """This config with every noise, bias and drift term zero."""
-        def zero(c):  # type: ignore[no-untyped-def]
-            return replace(c, **{name: 0.0 for name in _noise_fields(c)})
+
+        def zero(c: _C) -> _C:
+            zeros: dict[str, Any] = {name: 0.0 for name in _noise_fields(c)}
+            return replace(c, **zeros)
 
         return SensorConfig(zero(self.imu), zero(self.mag), zero(self.baro), zero(self.gps), self.esc)
 
@@ -276,9 +282,7 @@ def _latency_us(latency_s: float, physics_dt_us: int) -> int:
     exact = latency_s * 1e6
     lat = round(exact)
     if abs(lat - exact) > 1e-3 or lat % physics_dt_us:
-        raise ValueError(
-            f"gps: latency {exact:g} us is not an integer number of physics steps of {physics_dt_us} us"
-        )
+        raise ValueError(f"gps: latency {exact:g} us is not an integer number of physics steps of {physics_dt_us} us")
     return lat
 
 
@@ -293,8 +297,9 @@ class SensorSuite:
     and only when some sensor measures at t_us.
     """
 
-    def __init__(self, config: SensorConfig, home: Home, magnetic: MagneticField,
-                 rng: RunRandom, physics_dt_us: int) -> None:
+    def __init__(
+        self, config: SensorConfig, home: Home, magnetic: MagneticField, rng: RunRandom, physics_dt_us: int
+    ) -> None:
         if isinstance(physics_dt_us, bool) or not isinstance(physics_dt_us, int) or physics_dt_us <= 0:
             raise ValueError(f"physics_dt_us must be a positive int, got {physics_dt_us!r}")
         self.config = config
@@ -334,8 +339,7 @@ class SensorSuite:
         self._mag_bias: Vec3 = (0.0, 0.0, 0.0)
         self._baro_bias = 0.0
         g = self._gps_n
-        self._gps_bias: Vec3 = (gps.horizontal_bias_m * g(), gps.horizontal_bias_m * g(),
-                                gps.vertical_bias_m * g())
+        self._gps_bias: Vec3 = (gps.horizontal_bias_m * g(), gps.horizontal_bias_m * g(), gps.vertical_bias_m * g())
         # (deliver_us, measured_us, lat, lon, alt, velocity)
         self._gps_pending: deque[tuple[int, int, float, float, float, Vec3]] = deque()
 
@@ -394,7 +398,7 @@ class SensorSuite:
         truth: Truth | None = None
         if t_us >= self._imu_next:
             truth = truth_fn()
-            r = self._sample_imu(t_us, truth)
+            r: Reading | None = self._sample_imu(t_us, truth)
             if r is not None:
                 out.append(r)
             self._imu_next = self._advance(t_us, self._imu_next, self._imu_period, "imu")
@@ -425,8 +429,14 @@ class SensorSuite:
             if source is not None:
                 out.append(EscReading(t_us, tuple(max(0.0, float(w)) for w in source())))
                 self._esc_next = self._advance(t_us, self._esc_next, self._esc_period, "esc")
-        self.next_due_us = min(self._imu_next, self._mag_next, self._baro_next, self._gps_next,
-                               pending[0][0] if pending else _NEVER_US, self._esc_next)
+        self.next_due_us = min(
+            self._imu_next,
+            self._mag_next,
+            self._baro_next,
+            self._gps_next,
+            pending[0][0] if pending else _NEVER_US,
+            self._esc_next,
+        )
         return out
 
     @staticmethod
@@ -520,8 +530,9 @@ class SensorSuite:
         vel = truth.velocity_ned
         b = self._gps_bias
         sh, sv = cfg.horizontal_noise_m, cfg.vertical_noise_m
-        lat, lon, alt = ned_to_geodetic(self.home, pos[0] + b[0] + sh * n(), pos[1] + b[1] + sh * n(),
-                                        pos[2] + b[2] + sv * n())
+        lat, lon, alt = ned_to_geodetic(
+            self.home, pos[0] + b[0] + sh * n(), pos[1] + b[1] + sh * n(), pos[2] + b[2] + sv * n()
+        )
         svh, svv = cfg.velocity_horizontal_noise_m_s, cfg.velocity_vertical_noise_m_s
         v = (vel[0] + svh * n(), vel[1] + svh * n(), vel[2] + svv * n())
         a, kh, kv = self._gps_a, self._gps_kh, self._gps_kv
@@ -542,5 +553,6 @@ class SensorSuite:
                 lat, lon, alt, v = self._last_gps
             else:
                 self._last_gps = (lat, lon, alt, v)
-            out.append(GpsReading(t_us, lat, lon, alt, v, cfg.fix_type, cfg.satellites,
-                                  cfg.eph_m, cfg.epv_m, measured_us))
+            out.append(
+                GpsReading(t_us, lat, lon, alt, v, cfg.fix_type, cfg.satellites, cfg.eph_m, cfg.epv_m, measured_us)
+            )

@@ -18,7 +18,7 @@ class ConfigError(ValueError):
 _REQUIRED = object()
 
 
-def parse(text: str, source: str, error: type[ConfigError] = ConfigError) -> "Table":
+def parse(text: str, source: str, error: type[ConfigError] = ConfigError) -> Table:
     try:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as e:
@@ -33,8 +33,7 @@ def _is_number(v: Any) -> bool:
 class Table:
     """One TOML table. Read every key with a getter, then call done()."""
 
-    def __init__(self, data: Any, source: str, where: str = "",
-                 error: type[ConfigError] = ConfigError):
+    def __init__(self, data: Any, source: str, where: str = "", error: type[ConfigError] = ConfigError):
         self.error = error
         if not isinstance(data, dict):
             raise error(f"{source}: {where or 'file'}: expected a table")
@@ -96,16 +95,19 @@ class Table:
         v = self.raw(key)
         if isinstance(v, list) and len(v) == 3 and all(_is_number(x) for x in v):
             v = [[v[0], 0.0, 0.0], [0.0, v[1], 0.0], [0.0, 0.0, v[2]]]
-        if (not isinstance(v, list) or len(v) != 3
-                or not all(isinstance(r, list) and len(r) == 3 and all(_is_number(x) for x in r) for r in v)):
+        if (
+            not isinstance(v, list)
+            or len(v) != 3
+            or not all(isinstance(r, list) and len(r) == 3 and all(_is_number(x) for x in r) for r in v)
+        ):
             raise self.fail(key, "expected a 3x3 matrix of finite numbers or 3 diagonal values")
-        return tuple(tuple(float(x) for x in r) for r in v)  # type: ignore[return-value]
+        return tuple((float(r[0]), float(r[1]), float(r[2])) for r in v)
 
-    def table(self, key: str, default: Any = _REQUIRED) -> "Table":
+    def table(self, key: str, default: Any = _REQUIRED) -> Table:
         v = self.raw(key, default)
         return Table(v, self.source, self.key(key), self.error)
 
-    def tables(self, key: str, default: Any = _REQUIRED) -> list["Table"]:
+    def tables(self, key: str, default: Any = _REQUIRED) -> list[Table]:
         v = self.raw(key, default)
         if not isinstance(v, list):
             raise self.fail(key, f"expected an array of tables [[{key}]]")

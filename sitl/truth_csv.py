@@ -16,8 +16,22 @@ from typing import TextIO
 from .simulation import Simulation
 
 TRUTH_CSV_PERIOD_US = 20_000  # 50 Hz, as sitl_cli.run.CSV_PERIOD_US
-STATE_CSV_COLUMNS = ("t_s", "north_m", "east_m", "down_m", "vn_m_s", "ve_m_s", "vd_m_s",
-                     "qw", "qx", "qy", "qz", "p_rad_s", "q_rad_s", "r_rad_s")
+STATE_CSV_COLUMNS = (
+    "t_s",
+    "north_m",
+    "east_m",
+    "down_m",
+    "vn_m_s",
+    "ve_m_s",
+    "vd_m_s",
+    "qw",
+    "qx",
+    "qy",
+    "qz",
+    "p_rad_s",
+    "q_rad_s",
+    "r_rad_s",
+)
 
 
 def truth_csv_columns(rotors: int) -> tuple[str, ...]:
@@ -33,7 +47,7 @@ class TruthCsv:
     def __init__(self, path: Path, rotors: int):
         path.parent.mkdir(parents=True, exist_ok=True)
         self.path = path
-        self._file: TextIO | None = open(path, "w", newline="")
+        self._file: TextIO | None = open(path, "w", newline="")  # noqa: SIM115 (open for the writer's life; close())
         self._writer = csv.writer(self._file)
         self._writer.writerow(truth_csv_columns(rotors))
         self._flushed = time.monotonic()

@@ -8,14 +8,25 @@ renormalisation -> ground contact (ground.py). Time is integer microseconds.
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Sequence
+from typing import Any
 
 from .airframe import Airframe
 from .atmosphere import isa
 from .battery import Battery, BatteryConfig, rotor_power_coefficient
-from .dynamics import (N_RIGID, SEA_LEVEL_DENSITY_KG_M3, Inputs, make_derivative, make_dynamics, motor_decay,
-                       ned_to_frd, normalize_quaternion)
+from .dynamics import (
+    N_RIGID,
+    SEA_LEVEL_DENSITY_KG_M3,
+    Decay,
+    Floats,
+    Inputs,
+    make_derivative,
+    make_dynamics,
+    motor_decay,
+    ned_to_frd,
+    normalize_quaternion,
+)
 from .environment import Environment
 from .ground import GROUND_DOWN_M, resolve_ground
 from .noise import RunRandom
@@ -99,7 +110,7 @@ class Vehicle:
         self._x = normalize_quaternion(tuple(float(v) for v in values))
         dyn = make_dynamics(airframe, self.environment.gravity_m_s2)
         self._step_state = dyn.step
-        self._wrench_cache: list = [None, None, None]  # the last step's end-of-step wrench (Dynamics.step)
+        self._wrench_cache: list[Any] = [None, None, None]  # the last step's end-of-step wrench (Dynamics.step)
         self._f = make_derivative(airframe, self.environment.gravity_m_s2, dyn)
         self._ideal_motors = airframe.time_constant_up_s == 0 or airframe.time_constant_down_s == 0
         self._random = random if random is not None else RunRandom(seed)
@@ -110,16 +121,16 @@ class Vehicle:
         self._density_ratio = 1.0
         self._inputs = Inputs(self._wind_ned)
         # the commands last mapped to speed targets, and what the mapping depended on
-        self._cmd_in: tuple | None = None
+        self._cmd_in: tuple[float, ...] | None = None
         self._cmd_failed: list[bool] = []
         self._cmd: tuple[float, ...] = ()
-        self._x_prev: tuple | None = None
+        self._x_prev: Floats | None = None
         self._dt_prev_s = 0.0
-        self._decay: dict[int, tuple] = {}  # motor lag factors per step length
+        self._decay: dict[int, Decay] = {}  # motor lag factors per step length
         self._step_arg_s = math.nan  # the last dt_s given to step(), and what it converts to
         self._step_us = 0
         self._step_s = 0.0
-        self._step_decay: tuple = ()
+        self._step_decay: Decay = (0.0, 0.0, 0.0, 0.0)  # set with the first step's length
         self.motor_failed = [False] * n
         self.force_ext_frd_n: Vec3 = (0.0, 0.0, 0.0)
         self.moment_ext_frd_nm: Vec3 = (0.0, 0.0, 0.0)
@@ -173,8 +184,7 @@ class Vehicle:
         self._step_arg_s, self._step_us, self._step_s, self._step_decay = dt_s, dt_us, dt_us * 1e-6, decay
 
     def _renew_inputs(self) -> Inputs:
-        self._inputs = inp = Inputs(self._wind_ned, self.force_ext_frd_n, self.moment_ext_frd_nm,
-                                    self._density_ratio)
+        self._inputs = inp = Inputs(self._wind_ned, self.force_ext_frd_n, self.moment_ext_frd_nm, self._density_ratio)
         return inp
 
     def _map_commands(self, commands: tuple[float, ...]) -> None:
@@ -186,9 +196,11 @@ class Vehicle:
         """
         n = self.num_rotors
         if len(commands) < n or len(self.motor_failed) != n:
-            raise ValueError(f"{self.airframe.name} has {n} rotors: got {len(commands)} motor commands"
-                             if len(commands) < n else
-                             f"motor_failed has {len(self.motor_failed)} flags for {n} rotors")
+            raise ValueError(
+                f"{self.airframe.name} has {n} rotors: got {len(commands)} motor commands"
+                if len(commands) < n
+                else f"motor_failed has {len(self.motor_failed)} flags for {n} rotors"
+            )
         failed = self.motor_failed
         wmin, span = self._speed_min, self._speed_span
         self._cmd_in, self._cmd_failed = commands, list(failed)
@@ -201,7 +213,7 @@ class Vehicle:
                 cmd.append(wmin + (0.0 if u < 0.0 else 1.0 if u > 1.0 else u) * span)
         self._cmd = tuple(cmd)
 
-    def _contact(self, x_prev: tuple, x_new: tuple, dt: float) -> None:
+    def _contact(self, x_prev: Floats, x_new: Floats, dt: float) -> None:
         env = self.environment
         res = resolve_ground(x_prev, x_new, dt, env.ground_friction, env.gravity_m_s2)
         if not self._on_ground:  # touchdown
@@ -229,6 +241,7 @@ class Vehicle:
     def _update_battery(self) -> None:
         """Drain the pack for the time since the last update at the rotors' power; rescale the motors."""
         b, af = self.battery, self.airframe
+        assert b is not None, "called only with a battery"
         cubes = 0.0
         for w in self._x[N_RIGID:]:  # left to right, as the 4-rotor sum was written out before
             cubes += w * w * w
@@ -246,10 +259,11 @@ class Vehicle:
     @property
     def state(self) -> VehicleState:
         x = self._x
-        return VehicleState(self.t_us, x[0:3], x[3:6], x[6:10], x[10:13], x[13:], self._on_ground)
+        # slices of the packed state have the fields' lengths (dynamics.py's layout)
+        return VehicleState(self.t_us, x[0:3], x[3:6], x[6:10], x[10:13], x[13:], self._on_ground)  # type: ignore[arg-type]
 
     @property
-    def packed_state(self) -> tuple:
+    def packed_state(self) -> Floats:
         """The (13 + num_rotors)-float packed state (layout in dynamics.py), for tests and logging."""
         return self._x
 

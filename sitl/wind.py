@@ -76,8 +76,7 @@ class Gust:
         if not _is_finite_number(self.start_s):
             raise ValueError(f"Gust.start_s: expected a finite number (s), got {self.start_s!r}")
         if not (_is_finite_number(self.duration_s) and self.duration_s > 0):
-            raise ValueError(
-                f"Gust.duration_s: expected a finite number > 0 (s), got {self.duration_s!r}")
+            raise ValueError(f"Gust.duration_s: expected a finite number > 0 (s), got {self.duration_s!r}")
         object.__setattr__(self, "peak_ned_m_s", _vec3("Gust", "peak_ned_m_s", self.peak_ned_m_s))
 
     def at(self, t_s: float) -> Vec3:
@@ -102,26 +101,25 @@ class WindConfig:
     gusts: tuple[Gust, ...] = ()
 
     def __post_init__(self) -> None:
-        object.__setattr__(
-            self, "steady_ned_m_s", _vec3("WindConfig", "steady_ned_m_s", self.steady_ned_m_s))
+        object.__setattr__(self, "steady_ned_m_s", _vec3("WindConfig", "steady_ned_m_s", self.steady_ned_m_s))
         t = self.turbulence
         if isinstance(t, str):
             if t not in TURBULENCE_W20_KNOTS:
                 raise ValueError(
                     f"WindConfig.turbulence: expected one of "
                     f"{', '.join(repr(k) for k in TURBULENCE_W20_KNOTS)} or W20 in m/s "
-                    f"(a finite number >= 0), got {t!r}")
+                    f"(a finite number >= 0), got {t!r}"
+                )
         elif not (_is_finite_number(t) and t >= 0):
             raise ValueError(
-                f"WindConfig.turbulence: expected a level name or W20 in m/s "
-                f"(a finite number >= 0), got {t!r}")
+                f"WindConfig.turbulence: expected a level name or W20 in m/s (a finite number >= 0), got {t!r}"
+            )
         if isinstance(self.gusts, (str, bytes)):
             raise ValueError(f"WindConfig.gusts: expected a sequence of Gust, got {self.gusts!r}")
         try:
             gusts = tuple(self.gusts)
         except TypeError:
-            raise ValueError(
-                f"WindConfig.gusts: expected a sequence of Gust, got {self.gusts!r}") from None
+            raise ValueError(f"WindConfig.gusts: expected a sequence of Gust, got {self.gusts!r}") from None
         for i, g in enumerate(gusts):
             if not isinstance(g, Gust):
                 raise ValueError(f"WindConfig.gusts[{i}]: expected a Gust, got {g!r}")
@@ -165,8 +163,7 @@ class WindModel:
         if not isinstance(config, WindConfig):
             raise TypeError(f"config: expected a WindConfig, got {type(config).__name__}")
         if not isinstance(generator, np.random.Generator):
-            raise TypeError(
-                f"generator: expected a numpy.random.Generator, got {type(generator).__name__}")
+            raise TypeError(f"generator: expected a numpy.random.Generator, got {type(generator).__name__}")
         self.config = config
         self._generator = generator
         self._steady = config.steady_ned_m_s
@@ -176,18 +173,27 @@ class WindModel:
         # Unit vector of the horizontal mean-wind direction; u is along it.
         self._cos, self._sin = (n / horizontal, e / horizontal) if horizontal > 0 else (1.0, 0.0)
         self._gusts = tuple(
-            (g.start_s, g.start_s + g.duration_s, 2.0 * math.pi / g.duration_s,
-             0.5 * g.peak_ned_m_s[0], 0.5 * g.peak_ned_m_s[1], 0.5 * g.peak_ned_m_s[2])
-            for g in config.gusts)
+            (
+                g.start_s,
+                g.start_s + g.duration_s,
+                2.0 * math.pi / g.duration_s,
+                0.5 * g.peak_ned_m_s[0],
+                0.5 * g.peak_ned_m_s[1],
+                0.5 * g.peak_ned_m_s[2],
+            )
+            for g in config.gusts
+        )
         self._normals: list[float] = []
         self._index = 0
         self._z = (0.0, 0.0, 0.0)  # unit-variance turbulence state (u, v, w)
         if self._sigma_w_m_s > 0.0:
             self._refill()
-            self._z = tuple(self._normals[0:3])  # start stationary: no warm-up transient
+            z = self._normals
+            self._z = (z[0], z[1], z[2])  # start stationary: no warm-up transient
             self._index = 3
-        log.debug("wind model: steady %s m/s NED, W20 %.3f m/s, %d gusts",
-                  self._steady, config.w20_m_s, len(self._gusts))
+        log.debug(
+            "wind model: steady %s m/s NED, W20 %.3f m/s, %d gusts", self._steady, config.w20_m_s, len(self._gusts)
+        )
 
     def _refill(self) -> None:
         self._normals = self._generator.standard_normal(3 * NORMAL_BLOCK).tolist()
@@ -198,8 +204,7 @@ class WindModel:
         """The normalised (unit-variance) turbulence state (u, v, w); dimensionless."""
         return self._z
 
-    def sample(self, t_s: float, dt_s: float, altitude_agl_m: float,
-               airspeed_m_s: float) -> Vec3:
+    def sample(self, t_s: float, dt_s: float, altitude_agl_m: float, airspeed_m_s: float) -> Vec3:
         """Advance turbulence by dt_s (s) and return the total wind NED (m/s) at t_s (s).
 
         altitude_agl_m (m above ground) sets the Dryden sigmas and scale lengths;
@@ -210,7 +215,8 @@ class WindModel:
             raise ValueError(
                 f"WindModel.sample: expected dt_s >= 0, airspeed_m_s >= 0 and a numeric "
                 f"altitude_agl_m, got dt_s={dt_s!r}, airspeed_m_s={airspeed_m_s!r}, "
-                f"altitude_agl_m={altitude_agl_m!r}")
+                f"altitude_agl_m={altitude_agl_m!r}"
+            )
         n, e, d = self._steady
         sigma_w = self._sigma_w_m_s
         if sigma_w > 0.0:
