@@ -22,9 +22,10 @@ import subprocess
 import sys
 import threading
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any
 
 ROOT = Path(__file__).resolve().parents[1]
 CONNECT_TIMEOUT_S = 20.0
@@ -91,7 +92,7 @@ class Sitl:
     output: Path | None = None
     _out: Any = field(default=None, repr=False)
 
-    def start(self) -> "Sitl":
+    def start(self) -> Sitl:
         cmd = [sys.executable, "-m", "sitl_cli.main", "run",
                "--gcs", f"127.0.0.1:{self.gcs_port}", "--api", f"127.0.0.1:{self.api_port}",
                "--speed", f"{self.speed:g}", "--log", str(self.log_dir), "--state-dir", str(self.state_dir)]
@@ -103,7 +104,7 @@ class Sitl:
         while (self.log_dir / f"sitl-output-{n}.txt").exists():
             n += 1
         self.output = self.log_dir / f"sitl-output-{n}.txt"
-        self._out = open(self.output, "wb")
+        self._out = open(self.output, "wb")  # noqa: SIM115 (the child's stdout until stop())
         env = dict(os.environ, PYTHONUNBUFFERED="1")
         self.proc = subprocess.Popen(cmd, cwd=ROOT, stdin=subprocess.DEVNULL, stdout=self._out,
                                      stderr=subprocess.STDOUT, env=env, preexec_fn=_pdeathsig)
@@ -212,7 +213,7 @@ def in_thread(fn: Callable, *args: Any, timeout_s: float = CALL_TIMEOUT_S, what:
     def run() -> None:
         try:
             box["value"] = fn(*args)
-        except BaseException as e:  # noqa: BLE001 - handed to the caller
+        except BaseException as e:
             box["error"] = e
 
     th = threading.Thread(target=run, daemon=True, name=_name(fn, what))

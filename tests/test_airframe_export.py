@@ -69,7 +69,8 @@ def shipped() -> list[tuple[Path, str, str]]:
 def test_every_shipped_file_is_what_the_command_writes(path, name, firmware):
     assert name in presets(), f"{path.name}: no preset {name!r}"
     assert path.read_text() == export_text(name, firmware), (
-        f"{path.relative_to(ROOT)} is stale: run `sitl airframe export {name} --{firmware} -o {path.relative_to(ROOT)}`")
+        f"{path.relative_to(ROOT)} is stale: "
+        f"run `sitl airframe export {name} --{firmware} -o {path.relative_to(ROOT)}`")
 
 
 def test_every_preset_ships_its_files():
@@ -194,7 +195,8 @@ def test_a_hexa_x_file_exports_its_own_frame_and_tuning(tmp_path):
     assert (a["FRAME_CLASS"], a["FRAME_TYPE"]) == (2, 1)
     assert a["ATC_RAT_RLL_P"] == 0.11 and a["MOT_SPIN_MIN"] == 0.05 and r.stdout.count("\nMOT_SPIN_MIN ") == 1
     for k, rotor in enumerate(HEXA_ARDUPILOT_MAP):  # the comment tells which of our rotors each motor is
-        assert f"motor {k + 1}:" in r.stdout and f"= our rotor {rotor + 1}\n" in r.stdout.split(f"motor {k + 1}:")[1][:40]
+        after = r.stdout.split(f"motor {k + 1}:")[1][:40]
+        assert f"motor {k + 1}:" in r.stdout and f"= our rotor {rotor + 1}\n" in after
 
 
 # --------------------------------------------------------------------------- ArduCopter's tables

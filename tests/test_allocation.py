@@ -13,8 +13,13 @@ import math
 import numpy as np
 import pytest
 
-from firmware_bridge.autopilot.control.allocation import (AllocationConfig, ControlAllocator, RotorGeometry,
-                                                           allocation_config, effectiveness_matrix)
+from firmware_bridge.autopilot.control.allocation import (
+    AllocationConfig,
+    ControlAllocator,
+    RotorGeometry,
+    allocation_config,
+    effectiveness_matrix,
+)
 from firmware_bridge.params import ParamStore, load_definitions
 
 S = math.sqrt(3.0) / 2.0  # 0.866...

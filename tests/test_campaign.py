@@ -20,9 +20,8 @@ import pytest
 from scenarios.campaign import CampaignError, build_campaign, parse_vary
 from scenarios.runner import run_scenario
 from scenarios.schema import scenario_from_data
-from sitl_cli.main import main
-
 from short_flights import takeoff_then
+from sitl_cli.main import main
 
 # ~10 s simulated, ~0.5 s wall: take off to 3 m in a westerly wind, hover, check
 SHORT_HOVER = takeoff_then("short_hover", """

@@ -11,17 +11,22 @@ import math
 import numpy as np
 import pytest
 
-from firmware_bridge.autopilot.control.allocation import (ControlAllocator, ThrustCurve,
-                                                           allocation_config)
-from firmware_bridge.autopilot.control.attitude import AttitudeControl, AttitudeControlConfig, ATTITUDE_PARAMS
+from firmware_bridge.airframe_params import px4_defaults
+from firmware_bridge.autopilot.control.allocation import ControlAllocator, ThrustCurve, allocation_config
+from firmware_bridge.autopilot.control.attitude import ATTITUDE_PARAMS, AttitudeControl, AttitudeControlConfig
 from firmware_bridge.autopilot.control.controller import MulticopterControl
 from firmware_bridge.autopilot.control.position import thrust_to_attitude
-from firmware_bridge.autopilot.types import (NAN, ActuatorSetpoint, AttitudeSetpoint, EstimatedState,
-                                             RateSetpoint, TrajectorySetpoint)
+from firmware_bridge.autopilot.types import (
+    NAN,
+    ActuatorSetpoint,
+    AttitudeSetpoint,
+    EstimatedState,
+    RateSetpoint,
+    TrajectorySetpoint,
+)
 from firmware_bridge.params import ParamStore, bind, load_definitions
 from sitl import Airframe, Vehicle
 from sitl.rotation import euler_to_quat, quat_multiply
-from firmware_bridge.airframe_params import px4_defaults
 
 X500_DEFAULTS = px4_defaults(Airframe.load("x500"))  # what the built-in autopilot flies the x500 with
 

@@ -70,8 +70,8 @@ def test_torque_free_tumble_conserves_momentum_and_energy():
     for k in range(20_000):
         v.step(0.001, off)
         if k % 50 == 0:
-            l, e, w = invariants()
-            assert np.linalg.norm(l - l0) / np.linalg.norm(l0) < 1e-8
+            h, e, w = invariants()
+            assert np.linalg.norm(h - l0) / np.linalg.norm(l0) < 1e-8
             assert abs(e - e0) / e0 < 1e-8
             intermediate.append((principal.T @ w)[1])
     assert min(intermediate) < -2.5 and max(intermediate) > 2.5  # the intermediate-axis flip happened
@@ -107,9 +107,9 @@ def test_quaternion_model_matches_seed_euler_model():
     assert worst < 1e-6
 
 
-def plus_torques_001(ka, km, l, w):
+def plus_torques_001(ka, km, arm, w):
     s = [x * x for x in w]
-    return (ka * l * (s[3] - s[1]), ka * l * (s[0] - s[2]), km * (s[0] - s[1] + s[2] - s[3])), -ka * sum(s)
+    return (ka * arm * (s[3] - s[1]), ka * arm * (s[0] - s[2]), km * (s[0] - s[1] + s[2] - s[3])), -ka * sum(s)
 
 
 def test_plus_layout_torques_are_001_eqs_49_to_52():
@@ -144,9 +144,9 @@ def test_x500_torques_follow_its_geometry(x500):
 def test_000_z_up_model_agrees_after_frame_flip():
     """000 eq 6b / 11d: rotors 1, 2, 3, 4 on +c1, +c2, -c1, -c2 (z-up), torque sigma u_i with
     sign (+, -, +, -) about c3. The flip F = diag(1, -1, -1) takes z-up body axes to FRD."""
-    l, sigma, kf = 0.2, 0.016, 8.54858e-6
+    arm, sigma, kf = 0.2, 0.016, 8.54858e-6
     flip = np.diag([1.0, -1.0, -1.0])
-    zup_positions = [(l, 0, 0), (0, l, 0), (-l, 0, 0), (0, -l, 0)]
+    zup_positions = [(arm, 0, 0), (0, arm, 0), (-arm, 0, 0), (0, -arm, 0)]
     zup_spin_about_c3 = [1, -1, 1, -1]
     inertia_zup = np.array([[0.02, 0.001, 0.0], [0.001, 0.025, 0.0], [0.0, 0.0, 0.04]])
     inertia_frd = flip @ inertia_zup @ flip
@@ -167,7 +167,7 @@ def test_000_z_up_model_agrees_after_frame_flip():
         u = kf * w * w
         omega_frd = rng.uniform(-3, 3, 3)
         omega_zup = flip @ omega_frd
-        n = np.array([(u[1] - u[3]) * l, (u[2] - u[0]) * l, sigma * (u[0] - u[1] + u[2] - u[3])])
+        n = np.array([(u[1] - u[3]) * arm, (u[2] - u[0]) * arm, sigma * (u[0] - u[1] + u[2] - u[3])])
         domega_zup = np.linalg.solve(inertia_zup, n - np.cross(omega_zup, inertia_zup @ omega_zup))  # 000 eq 11d
         dv_zup = np.array([0, 0, -G]) + np.array([0, 0, u.sum()]) / af.mass_kg  # 000 eq 11c, level
         d = f((0, 0, -10, 0, 0, 0, 1, 0, 0, 0, *omega_frd), tuple(w), Inputs())

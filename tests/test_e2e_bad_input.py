@@ -27,8 +27,22 @@ import time
 import pytest
 from pymavlink.dialects.v20 import common as mavlink
 
-from fake_qgc import (HOLD, LAND, NAN, OFFBOARD, ON_GROUND, TAKEOFF, Gcs, distance_m, running_vehicle, int32_as_float,
-                      is_, offset_deg, param_decoded, param_raw)
+from fake_qgc import (
+    HOLD,
+    LAND,
+    NAN,
+    OFFBOARD,
+    ON_GROUND,
+    TAKEOFF,
+    Gcs,
+    distance_m,
+    int32_as_float,
+    is_,
+    offset_deg,
+    param_decoded,
+    param_raw,
+    running_vehicle,
+)
 
 M = mavlink
 SEED = 20261213
@@ -339,11 +353,11 @@ def test_flood_then_fly(vehicle, gcs):
             if len(data) > 10 and data[0] == 0xFD and data[7] == 4 and data[8] == 0 and data[9] == 0:
                 dec.buf, dec.buf_index = bytearray(), 0
                 for m in dec.parse_buffer(data) or []:
-                    if m.get_type() == "PING" and (m.target_system, m.target_component) == FUZZ_ID:
-                        if m.seq in outstanding:
-                            outstanding.discard(m.seq)
-                            answered += 1
-                            end = 0.0  # one answer is enough to go on
+                    if (m.get_type() == "PING" and (m.target_system, m.target_component) == FUZZ_ID
+                            and m.seq in outstanding):
+                        outstanding.discard(m.seq)
+                        answered += 1
+                        end = 0.0  # one answer is enough to go on
 
     t0 = time.monotonic()
     sent = 0
@@ -494,7 +508,7 @@ def mission_download(gcs: Gcs, mission_type: int) -> list:
     for seq in range(n):
         since = gcs.mark()
         gcs.send(gcs.mav.mission_request_int_encode(gcs.V, 1, seq, mission_type))
-        items.append(gcs.wait(lambda m: m.get_type() == "MISSION_ITEM_INT" and m.seq == seq, 0.25, since))
+        items.append(gcs.wait(lambda m, seq=seq: m.get_type() == "MISSION_ITEM_INT" and m.seq == seq, 0.25, since))
     gcs.send(gcs.mav.mission_ack_encode(gcs.V, 1, 0, mission_type))
     return [(i.command, i.x, i.y, round(i.z, 3)) for i in items]
 
@@ -557,7 +571,7 @@ def test_param_set_out_of_range_echoes_the_unchanged_value(gcs, name, ptype, wir
 
 
 def test_messages_for_another_system_get_no_reply(gcs):
-    V, O = gcs.V, OTHER_SYSTEM
+    other = OTHER_SYSTEM
     mav = gcs.mav
     old = read_param(gcs, "MPC_XY_CRUISE")
     mission_before = mission_download(gcs, 0)
@@ -565,17 +579,18 @@ def test_messages_for_another_system_get_no_reply(gcs):
     far = offset_deg(home0.latitude / 1e7, home0.longitude / 1e7, 300, 0)
     since = gcs.mark()
     for c in (1, 0):
-        gcs.send(mav.command_long_encode(O, c, 400, 0, 1, 0, 0, 0, 0, 0, 0))
-        gcs.send(mav.command_long_encode(O, c, 31000, 0, 0, 0, 0, 0, 0, 0, 0))
-        gcs.send(mav.command_int_encode(O, c, 0, 179, 0, 0, 0, 0, 0, 0, round(far[0] * 1e7), round(far[1] * 1e7), 500))
-        gcs.send(mav.param_set_encode(O, c, b"MPC_XY_CRUISE", 7.5, M.MAV_PARAM_TYPE_REAL32))
-        gcs.send(mav.param_request_read_encode(O, c, b"MPC_XY_CRUISE", -1))
-        gcs.send(mav.param_request_list_encode(O, c))
-    gcs.send(mav.set_mode_encode(O, 1, 0x00030000))
-    gcs.send(mav.mission_count_encode(O, 1, 2, 0))
-    gcs.send(mav.mission_request_list_encode(O, 1, 0))
-    gcs.send(mav.mission_clear_all_encode(O, 1, 255))
-    gcs.send(mav.ping_encode(1, 7, O, 1))
+        gcs.send(mav.command_long_encode(other, c, 400, 0, 1, 0, 0, 0, 0, 0, 0))
+        gcs.send(mav.command_long_encode(other, c, 31000, 0, 0, 0, 0, 0, 0, 0, 0))
+        lat, lon = round(far[0] * 1e7), round(far[1] * 1e7)
+        gcs.send(mav.command_int_encode(other, c, 0, 179, 0, 0, 0, 0, 0, 0, lat, lon, 500))
+        gcs.send(mav.param_set_encode(other, c, b"MPC_XY_CRUISE", 7.5, M.MAV_PARAM_TYPE_REAL32))
+        gcs.send(mav.param_request_read_encode(other, c, b"MPC_XY_CRUISE", -1))
+        gcs.send(mav.param_request_list_encode(other, c))
+    gcs.send(mav.set_mode_encode(other, 1, 0x00030000))
+    gcs.send(mav.mission_count_encode(other, 1, 2, 0))
+    gcs.send(mav.mission_request_list_encode(other, 1, 0))
+    gcs.send(mav.mission_clear_all_encode(other, 1, 255))
+    gcs.send(mav.ping_encode(1, 7, other, 1))
     replies = ("COMMAND_ACK", "PARAM_VALUE", "MISSION_REQUEST_INT", "MISSION_REQUEST", "MISSION_COUNT", "MISSION_ACK")
     assert gcs.no_message(lambda m: m.get_type() in replies or (m.get_type() == "PING" and m.seq == 7), SILENCE_S,
                           since), [m for m in gcs.collect(since) if m.get_type() in replies]

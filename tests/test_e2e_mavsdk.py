@@ -23,8 +23,17 @@ from mavsdk.plugins.offboard import PositionNedYaw, VelocityNedYaw  # noqa: E402
 from mavsdk.plugins.telemetry import FlightMode  # noqa: E402
 
 from mavsdk_e2e_support import (  # noqa: E402
-    Drone, Sitl, angle_diff_deg, call, distance_m, free_udp_ports, in_thread,
-    offset_lat_lon, ok, quat_to_euler_deg, read_truth,
+    Drone,
+    Sitl,
+    angle_diff_deg,
+    call,
+    distance_m,
+    free_udp_ports,
+    in_thread,
+    offset_lat_lon,
+    ok,
+    quat_to_euler_deg,
+    read_truth,
 )
 
 SPEED = 4.0

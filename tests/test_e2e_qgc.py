@@ -16,9 +16,29 @@ import time
 import pytest
 from pymavlink.dialects.v20 import common as mavlink
 
-from fake_qgc import (HOLD, IN_AIR, LAND, LANDING, MISSION, NAN, ON_GROUND, POSITION, PROTOCOL_VERSION_ID,
-                      PX4_MODES, RETURN, TAKEOFF, TAKING_OFF, Gcs, distance_m, running_vehicle, int32_as_float,
-                      is_, offset_deg, param_decoded, param_raw)
+from fake_qgc import (
+    HOLD,
+    IN_AIR,
+    LAND,
+    LANDING,
+    MISSION,
+    NAN,
+    ON_GROUND,
+    POSITION,
+    PROTOCOL_VERSION_ID,
+    PX4_MODES,
+    RETURN,
+    TAKEOFF,
+    TAKING_OFF,
+    Gcs,
+    distance_m,
+    int32_as_float,
+    is_,
+    offset_deg,
+    param_decoded,
+    param_raw,
+    running_vehicle,
+)
 
 M = mavlink
 ACK_TIMEOUT_S = 1.2  # QGC 5.1 command ack timeout (4.4/5.0: 3 s)
@@ -329,7 +349,7 @@ def download(gcs: Gcs, mission_type: int) -> list:
     for seq in range(count.count):
         since = gcs.mark()
         gcs.send(gcs.mav.mission_request_int_encode(V, 1, seq, mission_type))
-        item = gcs.wait(lambda m: m.get_type() == "MISSION_ITEM_INT" and m.seq == seq, MISSION_ITEM_S, since,
+        item = gcs.wait(lambda m, seq=seq: m.get_type() == "MISSION_ITEM_INT" and m.seq == seq, MISSION_ITEM_S, since,
                         f"MISSION_ITEM_INT {seq} type {mission_type}")
         assert item.mission_type == mission_type
         items.append(item)
@@ -488,7 +508,6 @@ MISSION_ITEMS: list = []
 
 def test_mission_upload(gcs):
     """A QGC plan: takeoff (current = 1), three waypoints, RTL; then empty fence and rally."""
-    names = gcs.state.get("params") or {}
     echo = param_set(gcs, "RTL_RETURN_ALT", 15.0, M.MAV_PARAM_TYPE_REAL32)  # keeps the RTL below short
     assert echo.param_value == 15.0
     home = gcs.state.get("home") or gcs.last["HOME_POSITION"]

@@ -1,5 +1,6 @@
 """Local NED <-> WGS-84 with PX4's azimuthal equidistant projection (R = 6371000 m)."""
 
+import dataclasses
 import math
 import random
 
@@ -19,7 +20,7 @@ def test_home_defaults_and_validation():
         with pytest.raises(ValueError):
             Home(**bad)
     Home(90.0, 180.0, -10.0)  # bounds are inclusive
-    with pytest.raises(Exception):
+    with pytest.raises(dataclasses.FrozenInstanceError):
         h.lat_deg = 1.0  # frozen
 
 

@@ -9,8 +9,24 @@ import pytest
 from pymavlink.dialects.v20 import common as m
 
 from firmware_bridge.autopilot.mission import (
-    FENCE, MISSION, RALLY, FenceCircle, FencePolygon, Handling, Mission, MissionError, MissionItem, PlanError,
-    PlanFile, check_mission, fence_shapes, handling, parse_plan, to_plan, validate_mission)
+    FENCE,
+    MISSION,
+    RALLY,
+    FenceCircle,
+    FencePolygon,
+    Handling,
+    Mission,
+    MissionError,
+    MissionItem,
+    PlanError,
+    PlanFile,
+    check_mission,
+    fence_shapes,
+    handling,
+    parse_plan,
+    to_plan,
+    validate_mission,
+)
 
 DATA = Path(__file__).parent / "data"
 NAN = math.nan

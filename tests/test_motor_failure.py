@@ -7,11 +7,10 @@ import math
 
 import pytest
 
+from autopilot_harness import fly, takeoff
 from firmware_bridge.autopilot.failure_detector import MotorCheckConfig, MotorFailureDetector
 from sitl import Airframe, Environment, SensorConfig, Simulation
 from sitl.sensors import EscReading
-
-from autopilot_harness import fly, takeoff
 
 ON = MotorCheckConfig(enabled=True, command_threshold=0.2, timeout_us=100_000)  # PX4's defaults
 

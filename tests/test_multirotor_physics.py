@@ -46,8 +46,8 @@ def airframe(rotors, inertia=(0.03, 0.03, 0.055), mass_kg=2.5, com_offset_frd=(0
         rows.append(row)
     m = {"thrust_coefficient_n_s2_rad2": KF, "moment_per_thrust_m": KM, "speed_min_rad_s": 100.0,
          "speed_max_rad_s": 1000.0, "time_constant_up_s": 0.0125, "time_constant_down_s": 0.025, **motors}
-    return Airframe.from_dict({"name": f"test{len(rotors)}", "body": {"mass_kg": mass_kg, "inertia_kg_m2": list(inertia)},
-                               "motors": m, "rotors": rows})
+    body = {"mass_kg": mass_kg, "inertia_kg_m2": list(inertia)}
+    return Airframe.from_dict({"name": f"test{len(rotors)}", "body": body, "motors": m, "rotors": rows})
 
 
 def wrench_from_derivative(af: Airframe, w) -> tuple[np.ndarray, np.ndarray]:
@@ -79,8 +79,8 @@ def test_hexa_torque_free_tumble_conserves_momentum_and_energy():
     for k in range(8000):  # 8 s
         v.step(0.001, off)
         if k % 100 == 0:
-            l, e, w = invariants()
-            assert np.linalg.norm(l - l0) / np.linalg.norm(l0) < 1e-9
+            h, e, w = invariants()
+            assert np.linalg.norm(h - l0) / np.linalg.norm(l0) < 1e-9
             assert abs(e - e0) / e0 < 1e-9
             swing = max(swing, np.linalg.norm(w - w0) / np.linalg.norm(w0))
     assert swing > 0.5  # the body rates did change a lot: it tumbled, it did not just spin

@@ -8,13 +8,25 @@ from pathlib import Path
 
 import pytest
 
+from firmware_bridge.airframe_params import px4_defaults
 from firmware_bridge.params import (
-    DEG, MAV_PARAM_TYPE_INT32, MAV_PARAM_TYPE_REAL32, ParamDef,
-    ParamDefinitionError, ParamStore, SetStatus, bind, decode_bytewise, decode_bytewise_bytes,
-    encode_bytewise, encode_bytewise_bytes, load_definitions, param_names, param_type_from_mav,
+    DEG,
+    MAV_PARAM_TYPE_INT32,
+    MAV_PARAM_TYPE_REAL32,
+    ParamDef,
+    ParamDefinitionError,
+    ParamStore,
+    SetStatus,
+    bind,
+    decode_bytewise,
+    decode_bytewise_bytes,
+    encode_bytewise,
+    encode_bytewise_bytes,
+    load_definitions,
+    param_names,
+    param_type_from_mav,
     parse_tsv,
 )
-from firmware_bridge.airframe_params import px4_defaults
 from sitl import Airframe
 
 X500_DEFAULTS = px4_defaults(Airframe.load("x500"))  # what the built-in autopilot flies the x500 with
@@ -320,7 +332,7 @@ def test_state_file_holds_only_non_defaults(x500_defs, state_file):
     store = ParamStore(x500_defs, state_file)
     store.set("MPC_THR_HOVER", 0.7)
     store.set("MPC_THR_HOVER", 0.59)
-    assert [l for l in state_file.read_text().splitlines() if not l.startswith("#")] == []
+    assert [line for line in state_file.read_text().splitlines() if not line.startswith("#")] == []
 
 
 def test_saved_values_survive_a_change_of_other_defaults(state_file):

@@ -10,8 +10,19 @@ from sitl.geodesy import Home, geodetic_to_ned
 from sitl.magnetic import MagneticField, field_ned_tesla
 from sitl.noise import RunRandom
 from sitl.rotation import euler_to_quat, quat_rotate_inverse
-from sitl.sensors import (BaroConfig, BaroReading, GpsConfig, GpsReading, ImuConfig, ImuReading, MagConfig,
-                          MagReading, SensorConfig, SensorSuite, Truth)
+from sitl.sensors import (
+    BaroConfig,
+    BaroReading,
+    GpsConfig,
+    GpsReading,
+    ImuConfig,
+    ImuReading,
+    MagConfig,
+    MagReading,
+    SensorConfig,
+    SensorSuite,
+    Truth,
+)
 
 G = 9.80665
 HOME = Home()
