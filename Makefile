@@ -1,10 +1,18 @@
-# Two commands on a fresh machine: `make run` and `make test`.
+# Three commands on a fresh machine: `make run`, `make test` and `make lint`.
 # Each (re)creates the local .venv from pyproject.toml when that file changes.
 PYTHON ?= python3.11
 VENV := .venv
 STAMP := $(VENV)/.installed
+LINT_STAMP := $(VENV)/.installed-lint
 
-.PHONY: run test bench clean
+# What ruff checks (all the rules in pyproject.toml) and `ruff format --check` covers. Issue 12
+# is rewriting most of the tree on several branches at once; until they are merged this is the
+# part already clean and formatted. Once the whole tree is formatted it becomes `.`.
+LINT_PATHS := $(filter-out sitl/loop.py sitl/clock.py sitl/simulation.py sitl/world.py,$(wildcard sitl/*.py)) \
+	$(wildcard firmware_bridge/autopilot/estimator*.py firmware_bridge/autopilot/mission*.py) \
+	firmware_bridge/autopilot/truth_estimator.py
+
+.PHONY: run test lint lint-ruff lint-types bench clean
 
 $(STAMP): pyproject.toml
 	@test -x $(VENV)/bin/python || $(PYTHON) -m venv $(VENV) || python3 -m venv $(VENV)
@@ -12,14 +20,28 @@ $(STAMP): pyproject.toml
 	$(VENV)/bin/python -m pip install --quiet -e '.[test]'
 	@touch $(STAMP)
 
+$(LINT_STAMP): $(STAMP)
+	$(VENV)/bin/python -m pip install --quiet -e '.[test,lint]'
+	@touch $(LINT_STAMP)
+
 run: $(STAMP)
 	$(VENV)/bin/sitl run $(ARGS)
 
 test: $(STAMP)
 	$(VENV)/bin/python -m pytest $(PYTEST_ARGS)
 
+# ruff (lint and format) and mypy (the files and strictness in pyproject.toml's [tool.mypy]).
+lint: lint-ruff lint-types
+
+lint-ruff: $(LINT_STAMP)
+	$(VENV)/bin/ruff check $(LINT_PATHS)
+	$(VENV)/bin/ruff format --check $(LINT_PATHS)
+
+lint-types: $(LINT_STAMP)
+	$(VENV)/bin/mypy
+
 bench: $(STAMP)
 	$(VENV)/bin/sitl bench physics
 
 clean:
-	rm -rf $(VENV) build *.egg-info
+	rm -rf $(VENV) build *.egg-info .mypy_cache .ruff_cache
