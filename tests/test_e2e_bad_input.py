@@ -27,22 +27,8 @@ import time
 import pytest
 from pymavlink.dialects.v20 import common as mavlink
 
-from fake_qgc import (
-    HOLD,
-    LAND,
-    NAN,
-    OFFBOARD,
-    ON_GROUND,
-    TAKEOFF,
-    Gcs,
-    distance_m,
-    int32_as_float,
-    is_,
-    offset_deg,
-    param_decoded,
-    param_raw,
-    running_vehicle,
-)
+from fake_qgc import (HOLD, LAND, NAN, OFFBOARD, ON_GROUND, TAKEOFF, Gcs, distance_m, int32_as_float,
+                      is_, offset_deg, param_decoded, param_raw, running_vehicle)
 
 M = mavlink
 SEED = 20261213

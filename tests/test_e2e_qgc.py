@@ -16,29 +16,9 @@ import time
 import pytest
 from pymavlink.dialects.v20 import common as mavlink
 
-from fake_qgc import (
-    HOLD,
-    IN_AIR,
-    LAND,
-    LANDING,
-    MISSION,
-    NAN,
-    ON_GROUND,
-    POSITION,
-    PROTOCOL_VERSION_ID,
-    PX4_MODES,
-    RETURN,
-    TAKEOFF,
-    TAKING_OFF,
-    Gcs,
-    distance_m,
-    int32_as_float,
-    is_,
-    offset_deg,
-    param_decoded,
-    param_raw,
-    running_vehicle,
-)
+from fake_qgc import (HOLD, IN_AIR, LAND, LANDING, MISSION, NAN, ON_GROUND, POSITION, PROTOCOL_VERSION_ID,
+                      PX4_MODES, RETURN, TAKEOFF, TAKING_OFF, Gcs, distance_m, int32_as_float,
+                      is_, offset_deg, param_decoded, param_raw, running_vehicle)
 
 M = mavlink
 ACK_TIMEOUT_S = 1.2  # QGC 5.1 command ack timeout (4.4/5.0: 3 s)
