@@ -1,6 +1,6 @@
 """Fly a Scenario through the real MAVLink path, in lockstep, deterministically.
 
-The vehicle is `sitl_cli.run.Vehicle` built in-process on ephemeral loopback ports; the
+The vehicle is sitl_runtime's built-in one, in-process on ephemeral loopback ports; the
 ground station is a UDP socket speaking pymavlink (HEARTBEAT at 1 Hz of simulated time,
 COMMAND_LONG/COMMAND_INT answered by COMMAND_ACK, PARAM_SET answered by PARAM_VALUE, the
 MISSION_COUNT / MISSION_REQUEST_INT / MISSION_ITEM_INT / MISSION_ACK upload, and the
@@ -31,7 +31,11 @@ from pymavlink.dialects.v20 import common as mavlink
 
 from sitl.clock import Pacer
 from sitl.geodesy import geodetic_to_ned, ned_to_geodetic
+from sitl.loop import run_loop
 from sitl.rotation import euler_to_quat
+from sitl_runtime.builtin import BuiltinPart, BuiltinVehicle, build_vehicle
+from sitl_runtime.lockstep import SimClient
+from sitl_runtime.options import CONTROL_PERIOD_US, RunOptions
 
 from .schema import (FAILURE_TYPES, FAILURE_UNITS, MODE_BY_CUSTOM, Condition, Expectation, MissionItemSpec,
                      Scenario, Step, custom_mode)
@@ -590,18 +594,19 @@ class Client:
 
 
 # ---------------------------------------------------------------------------- flying
-def _build_vehicle(sc: Scenario, gcs_port: int, api_port: int, log_dir: Path | None):
-    from sitl_cli.run import RunOptions, Vehicle
+def _build_vehicle(sc: Scenario, gcs_port: int, api_port: int, log_dir: Path | None) -> BuiltinVehicle:
     opts = RunOptions(airframe=sc.vehicle.airframe, home=sc.vehicle.home, seed=sc.metadata.seed,
                       wind_ned_m_s=sc.environment.steady_ned_m_s, turbulence=sc.environment.turbulence,
                       speed=None, gcs=("127.0.0.1", gcs_port), api=("127.0.0.1", api_port),
                       gcs_bind_port=0, api_bind_port=0, log_dir=log_dir, gusts=sc.environment.gusts,
                       battery_remaining=sc.vehicle.battery_remaining)
-    return Vehicle(opts, 0)
+    return build_vehicle(opts, 0)
 
 
 def _fly(sc: Scenario, result: ScenarioResult, log_dir: Path | None, speed: float | None,
          progress: Progress | None = None) -> None:
+    """The ground station and the script (a SimClient) before the vehicle (a BuiltinPart) on one
+    sitl.loop.run_loop; speed None: lockstep as fast as possible."""
     gcs = GroundStation()
     api_sink = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)  # the API link's peer: drained, unused
     api_sink.bind(("127.0.0.1", 0))
@@ -611,20 +616,22 @@ def _fly(sc: Scenario, result: ScenarioResult, log_dir: Path | None, speed: floa
         veh = _build_vehicle(sc, gcs.port, api_sink.getsockname()[1], log_dir)
         sim = veh.sim
         result.airframe = sim.vehicle.airframe.name
-        from sitl_runtime.options import CONTROL_RATE_HZ
-        period_us = 1_000_000 // CONTROL_RATE_HZ
-        steps = period_us // sim.physics_dt_us
-        client = Client(gcs, sc, veh, period_us)
+        client = Client(gcs, sc, veh, CONTROL_PERIOD_US)
         script = client.script()
         limit_us = round(sc.metadata.time_limit_s * 1e6)
         next_hb = 0
         next_trace = 0
         done = False
-        logs = veh.logs_truth
-        pacer = Pacer(speed)  # None: lockstep as fast as possible
-        while True:
-            t = sim.t_us
-            pacer.wait_until(t)
+
+        def act(t: int) -> bool:
+            """One control tick of the client at t: read the replies, sample, act; False: the flight is over."""
+            nonlocal next_hb, next_trace, done
+            gcs.receive(round(t * 1e-6, 6))  # what the vehicle answered at the last tick
+            try:
+                while api_sink.recv(65535):
+                    pass
+            except (BlockingIOError, OSError):
+                pass
             client.t_us = t
             if t >= next_trace:
                 _sample(result, veh, t)
@@ -635,13 +642,12 @@ def _fly(sc: Scenario, result: ScenarioResult, log_dir: Path | None, speed: floa
                     result.crash_detail = (f"impact {sim.vehicle.contact.last_impact_speed_m_s:.1f} m/s "
                                            f"at ({n:.1f}, {e:.1f}) m")
                     if sc.expects_crash:  # the outcome the scenario asked for: the flight ends here
-                        break
+                        return False
                     raise StepFailed(f"the vehicle crashed at t={t * 1e-6:.2f} s ({result.crash_detail})")
             if done:
-                break
+                return False
             if t >= limit_us:
                 raise StepFailed(f"time limit of {sc.metadata.time_limit_s:g} s reached ({gcs.summary()})")
-            # 1. the client acts: heartbeat, the step, the streams
             if t >= next_hb and gcs.vehicle is not None and not gcs.cut:
                 gcs.heartbeat()
                 next_hb = t + HEARTBEAT_PERIOD_US
@@ -652,21 +658,10 @@ def _fly(sc: Scenario, result: ScenarioResult, log_dir: Path | None, speed: floa
             except StopIteration:
                 done = True  # one last tick, then the trace's final sample
             client.pump()
-            # 2. the vehicle takes in, flies one control period and answers
-            veh.node.poll(t)
-            veh.node.flush()
-            for _ in range(steps):
-                sim.step()
-                if logs:
-                    veh.write_truth()
-            veh.node.tick(sim.t_us)
-            # 3. the client reads the replies
-            gcs.receive(round(sim.t_us * 1e-6, 6))
-            try:
-                while api_sink.recv(65535):
-                    pass
-            except (BlockingIOError, OSError):
-                pass
+            return True
+
+        vehicle = BuiltinPart([veh], Pacer(speed), poll_each_tick=True)
+        run_loop([SimClient(vehicle, act), vehicle])
     finally:
         result.sim_time_s = veh.sim.t_us * 1e-6 if veh is not None else 0.0
         result.modes = list(gcs.modes)
@@ -685,7 +680,7 @@ def _fly(sc: Scenario, result: ScenarioResult, log_dir: Path | None, speed: floa
 _NAN3 = (math.nan, math.nan, math.nan)
 
 
-def _sample(result: ScenarioResult, veh: Any, t_us: int) -> None:
+def _sample(result: ScenarioResult, veh: BuiltinVehicle, t_us: int) -> None:
     sim = veh.sim
     s = sim.vehicle.state
     roll, pitch, yaw = s.euler

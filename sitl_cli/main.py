@@ -6,6 +6,10 @@ import argparse
 import logging
 import sys
 from pathlib import Path
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    from sitl_runtime.options import RunOptions
 
 
 def _speed(text: str) -> float | None:
@@ -42,8 +46,16 @@ def _items(parse_one):
     return parse
 
 
+def parse_pair(text: str, default_host: str = "127.0.0.1") -> tuple[str, int]:
+    """HOST:PORT (or :PORT, PORT on default_host) as (host, port)."""
+    host, _, port = text.rpartition(":")
+    p = int(port)
+    if not 0 < p < 65536:
+        raise ValueError(f"port out of range in {text!r}")
+    return (host or default_host, p)
+
+
 def _peer(text: str) -> tuple[str, int]:
-    from .run import parse_pair
     try:
         return parse_pair(text)
     except ValueError:
@@ -146,38 +158,8 @@ def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
         if args.command == "run":
-            from sitl import Home
-            from .run import RunOptions, run
-            if args.instances < 1 or args.instances > 250:
-                raise ValueError("--instances must be between 1 and 250")
-            opts = RunOptions(
-                airframe=args.airframe, home=Home(*args.home) if args.home else Home(), seed=args.seed,
-                wind_ned_m_s=args.wind, turbulence=_turbulence(args.turbulence), speed=args.speed,
-                instances=args.instances, gcs=args.gcs, api=args.api, bind=args.bind, log_dir=args.log,
-                state_dir=args.state_dir, estimator=args.estimator, noise=not args.no_noise,
-                duration_s=args.duration, processes=args.processes, scale_timeouts=True)
-            if args.processes is not None and args.processes < 1:
-                raise ValueError("--processes must be at least 1")
-            if args.inject and args.firmware == "builtin":
-                raise ValueError("--inject is for --firmware px4 or ardupilot; the built-in autopilot takes "
-                                 "MAV_CMD_INJECT_FAILURE (e.g. MAVSDK's failure plugin)")
-            if args.firmware == "px4":
-                from sitl.faults import parse_injection
-                from firmware_bridge.px4.serve import run_px4
-                if not 0 < args.px4_port < 65536 - args.instances:
-                    raise ValueError(f"--px4-port {args.px4_port} is out of range")
-                for spec in args.inject:
-                    parse_injection(spec)  # a bad spec: one clear error before anything starts
-                opts.px4_port, opts.inject = args.px4_port, tuple(args.inject)
-                run_px4(opts)
-            elif args.firmware == "ardupilot":
-                from firmware_bridge.ardupilot.serve import run_ardupilot
-                if not 0 <= args.ardupilot_port <= 65535 - 10 * (args.instances - 1):
-                    raise ValueError(f"--ardupilot-port {args.ardupilot_port} is out of range")
-                opts.inject = tuple(args.inject)  # checked before anything binds (serve.motor_injections)
-                run_ardupilot(opts, port_base=args.ardupilot_port)
-            else:
-                run(opts)
+            from sitl_runtime.root import run
+            run(run_options(args))
         elif args.command == "bench" and args.what == "link":
             from .bench_link import print_link
             print_link(commands=args.commands, stream_s=args.stream_seconds,
@@ -210,6 +192,35 @@ def main(argv: list[str] | None = None) -> int:
         print(f"sitl: error: {e}", file=sys.stderr)
         return 2
     return 0
+
+
+def run_options(args: argparse.Namespace) -> RunOptions:
+    """`sitl run`'s arguments as RunOptions, checked (ValueError with the reason)."""
+    from sitl import Home
+    from sitl.faults import parse_injection
+    from sitl_runtime.options import RunOptions
+    if args.instances < 1 or args.instances > 250:
+        raise ValueError("--instances must be between 1 and 250")
+    if args.processes is not None and args.processes < 1:
+        raise ValueError("--processes must be at least 1")
+    if args.inject and args.firmware == "builtin":
+        raise ValueError("--inject is for --firmware px4 or ardupilot; the built-in autopilot takes "
+                         "MAV_CMD_INJECT_FAILURE (e.g. MAVSDK's failure plugin)")
+    if args.firmware == "px4":
+        if not 0 < args.px4_port < 65536 - args.instances:
+            raise ValueError(f"--px4-port {args.px4_port} is out of range")
+        for spec in args.inject:
+            parse_injection(spec)  # a bad spec: one clear error before anything starts
+    if args.firmware == "ardupilot" and not 0 <= args.ardupilot_port <= 65535 - 10 * (args.instances - 1):
+        raise ValueError(f"--ardupilot-port {args.ardupilot_port} is out of range")
+    # ardupilot's --inject is checked before anything binds (serve.motor_injections)
+    return RunOptions(
+        airframe=args.airframe, home=Home(*args.home) if args.home else Home(), seed=args.seed,
+        wind_ned_m_s=args.wind, turbulence=_turbulence(args.turbulence), speed=args.speed,
+        instances=args.instances, gcs=args.gcs, api=args.api, bind=args.bind, log_dir=args.log,
+        state_dir=args.state_dir, estimator=args.estimator, noise=not args.no_noise,
+        duration_s=args.duration, processes=args.processes, scale_timeouts=True, firmware=args.firmware,
+        px4_port=args.px4_port, ardupilot_port=args.ardupilot_port, inject=tuple(args.inject))
 
 
 def _turbulence(text: str) -> str | float:

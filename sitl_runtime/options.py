@@ -13,8 +13,10 @@ from pathlib import Path
 
 from firmware_bridge.params import SITL_DEFAULTS, load_definitions
 from sitl import Home
+from sitl.world import WorldSpec
 
-CONTROL_RATE_HZ = 250
+CONTROL_RATE_HZ = 250  # the built-in autopilot's control loop and the MAVLink side's tick (simulated time)
+CONTROL_PERIOD_US = 1_000_000 // CONTROL_RATE_HZ
 # PX4 init.d-posix/rcS: multiplied by PX4_SIM_SPEED_FACTOR
 SPEED_SCALED_TIMEOUTS = ("COM_DL_LOSS_T", "COM_RC_LOSS_T", "COM_OF_LOSS_T", "COM_OBC_LOSS_T")
 AS_FAST_AS_POSSIBLE_FACTOR = 100.0  # the factor they get with --speed max (the top of its range)
@@ -47,6 +49,11 @@ class RunOptions:
     px4_port: int = 4560  # --firmware px4: instance i listens for PX4 on TCP px4_port + i
     ardupilot_port: int = 9002  # --firmware ardupilot: instance i listens for ArduPilot on UDP ardupilot_port + 10 i
     inject: tuple[str, ...] = ()  # --firmware px4/ardupilot: failures WHAT:FAULT@S (firmware_bridge.external)
+
+    def world_spec(self) -> WorldSpec:
+        """What every vehicle's world of this run is made of (sitl.world.build_world)."""
+        return WorldSpec(airframe=self.airframe, home=self.home, seed=self.seed, wind_ned_m_s=self.wind_ned_m_s,
+                         turbulence=self.turbulence, gusts=tuple(self.gusts), battery_remaining=self.battery_remaining)
 
 
 @functools.lru_cache(maxsize=None)

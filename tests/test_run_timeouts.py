@@ -3,13 +3,15 @@ PX4_SIM_SPEED_FACTOR; a value saved in the state dir is the user's and is kept."
 
 from __future__ import annotations
 
-from sitl_cli.run import RunOptions, Vehicle
+from sitl_runtime.builtin import BuiltinVehicle as Vehicle
+from sitl_runtime.builtin import build_vehicle
+from sitl_runtime.options import RunOptions
 
 
 def _vehicle(tmp_path, speed, state_dir=None) -> Vehicle:
     opts = RunOptions(speed=speed, scale_timeouts=True, gcs_bind_port=0, api_bind_port=0,
                       gcs=("127.0.0.1", 9), api=("127.0.0.1", 9), state_dir=state_dir)
-    return Vehicle(opts, 0)
+    return build_vehicle(opts, 0)
 
 
 def test_speed_factor_scales_the_link_loss_timeouts(tmp_path):

@@ -24,7 +24,7 @@ _NUMBER = re.compile(r"[-+]?\d+(?:\.\d+)?(?:[eE][-+]?\d+)?")
 def warm() -> int:
     """Import the flight's modules (run once per worker at start-up); returns the pid."""
     import scenarios.runner  # noqa: F401
-    import sitl_cli.run  # noqa: F401
+    import sitl_runtime.builtin  # noqa: F401
     return os.getpid()
 
 
