@@ -53,15 +53,15 @@ def print_physics(seconds: float, airframe: str = "x500") -> None:
 
 def bench_flight(seed: int = 1) -> dict[str, float]:
     """Takeoff, a 4-point mission and landing, in lockstep as fast as possible, full stack."""
-    from firmware_bridge.autopilot.autopilot import Autopilot
     from firmware_bridge.autopilot.mission import MissionItem
     from sitl.geodesy import ned_to_geodetic
+    from sitl_runtime.builtin import build_flight
+    from sitl_runtime.options import RunOptions
 
-    af = Airframe.load("x500")
-    env = Environment()
-    sim = Simulation(af, env, SensorConfig(), seed=seed)
-    ap = Autopilot(af, env.home, magnetic=env.magnetic)
-    sim.attach(ap)
+    # the built-in vehicle of `sitl run` without its network side, on an ideal supply (as the
+    # figure has always been measured: the pack's model is a few % of a step)
+    sim, ap = build_flight(RunOptions(seed=seed), battery=None)
+    env = sim.environment
 
     def item(seq: int, command: int, north: float, east: float, alt: float) -> MissionItem:
         lat, lon, _ = ned_to_geodetic(env.home, north, east, 0.0)

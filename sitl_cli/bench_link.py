@@ -1,10 +1,9 @@
 """`sitl bench link`: the MAVLink side and the run loop under load. Prints figures, never
 asserts on time.
 
-The vehicle runs as a child process (`python -m sitl_cli.bench_link --child CONFIG`, the
-same `Runner` as `sitl run`) with every port ephemeral and its remotes pointed at sockets
-of this process, so it never touches 14540/14550 and the clients here do not share its
-interpreter:
+The vehicle runs as a child process (sitl_cli.bench_link_child: the same root as `sitl run`)
+with every port ephemeral and its remotes pointed at sockets of this process, so it never
+touches 14540/14550 and the clients here do not share its interpreter:
 
 (a) command latency: COMMAND_LONG REQUEST_MESSAGE(AUTOPILOT_VERSION) from a raw UDP
     client, wall time from send to its COMMAND_ACK, at 1x real time;
@@ -23,23 +22,18 @@ same tick rate, measures how late the machine itself wakes a process in the same
 from __future__ import annotations
 
 import bisect
-import json
-import logging
 import os
 import random
-import select
-import signal
 import socket
 import subprocess
-import sys
-import tempfile
 import threading
 import time
-from dataclasses import dataclass, field
-from pathlib import Path
 from typing import Any
 
-TICK_US = 4000  # the run loop's control period (250 Hz)
+from sitl_runtime.options import CONTROL_PERIOD_US
+
+from .bench_link_child import FloorProbe, floor_text, free_udp_port, percentile, proc_tree_cpu_s, spawn, udp_socket
+
 CLIENT_SYSID, CLIENT_COMPID = 245, 190  # as MAVSDK's ground station
 MSG_COMMAND_ACK = 77
 CMD_REQUEST_MESSAGE = 512
@@ -50,32 +44,6 @@ TARGET_LATENESS_P99_MS = 1.0
 TARGET_RATE_ERROR_PCT = 2.0
 TARGET_INSTANCES = 50
 KEPT_REAL_TIME = 0.99  # simulated / wall time over a run at 1x that counts as real time
-
-
-# ----------------------------------------------------------------------------- small tools
-def percentile(values: list[float], q: float) -> float:
-    """Nearest-rank percentile (q in 0..100); NaN for no values."""
-    if not values:
-        return float("nan")
-    s = sorted(values)
-    k = max(0, min(len(s) - 1, round(q / 100.0 * len(s) + 0.5) - 1))
-    return s[k]
-
-
-def _free_udp_port(host: str = "127.0.0.1") -> int:
-    """A port the kernel picks (bind to 0), released for a client that must be told a port."""
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind((host, 0))
-        return s.getsockname()[1]
-
-
-def _udp_socket(timeout: float | None = None, rcvbuf: int | None = None) -> socket.socket:
-    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    if rcvbuf:
-        s.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, rcvbuf)
-    s.bind(("127.0.0.1", 0))
-    s.settimeout(timeout)
-    return s
 
 
 def _msg_id(frame: bytes) -> int:
@@ -104,155 +72,6 @@ def _decode(parser, frame: bytes) -> list[Any]:
     return [m for m in msgs if m.get_type() != "BAD_DATA"]
 
 
-def _proc_tree_cpu_s(root: int) -> float:
-    """User + system CPU seconds of root and all its descendants, from /proc/<pid>/stat."""
-    tck = os.sysconf("SC_CLK_TCK")
-    parent: dict[int, int] = {}
-    cpu: dict[int, float] = {}
-    for entry in os.listdir("/proc"):
-        if not entry.isdigit():
-            continue
-        try:
-            with open(f"/proc/{entry}/stat") as f:
-                stat = f.read()
-        except OSError:
-            continue
-        fields = stat[stat.rfind(")") + 2:].split()  # after "pid (comm) "
-        pid = int(entry)
-        parent[pid] = int(fields[1])
-        cpu[pid] = (int(fields[11]) + int(fields[12])) / tck  # utime, stime
-    total, todo = 0.0, [root]
-    while todo:
-        pid = todo.pop()
-        total += cpu.get(pid, 0.0)
-        todo.extend(child for child, ppid in parent.items() if ppid == pid)
-    return total
-
-
-# ----------------------------------------------------------------------------- the child vehicle
-def child_main(config: dict) -> None:
-    """`sitl run` (sitl_cli.run.run, worker processes included) on ephemeral ports, remotes as configured.
-
-    Each process prints one JSON line {"ports": {index: [gcs, api]}} once its vehicles are
-    built, and one {"result": ...} with its Pacer's lateness record (ticks at or after
-    skip_s of simulated time) when they stop.
-    """
-    from .run import RunOptions, run
-    logging.basicConfig(level=logging.INFO, format="%(levelname)s %(name)s: %(message)s")
-    opts = RunOptions(speed=config.get("speed", 1.0), instances=int(config.get("instances", 1)),
-                      gcs_bind_port=0, api_bind_port=0, duration_s=config.get("duration_s"),
-                      seed=int(config.get("seed", 0)), processes=config.get("processes"), scale_timeouts=True)
-    gcs = tuple(config["gcs"]) if config.get("gcs") else None
-    api = tuple(config["api"]) if config.get("api") else None
-    skip = int(round(float(config.get("skip_s", 0.0)) * 1e6 / TICK_US))
-
-    def setup(runner):
-        for v in runner.vehicles:
-            v.node.links[0].remote = gcs
-            v.node.links[1].remote = api
-        runner.pacer.keep_lateness = True
-        _emit({"ports": {v.index: [link.local[1] for link in v.node.links] for v in runner.vehicles}})
-        wall0 = time.monotonic()
-
-        def finish():
-            late = runner.pacer.lateness_s[skip:]
-            _emit({"result": {
-                "vehicles": len(runner.vehicles), "sim_s": runner.vehicles[0].sim.t_us * 1e-6,
-                "wall_s": time.monotonic() - wall0, "warned": runner.pacer.warned, "ticks": len(late),
-                "late_p50_ms": percentile(late, 50) * 1e3, "late_p99_ms": percentile(late, 99) * 1e3,
-                "late_max_ms": max(late, default=float("nan")) * 1e3,
-                "late_over_1ms": sum(1 for x in late if x > 1e-3)}})
-        return finish
-
-    run(opts, setup)
-
-
-def _emit(obj: dict) -> None:
-    """One JSON line in one write: the processes of a child share its stdout (and PYTHONUNBUFFERED
-    would make print() write the newline separately)."""
-    sys.stdout.write(json.dumps(obj) + "\n")
-    sys.stdout.flush()
-
-
-def _combine(results: list[dict]) -> dict:
-    """One figure set for all processes: the worst of each."""
-    if not results:
-        return {}
-    if len(results) == 1:
-        return results[0]
-    return {"vehicles": sum(r["vehicles"] for r in results), "sim_s": min(r["sim_s"] for r in results),
-            "wall_s": max(r["wall_s"] for r in results), "warned": any(r["warned"] for r in results),
-            "ticks": min(r["ticks"] for r in results), "processes": len(results),
-            **{k: max(r[k] for r in results) for k in ("late_p50_ms", "late_p99_ms", "late_max_ms", "late_over_1ms")}}
-
-
-@dataclass
-class Child:
-    proc: subprocess.Popen
-    ports: dict[int, list[int]]
-    stderr_path: Path
-    result: dict = field(default_factory=dict)
-
-    def stop(self, timeout: float = 30.0) -> dict:
-        """SIGTERM (if still running), wait, and return the figures of its processes combined."""
-        if self.proc.poll() is None:
-            self.proc.send_signal(signal.SIGTERM)
-        try:
-            out, _ = self.proc.communicate(timeout=timeout)
-        except subprocess.TimeoutExpired:
-            self.proc.kill()
-            out, _ = self.proc.communicate()
-        results = []
-        for line in (out or "").splitlines():
-            if line.startswith("{"):
-                msg = json.loads(line)
-                if "result" in msg:
-                    results.append(msg["result"])
-        self.result = _combine(results)
-        return self.result
-
-    def log(self) -> str:
-        try:
-            return self.stderr_path.read_text()
-        except OSError:
-            return ""
-
-    def close(self) -> None:
-        if self.proc.poll() is None:
-            self.proc.kill()
-            self.proc.wait()
-        try:
-            self.stderr_path.unlink()
-        except OSError:
-            pass
-
-
-def spawn(config: dict, start_timeout_s: float = 120.0) -> Child:
-    """Start a child vehicle process and wait until all its vehicles' ports are bound."""
-    fd, name = tempfile.mkstemp(prefix="sitl-bench-link-", suffix=".log")
-    with os.fdopen(fd, "w") as err:
-        proc = subprocess.Popen([sys.executable, "-m", "sitl_cli.bench_link", "--child", json.dumps(config)],
-                                stdout=subprocess.PIPE, stderr=err, stdin=subprocess.DEVNULL, text=True)
-    child = Child(proc, {}, Path(name))
-    want = int(config.get("instances", 1))
-    timer = threading.Timer(start_timeout_s, proc.kill)  # a child that never comes up ends readline
-    timer.start()
-    try:
-        while len(child.ports) < want:
-            line = proc.stdout.readline()
-            if not line:
-                break
-            if line.startswith("{"):
-                child.ports.update({int(k): v for k, v in json.loads(line).get("ports", {}).items()})
-    finally:
-        timer.cancel()
-    if len(child.ports) < want:
-        log = child.log()
-        child.close()
-        raise RuntimeError(f"bench link: the vehicle process did not start:\n{log[-2000:]}")
-    return child
-
-
 # ----------------------------------------------------------------------------- (a) command latency
 def bench_commands(count: int = 500, speed: float = 1.0, seed: int = 1) -> dict:
     """COMMAND_LONG REQUEST_MESSAGE(AUTOPILOT_VERSION) -> COMMAND_ACK, wall time, one at a time,
@@ -260,7 +79,7 @@ def bench_commands(count: int = 500, speed: float = 1.0, seed: int = 1) -> dict:
     from pymavlink.dialects.v20 import common as mavlink
     rng = random.Random(seed)
     child = spawn({"speed": speed, "gcs": None, "api": None})
-    sock = _udp_socket(timeout=1.0)
+    sock = udp_socket(timeout=1.0)
     try:
         vehicle = ("127.0.0.1", child.ports[0][1])  # vehicle 1's API link
         enc = mavlink.MAVLink(None, srcSystem=CLIENT_SYSID, srcComponent=CLIENT_COMPID)
@@ -268,9 +87,9 @@ def bench_commands(count: int = 500, speed: float = 1.0, seed: int = 1) -> dict:
         sock.sendto(enc.heartbeat_encode(6, 8, 0, 0, 4).pack(enc), vehicle)  # a GCS heartbeat first
         latencies, timeouts, not_accepted = [], 0, 0
         warmup = 10
-        probe = FloorProbe(count * (TICK_US * 1e-6 / speed + 0.5e-3))  # about as long as the commands take
+        probe = FloorProbe(count * (CONTROL_PERIOD_US * 1e-6 / speed + 0.5e-3))  # about as long as the commands take
         for i in range(warmup + count):
-            time.sleep(rng.uniform(0.0, 2 * TICK_US * 1e-6 / speed))
+            time.sleep(rng.uniform(0.0, 2 * CONTROL_PERIOD_US * 1e-6 / speed))
             frame = enc.command_long_encode(1, 1, CMD_REQUEST_MESSAGE, 0, MSG_AUTOPILOT_VERSION,
                                             0, 0, 0, 0, 0, 0).pack(enc)
             t0 = time.perf_counter()
@@ -313,7 +132,7 @@ def print_commands(count: int) -> dict:
     print(f"  p50 {r['p50_ms']:.2f} ms  p99 {r['p99_ms']:.2f} ms  max {r['max_ms']:.2f} ms  "
           f"({r['acked']} acked, {r['timeouts']} timed out, {r['not_accepted']} not accepted)")
     print(f"  target p99 < {TARGET_COMMAND_P99_MS:g} ms: {'met' if ok else 'NOT met'}  (machine floor meanwhile: "
-          f"{_floor_text(r['floor'])})")
+          f"{floor_text(r['floor'])})")
     return r
 
 
@@ -328,7 +147,7 @@ class Listener:
     """Receives every datagram on a socket in a thread, stamped with the wall clock."""
 
     def __init__(self):
-        self.sock = _udp_socket(timeout=0.2, rcvbuf=1 << 22)
+        self.sock = udp_socket(timeout=0.2, rcvbuf=1 << 22)
         self.addr = self.sock.getsockname()
         self.frames: list[tuple[float, bytes]] = []
         self._stop = threading.Event()
@@ -413,7 +232,7 @@ def bench_streams(speed: float, sim_s: float = 10.0, warmup_s: float | None = No
                        "duration_s": warmup_s + sim_s + 0.1, "skip_s": warmup_s})
         try:
             time.sleep(warmup_s / speed)
-            probe = FloorProbe(sim_s / speed, TICK_US * 1e-6 / speed)
+            probe = FloorProbe(sim_s / speed, CONTROL_PERIOD_US * 1e-6 / speed)
             try:
                 child.proc.wait(timeout=(warmup_s + sim_s) / speed * 3 + 60)
             except subprocess.TimeoutExpired:
@@ -429,45 +248,6 @@ def bench_streams(speed: float, sim_s: float = 10.0, warmup_s: float | None = No
             "rates": stream_rates(listener.frames, speed, warmup_s, warmup_s + sim_s)}
 
 
-def timer_baseline(seconds: float = 2.0, period_s: float = TICK_US * 1e-6) -> dict:
-    """How late a bare select() loop with no work wakes at 250 Hz on this machine now: the
-    floor under the run loop's tick lateness (other load, a virtual CPU's wake-up)."""
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        late = []
-        due = time.monotonic()
-        for _ in range(max(1, round(seconds / period_s))):
-            due += period_s
-            wait = due - time.monotonic()
-            if wait > 0:
-                select.select([s], [], [], wait)
-            late.append(time.monotonic() - due)
-    ms = [x * 1e3 for x in late]
-    return {"p50_ms": percentile(ms, 50), "p99_ms": percentile(ms, 99), "max_ms": max(ms)}
-
-
-class FloorProbe:
-    """timer_baseline in its own process, alongside a measurement: how late the machine
-    itself wakes a process in the same wall window."""
-
-    def __init__(self, seconds: float, period_s: float = TICK_US * 1e-6):
-        self.proc = subprocess.Popen([sys.executable, "-m", "sitl_cli.bench_link", "--probe", repr(seconds),
-                                      repr(period_s)], stdout=subprocess.PIPE, stdin=subprocess.DEVNULL, text=True)
-
-    def result(self, timeout: float = 60.0) -> dict:
-        try:
-            out, _ = self.proc.communicate(timeout=timeout)
-            return json.loads(out.strip().splitlines()[-1])
-        except (subprocess.TimeoutExpired, ValueError, IndexError):
-            self.proc.kill()
-            self.proc.wait()
-            return {"p50_ms": float("nan"), "p99_ms": float("nan"), "max_ms": float("nan")}
-
-
-def _floor_text(f: dict) -> str:
-    return f"p50 {f['p50_ms']:.3f} ms  p99 {f['p99_ms']:.3f} ms  max {f['max_ms']:.3f} ms"
-
-
 def print_streams(speeds: tuple[float, ...], sim_s: float) -> list[dict]:
     results = []
     for speed in speeds:
@@ -481,7 +261,7 @@ def print_streams(speeds: tuple[float, ...], sim_s: float) -> list[dict]:
               f"({c.get('late_over_1ms', 0)} ticks > 1 ms)  target p99 < {TARGET_LATENESS_P99_MS:g} ms: "
               f"{'met' if ok else 'NOT met'}")
         print(f"  machine floor in the same window (a bare select() loop at the same tick rate, doing nothing, "
-              f"in another process): {_floor_text(r['floor'])}")
+              f"in another process): {floor_text(r['floor'])}")
         worst = 0.0
         parts = []
         for name, s in r["rates"].items():
@@ -557,7 +337,7 @@ def _mavsdk_flight(url: str, result: dict, cancel: threading.Event) -> None:
 
 def bench_mavsdk(speed: float | None, wall_limit_s: float = 90.0) -> dict:
     """One MAVSDK takeoff-mission-land at `speed` (None: as fast as possible), bounded in wall time."""
-    port = _free_udp_port()
+    port = free_udp_port()
     child = spawn({"speed": speed, "gcs": None, "api": ["127.0.0.1", port]})
     result: dict = {"speed": speed, "passed": False, "stage": "start"}
     cancel = threading.Event()
@@ -613,17 +393,17 @@ def bench_cpu(instances: int, seconds: float = 10.0, settle_s: float | None = No
     settle_s (default min(3 s, seconds)) of running; processes as `sitl run --processes`
     (default: as it decides)."""
     settle_s = min(3.0, seconds) if settle_s is None else settle_s
-    sink = _udp_socket()
+    sink = udp_socket()
     try:
         addr = list(sink.getsockname())
         child = spawn({"speed": 1.0, "instances": instances, "gcs": addr, "api": addr, "skip_s": settle_s,
                        "processes": processes})
         try:
             time.sleep(settle_s)
-            c0, w0 = _proc_tree_cpu_s(child.proc.pid), time.monotonic()
+            c0, w0 = proc_tree_cpu_s(child.proc.pid), time.monotonic()
             probe = FloorProbe(seconds)
             time.sleep(seconds)
-            c1, w1 = _proc_tree_cpu_s(child.proc.pid), time.monotonic()
+            c1, w1 = proc_tree_cpu_s(child.proc.pid), time.monotonic()
             floor = probe.result()
             final = child.stop()
             warned = "cannot keep up" in child.log()
@@ -670,13 +450,3 @@ def print_link(commands: int = 500, stream_s: float = 10.0, speeds: tuple = (5.0
         print_mavsdk(tuple(speeds), flight_wall_s)
     if instances:
         print_cpu(tuple(instances), cpu_s)
-
-
-if __name__ == "__main__":
-    if len(sys.argv) == 3 and sys.argv[1] == "--child":
-        child_main(json.loads(sys.argv[2]))
-    elif len(sys.argv) == 4 and sys.argv[1] == "--probe":
-        print(json.dumps(timer_baseline(float(sys.argv[2]), float(sys.argv[3]))), flush=True)
-    else:
-        print("usage: sitl bench link (this module's --child mode is for the benchmark itself)", file=sys.stderr)
-        sys.exit(2)

@@ -3,12 +3,11 @@ PX4_SIM_SPEED_FACTOR; a value saved in the state dir is the user's and is kept."
 
 from __future__ import annotations
 
-from sitl_runtime.builtin import BuiltinVehicle as Vehicle
-from sitl_runtime.builtin import build_vehicle
+from sitl_runtime.builtin import BuiltinVehicle, build_vehicle
 from sitl_runtime.options import RunOptions
 
 
-def _vehicle(tmp_path, speed, state_dir=None) -> Vehicle:
+def _vehicle(tmp_path, speed, state_dir=None) -> BuiltinVehicle:
     opts = RunOptions(speed=speed, scale_timeouts=True, gcs_bind_port=0, api_bind_port=0,
                       gcs=("127.0.0.1", 9), api=("127.0.0.1", 9), state_dir=state_dir)
     return build_vehicle(opts, 0)
