@@ -15,7 +15,7 @@ from typing import TextIO
 
 from .simulation import Simulation
 
-TRUTH_CSV_PERIOD_US = 20_000  # 50 Hz, as sitl_cli.run.CSV_PERIOD_US
+TRUTH_CSV_PERIOD_US = 20_000  # 50 Hz of simulated time
 STATE_CSV_COLUMNS = ("t_s", "north_m", "east_m", "down_m", "vn_m_s", "ve_m_s", "vd_m_s",
                      "qw", "qx", "qy", "qz", "p_rad_s", "q_rad_s", "r_rad_s")
 
