@@ -1,7 +1,7 @@
 """Shared pieces of the bridges to real firmware (PX4's simulator MAVLink API, ArduPilot's
 JSON backend): the world without the built-in autopilot, matching our rotors to a
 firmware's motor table, the thrust-curve fit both firmwares' parameters use, the sensor
-noise floor, and the world as a bridge gets it.
+noise floor, and the vehicle as a bridge gets it from the composition root (ExternalVehicle).
 
 What a bridge owns is only its protocol and its clock; everything here is the same for
 both. PX4 takes our rotor order as its own (the exported CA_ROTORn_* are our rotors in our
@@ -15,16 +15,13 @@ from __future__ import annotations
 
 import logging
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, replace
 from pathlib import Path
-from typing import Any
 
 from sitl import Airframe, SensorConfig, Simulation
-from sitl import world as sitl_world
 from sitl.airframe import presets
-from sitl.battery import BatteryConfig
-from sitl.world import WorldSpec
+from sitl.faults import Injection
 
 log = logging.getLogger(__name__)
 
@@ -186,17 +183,29 @@ def sensor_config(noise: bool, floor: bool = True) -> SensorConfig:
     return SensorConfig(lift(cfg.imu), lift(cfg.mag), lift(cfg.baro), cfg.gps)
 
 
-# --------------------------------------------------------------------------- the world
+# --------------------------------------------------------------------------- the vehicle
 
 
-def world_spec(opts: Any) -> WorldSpec:
-    """The WorldSpec of run options (sitl_runtime.options.RunOptions: the fields of the same names)."""
-    return WorldSpec(airframe=opts.airframe, home=opts.home, seed=opts.seed, wind_ned_m_s=opts.wind_ned_m_s,
-                     turbulence=opts.turbulence, gusts=tuple(opts.gusts), battery_remaining=opts.battery_remaining)
+@dataclass(frozen=True)
+class ExternalVehicle:
+    """One vehicle flown by a real firmware, as the composition root (sitl_runtime/bridges.py) hands
+    it to a bridge: everything a bridge needs besides its protocol, already built and checked.
 
+    The world comes from make_world, the same start state every call (sitl.world.build_world with
+    sensor_config and the BatteryConfig defaults that the firmware parameter files describe), so a
+    firmware restart restarts the vehicle exactly. Times are simulated seconds since the (re)start.
+    """
 
-def build_world(opts: Any, index: int = 0) -> Simulation:
-    """The world a firmware bridge flies: sitl.world.build_world with the floored sensors of
-    sensor_config(opts.noise) and the BatteryConfig defaults (which the BAT1_* of the
-    firmware parameter files describe)."""
-    return sitl_world.build_world(world_spec(opts), index, sensors=sensor_config(opts.noise), battery=BatteryConfig())
+    index: int  # 0-based instance: MAVLink system 1 + index, "vehicle index+1" in logs and log file names
+    make_world: Callable[[], Simulation]  # the vehicle at its start state; called again at every restart
+    port: int  # where the firmware finds us: TCP (PX4) or UDP (ArduPilot); 0 = an ephemeral port
+    bind: str = "127.0.0.1"  # the address that port is bound on
+    injections: tuple[Injection, ...] = ()  # failures on the simulated clock; motors 0-based, our rotor order
+    log_dir: Path | None = None  # tlog and truth CSV (sitl.truth_csv.log_paths) go here; None: no logs
+    duration_s: float | None = None  # simulated time (s) after which the vehicle is finished; None: until stopped
+    speed: float | None = 1.0  # the pacer (sitl.clock.Pacer): times real time; None: as fast as the firmware goes
+
+    @property
+    def end_us(self) -> int | None:
+        """duration_s in simulated microseconds (None: no end)."""
+        return None if self.duration_s is None else round(self.duration_s * 1e6)

@@ -163,19 +163,20 @@ def main(argv: list[str] | None = None) -> int:
                                  "MAV_CMD_INJECT_FAILURE (e.g. MAVSDK's failure plugin)")
             if args.firmware == "px4":
                 from sitl.faults import parse_injection
-                from firmware_bridge.px4.serve import run_px4
+                from sitl_runtime.bridges import px4_parts, run_parts
                 if not 0 < args.px4_port < 65536 - args.instances:
                     raise ValueError(f"--px4-port {args.px4_port} is out of range")
                 for spec in args.inject:
                     parse_injection(spec)  # a bad spec: one clear error before anything starts
                 opts.px4_port, opts.inject = args.px4_port, tuple(args.inject)
-                run_px4(opts)
+                run_parts(*px4_parts(opts))
             elif args.firmware == "ardupilot":
-                from firmware_bridge.ardupilot.serve import run_ardupilot
+                from sitl_runtime.bridges import ardupilot_parts, run_parts
                 if not 0 <= args.ardupilot_port <= 65535 - 10 * (args.instances - 1):
                     raise ValueError(f"--ardupilot-port {args.ardupilot_port} is out of range")
-                opts.inject = tuple(args.inject)  # checked before anything binds (serve.motor_injections)
-                run_ardupilot(opts, port_base=args.ardupilot_port)
+                opts.inject = tuple(args.inject)  # checked before anything binds (ardupilot_parts)
+                opts.ardupilot_port = args.ardupilot_port
+                run_parts(*ardupilot_parts(opts))
             else:
                 run(opts)
         elif args.command == "bench" and args.what == "link":

@@ -35,11 +35,11 @@ from firmware_bridge.autopilot.autopilot import Autopilot
 from firmware_bridge.inject_failure import FaultInjector
 from firmware_bridge.mavlink.link import UdpLink
 from firmware_bridge.mavlink.node import VehicleNode
-from firmware_bridge.external import world_spec
 from sitl import Airframe, SensorConfig
 from sitl.clock import Pacer
 from sitl.truth_csv import TruthCsv, log_paths
 from sitl.world import build_world
+from sitl_runtime.bridges import world_spec
 from sitl_runtime.options import CONTROL_RATE_HZ, RunOptions, speed_scaled_timeouts
 
 log = logging.getLogger("sitl.run")

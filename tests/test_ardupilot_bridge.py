@@ -4,8 +4,8 @@ No ArduPilot binary here: ArduPilotPeer speaks ArduPilot's side as SIM_JSON.cpp 
 (firmware_bridge.md B): one servo frame, then wait for the answer; frame_count + 1 only
 after a valid answer; resend the same frame when none comes; read the last line between
 newlines with ArduPilot's own strstr/sscanf rules (so a format ArduPilot could not parse
-fails here). The bridge runs in a thread of the test process; one test runs the `sitl`
-command as a subprocess.
+fails here). The bridge's parts (sitl_runtime.bridges.ardupilot_parts) run in sitl.loop.run_loop
+in a thread of the test process; one test runs the `sitl` command as a subprocess.
 """
 
 from __future__ import annotations
@@ -28,8 +28,9 @@ import pytest
 from firmware_bridge.ardupilot.outputs import PWM_MAX_US, PWM_MIN_US, MotorCheck, motor_commands, normalized
 from firmware_bridge.ardupilot.frames import FRAMES, match_frame
 from firmware_bridge.ardupilot.protocol import ServoFrame, encode_servo_frame
-from firmware_bridge.ardupilot.serve import Bridge
 from sitl import Airframe
+from sitl.loop import run_loop
+from sitl_runtime.bridges import ardupilot_parts
 from sitl_runtime.options import RunOptions
 
 pytestmark = pytest.mark.timeout(120)
@@ -134,28 +135,41 @@ def _flatten(obj: dict) -> dict:
 # --------------------------------------------------------------------------- the bridge in a thread
 
 
+def bridge(**opts):
+    """The ArduPilot parts of RunOptions(**opts) on ephemeral ports, as the composition root builds them."""
+    return ardupilot_parts(RunOptions(**opts, ardupilot_port=0))[0]
+
+
 class Running:
-    def __init__(self, bridge: Bridge):
-        self.bridge = bridge
+    def __init__(self, instances: list):
+        self.instances = instances
+        self.stopping = False
         self.error: BaseException | None = None
         self.thread = threading.Thread(target=self._run, name="ardupilot-bridge", daemon=True)
         self.thread.start()
 
     def _run(self) -> None:
         try:
-            self.bridge.run()
+            run_loop(self.instances, lambda: self.stopping)
         except BaseException as e:  # surfaced by stop()
             self.error = e
+        finally:
+            for inst in self.instances:
+                inst.close()
 
     @property
     def inst(self):
-        return self.bridge.instances[0]
+        return self.instances[0]
+
+    @property
+    def ports(self) -> list[int]:
+        return [inst.port for inst in self.instances]
 
     def peer(self, index: int = 0, **kw) -> ArduPilotPeer:
-        return ArduPilotPeer(self.bridge.ports[index], **kw)
+        return ArduPilotPeer(self.ports[index], **kw)
 
     def stop(self) -> None:
-        self.bridge.stop()
+        self.stopping = True
         self.thread.join(5.0)
         assert not self.thread.is_alive(), "the bridge did not stop"
         if self.error is not None:
@@ -168,7 +182,7 @@ def serve():
 
     def start(**opts) -> Running:
         opts.setdefault("speed", None)
-        r = Running(Bridge(RunOptions(**opts), port_base=0))
+        r = Running(bridge(**opts))
         running.append(r)
         return r
 
@@ -197,7 +211,7 @@ def test_pwm_maps_linearly_and_off_range_stops_the_motor():
 
 def test_an_airframe_that_is_no_arducopter_frame_is_refused():
     with pytest.raises(ValueError, match="airframe seed_plus .* matches no ArduCopter frame"):
-        Bridge(RunOptions(airframe="seed_plus"), port_base=0)
+        bridge(airframe="seed_plus")
 
 
 def test_the_motor_check_names_the_frame_class_of_a_hexa(caplog):
@@ -230,8 +244,9 @@ def test_the_motor_check_names_the_frame_class_of_a_hexa(caplog):
 
 def test_sensor_failures_are_refused_motor_failures_accepted():
     with pytest.raises(ValueError, match="only motors"):
-        Bridge(RunOptions(inject=("gps:off@3",)), port_base=0)
-    Bridge(RunOptions(inject=("motor2:off@3",)), port_base=0).close()
+        bridge(inject=("gps:off@3",))
+    for inst in bridge(inject=("motor2:off@3",)):
+        inst.close()
 
 
 # --------------------------------------------------------------------------- the lockstep protocol
@@ -469,7 +484,7 @@ def test_a_speed_factor_paces_the_answers(serve):
 def test_two_instances_run_on_their_own_ports_and_clocks(serve):
     r = serve(instances=2)
     a, b = r.peer(0), r.peer(1)
-    assert r.bridge.ports[0] != r.bridge.ports[1]
+    assert r.ports[0] != r.ports[1]
     for _ in range(10):
         sa = a.exchange(DISARMED)
     sb = b.exchange(DISARMED, rate_hz=1000)

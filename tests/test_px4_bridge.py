@@ -208,11 +208,11 @@ def peer(server):
 
 def test_outputs_are_our_rotors_in_our_order_for_any_geometry(tmp_path):
     """controls[k] drives our rotor k: the exported CA_ROTORn_* are our rotors in our order."""
-    from firmware_bridge.px4.bridge import Px4Bridge
     from inline_airframes import write_hexa_x
+    from sitl_runtime.bridges import px4_parts
     from sitl_runtime.options import RunOptions
     for airframe in ("x500", "seed_plus", "hex_x", str(write_hexa_x(tmp_path))):  # '+' and hexa: no refusal any more
-        b = Px4Bridge(RunOptions(airframe=airframe, px4_port=free_port()))
+        (b,), _ = px4_parts(RunOptions(airframe=airframe, px4_port=free_port()))
         try:
             n = Airframe.load(airframe).num_rotors
             assert b.mapping == b.mapper.mapping == tuple(range(n))

@@ -2,6 +2,8 @@
 
 protocol: servo frames and JSON state lines on the wire; outputs: PWM -> motor commands
 and the motor-count check; params: ArduCopter motor parameters from an airframe;
-instance: one vehicle lockstepped with one ArduPilot; serve: the UDP loop and pacing
-behind `sitl run --firmware ardupilot`. Spec: /work/shared/specs/firmware_bridge.md B.
+frames: ArduCopter's motor tables matched to our rotors; instance: one vehicle lockstepped
+with one ArduPilot, a part of the one loop (sitl.loop), with its port and the failures it
+takes. The composition root (sitl_runtime/bridges.py) builds them for `sitl run --firmware
+ardupilot`. Spec: /work/shared/specs/firmware_bridge.md B.
 """

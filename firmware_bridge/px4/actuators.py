@@ -24,11 +24,20 @@ import logging
 import math
 from collections.abc import Sequence
 
+from sitl import Airframe
+
 log = logging.getLogger(__name__)
 MAV_MODE_FLAG_SAFETY_ARMED = 128
 EXTRA_OUTPUT_EPS = 1e-6  # |control| above this on an output we have no motor for
 MISSING_MOTOR_S = 1.0  # of simulated time
 MISSING_MOTOR_OTHER = 0.1  # normalized command that shows the motors are really spinning
+
+
+def px4_motor_map(airframe: Airframe) -> tuple[int, ...]:
+    """Our rotor driven by PX4's motor k + 1 (controls[k]): rotor k, for any geometry. The exported
+    CA_ROTORn_* (`sitl airframe export NAME --px4`) are our rotors in our order, and PWM_MAIN_FUNCk
+    is motor k; --inject motorN means PX4's motor N as well."""
+    return tuple(range(airframe.num_rotors))
 
 
 class ActuatorMapper:

@@ -1,24 +1,30 @@
-"""One vehicle flown by a real PX4 SITL over its simulator MAVLink API (firmware_bridge.md A).
+"""One vehicle flown by a real PX4 SITL over its simulator MAVLink API (firmware_bridge.md A),
+as a part of the one loop (sitl.loop.run_loop): no loop of its own.
 
 Per sensor step of 4 ms of simulated time t (the reference simulators' pattern, A.3):
 faults due -> sensors sampled at t -> HIL_SENSOR (time_usec = t: PX4's clock), HIL_GPS
 when a fix is delivered, HIL_STATE_QUATERNION at the interval PX4 asked for -> wait
 (pacing, lockstep) taking in what PX4 sends -> the physics advances 4 ms at 1 kHz with
-the motor commands of the latest HIL_ACTUATOR_CONTROLS.
+the motor commands of the latest HIL_ACTUATOR_CONTROLS. As a Part: the messages of t go
+out as soon as the previous step is done, due_us() is t + 4 ms (the loop paces to it and
+hands over what PX4 sends meanwhile: take_in), and advance() is the lockstep wait and the
+physics, then the messages of the next step.
 
 Lockstep, as gazebo-classic after commit 00ac441 and jMAVSim: until PX4's first actuator
-message we free-run at the pacing (wall clock x --speed; flat out with --speed max).
+message we free-run at the pacing (wall clock x speed; flat out with speed None).
 After it, each step waits for PX4's answer to its HIL_SENSOR (the actuator message whose
 time_usec has reached t), at most LOCKSTEP_WAIT_S and only while armed, then goes on with
-the last commands, so arming cannot dead-lock. Departure: with --speed max there is no
+the last commands, so arming cannot dead-lock. Departure: with speed None there is no
 pacing to fall back on, so the bounded wait also applies while disarmed (otherwise we
 would flood PX4 with thousands of sensor messages per second).
 
-Connections: one PX4 at a time. A new connection (PX4 started or restarted; it may
-replace a half-open old one) resets the vehicle to its start state; so does PX4's clock
-going back. A disconnect is logged and we wait for the next. The world starts one sensor
-step in (t = 4 ms, as gazebo's first update comes after its first physics step), so
-PX4's first sample has a nonzero time and dt.
+Connections: one PX4 at a time; until one comes the part's only socket is the TCP listener.
+A new connection (PX4 started or restarted; it may replace a half-open old one) resets the
+vehicle to its start state (vehicle.make_world()); so does PX4's clock going back. After
+connecting we wait up to HEARTBEAT_WAIT_S (wall clock) for PX4's HEARTBEAT before the first
+sensors. A disconnect is logged and we wait for the next. The world starts one sensor step
+in (t = 4 ms, as gazebo's first update comes after its first physics step), so PX4's first
+sample has a nonzero time and dt. After vehicle.duration_s the part is finished and closed.
 """
 
 from __future__ import annotations
@@ -26,22 +32,21 @@ from __future__ import annotations
 import logging
 import math
 import select
-import threading
 import time
-from dataclasses import replace
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
 from pymavlink.dialects.v20 import common as mavlink
 
-from firmware_bridge.external import airframe_ref, build_world
+from firmware_bridge.external import ExternalVehicle, airframe_ref
 from firmware_bridge.mavlink.tlog import Tlog
-from sitl.faults import FaultSchedule, Injection, parse_injection
-from sitl.truth_csv import TruthCsv, log_paths
 from sitl.clock import Pacer
+from sitl.faults import FaultSchedule
 from sitl.sensors import GpsReading
+from sitl.truth_csv import TruthCsv, log_paths
 
-from .actuators import ActuatorMapper
+from .actuators import ActuatorMapper, px4_motor_map
 from .link import PeerGone, Px4Connection, Px4Listener
 from .messages import FULL_RESET_BIT, SIM_COMPONENT_ID, HilSensorState, heartbeat, hil_gps, hil_sensor, \
     hil_state_quaternion
@@ -53,80 +58,114 @@ HEARTBEAT_WAIT_S = 1.0  # PX4 sends its HEARTBEAT first; after this we send sens
 HEARTBEAT_PERIOD_US = 1_000_000  # ours, 1 Hz of simulated time, as gazebo-classic
 MOTOR_SILENCE_US = 200_000  # gazebo-classic: no actuator message for 0.2 s -> motors stopped
 CLOCK_BACK_US = 1_000_000  # PX4's time going back more than this: PX4 restarted
-ACCEPT_POLL_S = 0.2  # how often waiting for a connection looks at the stop flag
 MAV_CMD_SET_MESSAGE_INTERVAL = 511
 HIL_STATE_QUATERNION_ID = 115
 
 
 class Px4Bridge:
-    """Vehicle `index` of opts: listens on TCP opts.px4_port + index and serves one PX4 at a time."""
+    """Vehicle `vehicle.index`, a sitl.loop.Part: listens on TCP vehicle.bind:vehicle.port and
+    serves one PX4 at a time."""
 
-    def __init__(self, opts: Any, index: int = 0, stop: threading.Event | None = None):
-        self.opts = opts
-        self.index = index
-        self.port = getattr(opts, "px4_port", 4560) + index
-        world = build_world(opts, index)  # a bad airframe or option fails here, before we listen
-        # PX4's motor k + 1 (controls[k]) is our rotor k for any geometry: the exported CA_ROTORn_*
-        # (`sitl airframe export NAME --px4`) are our rotors in our order, and PWM_MAIN_FUNCk is motor k.
-        self.mapping = tuple(range(world.vehicle.airframe.num_rotors))
-        self.injections: list[Injection] = [
-            replace(j, motors=tuple(self.mapping[m] for m in j.motors))
-            for j in (parse_injection(s, len(self.mapping)) for s in getattr(opts, "inject", ()))]
-        self.listener = Px4Listener(opts.bind, self.port)
-        self.stopping = stop if stop is not None else threading.Event()
-        self.mav = mavlink.MAVLink(None, srcSystem=1 + index, srcComponent=SIM_COMPONENT_ID)
-        self.schedule = FaultSchedule(self.injections)
+    def __init__(self, vehicle: ExternalVehicle):
+        self.vehicle = vehicle
+        self.index = vehicle.index
+        world = vehicle.make_world()  # a bad airframe fails here, before we listen
+        self.mapping = px4_motor_map(world.vehicle.airframe)
+        self.schedule = FaultSchedule(vehicle.injections)
+        self.listener = Px4Listener(vehicle.bind, vehicle.port)
+        self.port = self.listener.address[1]
+        self.mav = mavlink.MAVLink(None, srcSystem=1 + vehicle.index, srcComponent=SIM_COMPONENT_ID)
         self.conn: Px4Connection | None = None
         self.sim = world
+        self.pacer = Pacer(vehicle.speed)
         self.connections = 0
         self.resets = 0
+        self._done = False  # vehicle.duration_s reached: finished, closed
+        self._sockets: tuple[Any, ...] = (self.listener,)
+        # per connection (set by _connected)
+        self.heartbeat_seen = False
+        self._started = False  # the heartbeat wait is over: sensor steps run
+        self._heartbeat_deadline = 0.0
         # per world (reset by _reset_world)
         self.steps = 0
         self.actuator_messages = 0
         self.lockstep_timeouts = 0
         self.lockstep = False
         self.armed = False
-        self.heartbeat_seen = False
+        self._sent = False  # the messages of step sim.t_us have gone out
         self.mapper = ActuatorMapper(self.mapping, airframe_ref(world.vehicle.airframe))
         self._tlog: Tlog | None = None
         self._csv: TruthCsv | None = None
+        log.info("vehicle %d: waiting for PX4 on TCP %s:%d", self.index + 1, *self.listener.address)
+
+    # ------------------------------------------------------------------ sitl.loop.Part
+    @property
+    def sockets(self) -> Sequence[Any]:
+        return self._sockets
+
+    @property
+    def finished(self) -> bool:
+        return self._done
+
+    def due_us(self) -> int | None:
+        """The end of the step whose messages went out (the loop paces to it); None while there is
+        no PX4, or while a new one has not said HEARTBEAT and HEARTBEAT_WAIT_S has not passed."""
+        if self._done or self.conn is None:
+            return None
+        if not self._started and not self.heartbeat_seen and time.monotonic() < self._heartbeat_deadline:
+            return None
+        return self.sim.t_us + SENSOR_PERIOD_US
+
+    def take_in(self, readable: Sequence[Any]) -> None:
+        """What PX4 sent (answers go out at once) and new connections; the first sensors once PX4
+        said HEARTBEAT, or after a reset."""
+        connected = self.conn is not None
+        try:
+            self._take_in(readable)
+            self._go_on()
+        except PeerGone as e:
+            self._disconnected(e)
+        except Exception:
+            if not connected:  # the first connection could not be set up (e.g. the log folder): give up
+                raise
+            self._failed()
+
+    def advance(self) -> None:
+        """One sensor step at due_us(): the bounded lockstep wait for PX4's answer, the physics
+        4 ms, the next step's messages (or, the heartbeat wait over, the first step's)."""
+        try:
+            if self.conn is None or self._done:
+                return
+            if not self._started:
+                if not self.heartbeat_seen:
+                    log.warning("vehicle %d: no HEARTBEAT from PX4 within %.1f s; sending sensors anyway",
+                                self.index + 1, HEARTBEAT_WAIT_S)
+                self._started = True
+            elif self._sent:
+                self._step()
+            self._go_on()
+        except PeerGone as e:
+            self._disconnected(e)
+        except Exception:  # e.g. PX4 flew the vehicle out of the atmosphere model's range
+            self._failed()
 
     # ------------------------------------------------------------------ lifecycle
-    def serve(self) -> None:
-        """Serve PX4 connections until stop() or opts.duration_s of simulated time."""
-        try:
-            while not self.stopping.is_set():
-                if self.conn is None and not self._wait_for_px4():
-                    break
-                try:
-                    self._run_connection()
-                except PeerGone as e:
-                    log.warning("vehicle %d: PX4 disconnected at t = %.3f s (%s); %s", self.index + 1,
-                                self.sim.t_us * 1e-6, e, self._summary())
-                    self._drop_connection()
-                except Exception:  # e.g. PX4 flew the vehicle out of the atmosphere model's range
-                    log.exception("vehicle %d: the simulation failed at t = %.3f s; dropping PX4, the next "
-                                  "connection starts from rest", self.index + 1, self.sim.t_us * 1e-6)
-                    self._drop_connection()
-        finally:
-            self.close()
-
-    def stop(self) -> None:
-        self.stopping.set()
-
     def close(self) -> None:
         self._drop_connection()
         self.listener.close()
+        self._sockets = ()
 
-    def _wait_for_px4(self) -> bool:
+    def _disconnected(self, e: PeerGone) -> None:
+        log.warning("vehicle %d: PX4 disconnected at t = %.3f s (%s); %s", self.index + 1,
+                    self.sim.t_us * 1e-6, e, self._summary())
+        self._drop_connection()
         log.info("vehicle %d: waiting for PX4 on TCP %s:%d", self.index + 1, *self.listener.address)
-        while not self.stopping.is_set():
-            if select.select([self.listener], [], [], ACCEPT_POLL_S)[0]:
-                accepted = self.listener.accept()
-                if accepted is not None:
-                    self._connected(*accepted)
-                    return True
-        return False
+
+    def _failed(self) -> None:
+        log.exception("vehicle %d: the simulation failed at t = %.3f s; dropping PX4, the next "
+                      "connection starts from rest", self.index + 1, self.sim.t_us * 1e-6)
+        self._drop_connection()
+        log.info("vehicle %d: waiting for PX4 on TCP %s:%d", self.index + 1, *self.listener.address)
 
     def _connected(self, sock, addr) -> None:
         if self.conn is not None:
@@ -134,13 +173,16 @@ class Px4Bridge:
                         self.index + 1, *addr, *self.conn.peer)
             self._drop_connection()
         self.connections += 1
-        if self.opts.log_dir is not None:
-            tlog_path, csv_path = log_paths(Path(self.opts.log_dir), self.index,
+        if self.vehicle.log_dir is not None:
+            tlog_path, csv_path = log_paths(Path(self.vehicle.log_dir), self.index,
                                             "px4" if self.connections == 1 else f"px4-{self.connections}")
             self._tlog, self._csv = Tlog(tlog_path), TruthCsv(csv_path, len(self.mapping))
         self.conn = Px4Connection(sock, addr, self.mav, self._tlog)
+        self._sockets = (self.conn, self.listener)
         self.mapper = ActuatorMapper(self.mapping, airframe_ref(self.sim.vehicle.airframe))  # errors once per connection
         self._reset_world()
+        self.heartbeat_seen = self._started = False
+        self._heartbeat_deadline = time.monotonic() + HEARTBEAT_WAIT_S
         log.info("vehicle %d: PX4 connected from %s:%d; vehicle at its start state", self.index + 1, *addr)
 
     def _drop_connection(self) -> None:
@@ -151,17 +193,19 @@ class Px4Bridge:
             if f is not None:
                 f.close()
         self._tlog = self._csv = None
+        self._sockets = (self.listener,) if not self._done else ()
 
     def _reset_world(self) -> None:
         """The vehicle at its start state, one sensor step in, and the lockstep state cleared."""
-        self.sim = build_world(self.opts, self.index)  # sensor_config(opts.noise): never noise-free (spec D)
+        self.sim = self.vehicle.make_world()
         self.resets += 1
         self.schedule.restart()
-        self.pacer = Pacer(self.opts.speed)
+        self.pacer = Pacer(self.vehicle.speed)
         self.sensor_state = HilSensorState()
         self.steps = self.actuator_messages = self.lockstep_timeouts = 0
         self.lockstep = self.armed = False
         self.commands = [math.nan] * len(self.mapping)
+        self._sent = False
         self._answered_us = 0  # PX4 has answered the HIL_SENSOR of every step up to this time
         self._last_px4_time_us = 0
         self._last_actuator_sim_us: int | None = None
@@ -176,32 +220,24 @@ class Px4Bridge:
         for _ in range(self._physics_per_step):  # t = 0 -> 4 ms at rest, motors stopped
             self.sim.step(self.commands)
 
-    # ------------------------------------------------------------------ the loop
-    def _run_connection(self) -> None:
-        conn = self.conn
-        assert conn is not None
-        self.heartbeat_seen = False
-        deadline = time.monotonic() + HEARTBEAT_WAIT_S
-        while not self.heartbeat_seen and not self.stopping.is_set():
-            remaining = deadline - time.monotonic()
-            if remaining <= 0:
-                log.warning("vehicle %d: no HEARTBEAT from PX4 within %.1f s; sending sensors anyway",
-                            self.index + 1, HEARTBEAT_WAIT_S)
-                break
-            self._take_in(select.select([conn, self.listener], [], [], remaining)[0])
-            if self.conn is not conn:
-                return  # replaced by a new connection: start over with it
-        end_us = None if self.opts.duration_s is None else round(self.opts.duration_s * 1e6)
-        while not self.stopping.is_set() and self.conn is conn:
-            if end_us is not None and self.sim.t_us >= end_us:
-                log.info("vehicle %d: %.1f s of simulated time done; %s", self.index + 1,
-                         self.sim.t_us * 1e-6, self._summary())
-                self.stopping.set()
-                return
-            self.step()
+    # ------------------------------------------------------------------ the step
+    def _go_on(self) -> None:
+        """Connected and past the heartbeat wait with this step's messages not yet out: the end
+        (vehicle.duration_s reached), or send them."""
+        if self.conn is None or self._done or not self._started and not self.heartbeat_seen or self._sent:
+            return
+        self._started = True
+        end_us = self.vehicle.end_us
+        if end_us is not None and self.sim.t_us >= end_us:
+            log.info("vehicle %d: %.1f s of simulated time done; %s", self.index + 1,
+                     self.sim.t_us * 1e-6, self._summary())
+            self._done = True
+            self.close()
+            return
+        self._send()
 
-    def step(self) -> None:
-        """One sensor step: send what is due at t, exchange with PX4, advance the physics 4 ms."""
+    def _send(self) -> None:
+        """The messages of step t = sim.t_us: faults due, sensors sampled at t, HIL_* out."""
         sim, conn = self.sim, self.conn
         assert conn is not None
         t = sim.t_us
@@ -211,6 +247,7 @@ class Px4Bridge:
         bits = self.sensor_state.update(readings) | self._reset_bits
         self._reset_bits = 0
         self._sent_us = t
+        self._sent = True
         conn.send(hil_sensor(self.mav, t, self.sensor_state, bits))
         for r in readings:
             if isinstance(r, GpsReading):
@@ -223,7 +260,15 @@ class Px4Bridge:
         if t >= self._next_heartbeat_us:
             conn.send(heartbeat(self.mav))
             self._next_heartbeat_us = t + HEARTBEAT_PERIOD_US
-        self._exchange(t)
+        if conn.unsent_bytes:
+            conn.flush(wait_s=0.05)  # PX4 reads slower than we write: let it catch up (or PeerGone)
+
+    def _step(self) -> None:
+        """Paced to the end of step t (by the loop): in lockstep wait for PX4's answer to it, then
+        advance the physics 4 ms with the latest commands."""
+        sim, conn = self.sim, self.conn
+        t = self._sent_us
+        self._lockstep_wait(t)
         if self.conn is not conn or self.sim is not sim:
             return  # replaced or reset while waiting
         if (self.armed and not self._silenced and self._last_actuator_sim_us is not None
@@ -240,23 +285,17 @@ class Px4Bridge:
             if csv is not None:
                 csv.write(sim)
         self.steps += 1
+        self._sent = False
 
-    def _exchange(self, t: int) -> None:
-        """Pace to wall clock x speed, then (in lockstep) wait for PX4's answer to step t."""
-        conn = self.conn
+    def _lockstep_wait(self, t: int) -> None:
+        """In lockstep (armed, or always with speed None): wait at most LOCKSTEP_WAIT_S for the answer to step t."""
+        conn, sim = self.conn, self.sim
         assert conn is not None
-        waiting = [conn, self.listener]
-        if conn.unsent_bytes:
-            conn.flush(wait_s=0.05)  # PX4 reads slower than we write: let it catch up (or PeerGone)
-        while readable := self.pacer.wait_until(t + SENSOR_PERIOD_US, waiting):
-            self._take_in(readable)
-            if self.conn is not conn:
-                return
-        self._take_in(select.select(waiting, [], [], 0)[0])
-        if not self.lockstep or self._answered_us >= t or not (self.armed or self.opts.speed is None):
+        if not self.lockstep or self._answered_us >= t or not (self.armed or self.vehicle.speed is None):
             return
+        waiting = [conn, self.listener]
         deadline = time.monotonic() + LOCKSTEP_WAIT_S
-        while self._answered_us < t and self.conn is conn:
+        while self._answered_us < t and self.conn is conn and self.sim is sim:
             remaining = deadline - time.monotonic()
             if remaining <= 0:
                 self.lockstep_timeouts += 1
@@ -266,7 +305,7 @@ class Px4Bridge:
             self._take_in(select.select(waiting, [], [], remaining)[0])
 
     # ------------------------------------------------------------------ input
-    def _take_in(self, readable: list) -> None:
+    def _take_in(self, readable: Sequence[Any]) -> None:
         """Handle what is readable: the connection first (its EOF is a disconnect), then a new one."""
         conn = self.conn
         if conn is not None and conn in readable:
