@@ -9,7 +9,7 @@ is not a servo frame is logged once per kind and gets no answer. ArduPilot waits
 answer, so the pair is always in lockstep; the speed only decides when an answer goes
 out: due_us() is the pending answer's simulated time (None when nothing is pending: we
 wait for the next servo frame), the pacer holds it until the wall clock reaches it, and
-advance() sends it; with speed None it goes out at once. At vehicle.duration_s the last
+advance() sends it; with speed None it goes out at once, from take_in. At vehicle.duration_s the last
 answer goes out at once (ArduPilot is waiting for it) and the part is finished.
 
 Time: ArduPilot's clock is the sum of our timestamp differences, so the timestamp of
@@ -137,6 +137,8 @@ class Instance:
             self.send_pending()  # ArduPilot is waiting for it
             self._done = True
             self._sockets = ()
+        elif self.pacer.speed is None:
+            self.send_pending()  # due at once: no pass through the loop for it
 
     def advance(self) -> None:
         """The pending answer, now that the pacer says it is due."""
