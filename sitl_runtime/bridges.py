@@ -19,7 +19,7 @@ import sys
 import threading
 from collections.abc import Callable, Sequence
 from dataclasses import replace
-from typing import Any
+from typing import Protocol, TypeVar
 
 from firmware_bridge.ardupilot.frames import match_frame
 from firmware_bridge.ardupilot.instance import Instance, instance_port, motor_injections
@@ -29,12 +29,23 @@ from firmware_bridge.px4.bridge import Px4Bridge
 from sitl import Airframe, Simulation
 from sitl.battery import BatteryConfig
 from sitl.faults import Injection, parse_injection
-from sitl.loop import run_loop
+from sitl.loop import Part, run_loop
 from sitl.world import WorldSpec, build_world
 
 from .options import RunOptions
 
 log = logging.getLogger(__name__)
+
+
+class BridgePart(Part, Protocol):
+    """A bridge's vehicle: a sitl.loop part that holds ports and files until closed."""
+
+    def close(self) -> None:
+        """Release the sockets and logs (again: nothing)."""
+        ...
+
+
+P = TypeVar("P", bound=BridgePart)
 
 
 def world_spec(opts: RunOptions) -> WorldSpec:
@@ -67,9 +78,9 @@ def _vehicle(opts: RunOptions, index: int, port: int, injections: tuple[Injectio
                            speed=opts.speed)
 
 
-def _built(make: Callable[[int], Any], count: int) -> list[Any]:
+def _built(make: Callable[[int], P], count: int) -> list[P]:
     """make(i) for i < count; if one fails, the ones already built are closed (their ports freed)."""
-    parts: list[Any] = []
+    parts: list[P] = []
     try:
         for i in range(count):
             parts.append(make(i))
@@ -90,8 +101,8 @@ def px4_parts(opts: RunOptions) -> tuple[list[Px4Bridge], str]:
     bridges = _built(lambda i: Px4Bridge(_vehicle(opts, i, opts.px4_port + i, injections)), opts.instances)
     speed = "as fast as PX4 answers (lockstep)" if opts.speed is None else f"{opts.speed:g}x real time"
     lines = [f"vehicle {b.index + 1}: waiting for PX4 on TCP {b.listener.address[0]}:{b.listener.address[1]} "
-             f"(PX4_SYS_AUTOSTART=10016 px4 -i {b.index}); its GCS and API links are PX4's own (14550, {14540 + b.index})"
-             for b in bridges]
+             f"(PX4_SYS_AUTOSTART=10016 px4 -i {b.index}); its GCS and API links are PX4's own "
+             f"(14550, {14540 + b.index})" for b in bridges]
     lines.append(f"PX4's parameters for this airframe: {firmware_file_hint(airframe, 'px4')}, "
                  "as px4-rc.params in a folder first on PX4's PATH (README, 'PX4')")
     if opts.inject:
@@ -119,7 +130,7 @@ def ardupilot_parts(opts: RunOptions) -> tuple[list[Instance], str]:
     return instances, "\n".join([*lines, f"running {speed}"])
 
 
-def run_parts(parts: Sequence[Any], banner: str) -> None:
+def run_parts(parts: Sequence[BridgePart], banner: str) -> None:
     """Print the banner, drive the parts with run_loop until SIGINT/SIGTERM or every part is
     finished (each at its vehicle's duration_s), then close them.
 

@@ -48,8 +48,15 @@ from sitl.truth_csv import TruthCsv, log_paths
 
 from .actuators import ActuatorMapper, px4_motor_map
 from .link import PeerGone, Px4Connection, Px4Listener
-from .messages import FULL_RESET_BIT, SIM_COMPONENT_ID, HilSensorState, heartbeat, hil_gps, hil_sensor, \
-    hil_state_quaternion
+from .messages import (
+    FULL_RESET_BIT,
+    SIM_COMPONENT_ID,
+    HilSensorState,
+    heartbeat,
+    hil_gps,
+    hil_sensor,
+    hil_state_quaternion,
+)
 
 log = logging.getLogger("firmware_bridge.px4")
 SENSOR_PERIOD_US = 4000  # 250 Hz HIL_SENSOR, PX4's IMU_INTEG_RATE (spec A.10)
@@ -179,7 +186,8 @@ class Px4Bridge:
             self._tlog, self._csv = Tlog(tlog_path), TruthCsv(csv_path, len(self.mapping))
         self.conn = Px4Connection(sock, addr, self.mav, self._tlog)
         self._sockets = (self.conn, self.listener)
-        self.mapper = ActuatorMapper(self.mapping, airframe_ref(self.sim.vehicle.airframe))  # errors once per connection
+        # its errors are told once per connection
+        self.mapper = ActuatorMapper(self.mapping, airframe_ref(self.sim.vehicle.airframe))
         self._reset_world()
         self.heartbeat_seen = self._started = False
         self._heartbeat_deadline = time.monotonic() + HEARTBEAT_WAIT_S
@@ -293,7 +301,7 @@ class Px4Bridge:
         assert conn is not None
         if not self.lockstep or self._answered_us >= t or not (self.armed or self.vehicle.speed is None):
             return
-        waiting = [conn, self.listener]
+        waiting: list[Any] = [conn, self.listener]
         deadline = time.monotonic() + LOCKSTEP_WAIT_S
         while self._answered_us < t and self.conn is conn and self.sim is sim:
             remaining = deadline - time.monotonic()
@@ -364,7 +372,8 @@ class Px4Bridge:
         raw_us = int(msg.time_usec)
         if self.lockstep and 0 < raw_us < self._last_px4_time_us - CLOCK_BACK_US:
             log.warning("vehicle %d: PX4's clock went back from %.3f s to %.3f s: PX4 restarted; "
-                        "vehicle reset to its start state", self.index + 1, self._last_px4_time_us * 1e-6, raw_us * 1e-6)
+                        "vehicle reset to its start state", self.index + 1, self._last_px4_time_us * 1e-6,
+                        raw_us * 1e-6)
             self._reset_world()
             self._reset_bits = FULL_RESET_BIT  # as jMAVSim after a reset
             return
