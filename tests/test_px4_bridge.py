@@ -17,6 +17,7 @@ import signal
 import socket
 import subprocess
 import sys
+import threading
 import time
 from pathlib import Path
 
@@ -455,6 +456,39 @@ def test_closed_loop_hover_holds_altitude(peer):
     assert max(errors) < 0.2, max(errors)
     print(f"closed loop: {len(sensors)} lockstep steps in {wall:.1f} s = {len(sensors) / wall:.0f} steps/s "
           f"({len(sensors) * 0.004 / wall:.1f}x real time); max altitude error {max(errors) * 100:.1f} cm")
+
+
+def test_two_vehicles_in_one_loop_each_in_lockstep_with_its_px4(tmp_path):
+    """Vehicle i on TCP port + i, both parts of one sitl.loop.run_loop: each steps with its own PX4."""
+    srv = Server(tmp_path, "--speed", "max", "--instances", "2", "--duration", "1")
+    got: dict[int, list] = {}
+
+    def fly(i: int) -> None:
+        p = ScriptedPx4(srv.port + i)
+        p.hello()
+        sensors = p.lockstep(249, [0.0] * 4)  # t = 4 ms .. 996 ms: the last step ends at 1 s
+        deadline = time.monotonic() + 10
+        while not p.closed and time.monotonic() < deadline:  # the server closes at --duration
+            p._fill(0.1)
+        got[i] = [sensors, p.states[-1], p.closed]
+        p.close()
+
+    threads = [threading.Thread(target=fly, args=(i,)) for i in range(2)]
+    try:
+        for t in threads:
+            t.start()
+        for t in threads:
+            t.join(60)
+        srv.proc.wait(20)  # both reach --duration: the run ends by itself
+    finally:
+        srv.close()
+    assert srv.proc.returncode == 0 and "Traceback" not in srv.text()
+    for i in range(2):
+        times = [s.time_usec for s in got[i][0]]
+        assert times[0] == 4000 and all(b - a == 4000 for a, b in zip(times, times[1:])), i
+        assert f"vehicle {i + 1}: 1.0 s of simulated time done" in srv.text()
+        assert got[i][2], f"vehicle {i + 1}: its PX4 connection stayed open after --duration"
+    assert got[1][1].lon > got[0][1].lon  # vehicle 2 spawns 3 m east
 
 
 # --------------------------------------------------------------------------- options
