@@ -213,7 +213,7 @@ def run_options(args: argparse.Namespace) -> RunOptions:
             parse_injection(spec)  # a bad spec: one clear error before anything starts
     if args.firmware == "ardupilot" and not 0 <= args.ardupilot_port <= 65535 - 10 * (args.instances - 1):
         raise ValueError(f"--ardupilot-port {args.ardupilot_port} is out of range")
-    # ardupilot's --inject is checked before anything binds (serve.motor_injections)
+    # ardupilot's --inject is checked before anything binds (ardupilot.instance.motor_injections)
     return RunOptions(
         airframe=args.airframe, home=Home(*args.home) if args.home else Home(), seed=args.seed,
         wind_ned_m_s=args.wind, turbulence=_turbulence(args.turbulence), speed=args.speed,

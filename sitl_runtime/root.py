@@ -93,18 +93,10 @@ def fly_builtin(opts: RunOptions, indices: Sequence[int], setup: Setup | None, h
 
 
 def run_external_firmware(opts: RunOptions) -> None:
-    """--firmware px4 / ardupilot: the bridges' own serve loops for now.
-
-    At the merge with the bridges' parts (sitl_runtime/bridges.py: px4_parts(opts),
-    ardupilot_parts(opts) -> parts and a banner) this becomes: print the banner, run_loop the
-    parts with the same stop flag and signals as fly_builtin.
-    """
-    if opts.firmware == "px4":
-        from firmware_bridge.px4.serve import run_px4
-        run_px4(opts)
-    else:
-        from firmware_bridge.ardupilot.serve import run_ardupilot
-        run_ardupilot(opts, port_base=opts.ardupilot_port)
+    """--firmware px4 / ardupilot: the bridges' parts (sitl_runtime.bridges) on the one loop,
+    each vehicle finishing at its own duration_s."""
+    from .bridges import ardupilot_parts, px4_parts, run_parts
+    run_parts(*(px4_parts(opts) if opts.firmware == "px4" else ardupilot_parts(opts)))
 
 
 def run(opts: RunOptions, setup: Setup | None = None) -> None:
