@@ -162,7 +162,7 @@ def commands_from_outputs(outputs: Sequence[float], mapping: Sequence[int]) -> l
 PX4_ACCEL_LSB_M_S2 = 9.80665 / 2048.0
 PX4_GYRO_LSB_RAD_S = math.radians(2000.0 / 32768.0)
 # The least noise a firmware is fed even with --no-noise (1 sigma per sample): PX4 declares a
-# sensor stale after ~100 identical samples and refuses to arm (firmware_bridge.md section D).
+# sensor stale after ~100 identical samples and refuses to arm (docs/px4_bridge.md §12).
 NOISE_FLOOR = {"accel_noise_m_s2": PX4_ACCEL_LSB_M_S2, "gyro_noise_rad_s": PX4_GYRO_LSB_RAD_S,
                "noise_tesla": 1e-8, "noise_pa": 0.05}
 

@@ -12,7 +12,7 @@ from sitl.simulation import Simulation
 
 
 class FaultInjector:
-    """MAV_CMD_INJECT_FAILURE onto the simulated sensors and motors (mavsdk.md section 10):
+    """MAV_CMD_INJECT_FAILURE onto the simulated sensors and motors (docs/mavsdk.md §10):
     p1 FAILURE_UNIT (0..4 sensors, 101 motors), p2 FAILURE_TYPE, p3 the instance."""
 
     SENSORS = {0: "gyro", 1: "accel", 2: "mag", 3: "baro", 4: "gps"}

@@ -19,7 +19,7 @@ NAN = math.nan
 GCS = ("127.0.0.1", 14550)
 API = ("127.0.0.1", 14540)
 SETPOINT_PERIOD_S = 0.05  # MAVSDK offboard resend period (20 Hz)
-# MAVSDK offboard type masks (mavsdk.md 8)
+# MAVSDK offboard type masks (docs/mavsdk.md §8)
 MASK_POSITION, MASK_VELOCITY, MASK_POS_VEL, MASK_POS_VEL_ACC = 2552, 2503, 2496, 2048
 MASK_ACCELERATION, MASK_VELOCITY_BODY = 3135, 1479
 PX4_ARM = 400

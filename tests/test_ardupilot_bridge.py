@@ -1,7 +1,7 @@
 """`sitl run --firmware ardupilot`: our physics as ArduPilot's JSON backend, over real UDP.
 
 No ArduPilot binary here: ArduPilotPeer speaks ArduPilot's side as SIM_JSON.cpp does
-(firmware_bridge.md B): one servo frame, then wait for the answer; frame_count + 1 only
+(docs/ardupilot_bridge.md): one servo frame, then wait for the answer; frame_count + 1 only
 after a valid answer; resend the same frame when none comes; read the last line between
 newlines with ArduPilot's own strstr/sscanf rules (so a format ArduPilot could not parse
 fails here). The bridge's parts (sitl_runtime.bridges.ardupilot_parts) run in sitl.loop.run_loop

@@ -1,5 +1,5 @@
 """End to end as QGroundControl: a scripted ground station replays QGC's connection sequence
-and flight operations (qgc.md section 11) against a real `sitl run` subprocess over UDP.
+and flight operations (docs/qgc.md §11) against a real `sitl run` subprocess over UDP.
 
 Raw pymavlink on a plain socket, MAVLink 2 from 255/190, HEARTBEAT at 1 Hz, and QGC's own
 timeouts as hard limits (wall-clock: QGC's timers are wall time; the vehicle runs at 4x, so
@@ -31,7 +31,7 @@ MISSION_COUNT_S, MISSION_ITEM_S, MISSION_REQUEST_S = 1.5, 0.25, 1.5
 FLIGHT_S = 60.0  # bound on physical progress (climb, transit, landing), wall seconds
 HOME = (47.397742, 8.545594, 488.0)  # PX4's default home, which `sitl run` uses
 
-# qgc.md Appendix: the minimal PX4 parameter set that keeps QGC quiet (name, type I/F)
+# docs/qgc.md §12: the minimal PX4 parameter set that keeps QGC quiet (name, type I/F)
 APPENDIX = """
 SYS_AUTOSTART I  SYS_AUTOCONFIG I  MAV_SYS_ID I  MAV_TYPE I  SYS_HITL I  SYS_HAS_MAG I  SYS_HAS_GPS I
 SYS_HAS_BARO I  CAL_GYRO0_ID I  CAL_ACC0_ID I  CAL_MAG0_ID I  CAL_MAG1_ID I  CAL_MAG2_ID I  CAL_MAG0_ROT I
@@ -133,7 +133,7 @@ def settle(gcs: Gcs, seconds: float) -> None:
 # ---------------------------------------------------------------------------------- 11.1 connect
 
 def test_connect_sequence(vehicle, gcs):
-    """qgc.md 11.1, steps 0-11, with both profiles' requests (4.4/5.0 PROTOCOL_VERSION and 5.1
+    """docs/qgc.md §11.1, steps 0-11, with both profiles' requests (4.4/5.0 PROTOCOL_VERSION and 5.1
     _HASH_CHECK): every step within QGC's hard timeout and with the values QGC checks."""
     timings: dict[str, float] = {}
     # 0: the vehicle heartbeat (QGC creates the Vehicle from it)
@@ -276,7 +276,7 @@ def test_connect_sequence(vehicle, gcs):
         ack = gcs.command_long(M.MAV_CMD_REQUEST_MESSAGE, M.MAVLINK_MSG_ID_GIMBAL_MANAGER_INFORMATION)
         assert ack.result in (M.MAV_RESULT_UNSUPPORTED, M.MAV_RESULT_ACCEPTED, M.MAV_RESULT_DENIED)
 
-    # 11: telemetry QGC consumes (section 7.1), within 2 s; HOME_POSITION within 5 s
+    # 11: telemetry QGC consumes (docs/qgc.md §7.1), within 2 s; HOME_POSITION within 5 s
     since = gcs.mark()
     wanted = {
         "GLOBAL_POSITION_INT": lambda m: m.lat != 0 and m.lon != 0,

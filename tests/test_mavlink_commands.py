@@ -1,7 +1,7 @@
 """The command service, sans-I/O: a pymavlink encoder plays the ground station (255/190), every
 message goes through a real pack/parse, and a real Autopilot flies in lockstep on the real
 Simulation (autopilot_harness.fly) while the test inspects ctx.outbox
-(mavsdk.md 4-6, 8, 10; qgc.md 2, 5, 8). Sticks and setpoints: test_mavlink_setpoints.py."""
+(docs/mavsdk.md §4-§6, §8, §10; docs/qgc.md §2, §5, §8). Sticks and setpoints: test_mavlink_setpoints.py."""
 
 import logging
 import math

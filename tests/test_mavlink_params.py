@@ -1,5 +1,5 @@
 """The parameter microservice, sans-I/O: a pymavlink encoder plays the ground station (255/190),
-handlers and ticks are called directly and the outbox is inspected (qgc.md 4, mavsdk.md 9)."""
+handlers and ticks are called directly and the outbox is inspected (docs/qgc.md §4, docs/mavsdk.md §9)."""
 
 import logging
 import math
@@ -254,7 +254,7 @@ def test_int32_through_a_pymavlink_client(svc, ctx, gcs):
 
 
 def test_set_int32_as_mavsdk_sends_it(svc, ctx, gcs):
-    """mavsdk.md 9: set_param_int 4 arrives as 5.6e-45, type INT32; the echo must match."""
+    """docs/mavsdk.md §9: set_param_int 4 arrives as 5.6e-45, type INT32; the echo must match."""
     feed(svc, on_wire(gcs.param_set_encode(1, 1, b"NAV_DLL_ACT", encode_bytewise(3, "INT32"),
                                            MAV_PARAM_TYPE_INT32), gcs))
     assert ctx.autopilot.params.get("NAV_DLL_ACT") == 3

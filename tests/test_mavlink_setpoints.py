@@ -1,6 +1,6 @@
 """Sticks and offboard setpoints through the command service, sans-I/O (command_bench.py):
 MANUAL_CONTROL, SET_POSITION_TARGET_*, SET_ATTITUDE_TARGET, SET_ACTUATOR_CONTROL_TARGET, the
-GCS heartbeat and PING (mavsdk.md 8; qgc.md 8)."""
+GCS heartbeat and PING (docs/mavsdk.md §8; docs/qgc.md §8)."""
 
 import math
 

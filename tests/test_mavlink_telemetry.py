@@ -108,7 +108,7 @@ def test_every_stream_at_its_table_rate(idle):
         expected = 10.0 * rate
         got = counts.get(NAMES[msg_id], 0)
         assert abs(got - expected) <= 0.02 * expected, (NAMES[msg_id], got, expected)
-    # the table is PX4's normal mode where qgc.md / mavsdk.md need it
+    # the table is PX4's normal mode where docs/qgc.md §7.1 / docs/mavsdk.md §2 need it
     assert DEFAULT_RATES_HZ[tm.GLOBAL_POSITION_INT] == 5.0 and DEFAULT_RATES_HZ[tm.ATTITUDE] == 15.0
     assert DEFAULT_RATES_HZ[tm.HOME_POSITION] == 0.5 and DEFAULT_RATES_HZ[tm.BATTERY_STATUS] == 0.5
 

@@ -100,7 +100,7 @@ def full_mission():
         cmd(0, m.MAV_CMD_DO_SET_SERVO, 9, 1500),
         cmd(0, m.MAV_CMD_DO_LAND_START),
         cmd(0, m.MAV_CMD_DO_VTOL_TRANSITION, 4, 0),
-        cmd(0, m.MAV_CMD_DO_SET_PARAMETER, 1, 2),  # an unknown DO_: accepted (qgc.md section 6)
+        cmd(0, m.MAV_CMD_DO_SET_PARAMETER, 1, 2),  # an unknown DO_: accepted (docs/qgc.md §6)
         cmd(0, m.MAV_CMD_DO_GRIPPER, 1, 0),
     ]
     return renumber(items)

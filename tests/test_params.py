@@ -35,7 +35,7 @@ SHARED_TSV = Path(__file__).resolve().parents[2] / "shared" / "specs" / "px4_par
 PACKAGED_TSV = Path(__file__).resolve().parents[1] / "firmware_bridge" / "px4_params.tsv"
 EXTRA_TSV = PACKAGED_TSV.with_name("px4_params_extra.tsv")
 
-# Names QGroundControl reads (qgc.md §4.4 and its appendix) and MAVSDK's param plugin uses.
+# Names QGroundControl reads (docs/qgc.md §4.4 and §12) and MAVSDK's param plugin uses.
 GCS_NAMES = """
 SYS_AUTOSTART SYS_AUTOCONFIG MAV_SYS_ID MAV_TYPE SYS_HITL SYS_HAS_MAG SYS_HAS_GPS SYS_HAS_BARO
 CAL_GYRO0_ID CAL_ACC0_ID CAL_MAG0_ID CAL_MAG1_ID CAL_MAG2_ID CAL_MAG0_ROT CAL_MAG1_ROT CAL_MAG2_ROT
@@ -145,7 +145,7 @@ def test_x500_defaults_applied(x500_defs):
 
 
 def test_x500_defaults_satisfy_qgc_setup_checks(store):
-    """qgc.md §4.4 A: what QGC wants at parameter load so no 'setup required' appears."""
+    """docs/qgc.md §4.4.1: what QGC wants at parameter load so no 'setup required' appears."""
     assert store.get("SYS_AUTOSTART") != 0
     assert store.get("CAL_GYRO0_ID") != 0 and store.get("CAL_ACC0_ID") != 0
     assert store.get("CAL_MAG0_ID") != 0
@@ -393,7 +393,7 @@ def test_int32_bytewise_round_trip(value):
 
 
 def test_int32_is_not_sent_as_its_float_value():
-    """qgc.md §4.2: SYS_AUTOSTART 4001 goes out as the float with bit pattern 0x00000FA1."""
+    """docs/qgc.md §4.2: SYS_AUTOSTART 4001 goes out as the float with bit pattern 0x00000FA1."""
     assert encode_bytewise(4001, "INT32") != 4001.0
     assert struct.unpack("<I", struct.pack("<f", encode_bytewise(4001, "INT32")))[0] == 0xFA1
     assert encode_bytewise(4, "INT32") == pytest.approx(5.6e-45, rel=1e-2)  # MAVSDK's wire finding

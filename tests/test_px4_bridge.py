@@ -1,5 +1,5 @@
 """`sitl run --firmware px4` against a scripted peer that speaks PX4's side of the simulator
-MAVLink API as SimulatorMavlink does (no PX4 binary on CI; firmware_bridge.md section D).
+MAVLink API as SimulatorMavlink does (no PX4 binary on CI; docs/px4_bridge.md §12).
 
 The peer connects to our TCP port (a free one, not 4560), sends HEARTBEAT and
 SET_MESSAGE_INTERVAL(HIL_STATE_QUATERNION, 5000 us), reads HIL_SENSOR / HIL_GPS /

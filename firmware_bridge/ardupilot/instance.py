@@ -1,4 +1,4 @@
-"""One vehicle served to one ArduPilot instance over its JSON backend (spec B.1-B.4), as a
+"""One vehicle served to one ArduPilot instance over its JSON backend (docs/ardupilot_bridge.md §1-§4), as a
 part of the one loop (sitl.loop.run_loop): no loop of its own.
 
 Per datagram (take_in): decode the servo frame -> a new frame_count steps the physics by
@@ -64,7 +64,7 @@ def instance_port(base: int, index: int) -> int:
 
 def motor_injections(specs: Sequence[str], motor_count: int = 4) -> list[Injection]:
     """The --inject specs for ArduPilot: motors only (motor1..motor<motor_count>, numbered as ArduPilot's).
-    Its sensors are its own, made from our kinematics (spec B.3), so their failures are its SIM_*
+    Its sensors are its own, made from our kinematics (docs/ardupilot_bridge.md §3), so their failures are its SIM_*
     parameters (e.g. SIM_GPS1_ENABLE 0)."""
     out = [parse_injection(s, motor_count) for s in specs]
     for spec, inj in zip(specs, out):

@@ -1,4 +1,4 @@
-"""ArduPilot's JSON SITL backend on the wire (firmware_bridge.md B.2, B.3): binary servo
+"""ArduPilot's JSON SITL backend on the wire (docs/ardupilot_bridge.md §2, §3): binary servo
 frames in, one JSON state line out per frame. Sans-I/O: bytes in, bytes out.
 
 Servo frame (ArduPilot SIM_JSON.h servo_packet_16/_32, little-endian, packed):

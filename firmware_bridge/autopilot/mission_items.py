@@ -14,7 +14,7 @@ What a mission (mission_type 0) may hold, by command:
             202-206, 214, 2003), ROI (195-197, 201), DO_SET_SERVO 183 / DO_SET_ACTUATOR 187,
             DO_LAND_START 189 (a marker), DO_VTOL_TRANSITION 3000 (MAVSDK's transition items; a
             quad stays a quad) and every other MAV_CMD_DO_* (QGroundControl wants unknown DO_
-            commands accepted rather than the whole upload failed, specs/qgc.md section 6).
+            commands accepted rather than the whole upload failed, docs/qgc.md §6).
   refused   MAV_MISSION_UNSUPPORTED: every other NAV command (the path flown would differ:
             LOITER_TURNS 18, LOITER_TO_ALT 31, SPLINE_WAYPOINT 82, VTOL_TAKEOFF 84, VTOL_LAND 85,
             ...), CONDITION_DELAY/_DISTANCE/_CHANGE_ALT (the timing would differ), DO_JUMP_TAG

@@ -1,7 +1,7 @@
 """HIL_ACTUATOR_CONTROLS -> our motor commands, and the checks that PX4 drives our motors.
 
 PX4 sends controls[16]: motors scaled to [0, 1] from PWM_MAIN_MIN..MAX, servos to
-[-1, 1], and all zeros while disarmed (firmware_bridge.md A.8). Our mapping:
+[-1, 1], and all zeros while disarmed (docs/px4_bridge.md §8). Our mapping:
 
 * disarmed (mode without MAV_MODE_FLAG_SAFETY_ARMED): every motor stopped (NaN), as
   gazebo-classic's zero_position_disarmed;

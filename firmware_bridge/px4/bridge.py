@@ -1,7 +1,7 @@
-"""One vehicle flown by a real PX4 SITL over its simulator MAVLink API (firmware_bridge.md A),
+"""One vehicle flown by a real PX4 SITL over its simulator MAVLink API (docs/px4_bridge.md),
 as a part of the one loop (sitl.loop.run_loop): no loop of its own.
 
-Per sensor step of 4 ms of simulated time t (the reference simulators' pattern, A.3):
+Per sensor step of 4 ms of simulated time t (the reference simulators' pattern, docs/px4_bridge.md §3):
 faults due -> sensors sampled at t -> HIL_SENSOR (time_usec = t: PX4's clock), HIL_GPS
 when a fix is delivered, HIL_STATE_QUATERNION at the interval PX4 asked for -> wait
 (pacing, lockstep) taking in what PX4 sends -> the physics advances 4 ms at 1 kHz with
@@ -59,7 +59,7 @@ from .messages import (
 )
 
 log = logging.getLogger("firmware_bridge.px4")
-SENSOR_PERIOD_US = 4000  # 250 Hz HIL_SENSOR, PX4's IMU_INTEG_RATE (spec A.10)
+SENSOR_PERIOD_US = 4000  # 250 Hz HIL_SENSOR, PX4's IMU_INTEG_RATE (docs/px4_bridge.md §10)
 LOCKSTEP_WAIT_S = 0.010  # gazebo-classic 00ac441: wait at most 10 ms for the actuator message
 HEARTBEAT_WAIT_S = 1.0  # PX4 sends its HEARTBEAT first; after this we send sensors anyway
 HEARTBEAT_PERIOD_US = 1_000_000  # ours, 1 Hz of simulated time, as gazebo-classic

@@ -3,7 +3,7 @@
 HIL_SENSOR (specific force and rates in body FRD, field in gauss, pressure in hPa) with
 fields_updated naming what is fresh, HIL_GPS (degE7, mm, cm/s, eph/epv in cm, as PX4
 reads them), HIL_STATE_QUATERNION (truth) and our HEARTBEAT. Field meanings and PX4's
-conversions: firmware_bridge.md A.4-A.6.
+conversions: docs/px4_bridge.md §4-§6.
 """
 
 from __future__ import annotations

@@ -34,7 +34,7 @@ FRAMES_RELATIVE = frozenset({mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT, mavlink.MAV_
 FRAMES_TERRAIN = frozenset({mavlink.MAV_FRAME_GLOBAL_TERRAIN_ALT, mavlink.MAV_FRAME_GLOBAL_TERRAIN_ALT_INT})
 
 FAILURE_UNIT_MOTOR = 101  # FAILURE_UNIT_SYSTEM_MOTOR: instance 1..n (PX4's motor order), 0 all
-FAILURE_UNITS = frozenset({*range(0, 9), *range(100, 106)})  # mavsdk.md 10: sensors 0-8, systems 100-105
+FAILURE_UNITS = frozenset({*range(0, 9), *range(100, 106)})  # docs/mavsdk.md §10: sensors 0-8, systems 100-105
 FAILURE_TYPES = frozenset(range(0, 8))  # OK .. INTERMITTENT
 MOTOR_TEST_PERCENT = mavlink.MOTOR_TEST_THROTTLE_PERCENT
 MOTOR_TEST_MAX_S = 3.0  # PX4: timeout 0 or above 3 s becomes 3 s

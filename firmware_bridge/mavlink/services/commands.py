@@ -1,5 +1,5 @@
 """The command microservice and the setpoint/stick/link-alive messages, as PX4's
-mavlink_receiver + commander + navigator answer them (mavsdk.md 4-6, 8, 10; qgc.md 2, 5, 8, 9).
+mavlink_receiver + commander + navigator answer them (docs/mavsdk.md §4-§6, §8, §10; docs/qgc.md §2, §5, §8, §9).
 
 Commands (COMMAND_LONG, COMMAND_INT)
 ------------------------------------
@@ -452,7 +452,7 @@ class CommandService:
 
     def _inject_failure(self, cmd: Command) -> tuple[int, str]:
         """INJECT_FAILURE: DENIED unless SYS_FAILURE_EN is 1 (PX4's mavlink receiver); p1 unit,
-        p2 type (mavsdk.md 10), p3 instance (NaN/0: all; a motor beyond the vehicle's n: DENIED
+        p2 type (docs/mavsdk.md §10), p3 instance (NaN/0: all; a motor beyond the vehicle's n: DENIED
         with the reason). Applied by ctx.faults: ACCEPTED, or
         UNSUPPORTED with its reason (PX4's failure injector answers unsupported combinations
         so); no injector: UNSUPPORTED."""

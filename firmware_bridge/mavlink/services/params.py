@@ -1,6 +1,6 @@
 """The parameter microservice, as PX4's MavlinkParametersManager answers it.
 
-What QGroundControl and MAVSDK rely on (qgc.md section 4, mavsdk.md section 9):
+What QGroundControl and MAVSDK rely on (docs/qgc.md §4, docs/mavsdk.md §9):
 
 - **Fixed list.** param_count is the store's count in every PARAM_VALUE and param_index is the
   store's name-sorted index, the same in the list stream and in every later reply.
@@ -22,8 +22,8 @@ What QGroundControl and MAVSDK rely on (qgc.md section 4, mavsdk.md section 9):
   nothing: the asking peer gets a PARAM_VALUE with the value in force and every peer a
   STATUSTEXT (WARNING) with the reason, so QGC reports "write failed" and MAVSDK sees the
   mismatch. Unknown name: no PARAM_VALUE, only a log line (PX4).
-- **_HASH_CHECK.** Not answered: QGC 5.1 waits 1 s for it, then requests the list (qgc.md
-  4.1, "simplest for the emulator"). A matching hash would make QGC load its cache instead,
+- **_HASH_CHECK.** Not answered: QGC 5.1 waits 1 s for it, then requests the list (docs/qgc.md
+  §4.1, "simplest for the emulator"). A matching hash would make QGC load its cache instead,
   and QGC's hash leaves out the parameters its own metadata marks volatile, which our
   definitions do not know. A PARAM_SET "_HASH_CHECK" (QGC's "stop streaming") stops the
   list stream to that peer without a reply, as PX4.

@@ -69,7 +69,7 @@ class SetpointInputs:
         """LOCAL_NED (1): each axis as its mask says. BODY_NED (8): the velocity is forward /
         right / down, rotated by the current yaw, the acceleration by the current attitude
         (each only when none of its three axes is ignored), no position (PX4). Every type mask
-        MAVSDK sends (mavsdk.md 8) is covered."""
+        MAVSDK sends (docs/mavsdk.md §8) is covered."""
         kind = "SET_POSITION_TARGET_LOCAL_NED"
         if not self.for_us(int(msg.target_system), int(msg.target_component)):
             return

@@ -13,10 +13,10 @@ Default rates (DEFAULT_RATES_HZ) are PX4's MAVLINK_MODE_NORMAL table, what QGrou
 gets from PX4 SITL on its GCS link (UDP 14550, served from 18570 by a `mavlink start`
 without -m in px4-rc.mavlink, so normal mode): `Mavlink::configure_streams_to_default` in
 PX4-Autopilot src/modules/mavlink/mavlink_main.cpp (v1.15 and main agree on every rate
-used here). They lie within every range qgc.md section 7.1 gives. Two exceptions, for
+used here). They lie within every range docs/qgc.md §7.1 gives. Two exceptions, for
 the MAVSDK scripts that PX4 serves on its onboard link (14540) and this one table must
-serve too: LOCAL_POSITION_NED, which normal mode sends at 1 Hz, below mavsdk.md's 2 Hz
-minimum, and HIGHRES_IMU, which normal mode does not send at all, take PX4's
+serve too: LOCAL_POSITION_NED, which normal mode sends at 1 Hz, below the 2 Hz minimum of docs/mavsdk.md
+§2, and HIGHRES_IMU, which normal mode does not send at all, take PX4's
 onboard-mode rates (30 Hz, 50 Hz). One node serves every peer with this one table.
 
 Streams gated on data, as PX4's are on their uORB topics: GLOBAL_POSITION_INT needs a
@@ -78,7 +78,7 @@ DEFAULT_RATES_HZ: Mapping[int, float] = {
     SYS_STATUS: 1.0,
     EXTENDED_SYS_STATE: 1.0,
     GLOBAL_POSITION_INT: 5.0,
-    LOCAL_POSITION_NED: 30.0,  # onboard rate (normal: 1 Hz, below mavsdk.md's 2 Hz minimum)
+    LOCAL_POSITION_NED: 30.0,  # onboard rate (normal: 1 Hz, below the 2 Hz minimum of docs/mavsdk.md §2)
     ATTITUDE: 15.0,
     ATTITUDE_QUATERNION: 10.0,
     GPS_RAW_INT: 5.0,
@@ -234,7 +234,7 @@ class TelemetryService:
         params are the command's param2..param7 (a 7-tuple param1..param7 is accepted too);
         param7 = 2 broadcasts the answer, else it goes to the requester. ACCEPTED once sent;
         DENIED for a message this vehicle has but cannot fill now (no home yet, no GPS
-        sample, ...), as PX4; UNSUPPORTED for any other id (qgc.md 2 and 9).
+        sample, ...), as PX4; UNSUPPORTED for any other id (docs/qgc.md §2 and §9).
         """
         try:
             p = tuple(params)

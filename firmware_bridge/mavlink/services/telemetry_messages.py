@@ -30,7 +30,7 @@ PROTOCOL_VERSION = 300  # not in pymavlink's common dialect: see ProtocolVersion
 PWM_MIN_US, PWM_MAX_US, PWM_DISARMED_US = 1000, 2000, 900
 SERVO_OUTPUT_CHANNELS = 16  # SERVO_OUTPUT_RAW's servo1..16 (MAVLink 2)
 
-# Identity: PX4 v1.15.0 as a development build (qgc.md 3.2: type DEV avoids QGC's
+# Identity: PX4 v1.15.0 as a development build (docs/qgc.md §3.2: type DEV avoids QGC's
 # "not the latest stable firmware" check, which needs type OFFICIAL 255).
 FIRMWARE_VERSION_TYPE = M.FIRMWARE_VERSION_TYPE_DEV  # 0; M.FIRMWARE_VERSION_TYPE_OFFICIAL = 255
 FLIGHT_SW_VERSION = (1 << 24) | (15 << 16) | (0 << 8) | FIRMWARE_VERSION_TYPE
