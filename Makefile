@@ -5,12 +5,8 @@ VENV := .venv
 STAMP := $(VENV)/.installed
 LINT_STAMP := $(VENV)/.installed-lint
 
-# What ruff checks (all the rules in pyproject.toml) and `ruff format --check` covers. Issue 12
-# is rewriting most of the tree on several branches at once; until they are merged this is the
-# part already clean and formatted. Once the whole tree is formatted it becomes `.`.
-LINT_PATHS := $(filter-out sitl/loop.py sitl/clock.py sitl/simulation.py sitl/world.py,$(wildcard sitl/*.py)) \
-	$(wildcard firmware_bridge/autopilot/estimator*.py firmware_bridge/autopilot/mission*.py) \
-	firmware_bridge/autopilot/truth_estimator.py
+# What ruff checks (all the rules in pyproject.toml) and `ruff format --check` covers: the whole tree.
+LINT_PATHS := .
 
 .PHONY: run test lint lint-ruff lint-types bench clean
 

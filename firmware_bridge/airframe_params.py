@@ -27,7 +27,7 @@ THR_HOVER_MIN, THR_HOVER_MAX = 0.1, 0.8
 
 def rotor_full_thrust_n(af: Airframe) -> float:
     """One rotor's thrust at full speed, k_f w_max^2 (PX4's CA_ROTORn_CT)."""
-    return af.thrust_coefficient_n_s2_rad2 * af.speed_max_rad_s ** 2
+    return af.thrust_coefficient_n_s2_rad2 * af.speed_max_rad_s**2
 
 
 def derived_px4_params(af: Airframe) -> dict[str, Value]:

@@ -73,11 +73,18 @@ def motor_map(airframe: Airframe, table: Sequence[MotorSlot], frame: str = "the 
     bearings = [rotor_bearing_deg(airframe, i) for i in range(n)]
     out: list[int] = []
     for slot in table:
-        found = [i for i, b in enumerate(bearings) if b is not None and airframe.rotors[i].spin == slot.spin
-                 and _angle_between_deg(b, slot.bearing_deg) <= tolerance]
+        found = [
+            i
+            for i, b in enumerate(bearings)
+            if b is not None
+            and airframe.rotors[i].spin == slot.spin
+            and _angle_between_deg(b, slot.bearing_deg) <= tolerance
+        ]
         if len(found) != 1:
-            raise ValueError(f"{name} is not {frame}: no single rotor {slot.describe()} (within {tolerance:g} deg) "
-                             f"for its motor {slot.output + 1}")
+            raise ValueError(
+                f"{name} is not {frame}: no single rotor {slot.describe()} (within {tolerance:g} deg) "
+                f"for its motor {slot.output + 1}"
+            )
         out.append(found[0])
     if sorted(out) != list(range(n)):
         raise ValueError(f"{name}: its rotors do not match {frame} one to one")
@@ -163,8 +170,12 @@ PX4_ACCEL_LSB_M_S2 = 9.80665 / 2048.0
 PX4_GYRO_LSB_RAD_S = math.radians(2000.0 / 32768.0)
 # The least noise a firmware is fed even with --no-noise (1 sigma per sample): PX4 declares a
 # sensor stale after ~100 identical samples and refuses to arm (docs/px4_bridge.md §12).
-NOISE_FLOOR = {"accel_noise_m_s2": PX4_ACCEL_LSB_M_S2, "gyro_noise_rad_s": PX4_GYRO_LSB_RAD_S,
-               "noise_tesla": 1e-8, "noise_pa": 0.05}
+NOISE_FLOOR = {
+    "accel_noise_m_s2": PX4_ACCEL_LSB_M_S2,
+    "gyro_noise_rad_s": PX4_GYRO_LSB_RAD_S,
+    "noise_tesla": 1e-8,
+    "noise_pa": 0.05,
+}
 
 
 def sensor_config(noise: bool, floor: bool = True) -> SensorConfig:

@@ -49,8 +49,7 @@ Value = int | float
 MAX_NAME_LENGTH = 16  # MAVLink param_id is char[16], unterminated when full
 MAV_PARAM_TYPE_INT32 = 6
 MAV_PARAM_TYPE_REAL32 = 9
-MAV_PARAM_TYPES: Mapping[str, int] = MappingProxyType(
-    {"INT32": MAV_PARAM_TYPE_INT32, "REAL32": MAV_PARAM_TYPE_REAL32})
+MAV_PARAM_TYPES: Mapping[str, int] = MappingProxyType({"INT32": MAV_PARAM_TYPE_INT32, "REAL32": MAV_PARAM_TYPE_REAL32})
 
 INT32_MIN = -(2**31)
 INT32_MAX = 2**31 - 1
@@ -61,7 +60,8 @@ DEFINITION_FILES = ("px4_params.tsv", "px4_params_extra.tsv")
 STATE_FILE_HEADER = "# firmware_bridge parameters v1: name<TAB>type<TAB>value, non-default values only"
 
 _TSV_TYPES: Mapping[str, str] = MappingProxyType(
-    {"Int32": "INT32", "INT32": "INT32", "Float": "REAL32", "REAL32": "REAL32"})
+    {"Int32": "INT32", "INT32": "INT32", "Float": "REAL32", "REAL32": "REAL32"}
+)
 _NO_VALUES: Mapping[int, str] = MappingProxyType({})
 
 # What PX4's SITL startup (init.d-posix/rcS) and rc.mc_defaults set for every simulated
@@ -70,21 +70,24 @@ _NO_VALUES: Mapping[int, str] = MappingProxyType({})
 # joystick-only input (COM_RC_IN_MODE 1: no RC calibration needed). Left out on purpose:
 # RTL_RETURN_ALT 30 / RTL_DESCEND_ALT 10 (px4_params.tsv's defaults win, as its header says),
 # CAL_MAG1_ID (one simulated magnetometer), SDLOG_* (no logger), SENS_*_OFF (save-forcing hacks).
-SITL_DEFAULTS: Mapping[str, Value] = MappingProxyType({
-    "SYS_AUTOSTART": 4001,
-    "CAL_ACC0_ID": 1310988,  # DRV_IMU_DEVTYPE_SIM, bus 1, address 1, SIMULATION
-    "CAL_GYRO0_ID": 1310988,
-    "CAL_MAG0_ID": 197388,
-    "COM_RC_IN_MODE": 1,
-    "COM_CPU_MAX": -1.0,  # no CPU load to report
-    "BAT1_N_CELLS": 4,
-    "IMU_INTEG_RATE": 250,
-    "IMU_GYRO_RATEMAX": 800,
-    "NAV_ACC_RAD": 2.0,
-    "NAV_DLL_ACT": 2,  # return on data-link loss (PX4's x500 airframe sets it)
-})
+SITL_DEFAULTS: Mapping[str, Value] = MappingProxyType(
+    {
+        "SYS_AUTOSTART": 4001,
+        "CAL_ACC0_ID": 1310988,  # DRV_IMU_DEVTYPE_SIM, bus 1, address 1, SIMULATION
+        "CAL_GYRO0_ID": 1310988,
+        "CAL_MAG0_ID": 197388,
+        "COM_RC_IN_MODE": 1,
+        "COM_CPU_MAX": -1.0,  # no CPU load to report
+        "BAT1_N_CELLS": 4,
+        "IMU_INTEG_RATE": 250,
+        "IMU_GYRO_RATEMAX": 800,
+        "NAV_ACC_RAD": 2.0,
+        "NAV_DLL_ACT": 2,  # return on data-link loss (PX4's x500 airframe sets it)
+    }
+)
 # What an airframe implies (rotor geometry, MAV_TYPE, hover thrust, pack) and its own overrides
 # come on top of these: firmware_bridge.airframe_params.px4_defaults.
+
 
 class ParamDefinitionError(ValueError):
     """A bad definition or override; the message names the file and line or the parameter."""
@@ -145,8 +148,9 @@ class ParamDef:
             v = getattr(self, attr)
             if v is not None or attr == "default":
                 object.__setattr__(self, attr, _coerce(v, self.type, f"{n} {attr}"))
-        object.__setattr__(self, "values", MappingProxyType(
-            {int(k): str(label) for k, label in dict(self.values).items()}))
+        object.__setattr__(
+            self, "values", MappingProxyType({int(k): str(label) for k, label in dict(self.values).items()})
+        )
         if self.min is not None and self.max is not None and self.min > self.max:
             raise ParamDefinitionError(f"{n}: min {self.min} is above max {self.max}")
         _, _, reason = _check(self, self.default)
@@ -287,10 +291,19 @@ def parse_tsv(text: str, source: str = "<string>") -> tuple[ParamDef, ...]:
         hi = _parse_number(row.get("max", ""), param_type, f"{what} max")
         values = _parse_values(row.get("values", ""), what)
         try:
-            defs.append(ParamDef(
-                name=name, type=param_type, default=default, min=lo, max=hi,  # type: ignore[arg-type]
-                unit=row.get("unit", ""), description=row.get("description", ""),
-                values=values, group=row.get("group", "")))
+            defs.append(
+                ParamDef(
+                    name=name,
+                    type=param_type,
+                    default=default,
+                    min=lo,
+                    max=hi,  # type: ignore[arg-type]
+                    unit=row.get("unit", ""),
+                    description=row.get("description", ""),
+                    values=values,
+                    group=row.get("group", ""),
+                )
+            )
         except ParamDefinitionError as e:
             raise ParamDefinitionError(f"{where}: {e}") from None
     return tuple(defs)
@@ -430,8 +443,9 @@ class ParamStore:
                 logger.exception("parameter subscriber %r failed on %s", s.callback, name)
         return SetResult(SetStatus.OK, name, new)
 
-    def subscribe(self, callback: Callable[[str, Value], None],
-                  names: Iterable[str] | None = None) -> Callable[[], None]:
+    def subscribe(
+        self, callback: Callable[[str, Value], None], names: Iterable[str] | None = None
+    ) -> Callable[[], None]:
         """Call callback(name, new_value) after each successful change of `names` (all if None).
         Returns a function that unsubscribes. Unknown names raise KeyError at once."""
         wanted = None if names is None else frozenset(names)
@@ -473,8 +487,7 @@ class ParamStore:
                 continue
             d = self._defs[i]
             if param_type != d.type:
-                logger.warning("%s: ignored %s saved as %s, defined as %s", where, name,
-                               param_type, d.type)
+                logger.warning("%s: ignored %s saved as %s, defined as %s", where, name, param_type, d.type)
                 continue
             try:
                 value: Value = int(raw) if d.type == "INT32" else float(raw)
@@ -519,8 +532,7 @@ class ParamStore:
 C = TypeVar("C")
 
 
-def bind(store: ParamStore, config_type: Callable[..., C],
-         mapping: Mapping[str, str | tuple[str, float]]) -> C:
+def bind(store: ParamStore, config_type: Callable[..., C], mapping: Mapping[str, str | tuple[str, float]]) -> C:
     """A typed config object built from one consistent snapshot of the store.
 
     `mapping` maps each field of `config_type` to a parameter name, or to (name, scale) to

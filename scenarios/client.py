@@ -35,7 +35,6 @@ class Stream:
     next_us: int
 
 
-
 class Client:
     def __init__(self, gcs: GroundStation, scenario: Scenario, vehicle: Any, period_us: int):
         self.gcs, self.sc, self.veh, self.period_us = gcs, scenario, vehicle, period_us
@@ -85,8 +84,9 @@ class Client:
                 return None
             yield
 
-    def command(self, what: str, command: int, params: tuple, *, frame: int | None = None,
-                x: int = 0, y: int = 0) -> Ticks:
+    def command(
+        self, what: str, command: int, params: tuple, *, frame: int | None = None, x: int = 0, y: int = 0
+    ) -> Ticks:
         """COMMAND_LONG (or COMMAND_INT with a frame); fails the step unless ACCEPTED."""
         p = list(params) + [0.0] * (7 - len(params))
         for attempt in range(ACK_TRIES):
@@ -94,32 +94,45 @@ class Client:
             if frame is None:
                 self.gcs.send(self.gcs.mav.command_long_encode(self.target, 1, command, attempt, *p))
             else:
-                self.gcs.send(self.gcs.mav.command_int_encode(self.target, 1, frame, command, 0, 0, p[0], p[1],
-                                                              p[2], p[3], x, y, p[6]))
-            ack = yield from self._wait_for(lambda m: m.get_type() == "COMMAND_ACK" and m.command == command,
-                                            ACK_TIMEOUT_US)
+                self.gcs.send(
+                    self.gcs.mav.command_int_encode(
+                        self.target, 1, frame, command, 0, 0, p[0], p[1], p[2], p[3], x, y, p[6]
+                    )
+                )
+            ack = yield from self._wait_for(
+                lambda m: m.get_type() == "COMMAND_ACK" and m.command == command, ACK_TIMEOUT_US
+            )
             if ack is None:
                 continue
             if ack.result == mavlink.MAV_RESULT_IN_PROGRESS:
-                ack = yield from self._wait_for(lambda m: m.get_type() == "COMMAND_ACK" and m.command == command
-                                                and m.result != mavlink.MAV_RESULT_IN_PROGRESS, 10 * ACK_TIMEOUT_US)
+                ack = yield from self._wait_for(
+                    lambda m: (
+                        m.get_type() == "COMMAND_ACK"
+                        and m.command == command
+                        and m.result != mavlink.MAV_RESULT_IN_PROGRESS
+                    ),
+                    10 * ACK_TIMEOUT_US,
+                )
                 if ack is None:
                     raise StepFailed(f"{what}: no final COMMAND_ACK after IN_PROGRESS")
             if ack.result != mavlink.MAV_RESULT_ACCEPTED:
                 texts = [t for ts, t in self.gcs.statustexts if ts >= self.now() - 1.0]
-                raise StepFailed(f"{what}: {RESULTS.get(ack.result, ack.result)}"
-                                 + (f" ({'; '.join(texts)})" if texts else ""))
+                raise StepFailed(
+                    f"{what}: {RESULTS.get(ack.result, ack.result)}" + (f" ({'; '.join(texts)})" if texts else "")
+                )
             return
         raise StepFailed(f"{what}: no COMMAND_ACK within {ACK_TIMEOUT_US / 1e6:g} s x {ACK_TRIES}")
 
     def set_mode(self, name: str) -> Ticks:
         mode = Mode.from_short_name(name)
         main, sub = mode.main, mode.sub
-        yield from self.command(f"set_mode {name}", mavlink.MAV_CMD_DO_SET_MODE,
-                                (mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, main, sub))
+        yield from self.command(
+            f"set_mode {name}", mavlink.MAV_CMD_DO_SET_MODE, (mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, main, sub)
+        )
 
     def set_param(self, name: str, value: float) -> Ticks:
         from firmware_bridge.params import encode_bytewise_bytes
+
         d = self.veh.autopilot.params.definition(name) if hasattr(self.veh.autopilot, "params") else None
         ptype = d.type if d is not None else ("INT32" if isinstance(value, int) else "FLOAT")
         if ptype == "INT32":
@@ -130,14 +143,17 @@ class Client:
         for _ in range(ACK_TRIES):
             self.gcs.inbox.clear()
             self.gcs.send(self.gcs.mav.param_set_encode(self.target, 1, name.encode(), wire, mtype))
-            reply = yield from self._wait_for(lambda m: m.get_type() == "PARAM_VALUE" and m.param_id == name,
-                                              ACK_TIMEOUT_US)
+            reply = yield from self._wait_for(
+                lambda m: m.get_type() == "PARAM_VALUE" and m.param_id == name, ACK_TIMEOUT_US
+            )
             if reply is None:
                 continue
-            got = struct.unpack("<i", struct.pack("<f", reply.param_value))[0] if ptype == "INT32" \
-                else reply.param_value
-            if (ptype == "INT32" and got != int(value)) or (ptype != "INT32" and
-                                                            not math.isclose(got, value, rel_tol=1e-6, abs_tol=1e-6)):
+            got = (
+                struct.unpack("<i", struct.pack("<f", reply.param_value))[0] if ptype == "INT32" else reply.param_value
+            )
+            if (ptype == "INT32" and got != int(value)) or (
+                ptype != "INT32" and not math.isclose(got, value, rel_tol=1e-6, abs_tol=1e-6)
+            ):
                 raise StepFailed(f"set_param {name} = {value}: the vehicle kept {got}")
             self.params_set[name] = value
             return

@@ -32,8 +32,13 @@ def write_plots(result: ScenarioResult, out_dir: str | Path) -> list[Path]:
     out.mkdir(parents=True, exist_ok=True)
     data = _columns(result.trace)
     paths = []
-    for name, draw in (("track", _track), ("altitude", _altitude), ("attitude", _attitude),
-                       ("speed", _speed), ("setpoints", _setpoints)):
+    for name, draw in (
+        ("track", _track),
+        ("altitude", _altitude),
+        ("attitude", _attitude),
+        ("speed", _speed),
+        ("setpoints", _setpoints),
+    ):
         fig = draw(result, data)
         path = out / f"{name}.png"
         fig.savefig(path, dpi=DPI)
@@ -42,7 +47,7 @@ def write_plots(result: ScenarioResult, out_dir: str | Path) -> list[Path]:
 
 
 def _columns(trace: list[tuple]) -> dict[str, np.ndarray]:
-    arr = np.array([tuple(float(v) for v in row[:len(TRACE_FIELDS)]) for row in trace], dtype=float)
+    arr = np.array([tuple(float(v) for v in row[: len(TRACE_FIELDS)]) for row in trace], dtype=float)
     if arr.shape[1] < len(TRACE_FIELDS):  # an older trace: pad the missing columns with NaN
         arr = np.hstack([arr, np.full((len(arr), len(TRACE_FIELDS) - arr.shape[1]), np.nan)])
     return {name: arr[:, i] for name, i in COL.items()}
@@ -71,12 +76,22 @@ def _time_marks(result: ScenarioResult, data, axes) -> None:
     for t, label, colour in marks:
         for ax in axes:
             ax.axvline(t, color=colour, ls="--", lw=1.2)
-        axes[0].annotate(_short(label), xy=(t, 1.0), xycoords=("data", "axes fraction"), xytext=(-4, -3),
-                         textcoords="offset points", rotation=90, ha="right", va="top", fontsize=7, color=colour)
+        axes[0].annotate(
+            _short(label),
+            xy=(t, 1.0),
+            xycoords=("data", "axes fraction"),
+            xytext=(-4, -3),
+            textcoords="offset points",
+            rotation=90,
+            ha="right",
+            va="top",
+            fontsize=7,
+            color=colour,
+        )
 
 
 def _short(text: str, width: int = 60) -> str:
-    return text if len(text) <= width else text[:width - 3] + "..."
+    return text if len(text) <= width else text[: width - 3] + "..."
 
 
 def _track(result: ScenarioResult, d):
@@ -93,20 +108,43 @@ def _track(result: ScenarioResult, d):
         for i, (n, e, _) in enumerate(wp):
             ax.annotate(str(i), (e, n), xytext=(4, 4), textcoords="offset points", fontsize=8, color="tab:orange")
     if result.fence_radius_m:
-        ax.add_patch(Circle((0.0, 0.0), result.fence_radius_m, fill=False, color="tab:purple", ls="--",
-                            label=f"fence {result.fence_radius_m:g} m"))
+        ax.add_patch(
+            Circle(
+                (0.0, 0.0),
+                result.fence_radius_m,
+                fill=False,
+                color="tab:purple",
+                ls="--",
+                label=f"fence {result.fence_radius_m:g} m",
+            )
+        )
     for c in result.checks:
         if not c.passed and c.where_ned is not None:
             ax.plot(c.where_ned[1], c.where_ned[0], marker="x", color=FAIL, ms=10, mew=2, ls="none")
             right = c.where_ned[1] > float(np.nanmean(d["east_m"]))  # label toward the middle
-            ax.annotate(_short(c.expectation, 40), (c.where_ned[1], c.where_ned[0]), xytext=(-6 if right else 6, -12),
-                        textcoords="offset points", ha="right" if right else "left", fontsize=7, color=FAIL)
+            ax.annotate(
+                _short(c.expectation, 40),
+                (c.where_ned[1], c.where_ned[0]),
+                xytext=(-6 if right else 6, -12),
+                textcoords="offset points",
+                ha="right" if right else "left",
+                fontsize=7,
+                color=FAIL,
+            )
     if result.crashed:
         ax.plot(d["east_m"][-1], d["north_m"][-1], marker="X", color="black", ms=12, ls="none", label="crash")
     if result.failures:
         lines = [textwrap.shorten(f, 90, placeholder="...") for f in result.failures[:6]]
-        ax.text(0.01, 0.01, "\n".join(lines), transform=ax.transAxes, fontsize=7, color=FAIL, va="bottom",
-                bbox=dict(facecolor="white", alpha=0.8, edgecolor=FAIL))
+        ax.text(
+            0.01,
+            0.01,
+            "\n".join(lines),
+            transform=ax.transAxes,
+            fontsize=7,
+            color=FAIL,
+            va="bottom",
+            bbox=dict(facecolor="white", alpha=0.8, edgecolor=FAIL),
+        )
     ax.set_aspect("equal", adjustable="datalim")
     ax.set_xlabel("east (m)")
     ax.set_ylabel("north (m)")
@@ -118,8 +156,7 @@ def _track(result: ScenarioResult, d):
 
 def _legend(ax) -> None:
     """Above the axes, at the right: never over the data or the marks' labels."""
-    ax.legend(loc="lower right", bbox_to_anchor=(1.0, 1.0), ncol=4, fontsize=8, frameon=False,
-              borderaxespad=0.2)
+    ax.legend(loc="lower right", bbox_to_anchor=(1.0, 1.0), ncol=4, fontsize=8, frameon=False, borderaxespad=0.2)
 
 
 def _altitude(result: ScenarioResult, d):
@@ -127,8 +164,17 @@ def _altitude(result: ScenarioResult, d):
     t = d["t_s"]
     ax.plot(t, -d["down_m"], color="tab:blue", label="altitude")
     ax.plot(t, -d["sp_down_m"], color="tab:orange", ls="--", label="setpoint")
-    ax.fill_between(t, 0, 1, where=d["on_ground"] > 0.5, transform=ax.get_xaxis_transform(),
-                    color="tab:gray", alpha=0.15, lw=0, label="on ground")
+    ax.fill_between(
+        t,
+        0,
+        1,
+        where=d["on_ground"] > 0.5,
+        transform=ax.get_xaxis_transform(),
+        color="tab:gray",
+        alpha=0.15,
+        lw=0,
+        label="on ground",
+    )
     ax.set_ylabel("above home (m)")
     _legend(ax)
     _time_marks(result, d, [ax])
@@ -155,7 +201,7 @@ def _attitude(result: ScenarioResult, d):
 def _speed(result: ScenarioResult, d):
     fig, (ax,) = _figure(result, "speed", 1)
     t, vn, ve, vd = d["t_s"], d["vn_m_s"], d["ve_m_s"], d["vd_m_s"]
-    ax.plot(t, np.sqrt(vn ** 2 + ve ** 2 + vd ** 2), color="black", label="ground speed (3-D)")
+    ax.plot(t, np.sqrt(vn**2 + ve**2 + vd**2), color="black", label="ground speed (3-D)")
     ax.plot(t, np.hypot(vn, ve), color="tab:blue", label="horizontal")
     ax.plot(t, -vd, color="tab:orange", label="climb")
     ax.set_ylabel("m/s")
@@ -167,9 +213,14 @@ def _speed(result: ScenarioResult, d):
 def _setpoints(result: ScenarioResult, d):
     fig, axes = _figure(result, "position setpoint tracking", 3, size=(9.0, 7.0))
     t = d["t_s"]
-    for ax, (label, truth, sp, sign) in zip(axes, (("north (m)", "north_m", "sp_north_m", 1.0),
-                                                  ("east (m)", "east_m", "sp_east_m", 1.0),
-                                                  ("altitude (m)", "down_m", "sp_down_m", -1.0))):
+    for ax, (label, truth, sp, sign) in zip(
+        axes,
+        (
+            ("north (m)", "north_m", "sp_north_m", 1.0),
+            ("east (m)", "east_m", "sp_east_m", 1.0),
+            ("altitude (m)", "down_m", "sp_down_m", -1.0),
+        ),
+    ):
         ax.plot(t, sign * d[truth], color="tab:blue", label="truth")
         ax.plot(t, sign * d[sp], color="tab:orange", ls="--", label="setpoint")
         ax.set_ylabel(label)

@@ -38,26 +38,57 @@ from .results import CheckResult, ScenarioResult
 from .schema import Scenario
 from .steps.streams import figure_eight_velocity
 
-__all__ = ["ACK_TIMEOUT_US", "ACK_TRIES", "ARMED", "HEARTBEAT_PERIOD_US", "STATUSTEXT_CHUNK", "STREAM_LEAD_US",
-           "STREAM_PERIOD_US", "TRACE_FIELDS", "TRACE_PERIOD_US", "CheckResult", "Client", "GroundStation",
-           "ScenarioResult", "StepFailed", "Stream", "check_determinism", "evaluate", "failsafes",
-           "figure_eight_velocity", "report_name", "run_scenario", "skipped_result"]
+__all__ = [
+    "ACK_TIMEOUT_US",
+    "ACK_TRIES",
+    "ARMED",
+    "HEARTBEAT_PERIOD_US",
+    "STATUSTEXT_CHUNK",
+    "STREAM_LEAD_US",
+    "STREAM_PERIOD_US",
+    "TRACE_FIELDS",
+    "TRACE_PERIOD_US",
+    "CheckResult",
+    "Client",
+    "GroundStation",
+    "ScenarioResult",
+    "StepFailed",
+    "Stream",
+    "check_determinism",
+    "evaluate",
+    "failsafes",
+    "figure_eight_velocity",
+    "report_name",
+    "run_scenario",
+    "skipped_result",
+]
 
 TRACE_PERIOD_US = 100_000  # truth trace at 10 Hz
 
 
 # ---------------------------------------------------------------------------- flying
 def _build_vehicle(sc: Scenario, gcs_port: int, api_port: int, log_dir: Path | None) -> BuiltinVehicle:
-    opts = RunOptions(airframe=sc.vehicle.airframe, home=sc.vehicle.home, seed=sc.metadata.seed,
-                      wind_ned_m_s=sc.environment.steady_ned_m_s, turbulence=sc.environment.turbulence,
-                      speed=None, gcs=("127.0.0.1", gcs_port), api=("127.0.0.1", api_port),
-                      gcs_bind_port=0, api_bind_port=0, log_dir=log_dir, gusts=sc.environment.gusts,
-                      battery_remaining=sc.vehicle.battery_remaining)
+    opts = RunOptions(
+        airframe=sc.vehicle.airframe,
+        home=sc.vehicle.home,
+        seed=sc.metadata.seed,
+        wind_ned_m_s=sc.environment.steady_ned_m_s,
+        turbulence=sc.environment.turbulence,
+        speed=None,
+        gcs=("127.0.0.1", gcs_port),
+        api=("127.0.0.1", api_port),
+        gcs_bind_port=0,
+        api_bind_port=0,
+        log_dir=log_dir,
+        gusts=sc.environment.gusts,
+        battery_remaining=sc.vehicle.battery_remaining,
+    )
     return build_vehicle(opts, 0)
 
 
-def _fly(sc: Scenario, result: ScenarioResult, log_dir: Path | None, speed: float | None,
-         progress: Progress | None = None) -> None:
+def _fly(
+    sc: Scenario, result: ScenarioResult, log_dir: Path | None, speed: float | None, progress: Progress | None = None
+) -> None:
     """The ground station and the script (a SimClient) before the vehicle (a BuiltinPart) on one
     sitl.loop.run_loop; speed None: lockstep as fast as possible."""
     gcs = GroundStation()
@@ -92,8 +123,9 @@ def _fly(sc: Scenario, result: ScenarioResult, log_dir: Path | None, speed: floa
                 if sim.vehicle.contact.crashed:
                     n, e, d = sim.vehicle.state.position_ned
                     result.crashed, result.crash_t_s = True, t * 1e-6
-                    result.crash_detail = (f"impact {sim.vehicle.contact.last_impact_speed_m_s:.1f} m/s "
-                                           f"at ({n:.1f}, {e:.1f}) m")
+                    result.crash_detail = (
+                        f"impact {sim.vehicle.contact.last_impact_speed_m_s:.1f} m/s at ({n:.1f}, {e:.1f}) m"
+                    )
                     if sc.expects_crash:  # the outcome the scenario asked for: the flight ends here
                         return False
                     raise StepFailed(f"the vehicle crashed at t={t * 1e-6:.2f} s ({result.crash_detail})")
@@ -139,8 +171,19 @@ def _sample(result: ScenarioResult, veh: BuiltinVehicle, t_us: int) -> None:
     roll, pitch, yaw = s.euler
     sp = getattr(veh.autopilot.setpoint, "position_ned", _NAN3)
     battery = sim.vehicle.battery
-    result.trace.append((round(t_us * 1e-6, 6), *s.position_ned, *s.velocity_ned, roll, pitch, yaw,
-                         bool(s.on_ground), *sp, battery.remaining if battery is not None else math.nan))
+    result.trace.append(
+        (
+            round(t_us * 1e-6, 6),
+            *s.position_ned,
+            *s.velocity_ned,
+            roll,
+            pitch,
+            yaw,
+            bool(s.on_ground),
+            *sp,
+            battery.remaining if battery is not None else math.nan,
+        )
+    )
 
 
 # ---------------------------------------------------------------------------- entry points
@@ -152,8 +195,12 @@ def report_name(name: str) -> str:
 Progress = Callable[[float, str], None]  # (simulated s, the mode the ground station sees)
 
 
-def run_scenario(scenario: Scenario, report_dir: str | Path | None = None,
-                 speed: float | None = None, progress: Progress | None = None) -> ScenarioResult:
+def run_scenario(
+    scenario: Scenario,
+    report_dir: str | Path | None = None,
+    speed: float | None = None,
+    progress: Progress | None = None,
+) -> ScenarioResult:
     """Fly `scenario` and check its expectations. Never raises. speed: times real time
     (paced on the wall clock); None: lockstep as fast as possible (the flight is the same).
     progress(sim_time_s, mode), if given, is called once per simulated second."""
@@ -166,7 +213,9 @@ def run_scenario(scenario: Scenario, report_dir: str | Path | None = None,
         except StepFailed as e:
             result.reason = str(e)
         except Exception as e:  # a bug or a broken vehicle is an outcome, not a crash of the runner
-            result.reason = f"error: {type(e).__name__}: {e} ({traceback.format_exc(limit=-3).strip().splitlines()[-3:]})"
+            result.reason = (
+                f"error: {type(e).__name__}: {e} ({traceback.format_exc(limit=-3).strip().splitlines()[-3:]})"
+            )
         for e in scenario.expect:
             try:
                 result.checks.append(evaluate(e, result, scenario))
@@ -180,8 +229,9 @@ def run_scenario(scenario: Scenario, report_dir: str | Path | None = None,
                 w = csv.writer(f)
                 w.writerow(TRACE_FIELDS)
                 for r in result.trace:
-                    w.writerow([f"{r[0]:.3f}", *(f"{v:.6g}" for v in r[1:10]), int(r[10]),
-                                *(f"{v:.6g}" for v in r[11:])])
+                    w.writerow(
+                        [f"{r[0]:.3f}", *(f"{v:.6g}" for v in r[1:10]), int(r[10]), *(f"{v:.6g}" for v in r[11:])]
+                    )
             result.files = sorted(log_dir.iterdir())
     except Exception as e:
         result.passed = False

@@ -30,10 +30,32 @@ from .steps.faults import FAILURE_TYPES, FAILURE_UNITS
 from .steps.mission import MissionItemSpec
 from .steps.waits import Condition, parse_condition
 
-__all__ = ["EXPECTS", "FAILURE_TYPES", "FAILURE_UNITS", "MODES", "STEPS", "Condition", "Expectation",
-           "Metadata", "MissionItemSpec", "Scenario", "ScenarioError", "Step", "VehicleSpec", "check_airframe",
-           "load_airframe", "load_scenario", "loads_scenario", "missing_motor", "motor_instances",
-           "not_applicable", "parse_condition", "read_scenario_data", "scenario_from_data", "with_airframe"]
+__all__ = [
+    "EXPECTS",
+    "FAILURE_TYPES",
+    "FAILURE_UNITS",
+    "MODES",
+    "STEPS",
+    "Condition",
+    "Expectation",
+    "Metadata",
+    "MissionItemSpec",
+    "Scenario",
+    "ScenarioError",
+    "Step",
+    "VehicleSpec",
+    "check_airframe",
+    "load_airframe",
+    "load_scenario",
+    "loads_scenario",
+    "missing_motor",
+    "motor_instances",
+    "not_applicable",
+    "parse_condition",
+    "read_scenario_data",
+    "scenario_from_data",
+    "with_airframe",
+]
 
 
 @dataclass(frozen=True)
@@ -46,8 +68,11 @@ class Step:
         return dict(self.args).get(key, default)
 
     def describe(self) -> str:
-        shown = ", ".join(f"{k}={v!r}" for k, v in self.args
-                          if v is not None and not (isinstance(v, float) and math.isnan(v)) and k != "items")
+        shown = ", ".join(
+            f"{k}={v!r}"
+            for k, v in self.args
+            if v is not None and not (isinstance(v, float) and math.isnan(v)) and k != "items"
+        )
         return f"{self.where} {self.action}" + (f" ({shown})" if shown else "")
 
 
@@ -137,8 +162,9 @@ def _check_timeline(source: str, vehicle: VehicleSpec, steps: tuple, expect: tup
         kind = STEPS[st.action]
         tl.index = i
         if not kind.silent and "wait_ready" not in seen:
-            raise tl.fail(st, f"{st.action} before any wait_ready step (the ground station has not heard the "
-                              f"vehicle yet)")
+            raise tl.fail(
+                st, f"{st.action} before any wait_ready step (the ground station has not heard the vehicle yet)"
+            )
         if kind.needs is not None and not seen.intersection(kind.needs[0]):
             raise tl.fail(st, f"{st.action} needs an earlier {' or '.join(kind.needs[0])} step ({kind.needs[1]})")
         seen.add(st.action)
@@ -179,8 +205,11 @@ def not_applicable(sc: Scenario, af: Airframe) -> str | None:
 
 def motor_instances(sc: Scenario) -> list[tuple[Step, int]]:
     """The inject_failure steps on one motor (instance > 0), with the motor number (1-based)."""
-    return [(st, st.get("instance")) for st in sc.steps
-            if st.action == "inject_failure" and st.get("unit") == "motor" and st.get("instance")]
+    return [
+        (st, st.get("instance"))
+        for st in sc.steps
+        if st.action == "inject_failure" and st.get("unit") == "motor" and st.get("instance")
+    ]
 
 
 def with_airframe(sc: Scenario, airframe: str) -> Scenario:
@@ -192,6 +221,7 @@ def load_airframe(ref: str, where: str) -> Airframe:
     """The airframe `ref` (preset or file) with the PX4 parameters it implies checked, so a bad
     file or [px4] override is refused before anything flies; ScenarioError says `where`."""
     from firmware_bridge.airframe_params import px4_defaults
+
     try:
         af = Airframe.load(ref)
         px4_defaults(af)
@@ -264,8 +294,14 @@ def _scenario(top: Table, source: str, base: Path | None) -> Scenario:
         raise m.fail("tags", f"expected a list of strings, got {tags!r}")
     not_for = _not_for(m.table("not_for")) if m.has("not_for") else ()
     m.used.add("not_for")
-    meta = Metadata(m.text("name"), m.text("description", ""), tuple(tags), m.integer("seed", 0),
-                    m.number("time_limit_s", 600.0), not_for)
+    meta = Metadata(
+        m.text("name"),
+        m.text("description", ""),
+        tuple(tags),
+        m.integer("seed", 0),
+        m.number("time_limit_s", 600.0),
+        not_for,
+    )
     if meta.time_limit_s <= 0:
         raise m.fail("time_limit_s", "expected a time > 0 s")
     m.done()
@@ -308,7 +344,7 @@ def _scenario(top: Table, source: str, base: Path | None) -> Scenario:
             toward = math.radians(from_deg) + math.pi
             steady = (speed * math.cos(toward), speed * math.sin(toward), 0.0)
         turbulence = _turbulence(w)
-        for g in (w.tables("gusts") if w.has("gusts") else []):
+        for g in w.tables("gusts") if w.has("gusts") else []:
             try:
                 gusts.append(Gust(g.number("start_s"), g.number("duration_s"), g.vec3("peak_ned_m_s")))
             except ValueError as err:

@@ -14,7 +14,7 @@ from __future__ import annotations
 import logging
 import select
 import time
-from typing import Sequence
+from collections.abc import Sequence
 
 log = logging.getLogger(__name__)
 # further behind than this: stop trying to catch up. Above the 50-150 ms stalls a shared

@@ -74,8 +74,9 @@ def _next(parts: Sequence[Part]) -> tuple[Part, int] | None:
     return best
 
 
-def run_loop(parts: Sequence[Part], should_stop: Callable[[], bool] = lambda: False,
-             idle_poll_s: float = IDLE_POLL_S) -> None:
+def run_loop(
+    parts: Sequence[Part], should_stop: Callable[[], bool] = lambda: False, idle_poll_s: float = IDLE_POLL_S
+) -> None:
     """Drive `parts` until should_stop() or every part is finished (see the module docstring)."""
     owner: dict[Any, Part] = {}
     known: list[Sequence[Any]] = []

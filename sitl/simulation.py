@@ -10,15 +10,14 @@ this same step (the run loop).
 from __future__ import annotations
 
 import math
-from typing import Sequence
+from collections.abc import Sequence
 
 from .airframe import Airframe
 from .environment import Environment
-from .noise import RunRandom
 from .firmware import Firmware
+from .noise import RunRandom
 from .sensors import BatteryReading, Reading, SensorConfig, SensorSuite, Truth
 from .vehicle import Vehicle
-
 
 BATTERY_PERIOD_US = 100_000  # battery status at 10 Hz, as PX4's battery_status
 
@@ -52,9 +51,13 @@ class Simulation:
             raise ValueError(f"physics_rate_hz {physics_rate_hz} must divide one second into whole microseconds")
         self.physics_dt_s = self.physics_dt_us * 1e-6
         self.vehicle = Vehicle(airframe, self.environment, random=self.random, **initial_state)
-        self.sensors = SensorSuite(sensors if sensors is not None else SensorConfig(),
-                                   self.environment.home, self.environment.magnetic,
-                                   self.random, self.physics_dt_us)
+        self.sensors = SensorSuite(
+            sensors if sensors is not None else SensorConfig(),
+            self.environment.home,
+            self.environment.magnetic,
+            self.random,
+            self.physics_dt_us,
+        )
         self.commands: list[float] = [math.nan] * airframe.num_rotors  # stopped until commanded
         self.firmware: Firmware | None = None
         self._control_period_us = 0
@@ -95,8 +98,7 @@ class Simulation:
             if t % self._control_period_us == 0:
                 battery = self.vehicle.battery
                 if battery is not None and t % BATTERY_PERIOD_US == 0:
-                    self._pending.append(BatteryReading(t, battery.voltage_v, battery.current_a,
-                                                        battery.consumed_mah))
+                    self._pending.append(BatteryReading(t, battery.voltage_v, battery.current_a, battery.consumed_mah))
                 out = fw.tick(t, self._pending, self.truth)
                 self._pending = []
                 if out is not None:

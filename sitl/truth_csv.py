@@ -16,8 +16,22 @@ from typing import TextIO
 from .simulation import Simulation
 
 TRUTH_CSV_PERIOD_US = 20_000  # 50 Hz of simulated time
-STATE_CSV_COLUMNS = ("t_s", "north_m", "east_m", "down_m", "vn_m_s", "ve_m_s", "vd_m_s",
-                     "qw", "qx", "qy", "qz", "p_rad_s", "q_rad_s", "r_rad_s")
+STATE_CSV_COLUMNS = (
+    "t_s",
+    "north_m",
+    "east_m",
+    "down_m",
+    "vn_m_s",
+    "ve_m_s",
+    "vd_m_s",
+    "qw",
+    "qx",
+    "qy",
+    "qz",
+    "p_rad_s",
+    "q_rad_s",
+    "r_rad_s",
+)
 
 
 def truth_csv_columns(rotors: int) -> tuple[str, ...]:

@@ -36,8 +36,13 @@ class WorldSpec:
     battery_remaining: float = 1.0  # the pack's state of charge at the start, (0, 1]
 
 
-def build_world(spec: WorldSpec, index: int = 0, *, sensors: SensorConfig,
-                battery: BatteryConfig | None | Literal["airframe"] = "airframe") -> Simulation:
+def build_world(
+    spec: WorldSpec,
+    index: int = 0,
+    *,
+    sensors: SensorConfig,
+    battery: BatteryConfig | None | Literal["airframe"] = "airframe",
+) -> Simulation:
     """The Simulation of instance `index`, at rest on the ground at its spawn point.
 
     battery: "airframe" for the airframe file's [battery] (what the built-in autopilot's BAT1_*
@@ -50,5 +55,6 @@ def build_world(spec: WorldSpec, index: int = 0, *, sensors: SensorConfig,
     pack: BatteryConfig | Battery | None = config
     if config is not None and spec.battery_remaining != 1.0:
         pack = Battery(config, soc=spec.battery_remaining)
-    return Simulation(af, env, sensors, seed=spec.seed + index, position_ned=(0.0, SPAWN_SPACING_M * index, 0.0),
-                      battery=pack)
+    return Simulation(
+        af, env, sensors, seed=spec.seed + index, position_ned=(0.0, SPAWN_SPACING_M * index, 0.0), battery=pack
+    )

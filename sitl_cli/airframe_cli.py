@@ -16,7 +16,7 @@ import sys
 from pathlib import Path
 
 
-def add_parser(sub: "argparse._SubParsersAction") -> None:
+def add_parser(sub: argparse._SubParsersAction) -> None:
     """Register `sitl airframe ...` on the top-level subparsers."""
     p = sub.add_parser("airframe", help="list the preset airframes, export firmware parameter files from one")
     cmds = p.add_subparsers(dest="airframe_command", required=True)
@@ -24,21 +24,34 @@ def add_parser(sub: "argparse._SubParsersAction") -> None:
     exp = cmds.add_parser("export", help="the PX4 px4-rc.params or ArduPilot .parm for an airframe file")
     exp.add_argument("airframe", metavar="NAME|FILE", help="preset name or airframe TOML file")
     which = exp.add_mutually_exclusive_group(required=True)
-    which.add_argument("--px4", dest="firmware", action="store_const", const="px4",
-                       help="PX4 SITL (airframe 10016 none_iris): param set lines, for px4-rc.params")
-    which.add_argument("--ardupilot", dest="firmware", action="store_const", const="ardupilot",
-                       help="ArduCopter SITL over the JSON backend: a .parm for --defaults")
+    which.add_argument(
+        "--px4",
+        dest="firmware",
+        action="store_const",
+        const="px4",
+        help="PX4 SITL (airframe 10016 none_iris): param set lines, for px4-rc.params",
+    )
+    which.add_argument(
+        "--ardupilot",
+        dest="firmware",
+        action="store_const",
+        const="ardupilot",
+        help="ArduCopter SITL over the JSON backend: a .parm for --defaults",
+    )
     exp.add_argument("-o", "--output", type=Path, default=None, metavar="FILE", help="write here (default: stdout)")
 
 
 def export_text(airframe: str, firmware: str) -> str:
     """The file `sitl airframe export AIRFRAME --<firmware>` writes (ValueError for a bad or unsupported airframe)."""
     from sitl import Airframe
+
     af = Airframe.load(airframe)
     if firmware == "px4":
         from firmware_bridge.px4.params_file import params_file
+
         return params_file(af)
     from firmware_bridge.ardupilot.params import parm_file
+
     return parm_file(af)
 
 
@@ -46,6 +59,7 @@ def list_text() -> str:
     from firmware_bridge.ardupilot.frames import match_frame
     from sitl import Airframe
     from sitl.airframe import presets
+
     rows = [("name", "rotors", "mass kg", "hover u", "ArduCopter frame", "description")]
     for name in presets():
         af = Airframe.load(name)

@@ -9,8 +9,9 @@ from sitl import Airframe, Environment, Gust, SensorConfig, Simulation, Vehicle,
 
 
 def _windy() -> Environment:
-    return Environment(wind=WindConfig(steady_ned_m_s=(5.0, 2.0, 0.0), turbulence="moderate",
-                                       gusts=(Gust(1.0, 2.0, (3.0, 0.0, 0.0)),)))
+    return Environment(
+        wind=WindConfig(steady_ned_m_s=(5.0, 2.0, 0.0), turbulence="moderate", gusts=(Gust(1.0, 2.0, (3.0, 0.0, 0.0)),))
+    )
 
 
 def bench_physics(seconds: float = 20.0, airframe: str = "x500") -> dict[str, float]:
@@ -41,10 +42,14 @@ def bench_physics(seconds: float = 20.0, airframe: str = "x500") -> dict[str, fl
 def print_physics(seconds: float, airframe: str = "x500") -> None:
     r = bench_physics(seconds, airframe)
     full = r["full_steps_per_s"]
-    print(f"physics 1 kHz, {airframe} ({r['rotors']:.0f} rotors), wind 5 m/s + moderate turbulence + gust, drag, "
-          "IMU/mag/baro/GPS with noise:")
-    print(f"  {full:,.0f} steps/s  = {full / 1000:.1f}x real time  ({1e6 / full:.1f} us/step, "
-          f"{seconds:g} s simulated, {r['sensor_readings']:.0f} sensor readings)")
+    print(
+        f"physics 1 kHz, {airframe} ({r['rotors']:.0f} rotors), wind 5 m/s + moderate turbulence + gust, drag, "
+        "IMU/mag/baro/GPS with noise:"
+    )
+    print(
+        f"  {full:,.0f} steps/s  = {full / 1000:.1f}x real time  ({1e6 / full:.1f} us/step, "
+        f"{seconds:g} s simulated, {r['sensor_readings']:.0f} sensor readings)"
+    )
     rb = r["rigid_body_only_steps_per_s"]
     print(f"  rigid body + motors only: {rb:,.0f} steps/s = {rb / 1000:.1f}x real time ({1e6 / rb:.1f} us/step)")
     target = 50_000
@@ -78,14 +83,21 @@ def bench_flight(seed: int = 1) -> dict[str, float]:
         sim.advance(1.0)
     wall = time.perf_counter() - t0
     sim_s = sim.t_us * 1e-6
-    return {"sim_s": sim_s, "wall_s": wall, "rtf": sim_s / wall, "landed": float(not ap.armed),
-            "distance_home_m": math.dist(sim.vehicle.state.position_ned[:2], (0.0, 0.0))}
+    return {
+        "sim_s": sim_s,
+        "wall_s": wall,
+        "rtf": sim_s / wall,
+        "landed": float(not ap.armed),
+        "distance_home_m": math.dist(sim.vehicle.state.position_ned[:2], (0.0, 0.0)),
+    }
 
 
 def print_flight() -> None:
     r = bench_flight()
     print("flight: x500, takeoff to 15 m, 4-waypoint 40 m square, land; physics 1 kHz, control 250 Hz,")
     print("        sensors with noise, estimator, full PX4-style stack, lockstep as fast as possible:")
-    print(f"  {r['sim_s']:.1f} s simulated in {r['wall_s']:.2f} s wall = {r['rtf']:.1f}x real time"
-          f"  ({'landed and disarmed' if r['landed'] else 'DID NOT FINISH'}, {r['distance_home_m']:.2f} m from home)")
+    print(
+        f"  {r['sim_s']:.1f} s simulated in {r['wall_s']:.2f} s wall = {r['rtf']:.1f}x real time"
+        f"  ({'landed and disarmed' if r['landed'] else 'DID NOT FINISH'}, {r['distance_home_m']:.2f} m from home)"
+    )
     print(f"  target >= 30x real time: {'met' if r['rtf'] >= 30 else 'NOT met'}")

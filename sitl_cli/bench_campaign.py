@@ -73,6 +73,7 @@ def bench_campaign(flights: int = 40, workers: tuple[int, ...] = (1, 2)) -> dict
     from scenarios.campaign.engine import dask_client, fly_campaign, quiet_dask
     from scenarios.runner import run_scenario
     from scenarios.schema import scenario_from_data
+
     quiet_dask()
     logging.getLogger().setLevel(logging.WARNING)
     with tempfile.TemporaryDirectory() as tmp:
@@ -86,8 +87,11 @@ def bench_campaign(flights: int = 40, workers: tuple[int, ...] = (1, 2)) -> dict
         for f in c.flights:
             own.append(run_scenario(scenario_from_data(copy.deepcopy(f.data), str(file), file.parent)).wall_time_s)
         wall = time.perf_counter() - t0
-        out["in_process"] = {"wall_s": wall, "flight_s": statistics.mean(own),
-                             "others": max(0.0, _busy_cpu_s() - busy0 - (_tree_cpu_s() - mine0)) / wall}
+        out["in_process"] = {
+            "wall_s": wall,
+            "flight_s": statistics.mean(own),
+            "others": max(0.0, _busy_cpu_s() - busy0 - (_tree_cpu_s() - mine0)) / wall,
+        }
         for n in workers:
             with dask_client(None, n) as (client, info):
                 rows: list[dict] = []
@@ -95,8 +99,13 @@ def bench_campaign(flights: int = 40, workers: tuple[int, ...] = (1, 2)) -> dict
                 fly_campaign(client, c, c.flights, rows.append)
                 wall = time.perf_counter() - t1
                 others = max(0.0, _busy_cpu_s() - busy0 - (_tree_cpu_s() - mine0)) / wall  # >= 0: sampling jitter
-            out[n] = {"startup_s": info.startup_s, "wall_s": wall, "rows": len(rows), "others": others,
-                      "worker_flight_s": statistics.mean(r["wall_time_s"] for r in rows)}
+            out[n] = {
+                "startup_s": info.startup_s,
+                "wall_s": wall,
+                "rows": len(rows),
+                "others": others,
+                "worker_flight_s": statistics.mean(r["wall_time_s"] for r in rows),
+            }
     return out
 
 
@@ -105,21 +114,31 @@ def print_campaign(flights: int = 40) -> None:
     n = r["flights"]
     own = r["in_process"]["flight_s"]
     print(f"campaign: {n} short hover flights (10 s simulated each), lockstep through the MAVLink path;")
-    print(f"  {os.cpu_count()} CPUs, load average {r['load']:.2f} at the start; 'others' is how many CPUs other "
-          f"processes kept busy meanwhile (the noise of a shared machine)")
-    print(f"  in-process, one by one: {60 * n / r['in_process']['wall_s']:6.1f} flights/min, "
-          f"{own:.3f} s per flight (others {r['in_process']['others']:.2f} CPUs)")
+    print(
+        f"  {os.cpu_count()} CPUs, load average {r['load']:.2f} at the start; 'others' is how many CPUs other "
+        f"processes kept busy meanwhile (the noise of a shared machine)"
+    )
+    print(
+        f"  in-process, one by one: {60 * n / r['in_process']['wall_s']:6.1f} flights/min, "
+        f"{own:.3f} s per flight (others {r['in_process']['others']:.2f} CPUs)"
+    )
     fpm = {}
     for w in (1, 2):
         x = r[w]
         fpm[w] = 60 * n / x["wall_s"]
         per = x["wall_s"] * w / n
-        print(f"  LocalCluster {w} worker{'s' if w > 1 else ' '}: {fpm[w]:6.1f} flights/min ({x['wall_s']:.2f} s for "
-              f"{x['rows']} rows, others {x['others']:.2f} CPUs); cluster start-up {x['startup_s']:.2f} s")
-        print(f"      per flight and worker {per:.3f} s: overhead {per - own:+.3f} s over in-process, of which "
-              f"scheduling {per - x['worker_flight_s']:+.3f} s (the flight took {x['worker_flight_s']:.3f} s "
-              f"on its worker)")
+        print(
+            f"  LocalCluster {w} worker{'s' if w > 1 else ' '}: {fpm[w]:6.1f} flights/min ({x['wall_s']:.2f} s for "
+            f"{x['rows']} rows, others {x['others']:.2f} CPUs); cluster start-up {x['startup_s']:.2f} s"
+        )
+        print(
+            f"      per flight and worker {per:.3f} s: overhead {per - own:+.3f} s over in-process, of which "
+            f"scheduling {per - x['worker_flight_s']:+.3f} s (the flight took {x['worker_flight_s']:.3f} s "
+            f"on its worker)"
+        )
     speedup = fpm[2] / fpm[1]
     worst = max(r[w]["wall_s"] * w / n - own for w in (1, 2))
-    print(f"  speed-up 2 workers / 1: {speedup:.2f}x (target >= 1.7x: {'met' if speedup >= 1.7 else 'NOT met'}); "
-          f"overhead per flight < 0.5 s: {'met' if worst < 0.5 else 'NOT met'}")
+    print(
+        f"  speed-up 2 workers / 1: {speedup:.2f}x (target >= 1.7x: {'met' if speedup >= 1.7 else 'NOT met'}); "
+        f"overhead per flight < 0.5 s: {'met' if worst < 0.5 else 'NOT met'}"
+    )

@@ -24,7 +24,6 @@ from __future__ import annotations
 import bisect
 import os
 import random
-import socket
 import subprocess
 import threading
 import time
@@ -57,6 +56,7 @@ def _msg_id(frame: bytes) -> int:
 
 def _parser():
     from pymavlink.dialects.v20 import common as mavlink
+
     p = mavlink.MAVLink(None)
     p.robust_parsing = True
     return p
@@ -77,6 +77,7 @@ def bench_commands(count: int = 500, speed: float = 1.0, seed: int = 1) -> dict:
     """COMMAND_LONG REQUEST_MESSAGE(AUTOPILOT_VERSION) -> COMMAND_ACK, wall time, one at a time,
     each sent at a random phase of the control tick."""
     from pymavlink.dialects.v20 import common as mavlink
+
     rng = random.Random(seed)
     child = spawn({"speed": speed, "gcs": None, "api": None})
     sock = udp_socket(timeout=1.0)
@@ -90,15 +91,16 @@ def bench_commands(count: int = 500, speed: float = 1.0, seed: int = 1) -> dict:
         probe = FloorProbe(count * (CONTROL_PERIOD_US * 1e-6 / speed + 0.5e-3))  # about as long as the commands take
         for i in range(warmup + count):
             time.sleep(rng.uniform(0.0, 2 * CONTROL_PERIOD_US * 1e-6 / speed))
-            frame = enc.command_long_encode(1, 1, CMD_REQUEST_MESSAGE, 0, MSG_AUTOPILOT_VERSION,
-                                            0, 0, 0, 0, 0, 0).pack(enc)
+            frame = enc.command_long_encode(1, 1, CMD_REQUEST_MESSAGE, 0, MSG_AUTOPILOT_VERSION, 0, 0, 0, 0, 0, 0).pack(
+                enc
+            )
             t0 = time.perf_counter()
             sock.sendto(frame, vehicle)
             ack = None
             while ack is None:
                 try:
                     data = sock.recv(65535)
-                except socket.timeout:
+                except TimeoutError:
                     break
                 if _msg_id(data) != MSG_COMMAND_ACK:
                     continue
@@ -119,28 +121,48 @@ def bench_commands(count: int = 500, speed: float = 1.0, seed: int = 1) -> dict:
         final = child.stop()
         child.close()
     ms = [x * 1e3 for x in latencies]
-    return {"count": count, "acked": len(ms), "timeouts": timeouts, "not_accepted": not_accepted,
-            "p50_ms": percentile(ms, 50), "p99_ms": percentile(ms, 99), "max_ms": max(ms, default=float("nan")),
-            "child": final, "floor": floor}
+    return {
+        "count": count,
+        "acked": len(ms),
+        "timeouts": timeouts,
+        "not_accepted": not_accepted,
+        "p50_ms": percentile(ms, 50),
+        "p99_ms": percentile(ms, 99),
+        "max_ms": max(ms, default=float("nan")),
+        "child": final,
+        "floor": floor,
+    }
 
 
 def print_commands(count: int) -> dict:
     r = bench_commands(count)
     ok = r["p99_ms"] < TARGET_COMMAND_P99_MS and r["timeouts"] == 0
-    print(f"command latency at 1x: COMMAND_LONG REQUEST_MESSAGE(AUTOPILOT_VERSION) -> COMMAND_ACK, wall time, "
-          f"raw UDP client, {r['count']} commands:")
-    print(f"  p50 {r['p50_ms']:.2f} ms  p99 {r['p99_ms']:.2f} ms  max {r['max_ms']:.2f} ms  "
-          f"({r['acked']} acked, {r['timeouts']} timed out, {r['not_accepted']} not accepted)")
-    print(f"  target p99 < {TARGET_COMMAND_P99_MS:g} ms: {'met' if ok else 'NOT met'}  (machine floor meanwhile: "
-          f"{floor_text(r['floor'])})")
+    print(
+        f"command latency at 1x: COMMAND_LONG REQUEST_MESSAGE(AUTOPILOT_VERSION) -> COMMAND_ACK, wall time, "
+        f"raw UDP client, {r['count']} commands:"
+    )
+    print(
+        f"  p50 {r['p50_ms']:.2f} ms  p99 {r['p99_ms']:.2f} ms  max {r['max_ms']:.2f} ms  "
+        f"({r['acked']} acked, {r['timeouts']} timed out, {r['not_accepted']} not accepted)"
+    )
+    print(
+        f"  target p99 < {TARGET_COMMAND_P99_MS:g} ms: {'met' if ok else 'NOT met'}  (machine floor meanwhile: "
+        f"{floor_text(r['floor'])})"
+    )
     return r
 
 
 # ----------------------------------------------------------------------------- (b) lateness and stream rates
 # where a message carries the simulated time at which it was sent: field, us per unit
-SIM_STAMP = {"ATTITUDE": ("time_boot_ms", 1000), "ATTITUDE_QUATERNION": ("time_boot_ms", 1000),
-             "LOCAL_POSITION_NED": ("time_boot_ms", 1000), "GLOBAL_POSITION_INT": ("time_boot_ms", 1000),
-             "HIGHRES_IMU": ("time_usec", 1), "ALTITUDE": ("time_usec", 1), "HOME_POSITION": ("time_usec", 1)}
+SIM_STAMP = {
+    "ATTITUDE": ("time_boot_ms", 1000),
+    "ATTITUDE_QUATERNION": ("time_boot_ms", 1000),
+    "LOCAL_POSITION_NED": ("time_boot_ms", 1000),
+    "GLOBAL_POSITION_INT": ("time_boot_ms", 1000),
+    "HIGHRES_IMU": ("time_usec", 1),
+    "ALTITUDE": ("time_usec", 1),
+    "HOME_POSITION": ("time_usec", 1),
+}
 
 
 class Listener:
@@ -159,7 +181,7 @@ class Listener:
         while not self._stop.is_set():
             try:
                 data = recv(65535)
-            except socket.timeout:
+            except TimeoutError:
                 continue
             except OSError:
                 break
@@ -178,8 +200,10 @@ def stream_rates(frames: list[tuple[float, bytes]], speed: float, t0_s: float, t
     the stamped message nearest in arrival plus the wall difference times the speed.
     Rate = (n - 1) / (last - first): exact for a message on a regular grid.
     """
-    from firmware_bridge.mavlink.services.telemetry import DEFAULT_RATES_HZ
     from pymavlink.dialects.v20 import common as mavlink
+
+    from firmware_bridge.mavlink.services.telemetry import DEFAULT_RATES_HZ
+
     parser = _parser()
     decoded = []
     for wall, data in frames:
@@ -228,8 +252,15 @@ def bench_streams(speed: float, sim_s: float = 10.0, warmup_s: float | None = No
     warmup_s = min(5.0, sim_s) if warmup_s is None else warmup_s
     listener = Listener()
     try:
-        child = spawn({"speed": speed, "gcs": list(listener.addr), "api": None,
-                       "duration_s": warmup_s + sim_s + 0.1, "skip_s": warmup_s})
+        child = spawn(
+            {
+                "speed": speed,
+                "gcs": list(listener.addr),
+                "api": None,
+                "duration_s": warmup_s + sim_s + 0.1,
+                "skip_s": warmup_s,
+            }
+        )
         try:
             time.sleep(warmup_s / speed)
             probe = FloorProbe(sim_s / speed, CONTROL_PERIOD_US * 1e-6 / speed)
@@ -244,8 +275,13 @@ def bench_streams(speed: float, sim_s: float = 10.0, warmup_s: float | None = No
         time.sleep(0.1)
     finally:
         listener.close()
-    return {"speed": speed, "sim_s": sim_s, "child": final, "floor": floor,
-            "rates": stream_rates(listener.frames, speed, warmup_s, warmup_s + sim_s)}
+    return {
+        "speed": speed,
+        "sim_s": sim_s,
+        "child": final,
+        "floor": floor,
+        "rates": stream_rates(listener.frames, speed, warmup_s, warmup_s + sim_s),
+    }
 
 
 def print_streams(speeds: tuple[float, ...], sim_s: float) -> list[dict]:
@@ -253,15 +289,21 @@ def print_streams(speeds: tuple[float, ...], sim_s: float) -> list[dict]:
     for speed in speeds:
         r = bench_streams(speed, sim_s)
         c = r["child"]
-        print(f"run loop at {speed:g}x: {sim_s:g} s simulated ({sim_s / speed:g} s wall), "
-              f"{c.get('ticks', 0)} ticks{', COULD NOT KEEP UP' if c.get('warned') else ''}:")
+        print(
+            f"run loop at {speed:g}x: {sim_s:g} s simulated ({sim_s / speed:g} s wall), "
+            f"{c.get('ticks', 0)} ticks{', COULD NOT KEEP UP' if c.get('warned') else ''}:"
+        )
         ok = c.get("late_p99_ms", float("inf")) < TARGET_LATENESS_P99_MS
-        print(f"  tick lateness p50 {c.get('late_p50_ms', float('nan')):.3f} ms  "
-              f"p99 {c.get('late_p99_ms', float('nan')):.3f} ms  max {c.get('late_max_ms', float('nan')):.3f} ms  "
-              f"({c.get('late_over_1ms', 0)} ticks > 1 ms)  target p99 < {TARGET_LATENESS_P99_MS:g} ms: "
-              f"{'met' if ok else 'NOT met'}")
-        print(f"  machine floor in the same window (a bare select() loop at the same tick rate, doing nothing, "
-              f"in another process): {floor_text(r['floor'])}")
+        print(
+            f"  tick lateness p50 {c.get('late_p50_ms', float('nan')):.3f} ms  "
+            f"p99 {c.get('late_p99_ms', float('nan')):.3f} ms  max {c.get('late_max_ms', float('nan')):.3f} ms  "
+            f"({c.get('late_over_1ms', 0)} ticks > 1 ms)  target p99 < {TARGET_LATENESS_P99_MS:g} ms: "
+            f"{'met' if ok else 'NOT met'}"
+        )
+        print(
+            f"  machine floor in the same window (a bare select() loop at the same tick rate, doing nothing, "
+            f"in another process): {floor_text(r['floor'])}"
+        )
         worst = 0.0
         parts = []
         for name, s in r["rates"].items():
@@ -272,9 +314,11 @@ def print_streams(speeds: tuple[float, ...], sim_s: float) -> list[dict]:
             parts.append(f"{name} {s['rate_hz']:.3f}/{s['target_hz']:g} Hz ({s['error_pct']:+.2f} %, n={s['n']})")
         print("  stream rates in simulated time (measured/table):")
         for k in range(0, len(parts), 3):
-            print("    " + ";  ".join(parts[k:k + 3]))
-        print(f"  worst stream rate error {worst:.2f} %  target within {TARGET_RATE_ERROR_PCT:g} %: "
-              f"{'met' if worst <= TARGET_RATE_ERROR_PCT else 'NOT met'}")
+            print("    " + ";  ".join(parts[k : k + 3]))
+        print(
+            f"  worst stream rate error {worst:.2f} %  target within {TARGET_RATE_ERROR_PCT:g} %: "
+            f"{'met' if worst <= TARGET_RATE_ERROR_PCT else 'NOT met'}"
+        )
         results.append(r)
     return results
 
@@ -286,6 +330,7 @@ def _mavsdk_flight(url: str, result: dict, cancel: threading.Event) -> None:
     from mavsdk.plugins.action import Action
     from mavsdk.plugins.mission import Mission, MissionItem, MissionPlan
     from mavsdk.plugins.telemetry import Telemetry
+
     from sitl import Home
     from sitl.geodesy import ned_to_geodetic
 
@@ -311,8 +356,16 @@ def _mavsdk_flight(url: str, result: dict, cancel: threading.Event) -> None:
         items = []
         for north, east in ((20.0, 0.0), (20.0, 20.0)):
             lat, lon, _ = ned_to_geodetic(home, north, east, 0.0)
-            items.append(MissionItem(latitude_deg=lat, longitude_deg=lon, relative_altitude_m=10.0, speed_m_s=5.0,
-                                     is_fly_through=True, acceptance_radius_m=2.0))
+            items.append(
+                MissionItem(
+                    latitude_deg=lat,
+                    longitude_deg=lon,
+                    relative_altitude_m=10.0,
+                    speed_m_s=5.0,
+                    is_fly_through=True,
+                    acceptance_radius_m=2.0,
+                )
+            )
         result["stage"] = "upload mission"
         mission.upload_mission(MissionPlan(items))
         result["stage"] = "arm"
@@ -342,8 +395,7 @@ def bench_mavsdk(speed: float | None, wall_limit_s: float = 90.0) -> dict:
     result: dict = {"speed": speed, "passed": False, "stage": "start"}
     cancel = threading.Event()
     t0 = time.monotonic()
-    worker = threading.Thread(target=_mavsdk_flight, args=(f"udpin://127.0.0.1:{port}", result, cancel),
-                              daemon=True)
+    worker = threading.Thread(target=_mavsdk_flight, args=(f"udpin://127.0.0.1:{port}", result, cancel), daemon=True)
     worker.start()
     worker.join(wall_limit_s)
     if worker.is_alive():
@@ -368,8 +420,10 @@ def print_mavsdk(speeds: tuple[float | None, ...], wall_limit_s: float) -> list[
             best = label
             print(f"  {label:>5}: passed  ({r['sim_s']:.1f} s simulated in {r['wall_s']:.1f} s wall)")
         else:
-            print(f"  {label:>5}: FAILED at {r['stage']}: {r.get('error', '')}  "
-                  f"({r['sim_s']:.1f} s simulated in {r['wall_s']:.1f} s wall)")
+            print(
+                f"  {label:>5}: FAILED at {r['stage']}: {r.get('error', '')}  "
+                f"({r['sim_s']:.1f} s simulated in {r['wall_s']:.1f} s wall)"
+            )
             for line in r["log"]:
                 print(f"         vehicle log: {line}")
         results.append(r)
@@ -380,14 +434,16 @@ def print_mavsdk(speeds: tuple[float | None, ...], wall_limit_s: float) -> list[
 def _mavsdk_version() -> str:
     try:
         import mavsdk
+
         return mavsdk.__version__
     except Exception:
         return "?"
 
 
 # ----------------------------------------------------------------------------- (d) CPU per vehicle
-def bench_cpu(instances: int, seconds: float = 10.0, settle_s: float | None = None,
-              processes: int | None = None) -> dict:
+def bench_cpu(
+    instances: int, seconds: float = 10.0, settle_s: float | None = None, processes: int | None = None
+) -> dict:
     """CPU time of the vehicle process tree over `seconds` of wall time at 1x, all links
     sending to a sink socket (never read: the kernel drops what does not fit), after
     settle_s (default min(3 s, seconds)) of running; processes as `sitl run --processes`
@@ -396,8 +452,9 @@ def bench_cpu(instances: int, seconds: float = 10.0, settle_s: float | None = No
     sink = udp_socket()
     try:
         addr = list(sink.getsockname())
-        child = spawn({"speed": 1.0, "instances": instances, "gcs": addr, "api": addr, "skip_s": settle_s,
-                       "processes": processes})
+        child = spawn(
+            {"speed": 1.0, "instances": instances, "gcs": addr, "api": addr, "skip_s": settle_s, "processes": processes}
+        )
         try:
             time.sleep(settle_s)
             c0, w0 = proc_tree_cpu_s(child.proc.pid), time.monotonic()
@@ -413,37 +470,53 @@ def bench_cpu(instances: int, seconds: float = 10.0, settle_s: float | None = No
         sink.close()
     total = (c1 - c0) / (w1 - w0) * 100.0
     rtf = final.get("sim_s", 0.0) / final["wall_s"] if final.get("wall_s") else float("nan")
-    return {"instances": instances, "cpu_pct": total, "cpu_pct_per_vehicle": total / instances, "rtf": rtf,
-            "kept": rtf >= KEPT_REAL_TIME, "warned": warned or bool(final.get("warned")), "child": final,
-            "floor": floor}
+    return {
+        "instances": instances,
+        "cpu_pct": total,
+        "cpu_pct_per_vehicle": total / instances,
+        "rtf": rtf,
+        "kept": rtf >= KEPT_REAL_TIME,
+        "warned": warned or bool(final.get("warned")),
+        "child": final,
+        "floor": floor,
+    }
 
 
 def print_cpu(counts: tuple[int, ...], seconds: float) -> list[dict]:
-    print(f"CPU at 1x real time, {seconds:g} s wall per count, telemetry to a UDP sink "
-          f"({os.cpu_count()} cores):")
+    print(f"CPU at 1x real time, {seconds:g} s wall per count, telemetry to a UDP sink ({os.cpu_count()} cores):")
     results = []
     for n in counts:
         r = bench_cpu(n, seconds)
         c = r["child"]
         procs = c.get("processes", 1)
-        print(f"  {n:>3} vehicles in {procs} process{'es' if procs > 1 else ''}: {r['cpu_pct']:.1f} % of one core "
-              f"= {r['cpu_pct_per_vehicle']:.2f} % per vehicle ({r['cpu_pct_per_vehicle'] / r['rtf']:.2f} % per vehicle "
-              f"per simulated second); real time {'kept' if r['kept'] else 'NOT kept'} "
-              f"(simulated/wall {r['rtf']:.3f}{'' if not r['warned'] else ', the Pacer warned: cannot keep up'}; "
-              f"tick lateness p99 {c.get('late_p99_ms', float('nan')):.3f} ms, "
-              f"max {c.get('late_max_ms', float('nan')):.1f} ms; machine floor p99 {r['floor']['p99_ms']:.3f} ms, "
-              f"max {r['floor']['max_ms']:.1f} ms)")
+        print(
+            f"  {n:>3} vehicles in {procs} process{'es' if procs > 1 else ''}: {r['cpu_pct']:.1f} % of one core "
+            f"= {r['cpu_pct_per_vehicle']:.2f} % per vehicle ({r['cpu_pct_per_vehicle'] / r['rtf']:.2f} % per vehicle "
+            f"per simulated second); real time {'kept' if r['kept'] else 'NOT kept'} "
+            f"(simulated/wall {r['rtf']:.3f}{'' if not r['warned'] else ', the Pacer warned: cannot keep up'}; "
+            f"tick lateness p99 {c.get('late_p99_ms', float('nan')):.3f} ms, "
+            f"max {c.get('late_max_ms', float('nan')):.1f} ms; machine floor p99 {r['floor']['p99_ms']:.3f} ms, "
+            f"max {r['floor']['max_ms']:.1f} ms)"
+        )
         results.append(r)
     big = [r for r in results if r["instances"] >= TARGET_INSTANCES]
     if big:
-        print(f"  target {TARGET_INSTANCES} vehicles at real time (simulated/wall >= {KEPT_REAL_TIME:g}): "
-              f"{'met' if big[-1]['kept'] else 'NOT met'}")
+        print(
+            f"  target {TARGET_INSTANCES} vehicles at real time (simulated/wall >= {KEPT_REAL_TIME:g}): "
+            f"{'met' if big[-1]['kept'] else 'NOT met'}"
+        )
     return results
 
 
 # ----------------------------------------------------------------------------- entry
-def print_link(commands: int = 500, stream_s: float = 10.0, speeds: tuple = (5.0, 10.0, 20.0, 40.0, None),
-               instances: tuple[int, ...] = (1, 10, 50), cpu_s: float = 10.0, flight_wall_s: float = 90.0) -> None:
+def print_link(
+    commands: int = 500,
+    stream_s: float = 10.0,
+    speeds: tuple = (5.0, 10.0, 20.0, 40.0, None),
+    instances: tuple[int, ...] = (1, 10, 50),
+    cpu_s: float = 10.0,
+    flight_wall_s: float = 90.0,
+) -> None:
     print_commands(commands)
     print_streams((1.0, 10.0), stream_s)
     if speeds:

@@ -25,6 +25,7 @@ from pathlib import Path
 
 from sitl_runtime.options import CONTROL_PERIOD_US
 
+
 # ----------------------------------------------------------------------------- small tools
 def percentile(values: list[float], q: float) -> float:
     """Nearest-rank percentile (q in 0..100); NaN for no values."""
@@ -64,7 +65,7 @@ def proc_tree_cpu_s(root: int) -> float:
                 stat = f.read()
         except OSError:
             continue
-        fields = stat[stat.rfind(")") + 2:].split()  # after "pid (comm) "
+        fields = stat[stat.rfind(")") + 2 :].split()  # after "pid (comm) "
         pid = int(entry)
         parent[pid] = int(fields[1])
         cpu[pid] = (int(fields[11]) + int(fields[12])) / tck  # utime, stime
@@ -86,10 +87,18 @@ def child_main(config: dict) -> None:
     """
     from sitl_runtime.options import RunOptions
     from sitl_runtime.root import run
+
     logging.basicConfig(level=logging.INFO, format="%(levelname)s %(name)s: %(message)s")
-    opts = RunOptions(speed=config.get("speed", 1.0), instances=int(config.get("instances", 1)),
-                      gcs_bind_port=0, api_bind_port=0, duration_s=config.get("duration_s"),
-                      seed=int(config.get("seed", 0)), processes=config.get("processes"), scale_timeouts=True)
+    opts = RunOptions(
+        speed=config.get("speed", 1.0),
+        instances=int(config.get("instances", 1)),
+        gcs_bind_port=0,
+        api_bind_port=0,
+        duration_s=config.get("duration_s"),
+        seed=int(config.get("seed", 0)),
+        processes=config.get("processes"),
+        scale_timeouts=True,
+    )
     gcs = tuple(config["gcs"]) if config.get("gcs") else None
     api = tuple(config["api"]) if config.get("api") else None
     skip = int(round(float(config.get("skip_s", 0.0)) * 1e6 / CONTROL_PERIOD_US))
@@ -104,12 +113,22 @@ def child_main(config: dict) -> None:
 
         def finish():
             late = runner.pacer.lateness_s[skip:]
-            _emit({"result": {
-                "vehicles": len(runner.vehicles), "sim_s": runner.vehicles[0].sim.t_us * 1e-6,
-                "wall_s": time.monotonic() - wall0, "warned": runner.pacer.warned, "ticks": len(late),
-                "late_p50_ms": percentile(late, 50) * 1e3, "late_p99_ms": percentile(late, 99) * 1e3,
-                "late_max_ms": max(late, default=float("nan")) * 1e3,
-                "late_over_1ms": sum(1 for x in late if x > 1e-3)}})
+            _emit(
+                {
+                    "result": {
+                        "vehicles": len(runner.vehicles),
+                        "sim_s": runner.vehicles[0].sim.t_us * 1e-6,
+                        "wall_s": time.monotonic() - wall0,
+                        "warned": runner.pacer.warned,
+                        "ticks": len(late),
+                        "late_p50_ms": percentile(late, 50) * 1e3,
+                        "late_p99_ms": percentile(late, 99) * 1e3,
+                        "late_max_ms": max(late, default=float("nan")) * 1e3,
+                        "late_over_1ms": sum(1 for x in late if x > 1e-3),
+                    }
+                }
+            )
+
         return finish
 
     run(opts, setup)
@@ -128,10 +147,15 @@ def _combine(results: list[dict]) -> dict:
         return {}
     if len(results) == 1:
         return results[0]
-    return {"vehicles": sum(r["vehicles"] for r in results), "sim_s": min(r["sim_s"] for r in results),
-            "wall_s": max(r["wall_s"] for r in results), "warned": any(r["warned"] for r in results),
-            "ticks": min(r["ticks"] for r in results), "processes": len(results),
-            **{k: max(r[k] for r in results) for k in ("late_p50_ms", "late_p99_ms", "late_max_ms", "late_over_1ms")}}
+    return {
+        "vehicles": sum(r["vehicles"] for r in results),
+        "sim_s": min(r["sim_s"] for r in results),
+        "wall_s": max(r["wall_s"] for r in results),
+        "warned": any(r["warned"] for r in results),
+        "ticks": min(r["ticks"] for r in results),
+        "processes": len(results),
+        **{k: max(r[k] for r in results) for k in ("late_p50_ms", "late_p99_ms", "late_max_ms", "late_over_1ms")},
+    }
 
 
 @dataclass
@@ -179,8 +203,13 @@ def spawn(config: dict, start_timeout_s: float = 120.0) -> Child:
     """Start a child vehicle process and wait until all its vehicles' ports are bound."""
     fd, name = tempfile.mkstemp(prefix="sitl-bench-link-", suffix=".log")
     with os.fdopen(fd, "w") as err:
-        proc = subprocess.Popen([sys.executable, "-m", "sitl_cli.bench_link_child", "--child", json.dumps(config)],
-                                stdout=subprocess.PIPE, stderr=err, stdin=subprocess.DEVNULL, text=True)
+        proc = subprocess.Popen(
+            [sys.executable, "-m", "sitl_cli.bench_link_child", "--child", json.dumps(config)],
+            stdout=subprocess.PIPE,
+            stderr=err,
+            stdin=subprocess.DEVNULL,
+            text=True,
+        )
     child = Child(proc, {}, Path(name))
     want = int(config.get("instances", 1))
     timer = threading.Timer(start_timeout_s, proc.kill)  # a child that never comes up ends readline
@@ -224,8 +253,12 @@ class FloorProbe:
     itself wakes a process in the same wall window."""
 
     def __init__(self, seconds: float, period_s: float = CONTROL_PERIOD_US * 1e-6):
-        self.proc = subprocess.Popen([sys.executable, "-m", "sitl_cli.bench_link_child", "--probe", repr(seconds),
-                                      repr(period_s)], stdout=subprocess.PIPE, stdin=subprocess.DEVNULL, text=True)
+        self.proc = subprocess.Popen(
+            [sys.executable, "-m", "sitl_cli.bench_link_child", "--probe", repr(seconds), repr(period_s)],
+            stdout=subprocess.PIPE,
+            stdin=subprocess.DEVNULL,
+            text=True,
+        )
 
     def result(self, timeout: float = 60.0) -> dict:
         try:
@@ -239,7 +272,6 @@ class FloorProbe:
 
 def floor_text(f: dict) -> str:
     return f"p50 {f['p50_ms']:.3f} ms  p99 {f['p99_ms']:.3f} ms  max {f['max_ms']:.3f} ms"
-
 
 
 if __name__ == "__main__":

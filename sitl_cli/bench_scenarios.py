@@ -17,6 +17,7 @@ from pathlib import Path
 
 def library() -> list[Path]:
     import scenarios
+
     return sorted(Path(scenarios.__file__).resolve().parent.glob("*.toml"))
 
 
@@ -25,6 +26,7 @@ def bench_scenarios(files: Sequence[Path], jobs: Sequence[int] = (1, 2)) -> dict
     from scenarios import load_scenario
 
     from .scenario_jobs import fly_all
+
     logging.getLogger().setLevel(logging.ERROR)  # the flights' warnings (an injected failure) are not figures
     loaded = [load_scenario(f) for f in files]
     out = {}
@@ -38,8 +40,10 @@ def bench_scenarios(files: Sequence[Path], jobs: Sequence[int] = (1, 2)) -> dict
 def print_scenarios(jobs: Sequence[int] = (1, 2), files: Sequence[Path] | None = None) -> None:
     files = library() if files is None else list(files)
     jobs = [j for j in jobs if j >= 1] or [1]
-    print(f"scenario library: {len(files)} files in {files[0].parent if files else '-'} "
-          f"(lockstep, as fast as possible; {os.cpu_count()} CPUs)")
+    print(
+        f"scenario library: {len(files)} files in {files[0].parent if files else '-'} "
+        f"(lockstep, as fast as possible; {os.cpu_count()} CPUs)"
+    )
     if not files:
         return
     runs = bench_scenarios(files, jobs)
@@ -47,15 +51,18 @@ def print_scenarios(jobs: Sequence[int] = (1, 2), files: Sequence[Path] | None =
     width = max(len("scenario"), *(len(r.name) for r in first))
     print(f"  {'scenario':<{width}}  result   sim s" + "".join(f"  jobs {n}: wall s  x real" for n in jobs))
     for k, r in enumerate(first):
-        cells = "".join(f"  {runs[n]['results'][k].wall_time_s:13.2f}  {_ratio(runs[n]['results'][k]):6.1f}"
-                        for n in jobs)
+        cells = "".join(
+            f"  {runs[n]['results'][k].wall_time_s:13.2f}  {_ratio(runs[n]['results'][k]):6.1f}" for n in jobs
+        )
         print(f"  {r.name:<{width}}  {'pass' if r.passed else 'FAIL':<6} {r.sim_time_s:7.1f}{cells}")
     sim_total = sum(r.sim_time_s for r in first)
     base = runs[jobs[0]]["wall_s"]
     for n in jobs:
         wall = runs[n]["wall_s"]
-        print(f"  jobs {n}: {sim_total:.1f} s simulated in {wall:.2f} s wall = {sim_total / wall:.1f}x real time"
-              + (f", speed-up {base / wall:.2f}x over jobs {jobs[0]}" if n != jobs[0] else ""))
+        print(
+            f"  jobs {n}: {sim_total:.1f} s simulated in {wall:.2f} s wall = {sim_total / wall:.1f}x real time"
+            + (f", speed-up {base / wall:.2f}x over jobs {jobs[0]}" if n != jobs[0] else "")
+        )
 
 
 def _ratio(r) -> float:

@@ -36,6 +36,7 @@ class Planned:
 
 def _import_scenarios():
     from scenarios import runner, schema
+
     return schema, runner
 
 
@@ -73,20 +74,27 @@ def plan(scenarios: list, airframe: str | None = None) -> list[Planned]:
     return out
 
 
-def write_junit(path: Path, results: list, determinism: dict[str, tuple[bool, str]] | None = None,
-                airframe: str | None = None) -> None:
+def write_junit(
+    path: Path, results: list, determinism: dict[str, tuple[bool, str]] | None = None, airframe: str | None = None
+) -> None:
     """One <testcase> per result; a skipped one has <skipped message=reason>. With an airframe
     override the suite is 'scenarios on NAME' and the classname 'scenarios.NAME', so the
     reports of one library on several airframes can be merged."""
     determinism = determinism or {}
     classname = "scenarios" if airframe is None else f"scenarios.{airframe}"
-    suite = ET.Element("testsuite", name="scenarios" if airframe is None else f"scenarios on {airframe}",
-                       tests=str(len(results)), failures=str(sum(1 for r in results if _failed(r, determinism))),
-                       errors="0", skipped=str(sum(1 for r in results if getattr(r, "skipped", ""))),
-                       time=f"{sum(r.wall_time_s for r in results):.3f}")
+    suite = ET.Element(
+        "testsuite",
+        name="scenarios" if airframe is None else f"scenarios on {airframe}",
+        tests=str(len(results)),
+        failures=str(sum(1 for r in results if _failed(r, determinism))),
+        errors="0",
+        skipped=str(sum(1 for r in results if getattr(r, "skipped", ""))),
+        time=f"{sum(r.wall_time_s for r in results):.3f}",
+    )
     for r in results:
-        case = ET.SubElement(suite, "testcase", classname=classname, name=r.name, time=f"{r.wall_time_s:.3f}",
-                             file=str(r.source))
+        case = ET.SubElement(
+            suite, "testcase", classname=classname, name=r.name, time=f"{r.wall_time_s:.3f}", file=str(r.source)
+        )
         if getattr(r, "skipped", ""):
             ET.SubElement(case, "skipped", message=r.skipped)
             continue
@@ -112,14 +120,22 @@ def _failed(r, determinism) -> bool:
     return not getattr(r, "skipped", "") and not _passed(r, determinism)
 
 
-def run_cli(paths: list[str], report: Path | None = None, check_determinism: bool = False,
-            out=None, jobs: int = 1, speed: float | None = None, airframe: str | None = None) -> int:
+def run_cli(
+    paths: list[str],
+    report: Path | None = None,
+    check_determinism: bool = False,
+    out=None,
+    jobs: int = 1,
+    speed: float | None = None,
+    airframe: str | None = None,
+) -> int:
     out = sys.stdout if out is None else out
     report = Path(report) if report is not None else None
     logging.getLogger().setLevel(logging.WARNING)  # the vehicles' INFO log is in their STATUSTEXTs and .tlog
     schema, _ = _import_scenarios()
     from .scenario_jobs import fly_all
     from .scenario_progress import ProgressDisplay
+
     files = expand(paths)
     if not files:
         print("sitl: error: no scenario files given", file=sys.stderr)
@@ -130,7 +146,9 @@ def run_cli(paths: list[str], report: Path | None = None, check_determinism: boo
         print(f"sitl: error: {e}", file=sys.stderr)
         return 2
     from scenarios.runner import skipped_result
+
     from .scenario_jobs import Outcome
+
     t0 = time.perf_counter()
     if airframe is not None:
         shown = planned[0].airframe if planned[0].airframe == airframe else f"{planned[0].airframe} ({airframe})"
@@ -143,17 +161,26 @@ def run_cli(paths: list[str], report: Path | None = None, check_determinism: boo
             print(f"SKIP {p.scenario.name} ({p.scenario.source}): {p.skip}", file=out)
     display = ProgressDisplay(out, [planned[i].scenario.name for i in fly])
     try:
-        flown = fly_all([planned[i].scenario for i in fly], jobs=jobs, report=report, speed=speed,
-                        check_determinism=check_determinism, on_event=display.event,
-                        on_done=lambda i, o: display.done(i, _result_lines(o))) if fly else []
+        flown = (
+            fly_all(
+                [planned[i].scenario for i in fly],
+                jobs=jobs,
+                report=report,
+                speed=speed,
+                check_determinism=check_determinism,
+                on_event=display.event,
+                on_done=lambda i, o: display.done(i, _result_lines(o)),
+            )
+            if fly
+            else []
+        )
     finally:
         display.close()
     for i, o in zip(fly, flown):
         outcomes[i] = o
     results = [o.result for o in outcomes]
     det = {o.result.name: o.determinism for o in outcomes if o.determinism is not None}
-    _summary(results, det, check_determinism, time.perf_counter() - t0, out,
-             [p.airframe for p in planned])
+    _summary(results, det, check_determinism, time.perf_counter() - t0, out, [p.airframe for p in planned])
     failed = sum(1 for r in results if _failed(r, det))
     if report is not None:
         report.mkdir(parents=True, exist_ok=True)
@@ -165,30 +192,44 @@ def run_cli(paths: list[str], report: Path | None = None, check_determinism: boo
 def _result_lines(o) -> list[str]:
     r, d = o.result, o.determinism
     ok = r.passed and (d is None or d[0])
-    lines = [f"{'PASS' if ok else 'FAIL'} {r.name} ({r.source}): {r.sim_time_s:.1f} s simulated "
-             f"in {r.wall_time_s:.1f} s"]
+    lines = [
+        f"{'PASS' if ok else 'FAIL'} {r.name} ({r.source}): {r.sim_time_s:.1f} s simulated in {r.wall_time_s:.1f} s"
+    ]
     lines += [f"    {line}" for line in r.failures + ([f"determinism: {d[1]}"] if d and not d[0] else [])]
     return lines + [f"    note: {n}" for n in o.notes]
 
 
-def _summary(results: list, det: dict, check_determinism: bool, wall_s: float, out,
-             airframes: list[str] | None = None) -> None:
+def _summary(
+    results: list, det: dict, check_determinism: bool, wall_s: float, out, airframes: list[str] | None = None
+) -> None:
     airframes = airframes or [getattr(r, "airframe", "") for r in results]
     width = max(len("scenario"), *(len(r.name) for r in results))
     aw = max(len("airframe"), *(len(a) for a in airframes))
     print("", file=out)
-    print(f"{'scenario':<{width}}  {'airframe':<{aw}}  result  checks  sim s   wall s"
-          + ("  determinism" if check_determinism else ""), file=out)
+    print(
+        f"{'scenario':<{width}}  {'airframe':<{aw}}  result  checks  sim s   wall s"
+        + ("  determinism" if check_determinism else ""),
+        file=out,
+    )
     for r, af in zip(results, airframes):
         if getattr(r, "skipped", ""):
-            print(f"{r.name:<{width}}  {af:<{aw}}  {'skip':<6}  {'-':>2} {'':<3}  {'-':>6}  {'-':>6}  {r.skipped}",
-                  file=out)
+            print(
+                f"{r.name:<{width}}  {af:<{aw}}  {'skip':<6}  {'-':>2} {'':<3}  {'-':>6}  {'-':>6}  {r.skipped}",
+                file=out,
+            )
             continue
         passed = sum(c.passed for c in r.checks)
         d = ("  " + ("identical" if det[r.name][0] else "DIFFERENT")) if r.name in det else ""
-        print(f"{r.name:<{width}}  {af:<{aw}}  {'pass' if _passed(r, det) else 'FAIL':<6}  "
-              f"{passed:>2}/{len(r.checks):<3}  {r.sim_time_s:6.1f}  {r.wall_time_s:6.1f}{d}", file=out)
+        print(
+            f"{r.name:<{width}}  {af:<{aw}}  {'pass' if _passed(r, det) else 'FAIL':<6}  "
+            f"{passed:>2}/{len(r.checks):<3}  {r.sim_time_s:6.1f}  {r.wall_time_s:6.1f}{d}",
+            file=out,
+        )
     failed = sum(1 for r in results if _failed(r, det))
     skipped = sum(1 for r in results if getattr(r, "skipped", ""))
-    print(f"{len(results) - failed - skipped} passed, {failed} failed"
-          + (f", {skipped} skipped" if skipped else "") + f" in {wall_s:.1f} s", file=out)
+    print(
+        f"{len(results) - failed - skipped} passed, {failed} failed"
+        + (f", {skipped} skipped" if skipped else "")
+        + f" in {wall_s:.1f} s",
+        file=out,
+    )

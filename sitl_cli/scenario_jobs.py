@@ -30,10 +30,12 @@ class Outcome:
     notes: tuple[str, ...] = ()  # reporting problems (a plot that could not be drawn), not failures
 
 
-def fly_one(index: int, scenario, report: Path | None, speed: float | None, check_determinism: bool,
-            emit: Emit | None = None) -> Outcome:
+def fly_one(
+    index: int, scenario, report: Path | None, speed: float | None, check_determinism: bool, emit: Emit | None = None
+) -> Outcome:
     """Fly one scenario (twice with check_determinism) and draw its plots into the report."""
     from scenarios import runner
+
     emit = emit or (lambda event: None)
     emit(("start", index))
     progress = lambda t, mode: emit(("time", index, t, mode))  # noqa: E731
@@ -42,6 +44,7 @@ def fly_one(index: int, scenario, report: Path | None, speed: float | None, chec
     if report is not None:
         try:
             from scenarios.plots import write_plots
+
             r.files = sorted(set(r.files) | set(write_plots(r, Path(report) / runner.report_name(r.name))))
         except Exception as e:  # a broken plot is a note in the report, never a failed flight
             notes.append(f"plots: {type(e).__name__}: {e}")
@@ -49,8 +52,11 @@ def fly_one(index: int, scenario, report: Path | None, speed: float | None, chec
     if check_determinism:
         emit(("again", index))
         again = runner.run_scenario(scenario, progress=progress)
-        det = (True, f"{len(r.trace)} samples identical") if again.trace == r.trace else \
-            (False, first_difference(r.trace, again.trace))
+        det = (
+            (True, f"{len(r.trace)} samples identical")
+            if again.trace == r.trace
+            else (False, first_difference(r.trace, again.trace))
+        )
     return Outcome(r, det, tuple(notes))
 
 
@@ -61,9 +67,16 @@ def first_difference(a: list, b: list) -> str:
     return f"traces differ in length: {len(a)} vs {len(b)}"
 
 
-def fly_all(scenarios: Sequence, *, jobs: int = 1, report: Path | None = None, speed: float | None = None,
-            check_determinism: bool = False, on_event: Emit | None = None,
-            on_done: Callable[[int, Outcome], None] | None = None) -> list[Outcome]:
+def fly_all(
+    scenarios: Sequence,
+    *,
+    jobs: int = 1,
+    report: Path | None = None,
+    speed: float | None = None,
+    check_determinism: bool = False,
+    on_event: Emit | None = None,
+    on_done: Callable[[int, Outcome], None] | None = None,
+) -> list[Outcome]:
     """Outcomes in the order of `scenarios`; on_event/on_done are called here, in this process."""
     on_event = on_event or (lambda event: None)
     on_done = on_done or (lambda i, o: None)
@@ -76,8 +89,9 @@ def fly_all(scenarios: Sequence, *, jobs: int = 1, report: Path | None = None, s
         return outcomes  # type: ignore[return-value]
     ctx = multiprocessing.get_context("spawn")  # a fresh interpreter: nothing inherited but the arguments
     events = ctx.Queue()
-    with cf.ProcessPoolExecutor(jobs, mp_context=ctx, initializer=_init_worker,
-                            initargs=(events, logging.getLogger().getEffectiveLevel())) as pool:
+    with cf.ProcessPoolExecutor(
+        jobs, mp_context=ctx, initializer=_init_worker, initargs=(events, logging.getLogger().getEffectiveLevel())
+    ) as pool:
         futures = {pool.submit(_work, i, sc, report, speed, check_determinism): i for i, sc in enumerate(scenarios)}
         pending = set(futures)
         try:
@@ -111,8 +125,12 @@ def _outcome(future: cf.Future, scenario) -> Outcome:
         return future.result()
     except Exception as e:  # the worker died or could not send the result: a failed scenario
         from scenarios.runner import ScenarioResult
-        return Outcome(ScenarioResult(scenario.name, scenario.source, False,
-                                      reason=f"error: worker process: {type(e).__name__}: {e}"))
+
+        return Outcome(
+            ScenarioResult(
+                scenario.name, scenario.source, False, reason=f"error: worker process: {type(e).__name__}: {e}"
+            )
+        )
 
 
 _EVENTS = None

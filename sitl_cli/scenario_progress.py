@@ -64,13 +64,15 @@ class ProgressDisplay:
             self._print("... " + self._line())
 
     def _line(self) -> str:
-        parts = [f"{self.names[i]} {t:.0f} s" + (f" {mode}" if mode else "") + (f" ({phase})" if phase else "")
-                 for i, (t, phase, mode) in sorted(self.running.items())]
+        parts = [
+            f"{self.names[i]} {t:.0f} s" + (f" {mode}" if mode else "") + (f" ({phase})" if phase else "")
+            for i, (t, phase, mode) in sorted(self.running.items())
+        ]
         return f"[{len(self.finished)}/{len(self.names)} done] " + " | ".join(parts)
 
     def _draw(self, line: str) -> None:
         width = shutil.get_terminal_size((100, 24)).columns - 1
-        line = line if len(line) <= width else line[:max(0, width - 3)] + "..."
+        line = line if len(line) <= width else line[: max(0, width - 3)] + "..."
         if line != self._shown:
             self.out.write("\r\x1b[K" + line)
             self.out.flush()

@@ -21,6 +21,7 @@ def sweep_cli(args: Any, out: TextIO | None = None, err: TextIO | None = None) -
     from scenarios.campaign.engine import dask_client, fly_campaign, quiet_dask
     from scenarios.campaign.rows import RowWriter, cell
     from scenarios.schema import ScenarioError
+
     quiet_dask()
     logging.getLogger().setLevel(logging.WARNING)  # the vehicles' INFO is in their STATUSTEXTs
     try:  # everything is checked before a cluster starts or a task is submitted
@@ -37,9 +38,11 @@ def sweep_cli(args: Any, out: TextIO | None = None, err: TextIO | None = None) -
     todo = [f for f in c.flights if f.row_id not in rows]
     points = _points(c)
     seeds = len(c.flights) // points
-    print(f"campaign {c.file.name}: {_n(points, 'grid point')} x {_n(seeds, 'seed')} = "
-          f"{len(c.flights)} flights; {len(c.flights) - len(todo)} in the report already, {len(todo)} to fly",
-          file=out)
+    print(
+        f"campaign {c.file.name}: {_n(points, 'grid point')} x {_n(seeds, 'seed')} = "
+        f"{len(c.flights)} flights; {len(c.flights) - len(todo)} in the report already, {len(todo)} to fly",
+        file=out,
+    )
     errors: list = []
     t0 = time.perf_counter()
     try:
@@ -52,8 +55,9 @@ def sweep_cli(args: Any, out: TextIO | None = None, err: TextIO | None = None) -
                     if writer is None or writer.write(row):
                         rows[row["row_id"]] = {k: cell(v) for k, v in row.items()}
 
-                errors = fly_campaign(client, c, todo, on_row, bar.show,
-                                      keep_logs=args.report / "logs" if args.keep_logs else None)
+                errors = fly_campaign(
+                    client, c, todo, on_row, bar.show, keep_logs=args.report / "logs" if args.keep_logs else None
+                )
                 bar.end()
     except KeyboardInterrupt:
         print("\ninterrupted" + ("; rerun the same command to fly the rest" if writer else ""), file=err)
@@ -66,11 +70,15 @@ def sweep_cli(args: Any, out: TextIO | None = None, err: TextIO | None = None) -
     for flight, why in errors:
         print(f"NOT FLOWN {flight.row_id}: {why}", file=err)
     passed = sum(r["passed"] == "1" for r in rows.values())
-    print(f"{len(rows)} flights: {passed} passed, {len(rows) - passed} failed, {len(errors)} not flown; "
-          f"{len(todo) - len(errors)} flown in {wall:.1f} s", file=out)
+    print(
+        f"{len(rows)} flights: {passed} passed, {len(rows) - passed} failed, {len(errors)} not flown; "
+        f"{len(todo) - len(errors)} flown in {wall:.1f} s",
+        file=out,
+    )
     if args.report is not None and rows:
         from scenarios.campaign.plots import write_plots
         from scenarios.campaign.rows import read_rows
+
         plots = write_plots(c, read_rows(args.report / "rows.csv"), args.report)
         print(f"report: {args.report} (rows.csv, campaign.json, {len(plots)} plots)", file=out)
     return 1 if errors else 0
@@ -90,17 +98,24 @@ def _points(c) -> int:
 def _table(c, rows: list[dict], out: TextIO) -> None:
     """Pass rates per grid point."""
     from scenarios.campaign.rows import pass_rates
+
     keys = [a.key for a in c.grid_axes]
     stats = pass_rates(c, rows)
     if not stats:
         return
     widths = [max(len(k), *(len(v[i]) for v, _, _ in stats)) for i, k in enumerate(keys)]
     print("", file=out)
-    print("  ".join(f"{k:<{w}}" for k, w in zip(keys, widths)) + ("  " if keys else "")
-          + "flights  passed  rate", file=out)
+    print(
+        "  ".join(f"{k:<{w}}" for k, w in zip(keys, widths)) + ("  " if keys else "") + "flights  passed  rate",
+        file=out,
+    )
     for values, n, p in stats:
-        print("  ".join(f"{v:<{w}}" for v, w in zip(values, widths)) + ("  " if keys else "")
-              + f"{n:>7}  {p:>6}  {100 * p / n:3.0f}%", file=out)
+        print(
+            "  ".join(f"{v:<{w}}" for v, w in zip(values, widths))
+            + ("  " if keys else "")
+            + f"{n:>7}  {p:>6}  {100 * p / n:3.0f}%",
+            file=out,
+        )
 
 
 class Bar:
@@ -119,8 +134,10 @@ class Bar:
         width = 24
         fill = round(width * finished / p.total) if p.total else width
         eta = "?" if p.eta_s is None else f"{int(p.eta_s) // 60}:{int(p.eta_s) % 60:02d}"
-        line = (f"[{'#' * fill}{'.' * (width - fill)}] {finished}/{p.total}  pass {p.passed}  fail {p.failed}"
-                f"  not flown {p.errors}  running {p.running}  ETA {eta}")
+        line = (
+            f"[{'#' * fill}{'.' * (width - fill)}] {finished}/{p.total}  pass {p.passed}  fail {p.failed}"
+            f"  not flown {p.errors}  running {p.running}  ETA {eta}"
+        )
         if self.tty:
             self.stream.write("\r" + line + "\x1b[K")
             self.stream.flush()

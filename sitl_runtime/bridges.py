@@ -67,9 +67,16 @@ def _in_our_order(injections: Sequence[Injection], mapping: Sequence[int]) -> tu
 
 
 def _vehicle(opts: RunOptions, index: int, port: int, injections: tuple[Injection, ...]) -> ExternalVehicle:
-    return ExternalVehicle(index=index, make_world=firmware_world(opts, index), port=port, bind=opts.bind,
-                           injections=injections, log_dir=opts.log_dir, duration_s=opts.duration_s,
-                           speed=opts.speed)
+    return ExternalVehicle(
+        index=index,
+        make_world=firmware_world(opts, index),
+        port=port,
+        bind=opts.bind,
+        injections=injections,
+        log_dir=opts.log_dir,
+        duration_s=opts.duration_s,
+        speed=opts.speed,
+    )
 
 
 def _built(make: Callable[[int], P], count: int) -> list[P]:
@@ -94,11 +101,16 @@ def px4_parts(opts: RunOptions) -> tuple[list[Px4Bridge], str]:
     injections = _in_our_order([parse_injection(s, len(mapping)) for s in opts.inject], mapping)
     bridges = _built(lambda i: Px4Bridge(_vehicle(opts, i, opts.px4_port + i, injections)), opts.instances)
     speed = "as fast as PX4 answers (lockstep)" if opts.speed is None else f"{opts.speed:g}x real time"
-    lines = [f"vehicle {b.index + 1}: waiting for PX4 on TCP {b.listener.address[0]}:{b.listener.address[1]} "
-             f"(PX4_SYS_AUTOSTART=10016 px4 -i {b.index}); its GCS and API links are PX4's own "
-             f"(14550, {14540 + b.index})" for b in bridges]
-    lines.append(f"PX4's parameters for this airframe: {firmware_file_hint(airframe, 'px4')}, "
-                 "as px4-rc.params in a folder first on PX4's PATH (README, 'PX4')")
+    lines = [
+        f"vehicle {b.index + 1}: waiting for PX4 on TCP {b.listener.address[0]}:{b.listener.address[1]} "
+        f"(PX4_SYS_AUTOSTART=10016 px4 -i {b.index}); its GCS and API links are PX4's own "
+        f"(14550, {14540 + b.index})"
+        for b in bridges
+    ]
+    lines.append(
+        f"PX4's parameters for this airframe: {firmware_file_hint(airframe, 'px4')}, "
+        "as px4-rc.params in a folder first on PX4's PATH (README, 'PX4')"
+    )
     if opts.inject:
         lines.append("failures: " + ", ".join(opts.inject))
     return bridges, "\n".join([*lines, f"running at {speed}; Ctrl-C to stop"])
@@ -112,13 +124,16 @@ def ardupilot_parts(opts: RunOptions) -> tuple[list[Instance], str]:
     specs = motor_injections(opts.inject, airframe.num_rotors)  # ArduPilot's motor numbers
     _, mapping = match_frame(airframe)
     injections = _in_our_order(specs, mapping)
-    instances = _built(lambda i: Instance(_vehicle(opts, i, instance_port(opts.ardupilot_port, i), injections)),
-                       opts.instances)
+    instances = _built(
+        lambda i: Instance(_vehicle(opts, i, instance_port(opts.ardupilot_port, i), injections)), opts.instances
+    )
     speed = "as fast as ArduPilot goes" if opts.speed is None else f"at {opts.speed:g}x real time at most"
     lines = [inst.describe() for inst in instances]
-    lines.append(f"start ArduCopter with --model JSON:{opts.bind} and the parameters of "
-                 f"{firmware_file_hint(airframe, 'ardupilot')} (README, 'ArduPilot'); it runs once a MAVLink "
-                 "client is on its TCP 5760+10i; Ctrl-C to stop")
+    lines.append(
+        f"start ArduCopter with --model JSON:{opts.bind} and the parameters of "
+        f"{firmware_file_hint(airframe, 'ardupilot')} (README, 'ArduPilot'); it runs once a MAVLink "
+        "client is on its TCP 5760+10i; Ctrl-C to stop"
+    )
     if opts.inject:
         lines.append(f"failures: {', '.join(opts.inject)}")
     return instances, "\n".join([*lines, f"running {speed}"])

@@ -38,8 +38,9 @@ def bind_port(base: int, index: int) -> int:
     return 0 if base == 0 else base + index
 
 
-def build_flight(opts: RunOptions, index: int = 0,
-                 battery: BatteryConfig | None | Literal["airframe"] = "airframe") -> tuple[Simulation, Autopilot]:
+def build_flight(
+    opts: RunOptions, index: int = 0, battery: BatteryConfig | None | Literal["airframe"] = "airframe"
+) -> tuple[Simulation, Autopilot]:
     """The world of instance `index` with the built-in autopilot attached, nothing on the network.
 
     The pack is the airframe file's [battery] (the autopilot's BAT1_* are derived from it, so
@@ -50,8 +51,14 @@ def build_flight(opts: RunOptions, index: int = 0,
     state_dir = opts.state_dir / f"vehicle{index + 1}" if opts.state_dir and opts.instances > 1 else opts.state_dir
     scaled = speed_scaled_timeouts(opts.speed) if opts.scale_timeouts else {}
     env = sim.environment
-    autopilot = Autopilot(sim.vehicle.airframe, env.home, magnetic=env.magnetic, estimator=opts.estimator,
-                          state_dir=state_dir, defaults=scaled)
+    autopilot = Autopilot(
+        sim.vehicle.airframe,
+        env.home,
+        magnetic=env.magnetic,
+        estimator=opts.estimator,
+        state_dir=state_dir,
+        defaults=scaled,
+    )
     sim.attach(autopilot, CONTROL_RATE_HZ)
     return sim, autopilot
 
@@ -65,8 +72,9 @@ class BuiltinVehicle:
         self.sim, self.autopilot = build_flight(opts, index)
         links = [
             UdpLink(f"gcs{sysid}", (opts.bind, bind_port(opts.gcs_bind_port, index)), opts.gcs),
-            UdpLink(f"api{sysid}", (opts.bind, bind_port(opts.api_bind_port, index)),
-                    (opts.api[0], opts.api[1] + index)),
+            UdpLink(
+                f"api{sysid}", (opts.bind, bind_port(opts.api_bind_port, index)), (opts.api[0], opts.api[1] + index)
+            ),
         ]
         tlog = None
         self.truth: TruthCsv | None = None
@@ -105,8 +113,14 @@ class BuiltinPart:
     vehicle's tick); the part then has no sockets for the loop to wait on.
     """
 
-    def __init__(self, vehicles: Sequence[BuiltinVehicle], pacer: Pacer, *, end_us: int | None = None,
-                 poll_each_tick: bool = False):
+    def __init__(
+        self,
+        vehicles: Sequence[BuiltinVehicle],
+        pacer: Pacer,
+        *,
+        end_us: int | None = None,
+        poll_each_tick: bool = False,
+    ):
         self.vehicles = list(vehicles)
         self.pacer = pacer
         self.end_us = end_us  # stop once simulated time reaches this (us); None: until stopped

@@ -52,11 +52,18 @@ class RunOptions:
 
     def world_spec(self) -> WorldSpec:
         """What every vehicle's world of this run is made of (sitl.world.build_world)."""
-        return WorldSpec(airframe=self.airframe, home=self.home, seed=self.seed, wind_ned_m_s=self.wind_ned_m_s,
-                         turbulence=self.turbulence, gusts=tuple(self.gusts), battery_remaining=self.battery_remaining)
+        return WorldSpec(
+            airframe=self.airframe,
+            home=self.home,
+            seed=self.seed,
+            wind_ned_m_s=self.wind_ned_m_s,
+            turbulence=self.turbulence,
+            gusts=tuple(self.gusts),
+            battery_remaining=self.battery_remaining,
+        )
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def speed_scaled_timeouts(speed: float | None) -> dict[str, float | int]:
     """Defaults of SPEED_SCALED_TIMEOUTS times the speed factor, within each one's range."""
     if speed == 1.0:

@@ -61,10 +61,16 @@ def run_in_processes(opts: RunOptions, k: int, fly: Fly, setup: object) -> None:
     parts = [range(i * n // k, (i + 1) * n // k) for i in range(k)]
     methods = multiprocessing.get_all_start_methods()
     ctx = multiprocessing.get_context("fork" if "fork" in methods else "spawn")
-    print(f"{n} vehicles in {k} processes (" + ", ".join(f"{p.start + 1}..{p.stop}" for p in parts)
-          + f"), running at {speed_text(opts.speed)}; Ctrl-C to stop", flush=True)
-    procs = [ctx.Process(target=_worker, args=(fly, opts, part, setup),
-                         name=f"sitl-vehicles-{part.start + 1}-{part.stop}") for part in parts]
+    print(
+        f"{n} vehicles in {k} processes ("
+        + ", ".join(f"{p.start + 1}..{p.stop}" for p in parts)
+        + f"), running at {speed_text(opts.speed)}; Ctrl-C to stop",
+        flush=True,
+    )
+    procs = [
+        ctx.Process(target=_worker, args=(fly, opts, part, setup), name=f"sitl-vehicles-{part.start + 1}-{part.stop}")
+        for part in parts
+    ]
 
     def stop_all(*_: object) -> None:
         for p in procs:

@@ -51,9 +51,11 @@ class BuiltinRun:
         lines = []
         for v in self.vehicles:
             gcs, api = v.node.links
-            lines.append(f"vehicle {v.index + 1} (sysid {v.index + 1}): QGroundControl: UDP {_port_text(gcs.remote)} "
-                         f"(it connects by itself; we send from {gcs.local[0]}:{gcs.local[1]}); "
-                         f"MAVSDK: udpin://0.0.0.0:{_port_text(api.remote)}")
+            lines.append(
+                f"vehicle {v.index + 1} (sysid {v.index + 1}): QGroundControl: UDP {_port_text(gcs.remote)} "
+                f"(it connects by itself; we send from {gcs.local[0]}:{gcs.local[1]}); "
+                f"MAVSDK: udpin://0.0.0.0:{_port_text(api.remote)}"
+            )
         return "\n".join(lines + ([f"running at {speed_text(self.opts.speed)}; Ctrl-C to stop"] if header else []))
 
     def run(self) -> None:
@@ -96,6 +98,7 @@ def run_external_firmware(opts: RunOptions) -> None:
     """--firmware px4 / ardupilot: the bridges' parts (sitl_runtime.bridges) on the one loop,
     each vehicle finishing at its own duration_s."""
     from .bridges import ardupilot_parts, px4_parts, run_parts
+
     run_parts(*(px4_parts(opts) if opts.firmware == "px4" else ardupilot_parts(opts)))
 
 

@@ -6,12 +6,12 @@ import math
 from dataclasses import asdict, dataclass, field
 from typing import Any, TypeVar
 
+from firmware_bridge.airframe_params import px4_defaults
 from firmware_bridge.autopilot.autopilot import Autopilot
 from firmware_bridge.autopilot.mission import MissionItem
 from firmware_bridge.params import ParamStore, load_definitions
 from sitl import Airframe, Environment, SensorConfig, Simulation
 from sitl.geodesy import ned_to_geodetic
-from firmware_bridge.airframe_params import px4_defaults
 
 E = TypeVar("E")
 X500_DEFAULTS = px4_defaults(Airframe.load("x500"))  # what the built-in autopilot flies the x500 with
@@ -63,19 +63,46 @@ class Flight:
         lat, lon, _ = ned_to_geodetic(home, north, east, 0.0)
         return lat, lon, home.alt_m + alt_rel_m
 
-    def waypoint(self, seq: int, north: float, east: float, alt_rel_m: float, command: int = 16,
-                 mission_type: int | None = None, **params):
+    def waypoint(
+        self,
+        seq: int,
+        north: float,
+        east: float,
+        alt_rel_m: float,
+        command: int = 16,
+        mission_type: int | None = None,
+        **params,
+    ):
         lat, lon, _ = self.geodetic(north, east, alt_rel_m)
         p = {"param1": 0.0, "param2": 0.0, "param3": 0.0, "param4": math.nan, **params}
         if mission_type is None:  # fence items are 5001-5004, rally points 5100
             mission_type = 1 if 5000 <= command < 5100 else 2 if command == 5100 else 0
-        return MissionItem(seq=seq, frame=6, command=command, current=0, autocontinue=1,
-                           x=round(lat * 1e7), y=round(lon * 1e7), z=alt_rel_m, mission_type=mission_type, **p)
+        return MissionItem(
+            seq=seq,
+            frame=6,
+            command=command,
+            current=0,
+            autocontinue=1,
+            x=round(lat * 1e7),
+            y=round(lon * 1e7),
+            z=alt_rel_m,
+            mission_type=mission_type,
+            **p,
+        )
 
 
-def fly(*, noise: bool = True, environment: Environment | None = None, estimator: str = "ekf",
-        params: dict | None = None, state_dir=None, seed: int = 1, battery=None, settle_s: float = 1.0,
-        airframe: Airframe | None = None) -> Flight:
+def fly(
+    *,
+    noise: bool = True,
+    environment: Environment | None = None,
+    estimator: str = "ekf",
+    params: dict | None = None,
+    state_dir=None,
+    seed: int = 1,
+    battery=None,
+    settle_s: float = 1.0,
+    airframe: Airframe | None = None,
+) -> Flight:
     """The x500 (or `airframe`) on the ground with the built-in autopilot, settled for settle_s."""
     af = airframe if airframe is not None else Airframe.load("x500")
     env = environment or Environment()

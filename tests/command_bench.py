@@ -72,8 +72,11 @@ class Gcs:
         return ack.result
 
     def velocity_ned(self, vn, ve, vd, yaw=0.0):
-        self.send(self.mav.set_position_target_local_ned_encode(
-            0, 1, 1, mavlink.MAV_FRAME_LOCAL_NED, MASK_VELOCITY, 0, 0, 0, vn, ve, vd, 0, 0, 0, yaw, 0))
+        self.send(
+            self.mav.set_position_target_local_ned_encode(
+                0, 1, 1, mavlink.MAV_FRAME_LOCAL_NED, MASK_VELOCITY, 0, 0, 0, vn, ve, vd, 0, 0, 0, yaw, 0
+            )
+        )
 
 
 class FakeTelemetry:
@@ -119,5 +122,3 @@ def take_off(f, gcs, alt=5.0):
     assert gcs.long(mavlink.MAV_CMD_NAV_TAKEOFF, -1, 0, 0, 0, NAN, NAN, home.alt_m + alt) == 0
     assert gcs.long(PX4_ARM, 1) == 0
     f.run_until(lambda: f.ap.mode is Mode.AUTO_LOITER and abs(f.alt - alt) < 0.3, 20)
-
-

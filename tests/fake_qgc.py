@@ -85,11 +85,28 @@ class VehicleProcess:
         self.api_port = free_port()
         self._stderr = tempfile.NamedTemporaryFile(prefix="sitl-e2e-", suffix=".log", delete=False)
         self._stdout = tempfile.NamedTemporaryFile(prefix="sitl-e2e-", suffix=".out", delete=False)
-        self.args = [sys.executable, "-m", "sitl_cli.main", "run", "--gcs", f"127.0.0.1:{self.gcs_port}",
-                     "--api", f"127.0.0.1:{self.api_port}", "--speed", str(speed), *extra]
+        self.args = [
+            sys.executable,
+            "-m",
+            "sitl_cli.main",
+            "run",
+            "--gcs",
+            f"127.0.0.1:{self.gcs_port}",
+            "--api",
+            f"127.0.0.1:{self.api_port}",
+            "--speed",
+            str(speed),
+            *extra,
+        ]
         self.started = time.monotonic()
-        self.proc = subprocess.Popen(self.args, cwd=ROOT, stdin=subprocess.DEVNULL, stdout=self._stdout,
-                                     stderr=self._stderr, env={**os.environ, "PYTHONUNBUFFERED": "1"})
+        self.proc = subprocess.Popen(
+            self.args,
+            cwd=ROOT,
+            stdin=subprocess.DEVNULL,
+            stdout=self._stdout,
+            stderr=self._stderr,
+            env={**os.environ, "PYTHONUNBUFFERED": "1"},
+        )
 
     @property
     def log_path(self) -> str:
@@ -132,8 +149,10 @@ Pred = Callable[[Any], bool]
 
 def is_(kind: str, **fields: Any) -> Pred:
     """A predicate: message type `kind` whose fields equal `fields`."""
+
     def pred(m: Any) -> bool:
         return m.get_type() == kind and all(getattr(m, k, None) == v for k, v in fields.items())
+
     pred.__name__ = f"{kind}({', '.join(f'{k}={v}' for k, v in fields.items())})"
     return pred
 
@@ -158,8 +177,10 @@ class Gcs:
         self.heartbeats_on.set()
         self.heartbeats_sent = 0
         self._stop = threading.Event()
-        self._threads = [threading.Thread(target=self._rx_loop, daemon=True, name="gcs-rx"),
-                         threading.Thread(target=self._heartbeat_loop, daemon=True, name="gcs-hb")]
+        self._threads = [
+            threading.Thread(target=self._rx_loop, daemon=True, name="gcs-rx"),
+            threading.Thread(target=self._heartbeat_loop, daemon=True, name="gcs-hb"),
+        ]
         for t in self._threads:
             t.start()
 
@@ -172,10 +193,10 @@ class Gcs:
     def _decode(self, data: bytes, dec: mavlink.MAVLink) -> list[Any]:
         if len(data) >= 12 and data[0] == 0xFD and data[7] | data[8] << 8 | data[9] << 16 == PROTOCOL_VERSION_ID:
             n = data[1]
-            crc = x25crc(data[1:10 + n])
+            crc = x25crc(data[1 : 10 + n])
             crc.accumulate(struct.pack("B", PROTOCOL_VERSION_CRC_EXTRA))
             if len(data) >= 12 + n and struct.unpack_from("<H", data, 10 + n)[0] == crc.crc:
-                return [ProtocolVersion((data[5], data[6]), data[10:10 + n])]
+                return [ProtocolVersion((data[5], data[6]), data[10 : 10 + n])]
             self.bad_frames += 1
             return []
         dec.buf, dec.buf_index = bytearray(), 0
@@ -192,7 +213,7 @@ class Gcs:
         while not self._stop.is_set():
             try:
                 data, addr = self.sock.recvfrom(65535)
-            except (socket.timeout, BlockingIOError):
+            except (TimeoutError, BlockingIOError):
                 continue
             except OSError:
                 if self._stop.is_set():
@@ -232,8 +253,9 @@ class Gcs:
         within timeout wall seconds; AssertionError otherwise."""
         return self.wait_t(pred, timeout, since, what)[0]
 
-    def wait_t(self, pred: Pred, timeout: float, since: int | None = None,
-               what: str | None = None) -> tuple[Any, float, int]:
+    def wait_t(
+        self, pred: Pred, timeout: float, since: int | None = None, what: str | None = None
+    ) -> tuple[Any, float, int]:
         """As wait, with the arrival time and the index just after the message."""
         deadline = time.monotonic() + timeout
         with self.cond:
@@ -262,8 +284,12 @@ class Gcs:
         return False
 
     def wait_vehicle(self, timeout: float) -> None:
-        self.wait(lambda m: m.get_type() == "HEARTBEAT" and m.get_srcComponent() == 1, timeout, since=0,
-                  what="first vehicle HEARTBEAT")
+        self.wait(
+            lambda m: m.get_type() == "HEARTBEAT" and m.get_srcComponent() == 1,
+            timeout,
+            since=0,
+            what="first vehicle HEARTBEAT",
+        )
 
     # ------------------------------------------------------------------ sending
     def send(self, msg: Any) -> None:
@@ -273,8 +299,11 @@ class Gcs:
             self.sock.sendto(frame, self.vehicle)
 
     def send_heartbeat(self) -> None:
-        self.send(self.mav.heartbeat_encode(mavlink.MAV_TYPE_GCS, mavlink.MAV_AUTOPILOT_INVALID, 192, 0,
-                                            mavlink.MAV_STATE_ACTIVE))
+        self.send(
+            self.mav.heartbeat_encode(
+                mavlink.MAV_TYPE_GCS, mavlink.MAV_AUTOPILOT_INVALID, 192, 0, mavlink.MAV_STATE_ACTIVE
+            )
+        )
         self.heartbeats_sent += 1
 
     def _heartbeat_loop(self) -> None:
@@ -292,8 +321,9 @@ class Gcs:
         assert self.sysid is not None
         return self.sysid
 
-    def command_long(self, command: int, *params: float, timeout: float = 1.2, tries: int = 1,
-                     target: tuple[int, int] | None = None) -> Any:
+    def command_long(
+        self, command: int, *params: float, timeout: float = 1.2, tries: int = 1, target: tuple[int, int] | None = None
+    ) -> Any:
         """COMMAND_LONG to (V, 1); the COMMAND_ACK from compid 1 for `command` (QGC's match) within
         `timeout` per transmission, resent up to `tries` with confirmation 0, 1, 2."""
         p = list(params) + [0.0] * (7 - len(params))
@@ -308,8 +338,19 @@ class Gcs:
                     raise AssertionError(f"no COMMAND_ACK({command}) within {timeout:g} s x {tries}") from None
         raise AssertionError("unreachable")
 
-    def command_int(self, command: int, frame: int, p1: float, p2: float, p3: float, p4: float, x: int, y: int,
-                    z: float, timeout: float = 1.2) -> Any:
+    def command_int(
+        self,
+        command: int,
+        frame: int,
+        p1: float,
+        p2: float,
+        p3: float,
+        p4: float,
+        x: int,
+        y: int,
+        z: float,
+        timeout: float = 1.2,
+    ) -> Any:
         since = self.mark()
         self.send(self.mav.command_int_encode(self.V, 1, frame, command, 0, 0, p1, p2, p3, p4, x, y, z))
         return self.wait(self._ack_for(command), timeout, since)
@@ -317,20 +358,25 @@ class Gcs:
     def _ack_for(self, command: int) -> Pred:
         def pred(m: Any) -> bool:
             return m.get_type() == "COMMAND_ACK" and m.command == command and m.get_srcComponent() == 1
+
         pred.__name__ = f"COMMAND_ACK({command})"
         return pred
 
     def request_message(self, msg_id: int, p2: float = 0.0, timeout: float = 1.2) -> tuple[Any, Any]:
         """QGC's RequestMessageCoordinator: REQUEST_MESSAGE(msg_id), up to 3 transmissions; the
         ACK and (when ACCEPTED) the message, no later than 1 s after the ACK. Returns (ack, msg)."""
-        wanted = mavlink.mavlink_map[msg_id].msgname if msg_id in mavlink.mavlink_map else (
-            "PROTOCOL_VERSION" if msg_id == PROTOCOL_VERSION_ID else None)
+        wanted = (
+            mavlink.mavlink_map[msg_id].msgname
+            if msg_id in mavlink.mavlink_map
+            else ("PROTOCOL_VERSION" if msg_id == PROTOCOL_VERSION_ID else None)
+        )
         since = self.mark()
         ack = self.command_long(mavlink.MAV_CMD_REQUEST_MESSAGE, msg_id, p2, timeout=timeout, tries=3)
         if ack.result != mavlink.MAV_RESULT_ACCEPTED:
             return ack, None
-        msg = self.wait(lambda m: m.get_type() == wanted and m.get_srcComponent() == 1, 1.0, since,
-                        what=f"{wanted} after its ACK")
+        msg = self.wait(
+            lambda m: m.get_type() == wanted and m.get_srcComponent() == 1, 1.0, since, what=f"{wanted} after its ACK"
+        )
         return ack, msg
 
     def set_mode(self, custom_mode: int, timeout: float = 1.3, tries: int = 3) -> float:
@@ -343,8 +389,13 @@ class Gcs:
             since = self.mark()
             self.send(self.mav.set_mode_encode(self.V, base, custom_mode))
             try:
-                self.wait(lambda m: m.get_type() == "HEARTBEAT" and m.get_srcComponent() == 1
-                          and m.custom_mode == custom_mode, timeout, since)
+                self.wait(
+                    lambda m: (
+                        m.get_type() == "HEARTBEAT" and m.get_srcComponent() == 1 and m.custom_mode == custom_mode
+                    ),
+                    timeout,
+                    since,
+                )
                 return time.monotonic() - t0
             except AssertionError:
                 continue
@@ -418,7 +469,7 @@ def param_raw(msg: Any) -> bytes:
     """The 4 bytes of a PARAM_VALUE's param_value as sent (byte-wise INT32 survives no float)."""
     buf = bytes(msg.get_msgbuf())
     header = 10 if buf[0] == 0xFD else 6
-    return buf[header:header + 4].ljust(4, b"\0")
+    return buf[header : header + 4].ljust(4, b"\0")
 
 
 def param_decoded(msg: Any) -> int | float:

@@ -24,21 +24,22 @@ ARM_M = 0.25
 #   1 (90, CW) -> 2, 2 (-90, CCW) -> 5, 3 (-30, CW) -> 6, 4 (150, CCW) -> 3, 5 (30, CCW) -> 1, 6 (-150, CW) -> 4
 HEXA_ARDUPILOT_MAP = (1, 4, 5, 2, 0, 3)  # 0-based: ArduPilot's motor k + 1 drives our rotor MAP[k]
 # The x500's motors and propellers (sitl/airframes/x500.toml), for every test vehicle here
-X500_MOTORS = '''[motors]
+X500_MOTORS = """[motors]
 thrust_coefficient_n_s2_rad2 = 8.54858e-6
 moment_per_thrust_m = 0.016
 speed_min_rad_s = 150.0
 speed_max_rad_s = 1000.0
 time_constant_up_s = 0.0125
 time_constant_down_s = 0.025
-'''
+"""
 
 
 def hexa_x_toml(name: str = "hexa_test", extra: str = "") -> str:
     rotors = "".join(
         f"\n[[rotors]]\nposition_frd_m = [{ARM_M * math.cos(math.radians(b)):.6f}, "
-        f"{ARM_M * math.sin(math.radians(b)):.6f}, 0.0]\nspin = \"{s}\"\n"
-        for b, s in zip(HEXA_BEARINGS_DEG, HEXA_SPINS))
+        f'{ARM_M * math.sin(math.radians(b)):.6f}, 0.0]\nspin = "{s}"\n'
+        for b, s in zip(HEXA_BEARINGS_DEG, HEXA_SPINS)
+    )
     return f'''name = "{name}"
 description = "test hexacopter X, x500 motors on 0.25 m arms"
 
@@ -77,8 +78,10 @@ def hexa_px4_toml() -> str:
     bearings_spins = ((90, "cw"), (-90, "ccw"), (-30, "cw"), (150, "ccw"), (30, "ccw"), (-150, "cw"))
     rotors = "".join(
         f"\n[[rotors]]\nposition_frd_m = [{ARM_M * math.cos(math.radians(b)):.6f}, "
-        f"{ARM_M * math.sin(math.radians(b)):.6f}, 0.0]\nspin = \"{sp}\"\n" for b, sp in bearings_spins)
-    return f'''name = "hexa_test"
+        f'{ARM_M * math.sin(math.radians(b)):.6f}, 0.0]\nspin = "{sp}"\n'
+        for b, sp in bearings_spins
+    )
+    return f"""name = "hexa_test"
 description = "x500-scale hexacopter X in PX4's motor order (tests)"
 
 [body]
@@ -95,4 +98,4 @@ cells = 4
 
 [px4]
 CA_FAILURE_MODE = 1
-{rotors}'''
+{rotors}"""

@@ -93,9 +93,22 @@ class Sitl:
     _out: Any = field(default=None, repr=False)
 
     def start(self) -> Sitl:
-        cmd = [sys.executable, "-m", "sitl_cli.main", "run",
-               "--gcs", f"127.0.0.1:{self.gcs_port}", "--api", f"127.0.0.1:{self.api_port}",
-               "--speed", f"{self.speed:g}", "--log", str(self.log_dir), "--state-dir", str(self.state_dir)]
+        cmd = [
+            sys.executable,
+            "-m",
+            "sitl_cli.main",
+            "run",
+            "--gcs",
+            f"127.0.0.1:{self.gcs_port}",
+            "--api",
+            f"127.0.0.1:{self.api_port}",
+            "--speed",
+            f"{self.speed:g}",
+            "--log",
+            str(self.log_dir),
+            "--state-dir",
+            str(self.state_dir),
+        ]
         if self.instances != 1:
             cmd += ["--instances", str(self.instances)]
         cmd += list(self.extra)
@@ -106,8 +119,15 @@ class Sitl:
         self.output = self.log_dir / f"sitl-output-{n}.txt"
         self._out = open(self.output, "wb")  # noqa: SIM115 (the child's stdout until stop())
         env = dict(os.environ, PYTHONUNBUFFERED="1")
-        self.proc = subprocess.Popen(cmd, cwd=ROOT, stdin=subprocess.DEVNULL, stdout=self._out,
-                                     stderr=subprocess.STDOUT, env=env, preexec_fn=_pdeathsig)
+        self.proc = subprocess.Popen(
+            cmd,
+            cwd=ROOT,
+            stdin=subprocess.DEVNULL,
+            stdout=self._out,
+            stderr=subprocess.STDOUT,
+            env=env,
+            preexec_fn=_pdeathsig,
+        )
         return self
 
     def alive(self) -> bool:
@@ -152,8 +172,9 @@ class Sitl:
 # ------------------------------------------------------------------ waiting
 
 
-def wait_until(pred: Callable[[], Any], timeout_s: float, what: str, period_s: float = 0.05,
-               sitl: Sitl | None = None) -> Any:
+def wait_until(
+    pred: Callable[[], Any], timeout_s: float, what: str, period_s: float = 0.05, sitl: Sitl | None = None
+) -> Any:
     """Poll `pred` until it returns something truthy; that value, or E2EError after timeout_s."""
     deadline = time.monotonic() + timeout_s
     last_exc: Exception | None = None
@@ -268,31 +289,37 @@ class Drone:
     @property
     def action(self):
         from mavsdk.plugins.action import Action
+
         return self._plugin("action", lambda: Action(self.system))
 
     @property
     def telemetry(self):
         from mavsdk.plugins.telemetry import Telemetry
+
         return self._plugin("telemetry", lambda: Telemetry(self.system))
 
     @property
     def mission(self):
         from mavsdk.plugins.mission import Mission
+
         return self._plugin("mission", lambda: Mission(self.system))
 
     @property
     def param(self):
         from mavsdk.plugins.param import Param
+
         return self._plugin("param", lambda: Param(self.system))
 
     @property
     def offboard(self):
         from mavsdk.plugins.offboard import Offboard
+
         return self._plugin("offboard", lambda: Offboard(self.system))
 
     @property
     def info(self):
         from mavsdk.plugins.info import Info
+
         return self._plugin("info", lambda: Info(self.system))
 
     def sysid(self) -> int:
@@ -314,8 +341,11 @@ class Drone:
         self.wait(lambda: t.armed(), 5.0, "armed")
         ok(self.action.takeoff_async)
         self.wait(lambda: t.in_air(), timeout_s, "in_air")
-        self.wait(lambda: abs(t.position().relative_altitude_m - altitude_m) < 0.5, timeout_s,
-                  f"takeoff altitude {altitude_m} m")
+        self.wait(
+            lambda: abs(t.position().relative_altitude_m - altitude_m) < 0.5,
+            timeout_s,
+            f"takeoff altitude {altitude_m} m",
+        )
 
     def wait_landed_disarmed(self, timeout_s: float = 60.0) -> None:
         t = self.telemetry

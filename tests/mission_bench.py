@@ -68,9 +68,23 @@ class Gcs:
         self.b.svc.handlers[decoded.get_type()](decoded, self.peer, self.b.t_us)
 
     def item(self, it: MissionItem, seq=None, target=(1, 1)):
-        self.send("mission_item_int", *target, it.seq if seq is None else seq, it.frame, it.command, int(it.current),
-                  int(it.autocontinue), it.param1, it.param2, it.param3, it.param4, it.x, it.y, it.z,
-                  it.mission_type)
+        self.send(
+            "mission_item_int",
+            *target,
+            it.seq if seq is None else seq,
+            it.frame,
+            it.command,
+            int(it.current),
+            int(it.autocontinue),
+            it.param1,
+            it.param2,
+            it.param3,
+            it.param4,
+            it.x,
+            it.y,
+            it.z,
+            it.mission_type,
+        )
 
     def upload(self, items, mission_type=0):
         """A whole upload as QGC does it; returns the vehicle's final MISSION_ACK."""
@@ -95,15 +109,31 @@ class Gcs:
             self.send("mission_request_int", 1, 1, seq, mission_type)
             (m,) = self.b.sent("MISSION_ITEM_INT", to=self.peer)
             assert m.seq == seq and m.mission_type == mission_type
-            got.append(MissionItem(m.seq, m.frame, m.command, bool(m.current), bool(m.autocontinue), m.param1,
-                                   m.param2, m.param3, m.param4, m.x, m.y, m.z, m.mission_type))
+            got.append(
+                MissionItem(
+                    m.seq,
+                    m.frame,
+                    m.command,
+                    bool(m.current),
+                    bool(m.autocontinue),
+                    m.param1,
+                    m.param2,
+                    m.param3,
+                    m.param4,
+                    m.x,
+                    m.y,
+                    m.z,
+                    m.mission_type,
+                )
+            )
         self.send("mission_ack", 1, 1, M.MAV_MISSION_ACCEPTED, mission_type)
         return got
 
 
 def at(seq, command, dn_m, de_m, alt, frame=6, mission_type=0, **kw):
-    return MissionItem.at(seq, command, LAT + dn_m / 111_111, LON + de_m / 75_000, alt, frame=frame,
-                          mission_type=mission_type, **kw)
+    return MissionItem.at(
+        seq, command, LAT + dn_m / 111_111, LON + de_m / 75_000, alt, frame=frame, mission_type=mission_type, **kw
+    )
 
 
 def five_items():
@@ -119,8 +149,9 @@ def five_items():
 
 def fence_items():
     poly = [(0, 0), (100, 0), (100, 100), (0, 100)]
-    items = [at(i, 5001, n, e, 0, frame=0, mission_type=1, param1=4.0, autocontinue=False)
-             for i, (n, e) in enumerate(poly)]
+    items = [
+        at(i, 5001, n, e, 0, frame=0, mission_type=1, param1=4.0, autocontinue=False) for i, (n, e) in enumerate(poly)
+    ]
     items.append(at(4, 5004, 50, 50, 0, frame=0, mission_type=1, param1=10.0, autocontinue=False))
     items.append(at(5, 5000, 10, 10, 20, frame=3, mission_type=1, autocontinue=False))
     return items
@@ -133,6 +164,21 @@ def rally_items():
 def as_downloaded(items):
     """What PX4 reports for uploaded items: frames 3/0 as 6/5, current on the current item."""
     frame = {3: 6, 0: 5}
-    return [MissionItem(it.seq, frame.get(it.frame, it.frame), it.command, it.seq == 0 and it.mission_type == 0,
-                        it.autocontinue, it.param1, it.param2, it.param3, it.param4, it.x, it.y, it.z,
-                        it.mission_type) for it in items]
+    return [
+        MissionItem(
+            it.seq,
+            frame.get(it.frame, it.frame),
+            it.command,
+            it.seq == 0 and it.mission_type == 0,
+            it.autocontinue,
+            it.param1,
+            it.param2,
+            it.param3,
+            it.param4,
+            it.x,
+            it.y,
+            it.z,
+            it.mission_type,
+        )
+        for it in items
+    ]

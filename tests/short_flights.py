@@ -4,8 +4,17 @@ alt_m and wait until above reached_m; the test adds its own steps and expectatio
 from __future__ import annotations
 
 
-def takeoff_then(name: str, rest: str = "", *, seed: int | str = 1, alt_m: float = 3.0, reached_m: float = 2.5,
-                 timeout_s: float = 20, time_limit_s: float | None = None, tables: str = "") -> str:
+def takeoff_then(
+    name: str,
+    rest: str = "",
+    *,
+    seed: int | str = 1,
+    alt_m: float = 3.0,
+    reached_m: float = 2.5,
+    timeout_s: float = 20,
+    time_limit_s: float | None = None,
+    tables: str = "",
+) -> str:
     """tables: more TOML tables (e.g. [environment.wind]) before the steps; rest: after them."""
     limit = f"time_limit_s = {time_limit_s}\n" if time_limit_s is not None else ""
     return f"""

@@ -52,8 +52,12 @@ def parm_values(text: str) -> dict[str, float]:
 
 
 def known_px4_params() -> set[str]:
-    return {line.split("\t")[0] for f in ("px4_params.tsv", "px4_params_extra.tsv")
-            for line in (ROOT / "firmware_bridge" / f).read_text().splitlines() if not line.startswith("#")}
+    return {
+        line.split("\t")[0]
+        for f in ("px4_params.tsv", "px4_params_extra.tsv")
+        for line in (ROOT / "firmware_bridge" / f).read_text().splitlines()
+        if not line.startswith("#")
+    }
 
 
 # --------------------------------------------------------------------------- the shipped files
@@ -69,8 +73,8 @@ def shipped() -> list[tuple[Path, str, str]]:
 def test_every_shipped_file_is_what_the_command_writes(path, name, firmware):
     assert name in presets(), f"{path.name}: no preset {name!r}"
     assert path.read_text() == export_text(name, firmware), (
-        f"{path.relative_to(ROOT)} is stale: "
-        f"run `sitl airframe export {name} --{firmware} -o {path.relative_to(ROOT)}`")
+        f"{path.relative_to(ROOT)} is stale: run `sitl airframe export {name} --{firmware} -o {path.relative_to(ROOT)}`"
+    )
 
 
 def test_every_preset_ships_its_files():
@@ -150,8 +154,9 @@ def check_parm_file(af: Airframe, text: str) -> dict[str, float]:
     assert 0 < p["MOT_SPIN_ARM"] <= p["MOT_SPIN_MIN"] < p["MOT_SPIN_MAX"] <= 1
     expo, rms = thrust_expo(af, p["MOT_SPIN_MIN"], p["MOT_SPIN_MAX"])
     assert p["MOT_THST_EXPO"] == pytest.approx(expo, abs=0.005) and rms < 0.02
-    assert p["MOT_THST_HOVER"] == pytest.approx(hover_throttle(af, expo, p["MOT_SPIN_MIN"], p["MOT_SPIN_MAX"]),
-                                                abs=0.005)
+    assert p["MOT_THST_HOVER"] == pytest.approx(
+        hover_throttle(af, expo, p["MOT_SPIN_MIN"], p["MOT_SPIN_MAX"]), abs=0.005
+    )
     pack = af.battery
     assert p["BATT_CAPACITY"] == pack.capacity_mah and p["SIM_BATT_CAP_AH"] == pack.capacity_mah / 1000
     assert p["SIM_BATT_VOLTAGE"] == pytest.approx(pack.cells * pack.v_full_cell)
@@ -180,8 +185,11 @@ def test_x500_values_are_the_ones_flown_before():
 
 
 def test_a_hexa_x_file_exports_its_own_frame_and_tuning(tmp_path):
-    path = write_hexa_x(tmp_path, extra="[px4]\nMC_ROLLRATE_P = 0.12\nMPC_THR_HOVER = 0.5\n\n"
-                                        "[ardupilot]\nATC_RAT_RLL_P = 0.11\nMOT_SPIN_MIN = 0.05\n")
+    path = write_hexa_x(
+        tmp_path,
+        extra="[px4]\nMC_ROLLRATE_P = 0.12\nMPC_THR_HOVER = 0.5\n\n"
+        "[ardupilot]\nATC_RAT_RLL_P = 0.11\nMOT_SPIN_MIN = 0.05\n",
+    )
     af = Airframe.load(path)
     r = sitl("airframe", "export", str(path), "--px4")
     assert r.returncode == 0, r.stderr
@@ -206,24 +214,33 @@ def test_arducopter_frames_match_themselves_and_each_order_of_rotors():
     """An airframe built from each ArduCopter table, its rotors listed in reverse, is that frame."""
     for frame in FRAMES:
         n = len(frame.motors)
-        rotors = "".join(f"\n[[rotors]]\nposition_frd_m = [{0.3 * math.cos(math.radians(s.bearing_deg)):.6f}, "
-                         f"{0.3 * math.sin(math.radians(s.bearing_deg)):.6f}, 0.0]\n"
-                         f"spin = \"{'ccw' if s.spin > 0 else 'cw'}\"\n" for s in reversed(frame.motors))
-        af = Airframe.from_toml(f'''name = "t"
+        rotors = "".join(
+            f"\n[[rotors]]\nposition_frd_m = [{0.3 * math.cos(math.radians(s.bearing_deg)):.6f}, "
+            f"{0.3 * math.sin(math.radians(s.bearing_deg)):.6f}, 0.0]\n"
+            f'spin = "{"ccw" if s.spin > 0 else "cw"}"\n'
+            for s in reversed(frame.motors)
+        )
+        af = Airframe.from_toml(
+            f"""name = "t"
 [body]
 mass_kg = {0.5 * n}
 inertia_kg_m2 = [0.03, 0.03, 0.05]
-{X500_MOTORS}{rotors}''', source=f"<{frame.name}>")
+{X500_MOTORS}{rotors}""",
+            source=f"<{frame.name}>",
+        )
         got, mapping = match_frame(af)
         assert got == frame and mapping == tuple(range(n - 1, -1, -1)), frame.name
         assert motor_map(af, frame.motors) == mapping
 
 
-@pytest.mark.skipif(not os.environ.get("SITL_PX4_PARAMETERS_JSON"),
-                    reason="set SITL_PX4_PARAMETERS_JSON to a PX4 SITL build's build/<target>/parameters.json")
+@pytest.mark.skipif(
+    not os.environ.get("SITL_PX4_PARAMETERS_JSON"),
+    reason="set SITL_PX4_PARAMETERS_JSON to a PX4 SITL build's build/<target>/parameters.json",
+)
 def test_every_exported_px4_parameter_exists_in_a_real_build(tmp_path):
     """Opt-in: each `param set` of the shipped files and of a hexa is a parameter of that build, in its range."""
     import json
+
     meta = {p["name"]: p for p in json.loads(Path(os.environ["SITL_PX4_PARAMETERS_JSON"]).read_text())["parameters"]}
     texts = [p.read_text() for p in SHIPPED.glob("px4_*.params")]
     texts.append(export_text(str(write_hexa_x(tmp_path)), "px4"))

@@ -33,9 +33,9 @@ def rotors(*spec, ct=1.0):
 # '+' quad (seed 001, seed_plus.toml): front CCW, right CW, rear CCW, left CW; arm 0.25 m, ct 2
 PLUS = rotors((0.25, 0.0, 0.05), (0.0, 0.25, -0.05), (-0.25, 0.0, 0.05), (0.0, -0.25, -0.05), ct=2.0)
 PLUS_B = [
-    [0.0, -0.5, 0.0, 0.5],     # roll: -py ct
-    [0.5, 0.0, -0.5, 0.0],     # pitch: px ct
-    [0.1, -0.1, 0.1, -0.1],    # yaw: km ct
+    [0.0, -0.5, 0.0, 0.5],  # roll: -py ct
+    [0.5, 0.0, -0.5, 0.0],  # pitch: px ct
+    [0.1, -0.1, 0.1, -0.1],  # yaw: km ct
     [0.0, 0.0, 0.0, 0.0],
     [0.0, 0.0, 0.0, 0.0],
     [-2.0, -2.0, -2.0, -2.0],  # thrust z: -ct
@@ -52,8 +52,9 @@ X_B = [
 ]
 # Hexa X in PX4's order (airframe 6001): 1 right CW, 2 left CCW, 3 front-left CW, 4 rear-right CCW,
 # 5 front-right CCW, 6 rear-left CW; arm 1 m, ct 1
-HEXA = rotors((0.0, 1.0, -0.05), (0.0, -1.0, 0.05), (S, -0.5, -0.05), (-S, 0.5, 0.05), (S, 0.5, 0.05),
-              (-S, -0.5, -0.05))
+HEXA = rotors(
+    (0.0, 1.0, -0.05), (0.0, -1.0, 0.05), (S, -0.5, -0.05), (-S, 0.5, 0.05), (S, 0.5, 0.05), (-S, -0.5, -0.05)
+)
 HEXA_B = [
     [-1.0, 1.0, 0.5, -0.5, -0.5, 0.5],
     [0.0, 0.0, 0.8660254, -0.8660254, 0.8660254, -0.8660254],
@@ -65,8 +66,16 @@ HEXA_B = [
 # Octo X: rotors at 22.5 + 45 k degrees from the nose, clockwise seen from above, alternating
 # CCW / CW; arm 1 m, ct 1 (cos 22.5 = 0.9238795, sin 22.5 = 0.3826834)
 C, D = 0.9238795, 0.3826834
-OCTO = rotors((C, D, 0.05), (D, C, -0.05), (-D, C, 0.05), (-C, D, -0.05), (-C, -D, 0.05), (-D, -C, -0.05),
-              (D, -C, 0.05), (C, -D, -0.05))
+OCTO = rotors(
+    (C, D, 0.05),
+    (D, C, -0.05),
+    (-D, C, 0.05),
+    (-C, D, -0.05),
+    (-C, -D, 0.05),
+    (-D, -C, -0.05),
+    (D, -C, 0.05),
+    (C, -D, -0.05),
+)
 OCTO_B = [
     [-D, -C, -C, -D, D, C, C, D],
     [C, D, -D, -C, -C, -D, D, C],
@@ -77,8 +86,11 @@ OCTO_B = [
 ]
 
 
-@pytest.mark.parametrize("geometry, expected", [(PLUS, PLUS_B), (X, X_B), (HEXA, HEXA_B), (OCTO, OCTO_B)],
-                         ids=["plus", "x", "hexa_x", "octo_x"])
+@pytest.mark.parametrize(
+    "geometry, expected",
+    [(PLUS, PLUS_B), (X, X_B), (HEXA, HEXA_B), (OCTO, OCTO_B)],
+    ids=["plus", "x", "hexa_x", "octo_x"],
+)
 def test_effectiveness_matches_the_hand_computed_matrix(geometry, expected):
     b = effectiveness_matrix(geometry)
     assert b.shape == (6, len(geometry))
@@ -164,10 +176,12 @@ def test_quad_without_one_motor_cannot_balance():
 def test_rotor_count_comes_from_the_parameters():
     from firmware_bridge.airframe_params import px4_defaults
     from sitl import Airframe
+
     store = ParamStore(load_definitions(px4_defaults(Airframe.load("x500"))))
     assert store.set("CA_ROTOR_COUNT", 6).ok
-    for i, (px, py, km) in enumerate([(0, 1, -1), (0, -1, 1), (S, -0.5, -1), (-S, 0.5, 1), (S, 0.5, 1),
-                                      (-S, -0.5, -1)]):
+    for i, (px, py, km) in enumerate(
+        [(0, 1, -1), (0, -1, 1), (S, -0.5, -1), (-S, 0.5, 1), (S, 0.5, 1), (-S, -0.5, -1)]
+    ):
         for suffix, v in (("PX", px * 0.25), ("PY", py * 0.25), ("KM", km * 0.016), ("CT", 8.549)):
             assert store.set(f"CA_ROTOR{i}_{suffix}", float(v)).ok
     alloc = ControlAllocator(allocation_config(store))

@@ -13,7 +13,8 @@ LAYERS = ("sitl", "firmware_bridge", "sitl_runtime", "scenarios", "sitl_cli")  #
 def _type_checking_only(node: ast.AST) -> bool:
     return isinstance(node, ast.If) and (
         (isinstance(node.test, ast.Name) and node.test.id == "TYPE_CHECKING")
-        or (isinstance(node.test, ast.Attribute) and node.test.attr == "TYPE_CHECKING"))
+        or (isinstance(node.test, ast.Attribute) and node.test.attr == "TYPE_CHECKING")
+    )
 
 
 def imported_modules(path: Path, *, runtime_only: bool = False):
@@ -38,29 +39,42 @@ def _package_imports(runtime_only: bool = True) -> dict[str, set[tuple[str, str]
     for pkg in LAYERS:
         files = sorted((ROOT / pkg).rglob("*.py"))
         assert files, pkg
-        out[pkg] = {(f.relative_to(ROOT).as_posix(), m.split(".")[0]) for f in files
-                    for m in imported_modules(f, runtime_only=runtime_only)}
+        out[pkg] = {
+            (f.relative_to(ROOT).as_posix(), m.split(".")[0])
+            for f in files
+            for m in imported_modules(f, runtime_only=runtime_only)
+        }
     return out
 
 
 def test_sitl_never_imports_the_protocol_side():
     files = sorted((ROOT / "sitl").rglob("*.py"))
     assert files
-    bad = [(f.relative_to(ROOT).as_posix(), m) for f in files for m in imported_modules(f)
-           if m.split(".")[0] in FORBIDDEN_IN_SITL]
+    bad = [
+        (f.relative_to(ROOT).as_posix(), m)
+        for f in files
+        for m in imported_modules(f)
+        if m.split(".")[0] in FORBIDDEN_IN_SITL
+    ]
     assert not bad, f"sitl/ must not import the protocol side: {bad}"
 
 
 def test_no_package_but_the_command_line_imports_it():
-    bad = [(f, m) for pkg, imports in _package_imports(runtime_only=False).items() if pkg != "sitl_cli"
-           for f, m in imports if m == "sitl_cli"]
+    bad = [
+        (f, m)
+        for pkg, imports in _package_imports(runtime_only=False).items()
+        if pkg != "sitl_cli"
+        for f, m in imports
+        if m == "sitl_cli"
+    ]
     assert not bad, f"only sitl_cli may import sitl_cli: {bad}"
 
 
 def test_imports_run_only_down_the_layers():
     rank = {pkg: i for i, pkg in enumerate(LAYERS)}
-    bad = sorted((f, m) for pkg, imports in _package_imports().items()
-                 for f, m in imports if m in rank and rank[m] > rank[pkg])
+    bad = sorted(
+        (f, m) for pkg, imports in _package_imports().items() for f, m in imports if m in rank and rank[m] > rank[pkg]
+    )
     assert not bad, f"imports that run back up {' < '.join(LAYERS)}: {bad}"
 
 
@@ -84,7 +98,9 @@ def test_no_import_circles_between_packages():
 def test_the_layer_test_can_fail(tmp_path):
     """An upward import is found, also inside a function; one under TYPE_CHECKING is not run."""
     f = tmp_path / "m.py"
-    f.write_text("from typing import TYPE_CHECKING\nif TYPE_CHECKING:\n    import sitl_cli\n"
-                 "def g():\n    from sitl_runtime.root import run\n")
+    f.write_text(
+        "from typing import TYPE_CHECKING\nif TYPE_CHECKING:\n    import sitl_cli\n"
+        "def g():\n    from sitl_runtime.root import run\n"
+    )
     assert set(imported_modules(f, runtime_only=True)) == {"typing", "sitl_runtime.root"}
     assert "sitl_cli" in set(imported_modules(f))

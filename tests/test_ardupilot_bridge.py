@@ -25,8 +25,8 @@ from pathlib import Path
 
 import pytest
 
-from firmware_bridge.ardupilot.outputs import PWM_MAX_US, PWM_MIN_US, MotorCheck, motor_commands, normalized
 from firmware_bridge.ardupilot.frames import FRAMES, match_frame
+from firmware_bridge.ardupilot.outputs import PWM_MAX_US, PWM_MIN_US, MotorCheck, motor_commands, normalized
 from firmware_bridge.ardupilot.protocol import ServoFrame, encode_servo_frame
 from sitl import Airframe
 from sitl.loop import run_loop
@@ -44,8 +44,14 @@ JSON_CHECK_EVERY = 16  # frames between cross-checks of our line with a real JSO
 # --------------------------------------------------------------------------- ArduPilot's side
 
 _NUM = r"[-+]?(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?"
-KEYS = (("", "timestamp", 1), ("imu", "gyro", 3), ("imu", "accel_body", 3), ("", "position", 3),
-        ("", "velocity", 3), ("", "quaternion", 4))
+KEYS = (
+    ("", "timestamp", 1),
+    ("imu", "gyro", 3),
+    ("imu", "accel_body", 3),
+    ("", "position", 3),
+    ("", "velocity", 3),
+    ("", "quaternion", 4),
+)
 
 
 def parse_like_ardupilot(line: str) -> dict[str, float | tuple[float, ...]]:
@@ -57,7 +63,7 @@ def parse_like_ardupilot(line: str) -> dict[str, float | tuple[float, ...]]:
         assert p >= 0, f"no section {section!r} in {line!r}"
         p = line.find(key, p + len(section) + 1)
         assert p >= 0, f"no key {key!r} in {line!r}"
-        rest = line[p + len(key) + 2:]
+        rest = line[p + len(key) + 2 :]
         if n == 1:
             m = re.match(r"\s*(" + _NUM + ")", rest)
             assert m, f"{key}: atof would read nothing from {rest[:30]!r}"
@@ -85,7 +91,9 @@ class ArduPilotPeer:
 
     def frame(self, pwm, count: int | None = None, rate_hz: int | None = None) -> bytes:
         pwm = tuple(pwm) + (0,) * (self.channels - len(pwm))  # ArduPilot sends 0 on undriven channels
-        return encode_servo_frame(ServoFrame(rate_hz or self.rate_hz, self.frame_count if count is None else count, pwm))
+        return encode_servo_frame(
+            ServoFrame(rate_hz or self.rate_hz, self.frame_count if count is None else count, pwm)
+        )
 
     def send(self, data: bytes) -> None:
         self.sock.sendto(data, self.addr)
@@ -97,8 +105,14 @@ class ArduPilotPeer:
         except (TimeoutError, ConnectionRefusedError):
             return None
 
-    def exchange(self, pwm, count: int | None = None, rate_hz: int | None = None, timeout_s: float = 2.0,
-                 resend_s: float | None = None) -> dict:
+    def exchange(
+        self,
+        pwm,
+        count: int | None = None,
+        rate_hz: int | None = None,
+        timeout_s: float = 2.0,
+        resend_s: float | None = None,
+    ) -> dict:
         """One frame and its state. resend_s: resend the same frame after that long without an
         answer, until timeout_s (ArduPilot does so every second)."""
         data = self.frame(pwm, count, rate_hz)
@@ -127,9 +141,14 @@ class ArduPilotPeer:
 
 def _flatten(obj: dict) -> dict:
     imu = obj["imu"]
-    return {"timestamp": obj["timestamp"], "gyro": tuple(imu["gyro"]), "accel_body": tuple(imu["accel_body"]),
-            "position": tuple(obj["position"]), "velocity": tuple(obj["velocity"]),
-            "quaternion": tuple(obj["quaternion"])}
+    return {
+        "timestamp": obj["timestamp"],
+        "gyro": tuple(imu["gyro"]),
+        "accel_body": tuple(imu["accel_body"]),
+        "position": tuple(obj["position"]),
+        "velocity": tuple(obj["velocity"]),
+        "quaternion": tuple(obj["quaternion"]),
+    }
 
 
 # --------------------------------------------------------------------------- the bridge in a thread
@@ -225,6 +244,7 @@ def test_the_motor_check_names_the_frame_class_of_a_hexa(caplog):
         for pwm in (off,) * 5 + (on,) * 30:
             check.observe(t, pwm + (0,) * (16 - len(pwm)))
             t += 833
+
     for _ in range(2):
         spool((1000,) * 6, (1000, 1000, 1300, 1000, 1000, 1000))  # the motor test: one alone, fine
         spool((1000,) * 6, (1100,) * 6)  # the right frame
@@ -333,8 +353,17 @@ def test_garbage_gets_no_answer_is_logged_once_and_changes_nothing(serve, caplog
     peer.exchange(DISARMED)
     t_us = r.inst.sim.t_us
     good = peer.frame(DISARMED)
-    garbage = [b"", b"\x1a", b"\x00" * 40, good[:-1], good + b"\x00", good[:2] + b"\x00\x00" + good[4:],
-               b"\x81\x73" + good[2:], bytes(range(256)) * 4, b"{\"timestamp\": 1}\n"]
+    garbage = [
+        b"",
+        b"\x1a",
+        b"\x00" * 40,
+        good[:-1],
+        good + b"\x00",
+        good[:2] + b"\x00\x00" + good[4:],
+        b"\x81\x73" + good[2:],
+        bytes(range(256)) * 4,
+        b'{"timestamp": 1}\n',
+    ]
     for data in garbage * 3:
         peer.send(data)
     peer.expect_silence()
@@ -508,8 +537,24 @@ def _free_udp_port() -> int:
 @pytest.mark.timeout(60)
 def test_sitl_run_firmware_ardupilot_serves_logs_and_stops(tmp_path):
     port = _free_udp_port()
-    cmd = [sys.executable, "-m", "sitl_cli.main", "run", "--firmware", "ardupilot", "--ardupilot-port", str(port),
-           "--speed", "max", "--duration", "0.5", "--log", str(tmp_path), "--inject", "motor:off@0.2"]
+    cmd = [
+        sys.executable,
+        "-m",
+        "sitl_cli.main",
+        "run",
+        "--firmware",
+        "ardupilot",
+        "--ardupilot-port",
+        str(port),
+        "--speed",
+        "max",
+        "--duration",
+        "0.5",
+        "--log",
+        str(tmp_path),
+        "--inject",
+        "motor:off@0.2",
+    ]
     proc = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     peer = ArduPilotPeer(port)
     try:

@@ -54,6 +54,7 @@ def test_pressure_altitude_out_of_range(p):
 
 def test_isa_temperature_matches_isa():
     from sitl.atmosphere import isa_temperature_k
+
     for alt in (-100.0, 488.0, 9000.0):
         assert isa_temperature_k(alt) == isa(alt)[1]
     with pytest.raises(ValueError):

@@ -52,8 +52,13 @@ def test_goto_100_m_stays_on_the_line():
     first = len(f.trace)
     assert f.ap.goto(lat, lon, alt).ok
     goal = np.array([60.0, 80.0])
-    f.run_until(lambda: np.linalg.norm(np.array(f.truth.position_ned[:2]) - goal) < f.ap.param("NAV_ACC_RAD")
-                and np.linalg.norm(f.truth.velocity_ned[:2]) < 0.3, 60)
+    f.run_until(
+        lambda: (
+            np.linalg.norm(np.array(f.truth.position_ned[:2]) - goal) < f.ap.param("NAV_ACC_RAD")
+            and np.linalg.norm(f.truth.velocity_ned[:2]) < 0.3
+        ),
+        60,
+    )
     u = (goal - start) / np.linalg.norm(goal - start)
     cross = [abs(u[0] * (p[1] - start[1]) - u[1] * (p[0] - start[0])) for _, p, _ in f.trace[first:]]
     assert max(cross) < 1.0, f"cross-track {max(cross):.2f} m"
@@ -90,8 +95,9 @@ def test_rtl_from_far_climbs_to_return_altitude_first():
     takeoff(f, 10.0)
     lat, lon, alt = f.geodetic(200.0, 0.0, 10.0)
     assert f.ap.goto(lat, lon, alt, 10.0).ok
-    f.run_until(lambda: math.dist(f.truth.position_ned[:2], (200, 0)) < 2 and
-                math.hypot(*f.truth.velocity_ned[:2]) < 0.3, 60)
+    f.run_until(
+        lambda: math.dist(f.truth.position_ned[:2], (200, 0)) < 2 and math.hypot(*f.truth.velocity_ned[:2]) < 0.3, 60
+    )
     assert f.ap.rtl().ok
     start = len(f.trace)
     f.run_until(lambda: f.truth.position_ned[0] < 150, 60)
@@ -180,10 +186,18 @@ def test_parameter_change_applies_at_once_and_survives_restart(tmp_path):
 
 def test_low_battery_returns_then_lands():
     from sitl.battery import Battery, BatteryConfig
+
     # the voltage-based first estimate of a 20 % pack reads ~29 %: warn at 20 %, return at 15 %
-    f = fly(battery=Battery(BatteryConfig(), soc=0.2), params={
-        "COM_LOW_BAT_ACT": 3, "BAT_CRIT_THR": 0.15, "BAT_LOW_THR": 0.2, "RTL_RETURN_ALT": 15.0,
-        "RTL_DESCEND_ALT": 10.0})
+    f = fly(
+        battery=Battery(BatteryConfig(), soc=0.2),
+        params={
+            "COM_LOW_BAT_ACT": 3,
+            "BAT_CRIT_THR": 0.15,
+            "BAT_LOW_THR": 0.2,
+            "RTL_RETURN_ALT": 15.0,
+            "RTL_DESCEND_ALT": 10.0,
+        },
+    )
     takeoff(f, 10.0)
     lat, lon, alt = f.geodetic(30.0, 0.0, 10.0)
     assert f.ap.goto(lat, lon, alt).ok
@@ -263,11 +277,13 @@ def test_unflyable_mission_is_refused_at_upload():
 
 def test_mission_jump_repeats_and_timed_items():
     f = fly()
-    items = [f.waypoint(0, 0, 0, 8.0, command=22),
-             f.waypoint(1, 10, 0, 8.0),
-             f.waypoint(2, 0, 0, 8.0, command=19, param1=2.0),  # loiter 2 s
-             f.waypoint(3, 0, 0, 0.0, command=177, param1=1, param2=1),  # jump to 1 once
-             f.waypoint(4, 0, 0, 0.0, command=21)]
+    items = [
+        f.waypoint(0, 0, 0, 8.0, command=22),
+        f.waypoint(1, 10, 0, 8.0),
+        f.waypoint(2, 0, 0, 8.0, command=19, param1=2.0),  # loiter 2 s
+        f.waypoint(3, 0, 0, 0.0, command=177, param1=1, param2=1),  # jump to 1 once
+        f.waypoint(4, 0, 0, 0.0, command=21),
+    ]
     assert f.ap.upload(items).ok and f.ap.arm().ok and f.ap.start_mission().ok
     f.run_until(lambda: not f.ap.armed, 150)
     assert [e.seq for e in f.events(ItemReached)][:5] == [0, 1, 2, 1, 2]
@@ -305,6 +321,7 @@ def test_manual_modes_fly_with_sticks():
 def test_offboard_velocity_attitude_and_actuator_setpoints():
     from firmware_bridge.autopilot.types import ActuatorSetpoint, AttitudeSetpoint
     from sitl.rotation import euler_to_quat
+
     f = fly()
     takeoff(f, 10.0)
     vel = TrajectorySetpoint(velocity_ned=(2.0, 0.0, 0.0), yaw_rad=0.0)

@@ -20,8 +20,13 @@ def test_records_follow_the_flight_and_are_frozen():
     f = fly()
     ap = f.ap
     s = ap.vehicle_status()
-    assert (s.armed, s.mode, s.landed_state, s.terminated, s.num_motors) == (False, Mode.AUTO_LOITER, ON_GROUND,
-                                                                             False, 4)
+    assert (s.armed, s.mode, s.landed_state, s.terminated, s.num_motors) == (
+        False,
+        Mode.AUTO_LOITER,
+        ON_GROUND,
+        False,
+        4,
+    )
     assert ap.commander_status().prearm_failure is None  # settled on the ground with a GPS fix
     home = ap.home_status()
     assert home.set and (home.lat_deg, home.lon_deg, home.alt_m) == ap.home_geodetic

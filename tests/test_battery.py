@@ -10,8 +10,9 @@ from sitl.battery import Battery, BatteryConfig, rotor_power_w
 X500_HOVER_ENDURANCE_MIN = 17.7  # calibrated: x500, 5000 mAh 4S, defaults (battery.py docstring)
 
 
-def hold_altitude(veh: Vehicle, seconds: float, *, down_m: float = -10.0, dt: float = 0.01,
-                  until=lambda veh: False) -> float:
+def hold_altitude(
+    veh: Vehicle, seconds: float, *, down_m: float = -10.0, dt: float = 0.01, until=lambda veh: False
+) -> float:
     """Fly the four motors alike with a PID on height (the vehicle stays level); return the time flown."""
     af = veh.airframe
     integral = 0.0
@@ -78,8 +79,15 @@ def test_load_current_delivers_the_power_asked():
 
 
 def test_bad_config_is_refused():
-    for kwargs in (dict(capacity_mah=0.0), dict(cells=0), dict(cells=4.0), dict(internal_resistance_ohm=-1.0),
-                   dict(v_empty_cell=4.3), dict(motor_efficiency=1.5), dict(ocv_shape=(0.0, 0.7, 0.5, 1.0))):
+    for kwargs in (
+        dict(capacity_mah=0.0),
+        dict(cells=0),
+        dict(cells=4.0),
+        dict(internal_resistance_ohm=-1.0),
+        dict(v_empty_cell=4.3),
+        dict(motor_efficiency=1.5),
+        dict(ocv_shape=(0.0, 0.7, 0.5, 1.0)),
+    ):
         with pytest.raises(ValueError):
             BatteryConfig(**kwargs)
     with pytest.raises(ValueError):
@@ -100,8 +108,13 @@ def test_hover_drain_gives_the_calibrated_endurance_on_the_pack(x500):
 
 
 def test_x500_hovers_for_the_calibrated_endurance(x500):
-    veh = Vehicle(x500, Environment(), position_ned=(0, 0, -10), rotor_speeds=[x500.hover_speed_rad_s] * 4,
-                  battery=BatteryConfig())
+    veh = Vehicle(
+        x500,
+        Environment(),
+        position_ned=(0, 0, -10),
+        rotor_speeds=[x500.hover_speed_rad_s] * 4,
+        battery=BatteryConfig(),
+    )
     assert veh.battery.soc == 1.0
     hold_altitude(veh, 120.0)
     amps_early = veh.battery.current_a
@@ -120,6 +133,7 @@ def test_sag_lowers_the_thrust_available(x500):
         for _ in range(300):
             veh.step(0.001, [1.0] * 4)
         return veh.thrust_n()
+
     ideal = full_thrust(None)
     assert ideal == pytest.approx(x500.max_thrust_n, rel=1e-3)
     fresh = full_thrust(BatteryConfig())
@@ -129,8 +143,12 @@ def test_sag_lowers_the_thrust_available(x500):
 
 
 def test_a_nearly_empty_battery_cannot_hold_hover(x500):
-    veh = Vehicle(x500, position_ned=(0, 0, -10), rotor_speeds=[x500.hover_speed_rad_s] * 4,
-                  battery=Battery(BatteryConfig(), soc=0.002))  # 10 mAh: about 2 s of hover
+    veh = Vehicle(
+        x500,
+        position_ned=(0, 0, -10),
+        rotor_speeds=[x500.hover_speed_rad_s] * 4,
+        battery=Battery(BatteryConfig(), soc=0.002),
+    )  # 10 mAh: about 2 s of hover
     hold_altitude(veh, 8.0)
     assert veh.battery.empty
     assert veh.thrust_n() < 1e-9 and max(veh.state.rotor_speeds) < 1e-6

@@ -11,10 +11,30 @@ pytestmark = pytest.mark.timeout(240)
 
 
 def test_bench_link_prints_every_figure():
-    r = subprocess.run([sys.executable, "-m", "sitl_cli.main", "bench", "link", "--commands", "20",
-                        "--stream-seconds", "2", "--flight-speeds", "max", "--flight-wall", "60",
-                        "--cpu-instances", "1", "--cpu-seconds", "1"],
-                       capture_output=True, text=True, timeout=220)
+    r = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "sitl_cli.main",
+            "bench",
+            "link",
+            "--commands",
+            "20",
+            "--stream-seconds",
+            "2",
+            "--flight-speeds",
+            "max",
+            "--flight-wall",
+            "60",
+            "--cpu-instances",
+            "1",
+            "--cpu-seconds",
+            "1",
+        ],
+        capture_output=True,
+        text=True,
+        timeout=220,
+    )
     assert r.returncode == 0, r.stderr[-3000:]
     out = r.stdout
     num = r"[0-9.]+"

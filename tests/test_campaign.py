@@ -24,7 +24,9 @@ from short_flights import takeoff_then
 from sitl_cli.main import main
 
 # ~10 s simulated, ~0.5 s wall: take off to 3 m in a westerly wind, hover, check
-SHORT_HOVER = takeoff_then("short_hover", """
+SHORT_HOVER = takeoff_then(
+    "short_hover",
+    """
 [[steps]]
 action = "wait"
 s = 6
@@ -37,7 +39,13 @@ from_s = 7
 [[expect]]
 type = "max_tilt_deg"
 value = 10
-""", alt_m=3.0, reached_m=2.7, timeout_s=15, time_limit_s=40, tables="[environment.wind]\nfrom_deg = 270.0")
+""",
+    alt_m=3.0,
+    reached_m=2.7,
+    timeout_s=15,
+    time_limit_s=40,
+    tables="[environment.wind]\nfrom_deg = 270.0",
+)
 
 WIND = "environment.wind.steady_m_s"
 GRID = ["--vary", f"{WIND}=0:8:4", "--vary", "vehicle.params.MPC_XY_CRUISE=uniform(4,8)", "--runs", "2"]
@@ -45,8 +53,12 @@ GRID = ["--vary", f"{WIND}=0:8:4", "--vary", "vehicle.params.MPC_XY_CRUISE=unifo
 
 def sweep(*argv: str, timeout: float = 150) -> subprocess.CompletedProcess:
     """The real command in its own process."""
-    return subprocess.run([sys.executable, "-m", "sitl_cli.main", "scenario", "sweep", *argv],
-                          capture_output=True, text=True, timeout=timeout)
+    return subprocess.run(
+        [sys.executable, "-m", "sitl_cli.main", "scenario", "sweep", *argv],
+        capture_output=True,
+        text=True,
+        timeout=timeout,
+    )
 
 
 def read_rows(report: Path) -> list[dict[str, str]]:
@@ -62,8 +74,13 @@ def in_process(file: Path, argv: list[str]) -> dict[str, dict[str, str]]:
     out = {}
     for f in c.flights:
         r = run_scenario(scenario_from_data(copy.deepcopy(f.data), str(file), file.parent))
-        row = {"passed": "1" if r.passed else "0", "reason": r.reason, "sim_time_s": f"{r.sim_time_s:.7g}",
-               "final_dist_home_m": f"{math.hypot(r.trace[-1][1], r.trace[-1][2]):.7g}", "seed": str(f.seed)}
+        row = {
+            "passed": "1" if r.passed else "0",
+            "reason": r.reason,
+            "sim_time_s": f"{r.sim_time_s:.7g}",
+            "final_dist_home_m": f"{math.hypot(r.trace[-1][1], r.trace[-1][2]):.7g}",
+            "seed": str(f.seed),
+        }
         for i, check in enumerate(r.checks):
             name = f"expect[{i}].{check.expectation.split()[0]}"
             row[name], row[f"{name}.detail"] = "1" if check.passed else "0", check.detail
@@ -162,14 +179,38 @@ def test_another_campaign_in_the_same_report_is_refused(report):
 @pytest.mark.timeout(240)
 def test_a_killed_worker_loses_and_duplicates_no_row(hover, tmp_path):
     from distributed import Client, LocalCluster
+
     argv = ["--vary", f"{WIND}=0,6", "--vary", "vehicle.params.MPC_XY_CRUISE=4,6", "--runs", "2"]
     out = tmp_path / "report"
-    with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None,
-                      silence_logs=40, scheduler_kwargs={"dashboard_address": "127.0.0.1:0"}) as cluster, \
-            Client(cluster) as client:
-        proc = subprocess.Popen([sys.executable, "-m", "sitl_cli.main", "scenario", "sweep", str(hover), *argv,
-                                 "--scheduler", cluster.scheduler_address, "--report", str(out)],
-                                stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    with (
+        LocalCluster(
+            n_workers=2,
+            threads_per_worker=1,
+            processes=True,
+            dashboard_address=None,
+            silence_logs=40,
+            scheduler_kwargs={"dashboard_address": "127.0.0.1:0"},
+        ) as cluster,
+        Client(cluster) as client,
+    ):
+        proc = subprocess.Popen(
+            [
+                sys.executable,
+                "-m",
+                "sitl_cli.main",
+                "scenario",
+                "sweep",
+                str(hover),
+                *argv,
+                "--scheduler",
+                cluster.scheduler_address,
+                "--report",
+                str(out),
+            ],
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            text=True,
+        )
         try:
             killed, rows_then = None, 0
             deadline = time.monotonic() + 120
@@ -193,26 +234,30 @@ def test_a_killed_worker_loses_and_duplicates_no_row(hover, tmp_path):
 
 
 # ---------------------------------------------------------------------------- refused input
-@pytest.mark.parametrize("vary, expected", [
-    (f"{WIND}=1:x:2", [f"--vary {WIND}", "expected a range start:stop:step"]),
-    (f"{WIND}=5:0:1", [f"--vary {WIND}", "expected a range start:stop:step"]),
-    (f"{WIND}=normal(5)", [f"--vary {WIND}", "expected normal(mu,sigma) or uniform(a,b)"]),
-    (f"{WIND}=uniform(3,1)", [f"--vary {WIND}", "a <= b"]),
-    (f"{WIND}=3,3", [f"--vary {WIND}", "repeated values"]),
-    (WIND, ["expected KEY=SPEC"]),
-    ("environment.wind.stedy_m_s=1,2", ["unknown key 'environment.wind.stedy_m_s'"]),
-    (f"{WIND}=-2:2:2", [f"{WIND}: expected a speed >= 0 m/s"]),
-    ("seed=0.5,1", ["metadata.seed: expected an integer"]),
-    ("vehicle.params.MPC_XY_CRUISE=fast", ["vehicle.params.MPC_XY_CRUISE: expected a finite number"]),
-    ("vehicle.params.NOT_A_PARAM=1", ["vehicle.params.NOT_A_PARAM: unknown PX4 parameter"]),
-    ("steps[9].s=1", ["--vary steps[9].s", "out of range"]),
-])
+@pytest.mark.parametrize(
+    "vary, expected",
+    [
+        (f"{WIND}=1:x:2", [f"--vary {WIND}", "expected a range start:stop:step"]),
+        (f"{WIND}=5:0:1", [f"--vary {WIND}", "expected a range start:stop:step"]),
+        (f"{WIND}=normal(5)", [f"--vary {WIND}", "expected normal(mu,sigma) or uniform(a,b)"]),
+        (f"{WIND}=uniform(3,1)", [f"--vary {WIND}", "a <= b"]),
+        (f"{WIND}=3,3", [f"--vary {WIND}", "repeated values"]),
+        (WIND, ["expected KEY=SPEC"]),
+        ("environment.wind.stedy_m_s=1,2", ["unknown key 'environment.wind.stedy_m_s'"]),
+        (f"{WIND}=-2:2:2", [f"{WIND}: expected a speed >= 0 m/s"]),
+        ("seed=0.5,1", ["metadata.seed: expected an integer"]),
+        ("vehicle.params.MPC_XY_CRUISE=fast", ["vehicle.params.MPC_XY_CRUISE: expected a finite number"]),
+        ("vehicle.params.NOT_A_PARAM=1", ["vehicle.params.NOT_A_PARAM: unknown PX4 parameter"]),
+        ("steps[9].s=1", ["--vary steps[9].s", "out of range"]),
+    ],
+)
 def test_bad_vary_is_refused_before_anything_is_submitted(hover, tmp_path, capsys, vary, expected):
     out = tmp_path / "report"
     t0 = time.monotonic()
     # a scheduler nobody listens on: had the campaign tried to reach it, it would say so instead
-    rc = main(["scenario", "sweep", str(hover), "--vary", vary, "--scheduler", "tcp://127.0.0.1:9",
-               "--report", str(out)])
+    rc = main(
+        ["scenario", "sweep", str(hover), "--vary", vary, "--scheduler", "tcp://127.0.0.1:9", "--report", str(out)]
+    )
     err = capsys.readouterr().err
     assert rc == 2
     for text in expected:
@@ -221,12 +266,15 @@ def test_bad_vary_is_refused_before_anything_is_submitted(hover, tmp_path, capsy
     assert time.monotonic() - t0 < 10
 
 
-@pytest.mark.parametrize("argv, expected", [
-    (["--vary", f"{WIND}=0,4", "--runs", "0"], "--runs: expected at least 1"),
-    (["--vary", "seed=1:4:1", "--runs", "2"], "--vary metadata.seed"),
-    (["--vary", f"{WIND}=0,4", "--vary", f"{WIND}=1,2"], f"--vary {WIND}: given twice"),
-    (["--vary", f"{WIND}=0,4", "--keep-logs"], "--keep-logs: expected --report"),
-])
+@pytest.mark.parametrize(
+    "argv, expected",
+    [
+        (["--vary", f"{WIND}=0,4", "--runs", "0"], "--runs: expected at least 1"),
+        (["--vary", "seed=1:4:1", "--runs", "2"], "--vary metadata.seed"),
+        (["--vary", f"{WIND}=0,4", "--vary", f"{WIND}=1,2"], f"--vary {WIND}: given twice"),
+        (["--vary", f"{WIND}=0,4", "--keep-logs"], "--keep-logs: expected --report"),
+    ],
+)
 def test_bad_options_are_refused(hover, capsys, argv, expected):
     assert main(["scenario", "sweep", str(hover), *argv, "--scheduler", "tcp://127.0.0.1:9"]) == 2
     assert expected in capsys.readouterr().err

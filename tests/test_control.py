@@ -49,9 +49,11 @@ def tilt_rad(q) -> float:
 
 def thrust_axis_error_rad(q, q_sp) -> float:
     """Angle between the body z axes (thrust directions) of two attitudes."""
+
     def zaxis(q):
         w, x, y, z = q
         return 2 * (w * y + x * z), 2 * (y * z - w * x), w * w - x * x - y * y + z * z
+
     a, b = zaxis(q), zaxis(q_sp)
     return math.acos(max(-1.0, min(1.0, sum(i * j for i, j in zip(a, b)))))
 
@@ -111,8 +113,12 @@ def test_takeoff_climb_to_2_5_m():
 
     first = rig.fly(ramp, CONTROL_DT, landed_from_contact=True, watch=lambda s, c: c.integrators)
     assert first[0]["velocity"] == (0.0, 0.0, 0.0)  # nothing integrated on the ground
-    rows = rig.fly(ramp, 8.0, landed_from_contact=True,
-                   watch=lambda s, c: (s.t_s, -s.position_ned[2], math.hypot(*s.position_ned[:2])))
+    rows = rig.fly(
+        ramp,
+        8.0,
+        landed_from_contact=True,
+        watch=lambda s, c: (s.t_s, -s.position_ned[2], math.hypot(*s.position_ned[:2])),
+    )
     alt = [h for _, h, _ in rows]
     assert max(alt) - 2.5 < 0.3, f"overshoot {max(alt) - 2.5:.3f} m"
     outside = [t for t, h, _ in rows if abs(h - 2.5) > 0.1]
@@ -124,23 +130,32 @@ def test_takeoff_climb_to_2_5_m():
 def test_20_m_step_respects_speed_limit_and_settles():
     rig = Rig()
     target = (20.0, 0.0, -10.0)
-    rows = rig.fly(TrajectorySetpoint(position_ned=target, yaw_rad=0.0), 14.0,
-                   watch=lambda s, c: (math.hypot(*s.velocity_ned[:2]), math.dist(s.position_ned, target),
-                                       abs(s.position_ned[2] + 10.0)))
+    rows = rig.fly(
+        TrajectorySetpoint(position_ned=target, yaw_rad=0.0),
+        14.0,
+        watch=lambda s, c: (
+            math.hypot(*s.velocity_ned[:2]),
+            math.dist(s.position_ned, target),
+            abs(s.position_ned[2] + 10.0),
+        ),
+    )
     assert_finite(rows)
     speed = max(r[0] for r in rows)
     assert speed <= VEL_MAX * 1.1, f"max speed {speed:.2f} m/s"
     assert speed > 8.0  # it did use the speed
-    settled = rows[-round(3.0 / CONTROL_DT):]  # the last 3 s
+    settled = rows[-round(3.0 / CONTROL_DT) :]  # the last 3 s
     assert max(r[1] for r in settled) < 0.2
     assert max(r[2] for r in rows) < 0.5  # altitude kept during the dash
 
 
 def test_90_deg_yaw_step_settles():
     rig = Rig()
-    rows = rig.fly(TrajectorySetpoint(position_ned=(0.0, 0.0, -10.0), yaw_rad=math.pi / 2), 7.0,
-                   watch=lambda s, c: (s.euler[2], s.rate_frd[2], math.dist(s.position_ned, (0, 0, -10))))
-    last = rows[-round(1.5 / CONTROL_DT):]
+    rows = rig.fly(
+        TrajectorySetpoint(position_ned=(0.0, 0.0, -10.0), yaw_rad=math.pi / 2),
+        7.0,
+        watch=lambda s, c: (s.euler[2], s.rate_frd[2], math.dist(s.position_ned, (0, 0, -10))),
+    )
+    last = rows[-round(1.5 / CONTROL_DT) :]
     assert max(abs(y - math.pi / 2) for y, _, _ in last) < math.radians(2.0)
     assert max(abs(r) for _, r, _ in last) < math.radians(3.0)
     assert max(d for _, _, d in rows) < 0.3  # yawing does not throw it off its position
@@ -148,9 +163,9 @@ def test_90_deg_yaw_step_settles():
 
 def _velocity_corner(vn, ve, yaw_rate):
     n = math.hypot(vn, ve)
-    return TrajectorySetpoint(position_ned=(NAN, NAN, -30.0),
-                              velocity_ned=(VEL_MAX * vn / n, VEL_MAX * ve / n, NAN),
-                              yaw_rate_rad_s=yaw_rate)
+    return TrajectorySetpoint(
+        position_ned=(NAN, NAN, -30.0), velocity_ned=(VEL_MAX * vn / n, VEL_MAX * ve / n, NAN), yaw_rate_rad_s=yaw_rate
+    )
 
 
 def _attitude_corner(roll, pitch, yaw_rate):
@@ -159,6 +174,7 @@ def _attitude_corner(roll, pitch, yaw_rate):
 
     def sp(t):  # full tilt, the heading turning at yaw_rate (so the setpoint is consistent)
         return AttitudeSetpoint(quat_multiply(euler_to_quat(0.0, 0.0, yaw_rate * t), tilt), thrust, yaw_rate)
+
     return sp
 
 
@@ -183,8 +199,13 @@ def test_envelope_corner_is_stable(name):
 
     def watch(s, c):
         a = c.attitude_setpoint
-        return (tilt_rad(s.quaternion), thrust_axis_error_rad(s.quaternion, a.quaternion),
-                -s.position_ned[2], *s.rate_frd, *c.motor_commands)
+        return (
+            tilt_rad(s.quaternion),
+            thrust_axis_error_rad(s.quaternion, a.quaternion),
+            -s.position_ned[2],
+            *s.rate_frd,
+            *c.motor_commands,
+        )
 
     on = rig.fly(sp, demand_s, watch=watch)
     assert_finite(on)
@@ -192,9 +213,9 @@ def test_envelope_corner_is_stable(name):
     # The thrust axis tracks with a bounded error, which does not grow. Spinning at full yaw rate
     # at full tilt costs PX4's law up to ~w sin(tilt) / MC_ROLL_P (~22 deg at 200 deg/s, 45 deg):
     # its yaw feed-forward turns about NED down, which drags a fixed thrust direction along.
-    settled = on[round(0.5 / CONTROL_DT):]
+    settled = on[round(0.5 / CONTROL_DT) :]
     assert max(r[1] for r in settled) < math.radians(30.0), "tilt (roll/pitch) tracking lost"
-    assert max(r[1] for r in on[-round(0.5 / CONTROL_DT):]) < math.radians(15.0), "tilt error not decaying"
+    assert max(r[1] for r in on[-round(0.5 / CONTROL_DT) :]) < math.radians(15.0), "tilt error not decaying"
     if getattr(sp, "yaw_rate_rad_s", 0.0) or (callable(sp) and sp(0.0).yaw_rate_ff_rad_s):
         assert max(abs(r[5]) for r in on) > math.radians(60.0)  # it does yaw
     # remove the demand: stop and hold altitude, heading free
@@ -202,7 +223,7 @@ def test_envelope_corner_is_stable(name):
     off = rig.fly(hold, 7.0, watch=watch)
     assert_finite(off)
     assert max(r[0] for r in off) < math.radians(60.0)
-    last, before = off[-round(1.0 / CONTROL_DT):], off[-round(2.0 / CONTROL_DT):-round(1.0 / CONTROL_DT)]
+    last, before = off[-round(1.0 / CONTROL_DT) :], off[-round(2.0 / CONTROL_DT) : -round(1.0 / CONTROL_DT)]
     for axis, limit in ((3, 1.0), (4, 1.0), (5, 5.0)):
         peak = max(abs(r[axis]) for r in last)
         assert peak < math.radians(limit), f"rate axis {axis - 3} still at {math.degrees(peak):.2f} deg/s"
@@ -221,7 +242,7 @@ def test_lowering_max_speed_in_flight_takes_effect_at_once():
     assert rig.store.set("MPC_XY_VEL_MAX", 4.0).ok
     after = rig.fly(sp, 6.0, watch=speed)
     assert rig.ctl.velocity_setpoint_ned[0] <= 4.0 + 1e-9  # the very next steps use the new limit
-    assert max(after[round(3.0 / CONTROL_DT):]) < 4.4
+    assert max(after[round(3.0 / CONTROL_DT) :]) < 4.4
 
 
 def test_landed_keeps_integrators_from_winding_up():
@@ -265,8 +286,7 @@ def test_unusable_setpoint_flies_px4_failsafe():
     assert math.hypot(*rows[-1][:3]) < 0.1
     # lost horizontal position while a position is commanded: stop, keep altitude ...
     s = rig.vehicle.state
-    est = EstimatedState(s.t_us, s.position_ned, s.velocity_ned, s.quaternion, s.rate_frd,
-                         local_position_valid=False)
+    est = EstimatedState(s.t_us, s.position_ned, s.velocity_ned, s.quaternion, s.rate_frd, local_position_valid=False)
     rig.ctl.update(CONTROL_DT, est, TrajectorySetpoint(position_ned=(5.0, 5.0, -10.0)))
     assert rig.ctl.position_failsafe
     assert math.isnan(rig.ctl.velocity_setpoint_ned[0])  # ... flown on zero acceleration, not velocity

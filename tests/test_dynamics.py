@@ -45,10 +45,21 @@ def tumbling_airframe() -> Airframe:
     data = {
         "name": "tumbler",
         "body": {"mass_kg": 1.0, "inertia_kg_m2": inertia.tolist()},
-        "motors": {k: base[k] for k in ("thrust_coefficient_n_s2_rad2", "moment_per_thrust_m", "speed_min_rad_s",
-                                        "speed_max_rad_s", "time_constant_up_s", "time_constant_down_s")},
-        "rotors": [{"position_frd_m": list(r["position_frd_m"]), "spin": "ccw" if r["spin"] > 0 else "cw"}
-                   for r in base["rotors"]],
+        "motors": {
+            k: base[k]
+            for k in (
+                "thrust_coefficient_n_s2_rad2",
+                "moment_per_thrust_m",
+                "speed_min_rad_s",
+                "speed_max_rad_s",
+                "time_constant_up_s",
+                "time_constant_down_s",
+            )
+        },
+        "rotors": [
+            {"position_frd_m": list(r["position_frd_m"]), "spin": "ccw" if r["spin"] > 0 else "cw"}
+            for r in base["rotors"]
+        ],
     }
     return Airframe.from_dict(data), q
 
@@ -90,17 +101,22 @@ def test_quaternion_model_matches_seed_euler_model():
     for k in range(5000):
         t = k * 1e-3
         # cosine torques keep the angles bounded (a sine would integrate to a steady rate)
-        u = [h + 0.004 * math.cos(2.1 * t) + 0.02 * math.cos(1.3 * t),
-             h - 0.010 * math.cos(3.3 * t) - 0.02 * math.cos(1.3 * t),
-             h - 0.004 * math.cos(2.1 * t) + 0.02 * math.cos(1.3 * t),
-             h + 0.010 * math.cos(3.3 * t) - 0.02 * math.cos(1.3 * t)]
+        u = [
+            h + 0.004 * math.cos(2.1 * t) + 0.02 * math.cos(1.3 * t),
+            h - 0.010 * math.cos(3.3 * t) - 0.02 * math.cos(1.3 * t),
+            h - 0.004 * math.cos(2.1 * t) + 0.02 * math.cos(1.3 * t),
+            h + 0.010 * math.cos(3.3 * t) - 0.02 * math.cos(1.3 * t),
+        ]
         v.step(0.001, u)
         X = euler_model_rk4(X, [af.speed_for_command(c) ** 2 for c in u], af, G, 0.001)
         s = v.state
         roll, pitch, yaw = s.euler
-        worst = max(worst, max(abs(a - b) for a, b in zip(s.position_ned, X[:3])),
-                    *(abs(wrap(a - b)) for a, b in zip((roll, pitch, yaw), X[3:6])),
-                    max(abs(a - b) for a, b in zip(s.rate_frd, X[9:12])))
+        worst = max(
+            worst,
+            max(abs(a - b) for a, b in zip(s.position_ned, X[:3])),
+            *(abs(wrap(a - b)) for a, b in zip((roll, pitch, yaw), X[3:6])),
+            max(abs(a - b) for a, b in zip(s.rate_frd, X[9:12])),
+        )
         max_pitch, max_roll = max(max_pitch, abs(pitch)), max(max_roll, abs(roll))
     assert max_pitch < math.radians(60)
     assert max_pitch > math.radians(25) and max_roll > math.radians(25)  # aggressive enough to matter
@@ -131,10 +147,10 @@ def test_x500_torques_follow_its_geometry(x500):
     kf, km = x500.thrust_coefficient_n_s2_rad2, x500.moment_per_thrust_m
     m = np.array(x500.moment_matrix)
     for i, r in enumerate(x500.rotors):
-        thrust = kf * 700.0 ** 2
+        thrust = kf * 700.0**2
         expected = np.cross(r.position_frd_m, (0, 0, -thrust)) + (0, 0, r.spin * km * thrust)
         w2 = np.zeros(4)
-        w2[i] = 700.0 ** 2
+        w2[i] = 700.0**2
         np.testing.assert_allclose(m @ w2, expected, rtol=1e-12, atol=1e-15)
     # PX4 quad-x: motor 1 (front right) rolls left, pitches up and yaws right
     t1 = m[:, 0]
@@ -153,11 +169,19 @@ def test_000_z_up_model_agrees_after_frame_flip():
     data = {
         "name": "seed000",
         "body": {"mass_kg": 1.0, "inertia_kg_m2": inertia_frd.tolist()},
-        "motors": {"thrust_coefficient_n_s2_rad2": kf, "moment_per_thrust_m": sigma, "speed_min_rad_s": 0.0,
-                   "speed_max_rad_s": 1000.0, "time_constant_up_s": 0.01, "time_constant_down_s": 0.01},
+        "motors": {
+            "thrust_coefficient_n_s2_rad2": kf,
+            "moment_per_thrust_m": sigma,
+            "speed_min_rad_s": 0.0,
+            "speed_max_rad_s": 1000.0,
+            "time_constant_up_s": 0.01,
+            "time_constant_down_s": 0.01,
+        },
         # a +c3 (up) reaction is -Z in FRD: clockwise seen from above
-        "rotors": [{"position_frd_m": (flip @ p).tolist(), "spin": "cw" if s > 0 else "ccw"}
-                   for p, s in zip(zup_positions, zup_spin_about_c3)],
+        "rotors": [
+            {"position_frd_m": (flip @ p).tolist(), "spin": "cw" if s > 0 else "ccw"}
+            for p, s in zip(zup_positions, zup_spin_about_c3)
+        ],
     }
     af = Airframe.from_dict(data)
     f = make_derivative(af, G)
@@ -193,8 +217,15 @@ def test_rk4_error_shrinks_16x_when_dt_halves(x500):
     cmds = [0.9, 0.7, 0.8, 0.75]
 
     def run(dt):
-        v = Vehicle(af, Environment(), position_ned=(0, 0, -500), velocity_ned=(2, -1, 0),
-                    euler=(0.2, -0.1, 0.5), rate_frd=(1.0, -2.0, 0.5), rotor_speeds=[400.0] * 4)
+        v = Vehicle(
+            af,
+            Environment(),
+            position_ned=(0, 0, -500),
+            velocity_ned=(2, -1, 0),
+            euler=(0.2, -0.1, 0.5),
+            rate_frd=(1.0, -2.0, 0.5),
+            rotor_speeds=[400.0] * 4,
+        )
         for _ in range(round(0.5 / dt)):
             v.step(dt, cmds)
         return np.array(v.packed_state)
@@ -208,13 +239,17 @@ def test_rk4_error_shrinks_16x_when_dt_halves(x500):
 
 
 def windy_environment():
-    return Environment(wind=WindConfig(steady_ned_m_s=(4.0, -2.0, 0.0), turbulence="moderate",
-                                       gusts=(Gust(0.5, 1.0, (3.0, 0.0, 0.0)),)))
+    return Environment(
+        wind=WindConfig(
+            steady_ned_m_s=(4.0, -2.0, 0.0), turbulence="moderate", gusts=(Gust(0.5, 1.0, (3.0, 0.0, 0.0)),)
+        )
+    )
 
 
 def fly(seed, x500):
-    v = Vehicle(x500, windy_environment(), position_ned=(0, 0, -20),
-                rotor_speeds=[x500.hover_speed_rad_s] * 4, seed=seed)
+    v = Vehicle(
+        x500, windy_environment(), position_ned=(0, 0, -20), rotor_speeds=[x500.hover_speed_rad_s] * 4, seed=seed
+    )
     trace = []
     for k in range(3000):
         v.step(0.001, [x500.hover_command + 0.01 * math.sin(k * 0.01)] * 4)

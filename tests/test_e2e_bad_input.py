@@ -27,8 +27,22 @@ import time
 import pytest
 from pymavlink.dialects.v20 import common as mavlink
 
-from fake_qgc import (HOLD, LAND, NAN, OFFBOARD, ON_GROUND, TAKEOFF, Gcs, distance_m, int32_as_float,
-                      is_, offset_deg, param_decoded, param_raw, running_vehicle)
+from fake_qgc import (
+    HOLD,
+    LAND,
+    NAN,
+    OFFBOARD,
+    ON_GROUND,
+    TAKEOFF,
+    Gcs,
+    distance_m,
+    int32_as_float,
+    is_,
+    offset_deg,
+    param_decoded,
+    param_raw,
+    running_vehicle,
+)
 
 M = mavlink
 SEED = 20261213
@@ -45,17 +59,60 @@ SILENCE_S = 1.5  # "no reply": nothing within this
 pytestmark = pytest.mark.timeout(150)
 
 F32_MAX = 3.4028234663852886e38
-SPECIAL_FLOATS = [math.nan, math.inf, -math.inf, F32_MAX, -F32_MAX, 1e38, -1e38, 1e-45, -0.0, 0.0, 1.0, -1.0,
-                  0.5, 1e10, -1e10, 2.0 ** 31, 65535.0]
+SPECIAL_FLOATS = [
+    math.nan,
+    math.inf,
+    -math.inf,
+    F32_MAX,
+    -F32_MAX,
+    1e38,
+    -1e38,
+    1e-45,
+    -0.0,
+    0.0,
+    1.0,
+    -1.0,
+    0.5,
+    1e10,
+    -1e10,
+    2.0**31,
+    65535.0,
+]
 INVALID_FLOATS = [math.inf, -math.inf, F32_MAX, -F32_MAX]  # refused by any command parameter that is used
-INT_RANGES = {"int8_t": (-2**7, 2**7 - 1), "uint8_t": (0, 2**8 - 1), "int16_t": (-2**15, 2**15 - 1),
-              "uint16_t": (0, 2**16 - 1), "int32_t": (-2**31, 2**31 - 1), "uint32_t": (0, 2**32 - 1),
-              "int64_t": (-2**63, 2**63 - 1), "uint64_t": (0, 2**64 - 1)}
-HANDLED = ["COMMAND_LONG", "COMMAND_INT", "SET_MODE", "MANUAL_CONTROL", "SET_POSITION_TARGET_LOCAL_NED",
-           "SET_POSITION_TARGET_GLOBAL_INT", "SET_ATTITUDE_TARGET", "SET_ACTUATOR_CONTROL_TARGET", "HEARTBEAT", "PING",
-           "PARAM_REQUEST_LIST", "PARAM_REQUEST_READ", "PARAM_SET", "MISSION_COUNT", "MISSION_ITEM_INT", "MISSION_ITEM",
-           "MISSION_REQUEST_LIST", "MISSION_REQUEST_INT", "MISSION_REQUEST", "MISSION_ACK", "MISSION_CLEAR_ALL",
-           "MISSION_SET_CURRENT"]
+INT_RANGES = {
+    "int8_t": (-(2**7), 2**7 - 1),
+    "uint8_t": (0, 2**8 - 1),
+    "int16_t": (-(2**15), 2**15 - 1),
+    "uint16_t": (0, 2**16 - 1),
+    "int32_t": (-(2**31), 2**31 - 1),
+    "uint32_t": (0, 2**32 - 1),
+    "int64_t": (-(2**63), 2**63 - 1),
+    "uint64_t": (0, 2**64 - 1),
+}
+HANDLED = [
+    "COMMAND_LONG",
+    "COMMAND_INT",
+    "SET_MODE",
+    "MANUAL_CONTROL",
+    "SET_POSITION_TARGET_LOCAL_NED",
+    "SET_POSITION_TARGET_GLOBAL_INT",
+    "SET_ATTITUDE_TARGET",
+    "SET_ACTUATOR_CONTROL_TARGET",
+    "HEARTBEAT",
+    "PING",
+    "PARAM_REQUEST_LIST",
+    "PARAM_REQUEST_READ",
+    "PARAM_SET",
+    "MISSION_COUNT",
+    "MISSION_ITEM_INT",
+    "MISSION_ITEM",
+    "MISSION_REQUEST_LIST",
+    "MISSION_REQUEST_INT",
+    "MISSION_REQUEST",
+    "MISSION_ACK",
+    "MISSION_CLEAR_ALL",
+    "MISSION_SET_CURRENT",
+]
 # commands the vehicle implements, fuzzed with any values (nothing they accept outlives the flood)
 FREE_COMMANDS = [22, 21, 20, 192, 34, 178, 224, 183, 420, 401, 512, 520, 519, 410, 176, 31000, 0, 65535]
 # commands fuzzed only with values that must be refused (else they would arm, terminate, reboot, ...)
@@ -123,7 +180,7 @@ def random_message(rng: random.Random, cls, target_system: int):
                 values["param_type"] = rng.choice([t for t in range(0, 12) if t != kind])
         elif r < 0.6:  # a name one character off
             i = rng.randrange(len(real))
-            values["param_id"] = real[:i] + bytes([rng.randrange(256)]) + real[i + 1:]
+            values["param_id"] = real[:i] + bytes([rng.randrange(256)]) + real[i + 1 :]
             if values["param_id"].split(b"\0")[0] in PARAM_TYPES:
                 values["param_id"] = b"X" + real[1:]
         elif values["param_id"].split(b"\0")[0] in PARAM_TYPES:
@@ -181,19 +238,40 @@ def build_flood(rng: random.Random, count: int, V: int, home: tuple[float, float
             target = V if rng.random() < 0.85 else 0
         m = random_message(rng, cls, target)
         enc = mav1 if v1 else mav
-        enc.srcSystem, enc.srcComponent = rng.choice(((255, 190), (255, 190), (245, 190), (1, 1), (V, 200),
-                                                      (rng.randrange(256), rng.randrange(256))))
+        enc.srcSystem, enc.srcComponent = rng.choice(
+            ((255, 190), (255, 190), (245, 190), (1, 1), (V, 200), (rng.randrange(256), rng.randrange(256)))
+        )
         try:
             return bytes(m.pack(enc, force_mavlink1=v1))
         except Exception:  # a value this message type cannot carry: an empty datagram instead
             return b""
 
     out: list[bytes] = []
-    kinds = dict.fromkeys(("random bytes", "bit flips", "truncated", "wrong crc", "random fields",
-                           "mavlink1", "several per datagram", "other system", "signed garbage"), 0)
-    weights = [("random bytes", 12), ("bit flips", 16), ("truncated", 12), ("wrong crc", 10),
-               ("random fields", 30), ("mavlink1", 5), ("several per datagram", 5), ("other system", 8),
-               ("signed garbage", 2)]
+    kinds = dict.fromkeys(
+        (
+            "random bytes",
+            "bit flips",
+            "truncated",
+            "wrong crc",
+            "random fields",
+            "mavlink1",
+            "several per datagram",
+            "other system",
+            "signed garbage",
+        ),
+        0,
+    )
+    weights = [
+        ("random bytes", 12),
+        ("bit flips", 16),
+        ("truncated", 12),
+        ("wrong crc", 10),
+        ("random fields", 30),
+        ("mavlink1", 5),
+        ("several per datagram", 5),
+        ("other system", 8),
+        ("signed garbage", 2),
+    ]
     names, w = zip(*weights)
     pool: list[bytes] = []
     others = [bytes(m.pack(mav)) for _ in range(6) for m in other_system_messages(mav, rng, home)]
@@ -214,7 +292,7 @@ def build_flood(rng: random.Random, count: int, V: int, home: tuple[float, float
                     i = rng.randrange(len(b))
                     b[i] ^= 1 << rng.randrange(8)
             elif kind == "truncated":
-                del b[rng.randint(1, len(b) - 1):]
+                del b[rng.randint(1, len(b) - 1) :]
             elif kind == "wrong crc":
                 old = b[-2:]
                 while b[-2:] == old:
@@ -231,8 +309,7 @@ def build_flood(rng: random.Random, count: int, V: int, home: tuple[float, float
         elif kind == "mavlink1":
             data = valid_frame(v1=True)
         elif kind == "several per datagram":
-            data = b"".join(valid_frame() if rng.random() < 0.7 else rng.randbytes(9)
-                            for _ in range(rng.randint(2, 5)))
+            data = b"".join(valid_frame() if rng.random() < 0.7 else rng.randbytes(9) for _ in range(rng.randint(2, 5)))
         else:
             data = rng.choice(others)
         if not data:
@@ -278,8 +355,7 @@ def gcs(vehicle):
     g = Gcs(vehicle.gcs_sock)
     g.wait_vehicle(timeout=15.0)
     g.send_heartbeat()
-    g.wait_until(lambda: g.last["GLOBAL_POSITION_INT"].lat != 0 and "HOME_POSITION" in g.last, 20,
-                 "position and home")
+    g.wait_until(lambda: g.last["GLOBAL_POSITION_INT"].lat != 0 and "HOME_POSITION" in g.last, 20, "position and home")
     g.state = {}
     yield g
     g.close()
@@ -339,8 +415,11 @@ def test_flood_then_fly(vehicle, gcs):
             if len(data) > 10 and data[0] == 0xFD and data[7] == 4 and data[8] == 0 and data[9] == 0:
                 dec.buf, dec.buf_index = bytearray(), 0
                 for m in dec.parse_buffer(data) or []:
-                    if (m.get_type() == "PING" and (m.target_system, m.target_component) == FUZZ_ID
-                            and m.seq in outstanding):
+                    if (
+                        m.get_type() == "PING"
+                        and (m.target_system, m.target_component) == FUZZ_ID
+                        and m.seq in outstanding
+                    ):
                         outstanding.discard(m.seq)
                         answered += 1
                         end = 0.0  # one answer is enough to go on
@@ -351,7 +430,7 @@ def test_flood_then_fly(vehicle, gcs):
     try:
         for start in range(0, len(packets), FUZZ_BATCH):
             assert time.monotonic() - t0 < FUZZ_BUDGET_S, f"flood not done in {FUZZ_BUDGET_S} s ({sent} sent)"
-            for data in packets[start:start + FUZZ_BATCH]:
+            for data in packets[start : start + FUZZ_BATCH]:
                 try:
                     sock.sendto(data, target)
                 except (BlockingIOError, ConnectionRefusedError):
@@ -379,8 +458,10 @@ def test_flood_then_fly(vehicle, gcs):
         sock.close()
     elapsed = time.monotonic() - t0
     rate = sent / elapsed
-    print(f"\nflood: {sent} datagrams in {elapsed:.1f} s ({rate:,.0f}/s; built in {t_build:.1f} s), "
-          f"{k} flow-control PINGs, {answered} answered, {lost} lost {lost_seqs[:10]}; kinds {kinds}")
+    print(
+        f"\nflood: {sent} datagrams in {elapsed:.1f} s ({rate:,.0f}/s; built in {t_build:.1f} s), "
+        f"{k} flow-control PINGs, {answered} answered, {lost} lost {lost_seqs[:10]}; kinds {kinds}"
+    )
     assert sent >= FUZZ_PACKETS
     assert answered >= 0.95 * k, f"only {answered} of {k} PINGs answered during the flood"
 
@@ -395,8 +476,11 @@ def test_flood_then_fly(vehicle, gcs):
     assert not hb.base_mode & M.MAV_MODE_FLAG_SAFETY_ARMED, "armed by the flood"
     assert hb.system_status != M.MAV_STATE_FLIGHT_TERMINATION, "terminated by the flood"
     after = download_params(gcs)
-    changed = {n: (param_decoded(before[n]), param_decoded(after[n])) for n in before
-               if n in after and param_raw(before[n]) != param_raw(after[n])}
+    changed = {
+        n: (param_decoded(before[n]), param_decoded(after[n]))
+        for n in before
+        if n in after and param_raw(before[n]) != param_raw(after[n])
+    }
     assert set(after) == set(before) and not changed, f"parameters changed by the flood: {changed}"
     home = gcs.wait(is_("HOME_POSITION"), 5.0, what="HOME_POSITION")
     assert distance_m(home.latitude / 1e7, home.longitude / 1e7, home0.latitude / 1e7, home0.longitude / 1e7) < 1.0
@@ -438,31 +522,41 @@ def bad_inputs_in_flight(gcs: Gcs) -> None:
     ]
     for _ in range(8):
         for mask, (x, y, z), (vx, vy, vz) in bad:
-            gcs.send(gcs.mav.set_position_target_local_ned_encode(0, V, 1, M.MAV_FRAME_LOCAL_NED, mask, x, y, z,
-                                                                  vx, vy, vz, 0, 0, 0, 0, 0))
+            gcs.send(
+                gcs.mav.set_position_target_local_ned_encode(
+                    0, V, 1, M.MAV_FRAME_LOCAL_NED, mask, x, y, z, vx, vy, vz, 0, 0, 0, 0, 0
+                )
+            )
         time.sleep(0.05)
     since = gcs.mark()
     hb = gcs.heartbeat()
     gcs.send(gcs.mav.set_mode_encode(V, (hb.base_mode & ~1) | 1, OFFBOARD))
-    ack = gcs.wait(lambda m: m.get_type() == "COMMAND_ACK" and m.command == M.MAV_CMD_DO_SET_MODE, ACK_TIMEOUT_S,
-                   since, "COMMAND_ACK(DO_SET_MODE) for Offboard")
+    ack = gcs.wait(
+        lambda m: m.get_type() == "COMMAND_ACK" and m.command == M.MAV_CMD_DO_SET_MODE,
+        ACK_TIMEOUT_S,
+        since,
+        "COMMAND_ACK(DO_SET_MODE) for Offboard",
+    )
     assert ack.result != M.MAV_RESULT_ACCEPTED, "Offboard accepted on NaN/infinite setpoints only"
     time.sleep(0.5)
     assert gcs.mode() == HOLD, f"mode changed to {gcs.mode():#x}"
     p = gcs.position()
-    assert distance_m(p0.lat / 1e7, p0.lon / 1e7, p.lat / 1e7, p.lon / 1e7) < 0.5 and \
-        abs(p.relative_alt - p0.relative_alt) < 500, (p0, p)
+    assert (
+        distance_m(p0.lat / 1e7, p0.lon / 1e7, p.lat / 1e7, p.lon / 1e7) < 0.5
+        and abs(p.relative_alt - p0.relative_alt) < 500
+    ), (p0, p)
     # DO_REPOSITION beyond the pole, both encodings
     ack = gcs.command_long(M.MAV_CMD_DO_REPOSITION, -1, 1, 0, NAN, 91.0, p.lon / 1e7, gcs.amsl())
     ack_is(ack, M.MAV_RESULT_DENIED)
-    ack = gcs.command_int(M.MAV_CMD_DO_REPOSITION, M.MAV_FRAME_GLOBAL, -1, 1, 0, NAN, 910_000_000, p.lon,
-                          gcs.amsl())
+    ack = gcs.command_int(M.MAV_CMD_DO_REPOSITION, M.MAV_FRAME_GLOBAL, -1, 1, 0, NAN, 910_000_000, p.lon, gcs.amsl())
     ack_is(ack, M.MAV_RESULT_DENIED)
     time.sleep(0.5)
     assert gcs.mode() == HOLD
     q = gcs.position()
-    assert distance_m(p.lat / 1e7, p.lon / 1e7, q.lat / 1e7, q.lon / 1e7) < 0.5 and \
-        abs(q.relative_alt - p.relative_alt) < 500, (p, q)
+    assert (
+        distance_m(p.lat / 1e7, p.lon / 1e7, q.lat / 1e7, q.lon / 1e7) < 0.5
+        and abs(q.relative_alt - p.relative_alt) < 500
+    ), (p, q)
 
 
 def test_unknown_command_unsupported(gcs):
@@ -481,8 +575,11 @@ def mission_upload(gcs: Gcs, items: list, mission_type: int) -> object:
             return m
         assert m.seq == seq and m.mission_type == mission_type
         since = gcs.mark()
-        gcs.send(gcs.mav.mission_item_int_encode(gcs.V, 1, seq, frame, cmd, int(seq == 0), 1, p1, 0, 0, NAN, x, y, z,
-                                                 mission_type))
+        gcs.send(
+            gcs.mav.mission_item_int_encode(
+                gcs.V, 1, seq, frame, cmd, int(seq == 0), 1, p1, 0, 0, NAN, x, y, z, mission_type
+            )
+        )
     return gcs.wait(lambda m: m.get_type() == "MISSION_ACK", 1.5, since, "final MISSION_ACK")
 
 
@@ -503,8 +600,11 @@ def _plan(gcs: Gcs) -> tuple[list, list]:
     home = gcs.last["HOME_POSITION"]
     hlat, hlon = home.latitude / 1e7, home.longitude / 1e7
     la, lo = offset_deg(hlat, hlon, 20, 0)
-    mission = [(3, 22, 0, home.latitude, home.longitude, 5.0), (3, 16, 0, round(la * 1e7), round(lo * 1e7), 5.0),
-               (2, 20, 0, 0, 0, 0.0)]
+    mission = [
+        (3, 22, 0, home.latitude, home.longitude, 5.0),
+        (3, 16, 0, round(la * 1e7), round(lo * 1e7), 5.0),
+        (2, 20, 0, 0, 0, 0.0),
+    ]
     fence = [(0, 5003, 500.0, home.latitude, home.longitude, 0.0)]  # an inclusion circle of 500 m
     return mission, fence
 
@@ -540,12 +640,15 @@ def read_param(gcs: Gcs, name: str) -> object:
     return gcs.wait(is_("PARAM_VALUE", param_id=name), 1.0, since)
 
 
-@pytest.mark.parametrize("name, ptype, wire", [
-    ("MPC_XY_CRUISE", M.MAV_PARAM_TYPE_REAL32, 100.0),  # max 20
-    ("MPC_XY_CRUISE", M.MAV_PARAM_TYPE_REAL32, math.nan),
-    ("COM_DL_LOSS_T", M.MAV_PARAM_TYPE_INT32, int32_as_float(1)),  # min 5
-    ("COM_DL_LOSS_T", M.MAV_PARAM_TYPE_REAL32, 60.0),  # wrong type
-])
+@pytest.mark.parametrize(
+    "name, ptype, wire",
+    [
+        ("MPC_XY_CRUISE", M.MAV_PARAM_TYPE_REAL32, 100.0),  # max 20
+        ("MPC_XY_CRUISE", M.MAV_PARAM_TYPE_REAL32, math.nan),
+        ("COM_DL_LOSS_T", M.MAV_PARAM_TYPE_INT32, int32_as_float(1)),  # min 5
+        ("COM_DL_LOSS_T", M.MAV_PARAM_TYPE_REAL32, 60.0),  # wrong type
+    ],
+)
 def test_param_set_out_of_range_echoes_the_unchanged_value(gcs, name, ptype, wire):
     old = read_param(gcs, name)
     since = gcs.mark()
@@ -578,8 +681,9 @@ def test_messages_for_another_system_get_no_reply(gcs):
     gcs.send(mav.mission_clear_all_encode(other, 1, 255))
     gcs.send(mav.ping_encode(1, 7, other, 1))
     replies = ("COMMAND_ACK", "PARAM_VALUE", "MISSION_REQUEST_INT", "MISSION_REQUEST", "MISSION_COUNT", "MISSION_ACK")
-    assert gcs.no_message(lambda m: m.get_type() in replies or (m.get_type() == "PING" and m.seq == 7), SILENCE_S,
-                          since), [m for m in gcs.collect(since) if m.get_type() in replies]
+    assert gcs.no_message(
+        lambda m: m.get_type() in replies or (m.get_type() == "PING" and m.seq == 7), SILENCE_S, since
+    ), [m for m in gcs.collect(since) if m.get_type() in replies]
     assert not gcs.armed() and gcs.mode() == mode
     assert param_raw(read_param(gcs, "MPC_XY_CRUISE")) == param_raw(old)
     assert mission_download(gcs, 0) == mission_before

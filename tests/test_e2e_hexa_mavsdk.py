@@ -27,8 +27,14 @@ SPEED = 4.0
 @pytest.mark.timeout(240)
 def test_hexa_flies_on_five_motors_after_mavsdk_fails_one(tmp_path: Path):
     gcs, api = free_udp_ports(2)
-    s = Sitl(api_port=api, gcs_port=gcs, log_dir=tmp_path / "log", state_dir=tmp_path / "state", speed=SPEED,
-             extra=("--airframe", str(write_hexa(tmp_path)))).start()
+    s = Sitl(
+        api_port=api,
+        gcs_port=gcs,
+        log_dir=tmp_path / "log",
+        state_dir=tmp_path / "state",
+        speed=SPEED,
+        extra=("--airframe", str(write_hexa(tmp_path))),
+    ).start()
     d = None
     try:
         d = Drone(api, sitl=s)
@@ -51,10 +57,15 @@ def test_hexa_flies_on_five_motors_after_mavsdk_fails_one(tmp_path: Path):
         end = time.monotonic() + 8.0 / SPEED  # 8 s of simulated hold
         while time.monotonic() < end:
             p, a = t.position(), t.attitude_euler()
-            worst_m = max(worst_m, distance_m(p.latitude_deg, p.longitude_deg, home.latitude_deg,
-                                              home.longitude_deg), abs(p.relative_altitude_m - 8.0))
-            worst_tilt = max(worst_tilt, math.degrees(math.acos(
-                math.cos(math.radians(a.roll_deg)) * math.cos(math.radians(a.pitch_deg)))))
+            worst_m = max(
+                worst_m,
+                distance_m(p.latitude_deg, p.longitude_deg, home.latitude_deg, home.longitude_deg),
+                abs(p.relative_altitude_m - 8.0),
+            )
+            worst_tilt = max(
+                worst_tilt,
+                math.degrees(math.acos(math.cos(math.radians(a.roll_deg)) * math.cos(math.radians(a.pitch_deg)))),
+            )
             time.sleep(0.02)
         assert t.in_air() and worst_m < 3.0 and worst_tilt < 20.0, (worst_m, worst_tilt)
         outputs = t.actuator_output_status().actuator[:6]

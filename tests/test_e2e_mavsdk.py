@@ -47,14 +47,21 @@ def sitl_factory(tmp_path: Path):
     drones: list[Drone] = []
 
     class Factory:
-        def start(self, instances: int = 1, state_dir: Path | None = None, speed: float = SPEED,
-                  extra: tuple[str, ...] = ()) -> Sitl:
+        def start(
+            self, instances: int = 1, state_dir: Path | None = None, speed: float = SPEED, extra: tuple[str, ...] = ()
+        ) -> Sitl:
             (gcs,) = free_udp_ports(1)
             api = free_udp_ports(instances, consecutive=True)[0]
             n = len(started)
-            s = Sitl(api_port=api, gcs_port=gcs, log_dir=tmp_path / f"log{n}",
-                     state_dir=state_dir or tmp_path / f"state{n}", speed=speed, instances=instances,
-                     extra=extra)
+            s = Sitl(
+                api_port=api,
+                gcs_port=gcs,
+                log_dir=tmp_path / f"log{n}",
+                state_dir=state_dir or tmp_path / f"state{n}",
+                speed=speed,
+                instances=instances,
+                extra=extra,
+            )
             started.append(s)
             return s.start()
 
@@ -79,17 +86,30 @@ def sitl_factory(tmp_path: Path):
 
 def home_of(d: Drone):
     t = d.telemetry
-    return d.wait(lambda: (h := t.home()) and h.latitude_deg != 0 and not math.isnan(h.latitude_deg) and h,
-                  15.0, "home position")
+    return d.wait(
+        lambda: (h := t.home()) and h.latitude_deg != 0 and not math.isnan(h.latitude_deg) and h, 15.0, "home position"
+    )
 
 
 def item_key(m: MissionItem) -> tuple:
     """What a mission item should keep through an upload and a download."""
+
     def r(v: float, n: int):
         return None if math.isnan(v) else round(v, n)
-    return (r(m.latitude_deg, 7), r(m.longitude_deg, 7), r(m.relative_altitude_m, 2), r(m.speed_m_s, 2),
-            m.is_fly_through, r(m.acceptance_radius_m, 2), r(m.yaw_deg, 2), r(m.loiter_time_s, 2),
-            m.vehicle_action, m.camera_action, r(m.gimbal_pitch_deg, 2))
+
+    return (
+        r(m.latitude_deg, 7),
+        r(m.longitude_deg, 7),
+        r(m.relative_altitude_m, 2),
+        r(m.speed_m_s, 2),
+        m.is_fly_through,
+        r(m.acceptance_radius_m, 2),
+        r(m.yaw_deg, 2),
+        r(m.loiter_time_s, 2),
+        m.vehicle_action,
+        m.camera_action,
+        r(m.gimbal_pitch_deg, 2),
+    )
 
 
 def h_distance(d: Drone, lat: float, lon: float) -> float:
@@ -113,11 +133,15 @@ def test_takeoff_goto_mission_rtl(sitl_factory):
 
     landed_states: list = []
     modes: list = []
-    t.subscribe_landed_state(lambda v, _ud: landed_states.append(v) if not landed_states or landed_states[-1] != v
-                             else None)
+    t.subscribe_landed_state(
+        lambda v, _ud: landed_states.append(v) if not landed_states or landed_states[-1] != v else None
+    )
     t.subscribe_flight_mode(lambda v, _ud: modes.append(v) if not modes or modes[-1] != v else None)
-    gps = d.wait(lambda: (g := t.gps_info()) and g.fix_type.name in ("FIX_3D", "FIX_DGPS", "RTK_FIXED") and g,
-                 10.0, "a 3D GPS fix")
+    gps = d.wait(
+        lambda: (g := t.gps_info()) and g.fix_type.name in ("FIX_3D", "FIX_DGPS", "RTK_FIXED") and g,
+        10.0,
+        "a 3D GPS fix",
+    )
     assert gps.num_satellites >= 6
 
     ok(d.action.set_return_to_launch_altitude_async, 10.0)
@@ -130,8 +154,11 @@ def test_takeoff_goto_mission_rtl(sitl_factory):
     # goto ~30 m north-east of home, 8 m above it
     lat, lon = offset_lat_lon(home.latitude_deg, home.longitude_deg, 24.0, 18.0)
     ok(d.action.goto_location_async, lat, lon, home.absolute_altitude_m + 8.0, 0.0)
-    d.wait(lambda: h_distance(d, lat, lon) < 1.0 and abs(t.position().relative_altitude_m - 8.0) < 0.7,
-           40.0, "arrival at the goto point")
+    d.wait(
+        lambda: h_distance(d, lat, lon) < 1.0 and abs(t.position().relative_altitude_m - 8.0) < 0.7,
+        40.0,
+        "arrival at the goto point",
+    )
     d.wait(lambda: abs(angle_diff_deg(t.attitude_euler().yaw_deg, 0.0)) < 5.0, 15.0, "goto yaw 0 deg")
 
     # a 4-item mission: a 20 m square back towards home
@@ -139,8 +166,16 @@ def test_takeoff_goto_mission_rtl(sitl_factory):
     items = []
     for n, e in corners:
         la, lo = offset_lat_lon(home.latitude_deg, home.longitude_deg, n, e)
-        items.append(MissionItem(latitude_deg=la, longitude_deg=lo, relative_altitude_m=8.0, speed_m_s=8.0,
-                                 is_fly_through=False, acceptance_radius_m=1.0))
+        items.append(
+            MissionItem(
+                latitude_deg=la,
+                longitude_deg=lo,
+                relative_altitude_m=8.0,
+                speed_m_s=8.0,
+                is_fly_through=False,
+                acceptance_radius_m=1.0,
+            )
+        )
     plan = MissionPlan(items)
     ok(d.mission.upload_mission_async, plan, timeout_s=20.0)
     downloaded = ok(d.mission.download_mission_async, timeout_s=20.0)
@@ -180,10 +215,12 @@ def test_takeoff_goto_mission_rtl(sitl_factory):
     def in_order(seen: list, wanted: list) -> bool:
         it = iter(seen)
         return all(any(x == w for x in it) for w in wanted)
+
     L = type(landed_states[0])
     assert in_order(landed_states, [L.ON_GROUND, L.TAKING_OFF, L.IN_AIR, L.LANDING, L.ON_GROUND]), landed_states
-    assert in_order(modes, [FlightMode.TAKEOFF, FlightMode.HOLD, FlightMode.MISSION, FlightMode.RETURN_TO_LAUNCH]), \
+    assert in_order(modes, [FlightMode.TAKEOFF, FlightMode.HOLD, FlightMode.MISSION, FlightMode.RETURN_TO_LAUNCH]), (
         modes
+    )
 
 
 # --------------------------------------------------------------------------- (2)
@@ -213,6 +250,7 @@ def test_offboard_position_box_then_velocity(sitl_factory):
         def there():
             p = t.position_velocity_ned().position
             return math.dist((p.north_m, p.east_m, p.down_m), (n, e, dn)) < tol
+
         d.wait(there, timeout_s, f"offboard position {(n, e, dn)}")
 
     fly_to(0.0, 0.0, -5.0)
@@ -229,6 +267,7 @@ def test_offboard_position_box_then_velocity(sitl_factory):
         def steady(vel=vel):
             v = t.velocity_ned()
             return math.dist((v.north_m_s, v.east_m_s, v.down_m_s), vel) < 0.25
+
         d.wait(steady, 15.0, f"offboard velocity {vel}")
         time.sleep(0.5)
         assert steady(), f"velocity did not hold {vel}: {vars(t.velocity_ned())}"
@@ -270,6 +309,7 @@ def test_params_get_set_readback(sitl_factory):
 
     # wrong type and unknown names are refused, not hung
     from mavsdk.plugins.param import ParamError
+
     with pytest.raises(ParamError) as e:
         in_thread(p.get_param_int, "MIS_TAKEOFF_ALT")
     assert e.value.result.name == "WRONG_TYPE"
@@ -308,8 +348,9 @@ def test_telemetry_matches_truth(sitl_factory):
     # the local frame's origin is the simulated home (the truth CSV's NED origin)
     origin = in_thread(t.get_gps_global_origin)
     true_home = Home()
-    assert (origin.latitude_deg, origin.longitude_deg) == pytest.approx((true_home.lat_deg, true_home.lon_deg),
-                                                                         abs=1e-7)
+    assert (origin.latitude_deg, origin.longitude_deg) == pytest.approx(
+        (true_home.lat_deg, true_home.lon_deg), abs=1e-7
+    )
     assert origin.altitude_m == pytest.approx(true_home.alt_m, abs=0.01)
     assert distance_m(home.latitude_deg, home.longitude_deg, true_home.lat_deg, true_home.lon_deg) < 0.5
     assert home.absolute_altitude_m == pytest.approx(true_home.alt_m, abs=0.5)
@@ -365,11 +406,11 @@ def test_telemetry_matches_truth(sitl_factory):
         tlat, tlon, _ = ned_to_geodetic(true_home, row["north_m"], row["east_m"], row["down_m"])
         errors["horizontal_m"].append(distance_m(pos.latitude_deg, pos.longitude_deg, tlat, tlon))
         errors["rel_alt_m"].append(pos.relative_altitude_m - (-row["down_m"]))
-        errors["vel_m_s"].append(math.dist((vel.north_m_s, vel.east_m_s, vel.down_m_s),
-                                           (row["vn_m_s"], row["ve_m_s"], row["vd_m_s"])))
+        errors["vel_m_s"].append(
+            math.dist((vel.north_m_s, vel.east_m_s, vel.down_m_s), (row["vn_m_s"], row["ve_m_s"], row["vd_m_s"]))
+        )
     assert len(hover) > 10 and len(moving) > 5
-    limits = {"horizontal_m": 0.5, "rel_alt_m": 0.5, "roll_deg": 2.0, "pitch_deg": 2.0, "yaw_deg": 2.0,
-              "vel_m_s": 0.2}
+    limits = {"horizontal_m": 0.5, "rel_alt_m": 0.5, "roll_deg": 2.0, "pitch_deg": 2.0, "yaw_deg": 2.0, "vel_m_s": 0.2}
     worst = {k: max(abs(v) for v in vs) for k, vs in errors.items()}
     mean = {k: statistics.fmean(vs) for k, vs in errors.items()}
     assert all(worst[k] < limits[k] for k in limits), f"hover: worst {worst}, mean {mean}"
@@ -398,8 +439,9 @@ def test_two_instances_fly_independently(sitl_factory):
     for d in (d1, d2):
         d.wait_healthy()
     h1, h2 = home_of(d1), home_of(d2)
-    assert distance_m(h1.latitude_deg, h1.longitude_deg, h2.latitude_deg, h2.longitude_deg) == \
-        pytest.approx(3.0, abs=1.0)  # spawned 3 m apart along east
+    assert distance_m(h1.latitude_deg, h1.longitude_deg, h2.latitude_deg, h2.longitude_deg) == pytest.approx(
+        3.0, abs=1.0
+    )  # spawned 3 m apart along east
 
     # vehicle 1 flies, vehicle 2 stays on the ground
     d1.arm_and_takeoff(4.0)
@@ -432,10 +474,19 @@ def test_state_dir_survives_restart(sitl_factory, tmp_path):
     items = []
     for i, (n, e, alt) in enumerate([(10, 0, 5), (10, 10, 6), (0, 10, 7), (0, 0, 8)]):
         la, lo = offset_lat_lon(home.latitude_deg, home.longitude_deg, n, e)
-        items.append(MissionItem(latitude_deg=la, longitude_deg=lo, relative_altitude_m=float(alt),
-                                 speed_m_s=5.0 + i, is_fly_through=i % 2 == 0, acceptance_radius_m=2.0,
-                                 yaw_deg=float(90 * i), loiter_time_s=3.0 if i == 1 else None,
-                                 camera_action=MissionItem.CameraAction.TAKE_PHOTO if i == 2 else None))
+        items.append(
+            MissionItem(
+                latitude_deg=la,
+                longitude_deg=lo,
+                relative_altitude_m=float(alt),
+                speed_m_s=5.0 + i,
+                is_fly_through=i % 2 == 0,
+                acceptance_radius_m=2.0,
+                yaw_deg=float(90 * i),
+                loiter_time_s=3.0 if i == 1 else None,
+                camera_action=MissionItem.CameraAction.TAKE_PHOTO if i == 2 else None,
+            )
+        )
     ok(d.mission.upload_mission_async, MissionPlan(items), timeout_s=20.0)
     before = ok(d.mission.download_mission_async, timeout_s=20.0).mission_items
     sitl_factory.disconnect(d)

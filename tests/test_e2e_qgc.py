@@ -16,9 +16,29 @@ import time
 import pytest
 from pymavlink.dialects.v20 import common as mavlink
 
-from fake_qgc import (HOLD, IN_AIR, LAND, LANDING, MISSION, NAN, ON_GROUND, POSITION, PROTOCOL_VERSION_ID,
-                      PX4_MODES, RETURN, TAKEOFF, TAKING_OFF, Gcs, distance_m, int32_as_float,
-                      is_, offset_deg, param_decoded, param_raw, running_vehicle)
+from fake_qgc import (
+    HOLD,
+    IN_AIR,
+    LAND,
+    LANDING,
+    MISSION,
+    NAN,
+    ON_GROUND,
+    POSITION,
+    PROTOCOL_VERSION_ID,
+    PX4_MODES,
+    RETURN,
+    TAKEOFF,
+    TAKING_OFF,
+    Gcs,
+    distance_m,
+    int32_as_float,
+    is_,
+    offset_deg,
+    param_decoded,
+    param_raw,
+    running_vehicle,
+)
 
 M = mavlink
 ACK_TIMEOUT_S = 1.2  # QGC 5.1 command ack timeout (4.4/5.0: 3 s)
@@ -45,8 +65,10 @@ RTL_LAND_DELAY F  GF_ACTION I  GF_MAX_HOR_DIST F  GF_MAX_VER_DIST F  CP_DIST F  
 MPC_XY_VEL_MAX F  MPC_XY_CRUISE F  MIS_TAKEOFF_ALT F  NAV_ACC_RAD F  MPC_XY_VEL_ALL F  MPC_Z_VEL_ALL F
 COM_OBS_AVOID I  SDLOG_MODE I
 """
-APPENDIX_TYPES = {name: {"I": M.MAV_PARAM_TYPE_INT32, "F": M.MAV_PARAM_TYPE_REAL32}[t]
-                  for name, t in zip(APPENDIX.split()[::2], APPENDIX.split()[1::2])}
+APPENDIX_TYPES = {
+    name: {"I": M.MAV_PARAM_TYPE_INT32, "F": M.MAV_PARAM_TYPE_REAL32}[t]
+    for name, t in zip(APPENDIX.split()[::2], APPENDIX.split()[1::2])
+}
 
 pytestmark = pytest.mark.timeout(120)
 
@@ -112,8 +134,12 @@ def arm(gcs: Gcs) -> float:
     t0 = time.monotonic()
     since = gcs.mark()
     ack_ok(gcs.command_long(M.MAV_CMD_COMPONENT_ARM_DISARM, 1))
-    gcs.wait(lambda m: m.get_type() == "HEARTBEAT" and m.base_mode & M.MAV_MODE_FLAG_SAFETY_ARMED,
-             ARMED_WITHIN_S, since, "heartbeat with the armed bit")
+    gcs.wait(
+        lambda m: m.get_type() == "HEARTBEAT" and m.base_mode & M.MAV_MODE_FLAG_SAFETY_ARMED,
+        ARMED_WITHIN_S,
+        since,
+        "heartbeat with the armed bit",
+    )
     return time.monotonic() - t0
 
 
@@ -131,6 +157,7 @@ def settle(gcs: Gcs, seconds: float) -> None:
 
 
 # ---------------------------------------------------------------------------------- 11.1 connect
+
 
 def test_connect_sequence(vehicle, gcs):
     """docs/qgc.md §11.1, steps 0-11, with both profiles' requests (4.4/5.0 PROTOCOL_VERSION and 5.1
@@ -158,8 +185,12 @@ def test_connect_sequence(vehicle, gcs):
     timings["AUTOPILOT_VERSION"] = time.monotonic() - t
     ack_ok(ack)
     caps = av.capabilities
-    for bit in (M.MAV_PROTOCOL_CAPABILITY_MAVLINK2, M.MAV_PROTOCOL_CAPABILITY_MISSION_INT,
-                M.MAV_PROTOCOL_CAPABILITY_COMMAND_INT, M.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE):
+    for bit in (
+        M.MAV_PROTOCOL_CAPABILITY_MAVLINK2,
+        M.MAV_PROTOCOL_CAPABILITY_MISSION_INT,
+        M.MAV_PROTOCOL_CAPABILITY_COMMAND_INT,
+        M.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE,
+    ):
         assert caps & bit, f"capability {bit} missing from {caps:#x}"
     assert not caps & M.MAV_PROTOCOL_CAPABILITY_TERRAIN, "TERRAIN must not be claimed"
     assert av.flight_sw_version >> 8 >= 0x010401, f"flight_sw_version {av.flight_sw_version:#x} < 1.4.1"
@@ -180,8 +211,9 @@ def test_connect_sequence(vehicle, gcs):
     assert ack.result == M.MAV_RESULT_UNSUPPORTED, "AVAILABLE_MODES accepted: this pymavlink cannot check it"
     # 4 / 4b: component metadata, then component information
     ack = gcs.command_long(M.MAV_CMD_REQUEST_MESSAGE, 397, tries=3)
-    assert ack.result in (M.MAV_RESULT_UNSUPPORTED, M.MAV_RESULT_DENIED, M.MAV_RESULT_FAILED), \
+    assert ack.result in (M.MAV_RESULT_UNSUPPORTED, M.MAV_RESULT_DENIED, M.MAV_RESULT_FAILED), (
         "COMPONENT_METADATA accepted: would need an FTP download"
+    )
     ack = gcs.command_long(M.MAV_CMD_REQUEST_MESSAGE, 395, tries=3)
     assert ack.result == M.MAV_RESULT_UNSUPPORTED
 
@@ -203,9 +235,12 @@ def test_connect_sequence(vehicle, gcs):
     last_t = time.monotonic()
     while count is None or len(params) < count:
         try:
-            m, t_rx, since = gcs.wait_t(lambda m: m.get_type() == "PARAM_VALUE" and m.param_id != "_HASH_CHECK"
-                                 and m.param_index != 65535, PARAM_FIRST_S if first else PARAM_GAP_S, since,
-                                 "first PARAM_VALUE" if first else "next PARAM_VALUE")
+            m, t_rx, since = gcs.wait_t(
+                lambda m: m.get_type() == "PARAM_VALUE" and m.param_id != "_HASH_CHECK" and m.param_index != 65535,
+                PARAM_FIRST_S if first else PARAM_GAP_S,
+                since,
+                "first PARAM_VALUE" if first else "next PARAM_VALUE",
+            )
         except AssertionError:
             if first:
                 raise
@@ -298,10 +333,16 @@ def test_connect_sequence(vehicle, gcs):
     assert abs((gpi.alt - home.altitude) - gpi.relative_alt) < 500, (gpi, home)
     ss = gcs.last["SYS_STATUS"]
     prearm = M.MAV_SYS_STATUS_PREARM_CHECK
-    assert ss.onboard_control_sensors_present & prearm and ss.onboard_control_sensors_health & prearm, \
+    assert ss.onboard_control_sensors_present & prearm and ss.onboard_control_sensors_health & prearm, (
         "QGC would show 'Not Ready'"
-    for bit in (M.MAV_SYS_STATUS_SENSOR_3D_GYRO, M.MAV_SYS_STATUS_SENSOR_3D_ACCEL, M.MAV_SYS_STATUS_SENSOR_3D_MAG,
-                M.MAV_SYS_STATUS_SENSOR_ABSOLUTE_PRESSURE, M.MAV_SYS_STATUS_SENSOR_GPS):
+    )
+    for bit in (
+        M.MAV_SYS_STATUS_SENSOR_3D_GYRO,
+        M.MAV_SYS_STATUS_SENSOR_3D_ACCEL,
+        M.MAV_SYS_STATUS_SENSOR_3D_MAG,
+        M.MAV_SYS_STATUS_SENSOR_ABSOLUTE_PRESSURE,
+        M.MAV_SYS_STATUS_SENSOR_GPS,
+    ):
         assert ss.onboard_control_sensors_health & bit, f"sensor {bit:#x} unhealthy"
     bat = gcs.last["BATTERY_STATUS"]
     volts = sum(v for v in bat.voltages if v != 65535) / 1000
@@ -321,16 +362,24 @@ def download(gcs: Gcs, mission_type: int) -> list:
     V = gcs.V
     since = gcs.mark()
     gcs.send(gcs.mav.mission_request_list_encode(V, 1, mission_type))
-    count = gcs.wait(lambda m: m.get_type() == "MISSION_COUNT" and m.get_srcComponent() == 1, MISSION_COUNT_S,
-                     since, f"MISSION_COUNT type {mission_type}")
+    count = gcs.wait(
+        lambda m: m.get_type() == "MISSION_COUNT" and m.get_srcComponent() == 1,
+        MISSION_COUNT_S,
+        since,
+        f"MISSION_COUNT type {mission_type}",
+    )
     assert count.mission_type == mission_type, "mission_type not echoed"
     assert (count.target_system, count.target_component) == (255, 190)
     items = []
     for seq in range(count.count):
         since = gcs.mark()
         gcs.send(gcs.mav.mission_request_int_encode(V, 1, seq, mission_type))
-        item = gcs.wait(lambda m, seq=seq: m.get_type() == "MISSION_ITEM_INT" and m.seq == seq, MISSION_ITEM_S, since,
-                        f"MISSION_ITEM_INT {seq} type {mission_type}")
+        item = gcs.wait(
+            lambda m, seq=seq: m.get_type() == "MISSION_ITEM_INT" and m.seq == seq,
+            MISSION_ITEM_S,
+            since,
+            f"MISSION_ITEM_INT {seq} type {mission_type}",
+        )
         assert item.mission_type == mission_type
         items.append(item)
     gcs.send(gcs.mav.mission_ack_encode(V, 1, M.MAV_MISSION_ACCEPTED, mission_type))
@@ -344,8 +393,12 @@ def upload(gcs: Gcs, items: list, mission_type: int = 0) -> object:
     since = gcs.mark()
     gcs.send(gcs.mav.mission_count_encode(V, 1, len(items), mission_type))
     for seq in range(len(items)):
-        req = gcs.wait(lambda m: m.get_type() in ("MISSION_REQUEST_INT", "MISSION_REQUEST", "MISSION_ACK"),
-                       MISSION_REQUEST_S, since, f"request for item {seq}")
+        req = gcs.wait(
+            lambda m: m.get_type() in ("MISSION_REQUEST_INT", "MISSION_REQUEST", "MISSION_ACK"),
+            MISSION_REQUEST_S,
+            since,
+            f"request for item {seq}",
+        )
         assert req.get_type() == "MISSION_REQUEST_INT", f"got {req} for item {seq}"
         assert req.seq == seq and req.mission_type == mission_type, req
         since = gcs.mark()
@@ -357,6 +410,7 @@ def upload(gcs: Gcs, items: list, mission_type: int = 0) -> object:
 
 
 # ---------------------------------------------------------------------------------- 11.2 operations
+
 
 def param_set(gcs: Gcs, name: str, value: float, ptype: int) -> object:
     """QGC 5.1's write: PARAM_SET, an echo with the same name, type and value within 1 s, 3 tries."""
@@ -376,8 +430,10 @@ def test_param_edit(gcs):
     echo = param_set(gcs, "RTL_RETURN_ALT", 40.0, M.MAV_PARAM_TYPE_REAL32)
     assert echo.param_type == M.MAV_PARAM_TYPE_REAL32 and echo.param_value == 40.0, echo
     if "RTL_RETURN_ALT" in names:
-        assert echo.param_index == names["RTL_RETURN_ALT"].param_index and echo.param_count == \
-            names["RTL_RETURN_ALT"].param_count
+        assert (
+            echo.param_index == names["RTL_RETURN_ALT"].param_index
+            and echo.param_count == names["RTL_RETURN_ALT"].param_count
+        )
     echo = param_set(gcs, "COM_RC_IN_MODE", 1, M.MAV_PARAM_TYPE_INT32)
     assert echo.param_type == M.MAV_PARAM_TYPE_INT32 and param_raw(echo) == struct.pack("<i", 1), echo
     # read back by name, as QGC does after a refresh
@@ -403,10 +459,13 @@ def test_guided_takeoff(gcs):
     gcs.wait(lambda m: m.get_type() == "HEARTBEAT" and m.custom_mode == TAKEOFF, MODE_WITHIN_S, since, "mode Takeoff")
     arm(gcs)
     # the landed state follows the mode by up to one land-detector period (20 ms of sim time)
-    gcs.wait_until(lambda: gcs.rel_alt() > 9.0 and gcs.mode() == HOLD and gcs.landed_state() == IN_AIR,
-                   FLIGHT_S, "climb to 10 m, then Hold in the air")
+    gcs.wait_until(
+        lambda: gcs.rel_alt() > 9.0 and gcs.mode() == HOLD and gcs.landed_state() == IN_AIR,
+        FLIGHT_S,
+        "climb to 10 m, then Hold in the air",
+    )
     states = landed_states(gcs, since)
-    assert TAKING_OFF in states and IN_AIR in states[states.index(TAKING_OFF):], f"landed_state went {states}"
+    assert TAKING_OFF in states and IN_AIR in states[states.index(TAKING_OFF) :], f"landed_state went {states}"
     settle(gcs, 1.0)
     assert abs(gcs.rel_alt() - 10.0) < 1.0, gcs.position()
     assert gcs.mode() == HOLD and gcs.landed_state() == IN_AIR
@@ -416,10 +475,16 @@ def test_go_to_location(gcs):
     p = gcs.position()
     lat, lon = offset_deg(p.lat / 1e7, p.lon / 1e7, 15.0, 10.0)
     amsl = gcs.amsl()
-    ack_ok(gcs.command_int(M.MAV_CMD_DO_REPOSITION, M.MAV_FRAME_GLOBAL, -1, 1, 0, NAN, round(lat * 1e7),
-                           round(lon * 1e7), amsl))
-    gcs.wait_until(lambda: distance_m(gcs.position().lat / 1e7, gcs.position().lon / 1e7, lat, lon) < 1.5,
-                   FLIGHT_S, "go to: position converges")
+    ack_ok(
+        gcs.command_int(
+            M.MAV_CMD_DO_REPOSITION, M.MAV_FRAME_GLOBAL, -1, 1, 0, NAN, round(lat * 1e7), round(lon * 1e7), amsl
+        )
+    )
+    gcs.wait_until(
+        lambda: distance_m(gcs.position().lat / 1e7, gcs.position().lon / 1e7, lat, lon) < 1.5,
+        FLIGHT_S,
+        "go to: position converges",
+    )
     assert gcs.mode() == HOLD
     assert abs(gcs.amsl() - amsl) < 1.5
 
@@ -440,13 +505,19 @@ def test_pause(gcs):
     home = gcs.state.get("home") or gcs.last["HOME_POSITION"]
     p = gcs.position()
     lat, lon = offset_deg(p.lat / 1e7, p.lon / 1e7, -60.0, 0.0)
-    ack_ok(gcs.command_int(M.MAV_CMD_DO_REPOSITION, M.MAV_FRAME_GLOBAL, -1, 1, 0, NAN, round(lat * 1e7),
-                           round(lon * 1e7), gcs.amsl()))
+    ack_ok(
+        gcs.command_int(
+            M.MAV_CMD_DO_REPOSITION, M.MAV_FRAME_GLOBAL, -1, 1, 0, NAN, round(lat * 1e7), round(lon * 1e7), gcs.amsl()
+        )
+    )
     gcs.wait_until(lambda: gcs.last["VFR_HUD"].groundspeed > 2.0, 20, "moving toward the far point")
     ack_ok(gcs.command_long(M.MAV_CMD_DO_REPOSITION, -1, 1, 0, NAN, NAN, NAN, NAN))
     ack_ok(gcs.command_long(M.MAV_CMD_DO_REPOSITION, -1, 1, 0, NAN, NAN, NAN, home.altitude / 1000 + 15.0))
-    gcs.wait_until(lambda: gcs.last["VFR_HUD"].groundspeed < 0.3 and abs(gcs.rel_alt() - 15.0) < 0.7, FLIGHT_S,
-                   "paused: hovering at 15 m")
+    gcs.wait_until(
+        lambda: gcs.last["VFR_HUD"].groundspeed < 0.3 and abs(gcs.rel_alt() - 15.0) < 0.7,
+        FLIGHT_S,
+        "paused: hovering at 15 m",
+    )
     here = gcs.position()
     settle(gcs, 1.0)
     now = gcs.position()
@@ -466,14 +537,21 @@ def test_mode_menu_joystick_and_stick_loss(gcs):
         settle(gcs, 1.0)
         assert abs(gcs.rel_alt() - alt0) < 1.0, "z = 500 must hold the altitude"
         js.x = 600  # pitch forward: north at the current heading (yaw about 0)
-        gcs.wait_until(lambda: distance_m(p0.lat / 1e7, p0.lon / 1e7, gcs.position().lat / 1e7,
-                                          gcs.position().lon / 1e7) > 5.0, 20, "stick moves the vehicle")
+        gcs.wait_until(
+            lambda: distance_m(p0.lat / 1e7, p0.lon / 1e7, gcs.position().lat / 1e7, gcs.position().lon / 1e7) > 5.0,
+            20,
+            "stick moves the vehicle",
+        )
         assert gcs.position().lat > p0.lat, "forward stick should fly north"
         js.x = 0
         assert gcs.mode() == POSITION
         since = gcs.mark()
-    gcs.wait(lambda m: m.get_type() == "HEARTBEAT" and m.custom_mode == RETURN, 5.0, since,
-             "Return after manual control loss (NAV_RCL_ACT 2)")
+    gcs.wait(
+        lambda m: m.get_type() == "HEARTBEAT" and m.custom_mode == RETURN,
+        5.0,
+        since,
+        "Return after manual control loss (NAV_RCL_ACT 2)",
+    )
     # Land action
     since = gcs.mark()
     gcs.set_mode(LAND)

@@ -28,11 +28,13 @@ TILT_MAX = math.radians(25.0)
 
 def _rot(q):
     w, x, y, z = q
-    return np.array([
-        [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
-        [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
-        [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
-    ])
+    return np.array(
+        [
+            [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
+            [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
+            [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
+        ]
+    )
 
 
 def _yaw(q):
@@ -83,7 +85,7 @@ class TrueStateController:
         w = np.array(s.rate_frd)
         tau = self.J @ (-225.0 * e_r - 27.0 * w) + np.cross(w, self.J @ w)
         thrust = af.mass_kg * float(-f @ r[:, 2])
-        w2 = np.clip(self.alloc_inv @ np.array([thrust, *tau]), af.speed_min_rad_s ** 2, af.speed_max_rad_s ** 2)
+        w2 = np.clip(self.alloc_inv @ np.array([thrust, *tau]), af.speed_min_rad_s**2, af.speed_max_rad_s**2)
         return [af.command_for_speed(math.sqrt(x)) for x in w2]
 
 
@@ -195,11 +197,14 @@ def test_at_rest_on_the_ground_for_20_s():
     tot, tilt, yaw = attitude_errors(first.quaternion, out[0][1].quaternion)
     assert math.degrees(tilt) < 1.0 and math.degrees(yaw) < 3.0  # right at once, from accel + mag
     m = errors(out, t_from_s=0.5)  # the first GPS fix arrives at 0.1 s
-    print(f"\nat rest: max errors {({k: round(v, 3) for k, v in m.items()})}")
+    print(f"\nat rest: max errors { ({k: round(v, 3) for k, v in m.items()}) }")
     assert m["tilt"] < 1.0 and m["yaw"] < 3.0
     assert m["pos_h"] < 1.0 and m["pos_v"] < 0.5 and m["vel"] < 0.1
-    assert all(e.attitude_valid and e.local_position_valid and e.altitude_valid and e.global_position_valid
-               for e, _ in out if e.t_us >= 200_000)
+    assert all(
+        e.attitude_valid and e.local_position_valid and e.altitude_valid and e.global_position_valid
+        for e, _ in out
+        if e.t_us >= 200_000
+    )
     assert max(abs(b) for b in est.gyro_bias) < 0.01
     st = est.status
     assert st["tilt_source"] == "gps" and st["resets"]["horizontal"] == 0
@@ -215,24 +220,30 @@ def test_flying_a_manoeuvre_tracks_the_truth():
     assert 18.0 < max(tilts) < 30.0 and max(speeds) > 3.0 and max(yaws) - min(yaws) > math.radians(120)
     assert not sim.vehicle.contact.crashed
     m = errors(out, t_from_s=0.5)
-    print(f"\nflying: max true tilt {max(tilts):.1f} deg, speed {max(speeds):.1f} m/s; "
-          f"max errors {({k: round(v, 3) for k, v in m.items()})}")
+    print(
+        f"\nflying: max true tilt {max(tilts):.1f} deg, speed {max(speeds):.1f} m/s; "
+        f"max errors { ({k: round(v, 3) for k, v in m.items()}) }"
+    )
     assert m["att"] < 2.0 and m["vel"] < 0.3 and math.hypot(m["pos_h"], m["pos_v"]) < 1.5
     assert all(e.attitude_valid and e.local_position_valid and e.altitude_valid for e, _ in out[50:])
     every = sorted(us for us, _ in cost)
     alone = sorted(us for us, only_imu in cost if only_imu)
-    print(f"estimator cost per update() with an IMU sample: mean {sum(every) / len(every):.1f} us, "
-          f"median {every[len(every) // 2]:.1f} us, 99th percentile {every[int(len(every) * 0.99)]:.1f} us "
-          f"({len(every)} updates); IMU sample alone: mean {sum(alone) / len(alone):.1f} us, "
-          f"median {alone[len(alone) // 2]:.1f} us")
+    print(
+        f"estimator cost per update() with an IMU sample: mean {sum(every) / len(every):.1f} us, "
+        f"median {every[len(every) // 2]:.1f} us, 99th percentile {every[int(len(every) * 0.99)]:.1f} us "
+        f"({len(every)} updates); IMU sample alone: mean {sum(alone) / len(alone):.1f} us, "
+        f"median {alone[len(alone) // 2]:.1f} us"
+    )
 
 
 def test_gps_loss_drops_horizontal_validity_keeps_altitude_and_recovers():
     cfg = EstimatorConfig()
     sim = make_sim(hover_ref)
     off_s, on_s = 5.0, 12.0
-    events = {round(off_s * 1e6): lambda s: s.sensors.set_fault("gps", "off"),
-              round(on_s * 1e6): lambda s: s.sensors.set_fault("gps", None)}
+    events = {
+        round(off_s * 1e6): lambda s: s.sensors.set_fault("gps", "off"),
+        round(on_s * 1e6): lambda s: s.sensors.set_fault("gps", None),
+    }
     est, out = fly(sim, 16.0, hover_ref, est=Estimator(Environment().home, config=cfg), events=events)
 
     def during(a_s, b_s):
@@ -271,7 +282,11 @@ def test_truth_estimator_returns_the_truth_all_valid():
     e = TruthEstimator().update(0, readings, lambda: truth)
     assert isinstance(e, EstimatedState)
     assert (e.position_ned, e.velocity_ned, e.quaternion, e.rate_frd) == (
-        truth.position_ned, truth.velocity_ned, truth.quaternion, truth.rate_frd)
+        truth.position_ned,
+        truth.velocity_ned,
+        truth.quaternion,
+        truth.rate_frd,
+    )
     assert e.attitude_valid and e.local_position_valid and e.altitude_valid and e.global_position_valid
     with pytest.raises(ValueError):
         TruthEstimator().update(0, readings)

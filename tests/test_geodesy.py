@@ -8,15 +8,28 @@ import pytest
 
 from sitl.geodesy import EARTH_RADIUS_M, Home, geodetic_to_ned, ned_to_geodetic
 
-HOMES = [Home(), Home(0.0, 0.0, 0.0), Home(-33.9, 151.2, 10.0), Home(64.1, -179.99, 50.0),
-         Home(89.99, 30.0, 2800.0), Home(-90.0, 0.0, 2835.0)]
+HOMES = [
+    Home(),
+    Home(0.0, 0.0, 0.0),
+    Home(-33.9, 151.2, 10.0),
+    Home(64.1, -179.99, 50.0),
+    Home(89.99, 30.0, 2800.0),
+    Home(-90.0, 0.0, 2835.0),
+]
 
 
 def test_home_defaults_and_validation():
     h = Home()
     assert (h.lat_deg, h.lon_deg, h.alt_m) == (47.397742, 8.545594, 488.0)
-    for bad in [dict(lat_deg=90.1), dict(lat_deg=-91), dict(lon_deg=180.5), dict(lon_deg=-181),
-                dict(lat_deg=math.nan), dict(lon_deg=math.inf), dict(alt_m=math.nan)]:
+    for bad in [
+        dict(lat_deg=90.1),
+        dict(lat_deg=-91),
+        dict(lon_deg=180.5),
+        dict(lon_deg=-181),
+        dict(lat_deg=math.nan),
+        dict(lon_deg=math.inf),
+        dict(alt_m=math.nan),
+    ]:
         with pytest.raises(ValueError):
             Home(**bad)
     Home(90.0, 180.0, -10.0)  # bounds are inclusive

@@ -73,4 +73,4 @@ def test_friction_stops_a_sliding_vehicle(x500):
     s = v.state
     assert s.velocity_ned == (0.0, 0.0, 0.0)
     # Coulomb friction: stopping distance v^2 / (2 mu g), less the body drag's share
-    assert 0.7 < s.position_ned[0] <= 3.0 ** 2 / (2 * 0.5 * G) + 1e-3
+    assert 0.7 < s.position_ned[0] <= 3.0**2 / (2 * 0.5 * G) + 1e-3

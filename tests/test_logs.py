@@ -24,9 +24,26 @@ def test_tlog_and_truth_csv_are_readable(tmp_path):
     gcs.bind(("127.0.0.1", 0))
     gcs.settimeout(0.05)
     port = gcs.getsockname()[1]
-    proc = subprocess.Popen([sys.executable, "-m", "sitl_cli.main", "run", "--gcs", f"127.0.0.1:{port}",
-                             "--api", f"127.0.0.1:{free_port()}", "--speed", "2", "--duration", "4",
-                             "--log", str(tmp_path)], stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    proc = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "sitl_cli.main",
+            "run",
+            "--gcs",
+            f"127.0.0.1:{port}",
+            "--api",
+            f"127.0.0.1:{free_port()}",
+            "--speed",
+            "2",
+            "--duration",
+            "4",
+            "--log",
+            str(tmp_path),
+        ],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+    )
     mav = mavlink.MAVLink(None, srcSystem=255, srcComponent=190)
     vehicle = None
     try:
@@ -34,7 +51,7 @@ def test_tlog_and_truth_csv_are_readable(tmp_path):
         while proc.poll() is None and time.monotonic() < deadline:
             try:
                 _, vehicle = gcs.recvfrom(65535)
-            except socket.timeout:
+            except TimeoutError:
                 pass
             if vehicle is not None:  # answer like a ground station once we know where it is
                 gcs.sendto(mav.heartbeat_encode(6, 8, 0, 0, 4).pack(mav), vehicle)
@@ -57,8 +74,9 @@ def test_tlog_and_truth_csv_are_readable(tmp_path):
 
 def test_truth_csv_has_one_speed_column_per_rotor(tmp_path):
     """TruthCsv(path, n): w1..wn, each holding its rotor's speed."""
-    from sitl.truth_csv import TruthCsv
     from sitl import Airframe, Environment, SensorConfig, Simulation
+    from sitl.truth_csv import TruthCsv
+
     af = Airframe.load("hex_x")
     sim = Simulation(af, Environment(), SensorConfig.noise_free())
     log = TruthCsv(tmp_path / "hexa.csv", af.num_rotors)

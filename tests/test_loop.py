@@ -17,8 +17,16 @@ class Ticker:
     """A part that advances every PERIOD_US of simulated time, writing (name, t) to a shared log;
     with a socket it records (name, "in", t, data) for each datagram taken in."""
 
-    def __init__(self, name: str, pacer: Pacer, log: list, *, end_us: int | None = None,
-                 sock: socket.socket | None = None, period_us: int = PERIOD_US):
+    def __init__(
+        self,
+        name: str,
+        pacer: Pacer,
+        log: list,
+        *,
+        end_us: int | None = None,
+        sock: socket.socket | None = None,
+        period_us: int = PERIOD_US,
+    ):
         self.name, self.pacer, self.log = name, pacer, log
         self.t_us, self.end_us, self.period_us = 0, end_us, period_us
         self.sockets = (sock,) if sock is not None else ()

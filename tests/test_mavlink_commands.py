@@ -9,8 +9,21 @@ import math
 import pytest
 from pymavlink.dialects.v20 import common as mavlink
 
-from command_bench import (API, GCS, MASK_POSITION, MASK_VELOCITY, NAN, PX4_ARM, FakeTelemetry, Gcs, in_flight,
-                           level_estimate, new_bench, on_wire, take_off)
+from command_bench import (
+    API,
+    GCS,
+    MASK_POSITION,
+    MASK_VELOCITY,
+    NAN,
+    PX4_ARM,
+    FakeTelemetry,
+    Gcs,
+    in_flight,
+    level_estimate,
+    new_bench,
+    on_wire,
+    take_off,
+)
 from firmware_bridge.autopilot.events import StatusText
 from firmware_bridge.autopilot.manual import Sticks
 from firmware_bridge.autopilot.modes import Mode
@@ -36,7 +49,7 @@ def test_unknown_command_is_unsupported_with_one_ack_to_the_sender(bench):
     mavsdk = Gcs(gcs.svc, ctx, sysid=245, compid=190, peer=API)
     assert mavsdk.long(31000) == mavlink.MAV_RESULT_UNSUPPORTED  # ACK goes to that peer, targets 245/190
     gcs.send(gcs.mav.command_long_encode(1, 1, 31000, 0, 0, 0, 0, 0, 0, 0, 0))
-    (ack, to), = gcs.outgoing()
+    ((ack, to),) = gcs.outgoing()
     assert to == GCS
 
 
@@ -47,8 +60,9 @@ def test_commands_for_someone_else_are_ignored_broadcast_is_answered(bench):
     assert gcs.outgoing() == []
     assert gcs.long(31000, target=(0, 0)) == mavlink.MAV_RESULT_UNSUPPORTED
     # REQUEST_AUTOPILOT_CAPABILITIES is for the system, whatever the component (PX4)
-    assert gcs.long(mavlink.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES, 1, target=(1, 100)) \
-        == mavlink.MAV_RESULT_UNSUPPORTED  # no telemetry service here
+    assert (
+        gcs.long(mavlink.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES, 1, target=(1, 100)) == mavlink.MAV_RESULT_UNSUPPORTED
+    )  # no telemetry service here
     # our own command echoed back: not answered
     me = Gcs(svc, ctx, sysid=1, compid=1)
     me.send(me.mav.command_long_encode(1, 1, 31000, 0, *[NAN] * 7))
@@ -60,8 +74,11 @@ def test_messages_for_another_system_change_nothing(bench):
     ap = ctx.autopilot
     ap.est = level_estimate()
     gcs.send(gcs.mav.set_position_target_local_ned_encode(0, 2, 1, 1, MASK_VELOCITY, 0, 0, 0, 1, 0, 0, 0, 0, 0, 0, 0))
-    gcs.send(gcs.mav.set_position_target_global_int_encode(0, 2, 0, 5, MASK_POSITION, 473977420, 85455940, 500,
-                                                           0, 0, 0, 0, 0, 0, 0, 0))
+    gcs.send(
+        gcs.mav.set_position_target_global_int_encode(
+            0, 2, 0, 5, MASK_POSITION, 473977420, 85455940, 500, 0, 0, 0, 0, 0, 0, 0, 0
+        )
+    )
     gcs.send(gcs.mav.set_attitude_target_encode(0, 3, 1, 7, [1, 0, 0, 0], 0, 0, 0, 0.5))
     gcs.send(gcs.mav.set_actuator_control_target_encode(0, 0, 2, 1, [0.5] * 8))
     gcs.send(gcs.mav.manual_control_encode(2, 0, 0, 500, 0, 0))
@@ -106,19 +123,30 @@ def test_garbage_does_not_raise(bench, caplog):
             handler(wrong, GCS, 0)  # a HEARTBEAT where each handler expects its own message
             handler(object(), GCS, 0)
     gcs.outgoing()
-    for command in (0, 1, 65535, PX4_ARM, mavlink.MAV_CMD_DO_REPOSITION, mavlink.MAV_CMD_DO_ORBIT,
-                    mavlink.MAV_CMD_DO_MOTOR_TEST, mavlink.MAV_CMD_INJECT_FAILURE, mavlink.MAV_CMD_DO_SET_MODE):
+    for command in (
+        0,
+        1,
+        65535,
+        PX4_ARM,
+        mavlink.MAV_CMD_DO_REPOSITION,
+        mavlink.MAV_CMD_DO_ORBIT,
+        mavlink.MAV_CMD_DO_MOTOR_TEST,
+        mavlink.MAV_CMD_INJECT_FAILURE,
+        mavlink.MAV_CMD_DO_SET_MODE,
+    ):
         for params in ([math.inf] * 7, [-math.inf] * 7, [1e38] * 7, [-1e38] * 7, [NAN] * 7):
             gcs.send(gcs.mav.command_long_encode(1, 1, command, 255, *params))
             assert len(gcs.acks()) == 1
-            gcs.send(gcs.mav.command_int_encode(1, 1, 255, command, 9, 9, *params[:4], -2**31, 2**31 - 1,
-                                                params[6]))
+            gcs.send(gcs.mav.command_int_encode(1, 1, 255, command, 9, 9, *params[:4], -(2**31), 2**31 - 1, params[6]))
             assert len(gcs.acks()) == 1
     for mask in (0, 0xFFFF, 7, 0x200):
         for frame in (0, 1, 8, 200):
             gcs.send(gcs.mav.set_position_target_local_ned_encode(0, 1, 1, frame, mask, *[math.inf] * 11))
-            gcs.send(gcs.mav.set_position_target_global_int_encode(0, 1, 1, frame, mask, 2**31 - 1, -2**31,
-                                                                   NAN, *[NAN] * 8))
+            gcs.send(
+                gcs.mav.set_position_target_global_int_encode(
+                    0, 1, 1, frame, mask, 2**31 - 1, -(2**31), NAN, *[NAN] * 8
+                )
+            )
             gcs.send(gcs.mav.set_attitude_target_encode(0, 1, 1, mask & 0xFF, [NAN, 0, 0, 0], NAN, NAN, NAN, 2.0))
     gcs.send(gcs.mav.manual_control_encode(1, 32767, -32768, 32767, -32768, 0xFFFF))
     gcs.send(gcs.mav.set_actuator_control_target_encode(0, 0, 1, 1, [math.inf] * 8))
@@ -197,8 +225,16 @@ def test_reposition_command_int_relative_frame_and_command_long_degrees():
     f, _, _, gcs = in_flight()
     take_off(f, gcs, 5.0)
     lat, lon, _ = ned_to_geodetic(f.sim.environment.home, 15.0, 10.0, 0.0)
-    result = gcs.int_(mavlink.MAV_CMD_DO_REPOSITION, mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, p1=-1, p2=1, p3=0,
-                      x=round(lat * 1e7), y=round(lon * 1e7), z=9.0)
+    result = gcs.int_(
+        mavlink.MAV_CMD_DO_REPOSITION,
+        mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT,
+        p1=-1,
+        p2=1,
+        p3=0,
+        x=round(lat * 1e7),
+        y=round(lon * 1e7),
+        z=9.0,
+    )
     assert result == 0
     f.run_until(lambda: math.dist(f.truth.position_ned, (15.0, 10.0, -9.0)) < 0.5, 40)
     assert f.ap.mode is Mode.AUTO_LOITER
@@ -214,18 +250,24 @@ def test_reposition_command_int_relative_frame_and_command_long_degrees():
     f.run(3)
     assert abs(f.truth.euler[2] - math.pi / 2) < 0.1
     # flags other than CHANGE_MODE: unsupported (PX4)
-    assert gcs.int_(mavlink.MAV_CMD_DO_REPOSITION, 0, p2=3, x=round(lat * 1e7), y=round(lon * 1e7),
-                    z=home_alt + 6.0) == mavlink.MAV_RESULT_UNSUPPORTED
-    assert gcs.int_(mavlink.MAV_CMD_DO_REPOSITION, 2, p2=1, x=round(lat * 1e7), y=round(lon * 1e7),
-                    z=6.0) == mavlink.MAV_RESULT_DENIED  # frame MISSION makes no position
+    assert (
+        gcs.int_(mavlink.MAV_CMD_DO_REPOSITION, 0, p2=3, x=round(lat * 1e7), y=round(lon * 1e7), z=home_alt + 6.0)
+        == mavlink.MAV_RESULT_UNSUPPORTED
+    )
+    assert (
+        gcs.int_(mavlink.MAV_CMD_DO_REPOSITION, 2, p2=1, x=round(lat * 1e7), y=round(lon * 1e7), z=6.0)
+        == mavlink.MAV_RESULT_DENIED
+    )  # frame MISSION makes no position
 
 
 def test_qgc_pause_brakes_and_holds():
     f, _, _, gcs = in_flight()
     take_off(f, gcs, 5.0)
     lat, lon, alt = f.geodetic(60.0, 0.0, 5.0)
-    assert gcs.int_(mavlink.MAV_CMD_DO_REPOSITION, 0, p1=-1, p2=1, p3=0, x=round(lat * 1e7), y=round(lon * 1e7),
-                    z=alt) == 0
+    assert (
+        gcs.int_(mavlink.MAV_CMD_DO_REPOSITION, 0, p1=-1, p2=1, p3=0, x=round(lat * 1e7), y=round(lon * 1e7), z=alt)
+        == 0
+    )
     f.run(6)
     assert f.truth.velocity_ned[0] > 2.0
     assert gcs.long(mavlink.MAV_CMD_DO_REPOSITION, -1, 1, 0) == 0  # p4..p7 NaN
@@ -242,8 +284,19 @@ def test_orbit_change_speed_and_rtl():
     home = f.sim.environment.home
     lat, lon, _ = ned_to_geodetic(home, 10.0, 0.0, 0.0)
     # MAVSDK do_orbit: COMMAND_INT, frame 3 although z is AMSL
-    assert gcs.int_(mavlink.MAV_CMD_DO_ORBIT, mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT, p1=-8.0, p2=2.0, p3=0,
-                    x=round(lat * 1e7), y=round(lon * 1e7), z=home.alt_m + 8.0) == 0
+    assert (
+        gcs.int_(
+            mavlink.MAV_CMD_DO_ORBIT,
+            mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT,
+            p1=-8.0,
+            p2=2.0,
+            p3=0,
+            x=round(lat * 1e7),
+            y=round(lon * 1e7),
+            z=home.alt_m + 8.0,
+        )
+        == 0
+    )
     f.run(30)
     assert f.ap.mode is Mode.ORBIT
     assert abs(math.dist(f.truth.position_ned[:2], (10.0, 0.0)) - 8.0) < 0.6 and abs(f.alt - 8.0) < 0.5
@@ -264,11 +317,29 @@ def test_set_home_mission_start_and_set_current():
     assert gcs.long(mavlink.MAV_CMD_DO_SET_MISSION_CURRENT, 0) == 0
     lat, lon, _ = ned_to_geodetic(home, 3.0, 4.0, 0.0)
     home_down = f.ap.nav.home_ned[2]  # set from the estimate on the ground: about 0
-    assert gcs.int_(mavlink.MAV_CMD_DO_SET_HOME, mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, p1=0,
-                    x=round(lat * 1e7), y=round(lon * 1e7), z=1.0) == 0  # 1 m above the old home
+    assert (
+        gcs.int_(
+            mavlink.MAV_CMD_DO_SET_HOME,
+            mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT,
+            p1=0,
+            x=round(lat * 1e7),
+            y=round(lon * 1e7),
+            z=1.0,
+        )
+        == 0
+    )  # 1 m above the old home
     assert f.ap.nav.home_ned == pytest.approx((3.0, 4.0, home_down - 1.0), abs=0.02)
-    assert gcs.int_(mavlink.MAV_CMD_DO_SET_HOME, mavlink.MAV_FRAME_GLOBAL_INT, p1=0,
-                    x=round(lat * 1e7), y=round(lon * 1e7), z=home.alt_m + 2.0) == 0
+    assert (
+        gcs.int_(
+            mavlink.MAV_CMD_DO_SET_HOME,
+            mavlink.MAV_FRAME_GLOBAL_INT,
+            p1=0,
+            x=round(lat * 1e7),
+            y=round(lon * 1e7),
+            z=home.alt_m + 2.0,
+        )
+        == 0
+    )
     assert f.ap.nav.home_ned == pytest.approx((3.0, 4.0, -2.0), abs=0.02)
     assert gcs.long(mavlink.MAV_CMD_DO_SET_HOME, 1) == 0  # here
     assert f.ap.nav.home_ned == pytest.approx(f.ap.est.position_ned)
@@ -281,8 +352,10 @@ def test_set_home_mission_start_and_set_current():
 # ---------------------------------------------------------------------- actuators, failures, system
 def test_motor_test_spins_one_motor_while_disarmed():
     f, _, _, gcs = in_flight()
-    assert gcs.long(mavlink.MAV_CMD_DO_MOTOR_TEST, 2, mavlink.MOTOR_TEST_THROTTLE_PWM, 1500, 1) \
+    assert (
+        gcs.long(mavlink.MAV_CMD_DO_MOTOR_TEST, 2, mavlink.MOTOR_TEST_THROTTLE_PWM, 1500, 1)
         == mavlink.MAV_RESULT_UNSUPPORTED
+    )
     assert gcs.long(mavlink.MAV_CMD_DO_MOTOR_TEST, 5, 0, 30, 1) == mavlink.MAV_RESULT_DENIED
     assert gcs.long(mavlink.MAV_CMD_DO_MOTOR_TEST, 2, 0, 130, 1) == mavlink.MAV_RESULT_DENIED
     assert gcs.long(mavlink.MAV_CMD_DO_MOTOR_TEST, 2, 0, 30, 1, 1, 0) == 0

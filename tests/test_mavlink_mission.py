@@ -13,7 +13,6 @@ def bench():
     return Bench()
 
 
-
 # ---------------------------------------------------------------- upload and download
 def test_upload_five_items_then_download_them(bench):
     g = bench.gcs()
@@ -22,7 +21,7 @@ def test_upload_five_items_then_download_them(bench):
     seen = []
     for _ in range(5):
         out = bench.out()
-        (req, to), = out
+        ((req, to),) = out
         assert req.get_type() == "MISSION_REQUEST_INT" and to == QGC
         seen.append(req.seq)
         g.item(items[req.seq])
@@ -163,7 +162,7 @@ def test_a_missing_item_is_requested_again_on_the_sim_clock_then_cancelled(bench
         texts = [m.text for m, _ in out if m.get_type() == "STATUSTEXT"]
         if acks:
             break
-    (ack, to), = acks
+    ((ack, to),) = acks
     assert (ack.type, ack.mission_type, to) == (M.MAV_MISSION_OPERATION_CANCELLED, 0, QGC)
     assert "Operation timeout" in texts
     assert bench.t_us > TIMEOUT_US and 15 <= requests <= TIMEOUT_US // RETRY_US + 1

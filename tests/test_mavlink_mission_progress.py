@@ -16,7 +16,6 @@ def bench():
     return Bench()
 
 
-
 # ---------------------------------------------------------------- float messages
 def test_float_mission_items_are_accepted_and_answered_in_kind(bench):
     g = bench.gcs()
@@ -239,7 +238,15 @@ def test_handlers_survive_garbage(bench):
 
 def test_service_shape():
     b = Bench()
-    assert set(b.svc.handlers) == {"MISSION_COUNT", "MISSION_ITEM_INT", "MISSION_ITEM", "MISSION_REQUEST_LIST",
-                                   "MISSION_REQUEST_INT", "MISSION_REQUEST", "MISSION_ACK", "MISSION_CLEAR_ALL",
-                                   "MISSION_SET_CURRENT"}
+    assert set(b.svc.handlers) == {
+        "MISSION_COUNT",
+        "MISSION_ITEM_INT",
+        "MISSION_ITEM",
+        "MISSION_REQUEST_LIST",
+        "MISSION_REQUEST_INT",
+        "MISSION_REQUEST",
+        "MISSION_ACK",
+        "MISSION_CLEAR_ALL",
+        "MISSION_SET_CURRENT",
+    }
     assert RETRY_US == 250_000 and TIMEOUT_US == 5_000_000

@@ -12,8 +12,12 @@ from firmware_bridge.autopilot.autopilot import Autopilot
 from firmware_bridge.mavlink.context import NodeContext, new_encoder
 from firmware_bridge.mavlink.services.params import LIST_BURST, LIST_RATE_HZ, ParamService
 from firmware_bridge.params import (
-    MAV_PARAM_TYPE_INT32, MAV_PARAM_TYPE_REAL32, decode_bytewise, decode_bytewise_bytes,
-    encode_bytewise, encode_bytewise_bytes,
+    MAV_PARAM_TYPE_INT32,
+    MAV_PARAM_TYPE_REAL32,
+    decode_bytewise,
+    decode_bytewise_bytes,
+    encode_bytewise,
+    encode_bytewise_bytes,
 )
 from sitl.airframe import Airframe
 from sitl.geodesy import Home
@@ -82,7 +86,7 @@ def f32(v):
 def wire_value_bytes(buf: bytes) -> bytes:
     """The 4 param_value bytes of a packed MAVLink 2 PARAM_VALUE / PARAM_SET frame."""
     assert buf[0] == 0xFD
-    return (buf[10:10 + buf[1]] + b"\0" * 4)[:4]
+    return (buf[10 : 10 + buf[1]] + b"\0" * 4)[:4]
 
 
 def c_client_set(gcs, name, raw, mav_type, target=(1, 1)):
@@ -155,7 +159,7 @@ def test_list_to_two_peers_and_restart(svc, ctx, gcs):
     run_list(svc, ctx, 5 * TICK_US, API)
     for peer in (GCS, API):
         idx = [m.param_index for m, to in values(ctx) if to == peer]
-        restarted = idx[idx.index(0, 1):] if peer == GCS else idx
+        restarted = idx[idx.index(0, 1) :] if peer == GCS else idx
         assert restarted == list(range(store.count))
     assert svc.streaming_to == ()
 
@@ -193,14 +197,20 @@ def test_read_answers_what_the_list_said(svc, ctx, gcs):
         m = received(values(ctx)[-1][0], ctx)
         feed(svc, gcs.param_request_read_encode(1, 1, m.param_id.encode(), -1))
         n = received(values(ctx)[-1][0], ctx)
-        assert (n.param_id, n.param_index, n.param_count, n.param_value) == (
-            m.param_id, i, store.count, m.param_value)
+        assert (n.param_id, n.param_index, n.param_count, n.param_value) == (m.param_id, i, store.count, m.param_value)
 
 
-@pytest.mark.parametrize("name, index", [
-    (b"NOT_A_PARAM", -1), (b"sys_autostart", -1), (b"", -1), (b"", 5000), (b"", 32767),
-    (b"_HASH_CHECK", -1),  # not answered: QGC 5.1 then asks for the list after 1 s
-])
+@pytest.mark.parametrize(
+    "name, index",
+    [
+        (b"NOT_A_PARAM", -1),
+        (b"sys_autostart", -1),
+        (b"", -1),
+        (b"", 5000),
+        (b"", 32767),
+        (b"_HASH_CHECK", -1),  # not answered: QGC 5.1 then asks for the list after 1 s
+    ],
+)
 def test_read_unknown_gets_no_answer(svc, ctx, gcs, name, index):
     feed(svc, on_wire(gcs.param_request_read_encode(1, 1, name, index), gcs))
     svc.tick(TICK_US)
@@ -238,8 +248,7 @@ def test_set_int32_bytewise_round_trip(svc, ctx, gcs, value):
     out_buf = echo.pack(ctx.mav)
     assert wire_value_bytes(out_buf) == raw
     [m] = mavlink.MAVLink(None).parse_buffer(out_buf)
-    assert (m.param_id, m.param_type, m.param_index) == (name, MAV_PARAM_TYPE_INT32,
-                                                         store.index_of(name))
+    assert (m.param_id, m.param_type, m.param_index) == (name, MAV_PARAM_TYPE_INT32, store.index_of(name))
     assert decode_bytewise_bytes(wire_value_bytes(out_buf), "INT32") == value
     if not math.isnan(m.param_value):  # what a pymavlink client decodes
         assert decode_bytewise(m.param_value, "INT32") == value
@@ -247,33 +256,39 @@ def test_set_int32_bytewise_round_trip(svc, ctx, gcs, value):
 
 def test_int32_through_a_pymavlink_client(svc, ctx, gcs):
     """A pymavlink GCS packs the float itself; outside the NaN patterns that is exact too."""
-    feed(svc, on_wire(gcs.param_set_encode(1, 1, b"CAL_MAG1_ID", encode_bytewise(-123, "INT32"),
-                                           MAV_PARAM_TYPE_INT32), gcs))
+    feed(
+        svc,
+        on_wire(gcs.param_set_encode(1, 1, b"CAL_MAG1_ID", encode_bytewise(-123, "INT32"), MAV_PARAM_TYPE_INT32), gcs),
+    )
     assert ctx.autopilot.params.get("CAL_MAG1_ID") == -123
     assert decoded(received(values(ctx)[0][0], ctx)) == ("CAL_MAG1_ID", -123)
 
 
 def test_set_int32_as_mavsdk_sends_it(svc, ctx, gcs):
     """docs/mavsdk.md §9: set_param_int 4 arrives as 5.6e-45, type INT32; the echo must match."""
-    feed(svc, on_wire(gcs.param_set_encode(1, 1, b"NAV_DLL_ACT", encode_bytewise(3, "INT32"),
-                                           MAV_PARAM_TYPE_INT32), gcs))
+    feed(
+        svc, on_wire(gcs.param_set_encode(1, 1, b"NAV_DLL_ACT", encode_bytewise(3, "INT32"), MAV_PARAM_TYPE_INT32), gcs)
+    )
     assert ctx.autopilot.params.get("NAV_DLL_ACT") == 3
     assert ctx.autopilot.param("NAV_DLL_ACT") == 3, "the autopilot sees the change at once"
     m = received(values(ctx)[0][0], ctx)
     assert decoded(m) == ("NAV_DLL_ACT", 3) and m.param_type == MAV_PARAM_TYPE_INT32
 
 
-@pytest.mark.parametrize("name, value, mav_type, why", [
-    ("MPC_XY_VEL_MAX", 25.0, MAV_PARAM_TYPE_REAL32, "above max"),
-    ("MPC_XY_VEL_MAX", -1.0, MAV_PARAM_TYPE_REAL32, "below min"),
-    ("MPC_XY_VEL_MAX", math.nan, MAV_PARAM_TYPE_REAL32, "finite"),
-    ("MPC_XY_VEL_MAX", math.inf, MAV_PARAM_TYPE_REAL32, "finite"),
-    ("MPC_XY_VEL_MAX", encode_bytewise(15, "INT32"), MAV_PARAM_TYPE_INT32, "type"),
-    ("NAV_DLL_ACT", 3.0, MAV_PARAM_TYPE_REAL32, "type"),  # a cast, not byte-wise: refused
-    ("NAV_DLL_ACT", encode_bytewise(4, "INT32"), MAV_PARAM_TYPE_INT32, "one of"),
-    ("SYS_AUTOSTART", encode_bytewise(-5, "INT32"), MAV_PARAM_TYPE_INT32, "below min"),
-    ("COM_RC_IN_MODE", encode_bytewise(1, "INT32"), 4, "type"),  # MAV_PARAM_TYPE_INT16
-])
+@pytest.mark.parametrize(
+    "name, value, mav_type, why",
+    [
+        ("MPC_XY_VEL_MAX", 25.0, MAV_PARAM_TYPE_REAL32, "above max"),
+        ("MPC_XY_VEL_MAX", -1.0, MAV_PARAM_TYPE_REAL32, "below min"),
+        ("MPC_XY_VEL_MAX", math.nan, MAV_PARAM_TYPE_REAL32, "finite"),
+        ("MPC_XY_VEL_MAX", math.inf, MAV_PARAM_TYPE_REAL32, "finite"),
+        ("MPC_XY_VEL_MAX", encode_bytewise(15, "INT32"), MAV_PARAM_TYPE_INT32, "type"),
+        ("NAV_DLL_ACT", 3.0, MAV_PARAM_TYPE_REAL32, "type"),  # a cast, not byte-wise: refused
+        ("NAV_DLL_ACT", encode_bytewise(4, "INT32"), MAV_PARAM_TYPE_INT32, "one of"),
+        ("SYS_AUTOSTART", encode_bytewise(-5, "INT32"), MAV_PARAM_TYPE_INT32, "below min"),
+        ("COM_RC_IN_MODE", encode_bytewise(1, "INT32"), 4, "type"),  # MAV_PARAM_TYPE_INT16
+    ],
+)
 def test_set_refused_keeps_value_and_echoes_it(svc, ctx, gcs, name, value, mav_type, why):
     store = ctx.autopilot.params
     before = store.get(name)
@@ -291,8 +306,7 @@ def test_set_refused_keeps_value_and_echoes_it(svc, ctx, gcs, name, value, mav_t
 
 
 def test_long_refusal_text_is_chunked(svc, ctx, gcs):
-    feed(svc, gcs.param_set_encode(1, 1, b"NAV_DLL_ACT", encode_bytewise(4, "INT32"),
-                                   MAV_PARAM_TYPE_INT32))
+    feed(svc, gcs.param_set_encode(1, 1, b"NAV_DLL_ACT", encode_bytewise(4, "INT32"), MAV_PARAM_TYPE_INT32))
     chunks = [m for m, to in ctx.outbox if m.get_type() == "STATUSTEXT"]
     assert len(chunks) >= 2 and all(to is None for m, to in ctx.outbox if m in chunks)
     assert {m.id for m in chunks} != {0} and len({m.id for m in chunks}) == 1
@@ -364,8 +378,9 @@ def test_param_id_null_padding_and_full_16_chars(svc, ctx, gcs):
     assert name16.encode() in out, "a 16-character id goes out without a terminator"
 
 
-@pytest.mark.parametrize("raw", [b"\xff\xfeSYS", "SYS_AUTOSTÄRT".encode(), b"SYS AUTOSTART",
-                                 b"\x01\x02\x03", b"\x80" * 16])
+@pytest.mark.parametrize(
+    "raw", [b"\xff\xfeSYS", "SYS_AUTOSTÄRT".encode(), b"SYS AUTOSTART", b"\x01\x02\x03", b"\x80" * 16]
+)
 def test_garbage_param_id_is_ignored_and_logged(svc, ctx, gcs, caplog, raw):
     caplog.set_level(logging.WARNING, "firmware_bridge.mavlink.services.params")
     feed(svc, on_wire(gcs.param_request_read_encode(1, 1, raw, -1), gcs))

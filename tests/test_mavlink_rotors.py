@@ -14,15 +14,14 @@ from pymavlink.dialects.v20 import common as mavlink
 from firmware_bridge.airframe_params import MAV_TYPE_BY_ROTORS
 from firmware_bridge.autopilot.autopilot import Autopilot
 from firmware_bridge.autopilot.mission import MissionItem
+from firmware_bridge.inject_failure import FaultInjector
 from firmware_bridge.mavlink.context import NodeContext, new_encoder
 from firmware_bridge.mavlink.services import telemetry as tm
 from firmware_bridge.mavlink.services.commands import CommandService
 from firmware_bridge.mavlink.services.telemetry import TelemetryService
+from inline_airframes import hexa_airframe
 from sitl import Airframe, Simulation
 from sitl.geodesy import Home
-from firmware_bridge.inject_failure import FaultInjector
-
-from inline_airframes import hexa_airframe
 from test_mavlink_commands import Gcs
 
 NAN = math.nan
@@ -43,14 +42,19 @@ def node(airframe, **kw):
 def requested(ctx, svc, msg_id):
     ctx.outbox.clear()
     assert svc.request_message(msg_id, None, 0) == tm.ACCEPTED
-    (msg, _), = ctx.outbox
+    ((msg, _),) = ctx.outbox
     ctx.outbox.clear()
     return on_wire(msg, ctx.mav)
 
 
-@pytest.mark.parametrize("name, mav_type", [("x500", mavlink.MAV_TYPE_QUADROTOR),
-                                            ("seed_plus", mavlink.MAV_TYPE_QUADROTOR),
-                                            ("hexa", mavlink.MAV_TYPE_HEXAROTOR)])
+@pytest.mark.parametrize(
+    "name, mav_type",
+    [
+        ("x500", mavlink.MAV_TYPE_QUADROTOR),
+        ("seed_plus", mavlink.MAV_TYPE_QUADROTOR),
+        ("hexa", mavlink.MAV_TYPE_HEXAROTOR),
+    ],
+)
 def test_heartbeat_type_follows_the_airframe(name, mav_type):
     af = hexa_airframe() if name == "hexa" else Airframe.load(name)
     ap, ctx, telemetry, _ = node(af)

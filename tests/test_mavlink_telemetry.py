@@ -8,9 +8,9 @@ import math
 import pytest
 from pymavlink.dialects.v20 import common as mavlink
 
-from firmware_bridge.autopilot.events import StatusText
-from sitl.sensors import GpsReading
+from autopilot_harness import fly, takeoff
 from firmware_bridge.autopilot.autopilot import Autopilot
+from firmware_bridge.autopilot.events import StatusText
 from firmware_bridge.autopilot.modes import Mode
 from firmware_bridge.mavlink import units as u
 from firmware_bridge.mavlink.context import NodeContext, new_encoder
@@ -20,8 +20,7 @@ from sitl import Airframe
 from sitl.battery import BatteryConfig
 from sitl.geodesy import geodetic_to_ned
 from sitl.rotation import quat_to_euler
-
-from autopilot_harness import fly, takeoff
+from sitl.sensors import GpsReading
 
 TICK_US = 4000  # the 250 Hz control tick
 PEER = ("127.0.0.1", 14550)
@@ -81,12 +80,24 @@ def window(node: Node, seconds: float = 10.0, start_us: int | None = None) -> co
     return node.count(start, seconds)
 
 
-NAMES = {tm.HEARTBEAT: "HEARTBEAT", tm.SYS_STATUS: "SYS_STATUS", tm.EXTENDED_SYS_STATE: "EXTENDED_SYS_STATE",
-         tm.GLOBAL_POSITION_INT: "GLOBAL_POSITION_INT", tm.LOCAL_POSITION_NED: "LOCAL_POSITION_NED",
-         tm.ATTITUDE: "ATTITUDE", tm.ATTITUDE_QUATERNION: "ATTITUDE_QUATERNION", tm.GPS_RAW_INT: "GPS_RAW_INT",
-         tm.HOME_POSITION: "HOME_POSITION", tm.BATTERY_STATUS: "BATTERY_STATUS", tm.VFR_HUD: "VFR_HUD",
-         tm.ALTITUDE: "ALTITUDE", tm.HIGHRES_IMU: "HIGHRES_IMU", tm.AUTOPILOT_VERSION: "AUTOPILOT_VERSION",
-         tm.SERVO_OUTPUT_RAW: "SERVO_OUTPUT_RAW", tm.ACTUATOR_OUTPUT_STATUS: "ACTUATOR_OUTPUT_STATUS"}
+NAMES = {
+    tm.HEARTBEAT: "HEARTBEAT",
+    tm.SYS_STATUS: "SYS_STATUS",
+    tm.EXTENDED_SYS_STATE: "EXTENDED_SYS_STATE",
+    tm.GLOBAL_POSITION_INT: "GLOBAL_POSITION_INT",
+    tm.LOCAL_POSITION_NED: "LOCAL_POSITION_NED",
+    tm.ATTITUDE: "ATTITUDE",
+    tm.ATTITUDE_QUATERNION: "ATTITUDE_QUATERNION",
+    tm.GPS_RAW_INT: "GPS_RAW_INT",
+    tm.HOME_POSITION: "HOME_POSITION",
+    tm.BATTERY_STATUS: "BATTERY_STATUS",
+    tm.VFR_HUD: "VFR_HUD",
+    tm.ALTITUDE: "ALTITUDE",
+    tm.HIGHRES_IMU: "HIGHRES_IMU",
+    tm.AUTOPILOT_VERSION: "AUTOPILOT_VERSION",
+    tm.SERVO_OUTPUT_RAW: "SERVO_OUTPUT_RAW",
+    tm.ACTUATOR_OUTPUT_STATUS: "ACTUATOR_OUTPUT_STATUS",
+}
 
 
 @pytest.fixture(scope="module")
@@ -100,6 +111,7 @@ def idle():
 
 
 # --------------------------------------------------------------------------- rates
+
 
 def test_every_stream_at_its_table_rate(idle):
     node, counts = idle
@@ -135,13 +147,14 @@ def test_tick_builds_only_what_is_due():
     f.run(0.1)
     built = []
     for s in node.svc._order:
-        s.build = (lambda orig: (lambda t, forced: built.append(t) or orig(t, forced)))(s.build)
+        s.build = (lambda orig: lambda t, forced: built.append(t) or orig(t, forced))(s.build)
     f.run(2.0)
     due_per_s = sum(DEFAULT_RATES_HZ.values())  # about 95 messages a second over 250 ticks
     assert 2 * due_per_s - 5 <= len(built) <= 2 * due_per_s + 5
 
 
 # --------------------------------------------------------------------------- heartbeat
+
 
 def test_heartbeat_fields_and_the_immediate_heartbeat_on_arming():
     f = fly()
@@ -169,11 +182,22 @@ def test_heartbeat_fields_and_the_immediate_heartbeat_on_arming():
     assert hb.base_mode == 1 | 4 | 8 | 16 | 128
 
 
-@pytest.mark.parametrize("mode, flags", [
-    (Mode.MANUAL, 64 | 16), (Mode.STABILIZED, 64 | 16), (Mode.ALTCTL, 64 | 16), (Mode.POSCTL, 64 | 16),
-    (Mode.ACRO, 64), (Mode.ORBIT, 16), (Mode.OFFBOARD, 0), (Mode.AUTO_MISSION, 4 | 8 | 16),
-    (Mode.AUTO_RTL, 4 | 8 | 16), (Mode.AUTO_LAND, 4 | 8 | 16), (Mode.AUTO_TAKEOFF, 4 | 8 | 16),
-])
+@pytest.mark.parametrize(
+    "mode, flags",
+    [
+        (Mode.MANUAL, 64 | 16),
+        (Mode.STABILIZED, 64 | 16),
+        (Mode.ALTCTL, 64 | 16),
+        (Mode.POSCTL, 64 | 16),
+        (Mode.ACRO, 64),
+        (Mode.ORBIT, 16),
+        (Mode.OFFBOARD, 0),
+        (Mode.AUTO_MISSION, 4 | 8 | 16),
+        (Mode.AUTO_RTL, 4 | 8 | 16),
+        (Mode.AUTO_LAND, 4 | 8 | 16),
+        (Mode.AUTO_TAKEOFF, 4 | 8 | 16),
+    ],
+)
 def test_base_mode_flags_per_mode_as_px4(mode, flags):
     ap = Autopilot(Airframe.load("x500"))
     svc = TelemetryService(NodeContext(new_encoder(1), ap))
@@ -196,6 +220,7 @@ def test_gcs_heartbeat_keeps_the_data_link():
 
 
 # --------------------------------------------------------------------------- set interval, request
+
 
 def test_set_message_interval_changes_a_rate_and_minus_one_stops_it():
     f = fly(noise=False)
@@ -231,9 +256,13 @@ def test_request_message_sends_exactly_one():
     svc = node.svc
     svc.set_interval(tm.ATTITUDE, -1, PEER, node.t_us)  # a stopped stream can still be requested
     node.collect(node.t_us)
-    for msg_id, name in ((tm.AUTOPILOT_VERSION, "AUTOPILOT_VERSION"), (tm.HOME_POSITION, "HOME_POSITION"),
-                         (tm.ATTITUDE, "ATTITUDE"), (tm.GPS_RAW_INT, "GPS_RAW_INT"),
-                         (tm.EXTENDED_SYS_STATE, "EXTENDED_SYS_STATE")):
+    for msg_id, name in (
+        (tm.AUTOPILOT_VERSION, "AUTOPILOT_VERSION"),
+        (tm.HOME_POSITION, "HOME_POSITION"),
+        (tm.ATTITUDE, "ATTITUDE"),
+        (tm.GPS_RAW_INT, "GPS_RAW_INT"),
+        (tm.EXTENDED_SYS_STATE, "EXTENDED_SYS_STATE"),
+    ):
         assert svc.request_message(msg_id, PEER, node.t_us, (0.0,) * 6) == tm.ACCEPTED
         box = node.ctx.outbox
         assert [(m.get_type(), to) for m, to in box] == [(name, PEER)]
@@ -247,12 +276,12 @@ def test_request_message_sends_exactly_one():
     node.ctx.outbox.clear()
     # MESSAGE_INTERVAL answers with the interval of param2's message
     assert svc.request_message(tm.MESSAGE_INTERVAL, PEER, node.t_us, (tm.GLOBAL_POSITION_INT,)) == tm.ACCEPTED
-    (mi, _), = node.ctx.outbox
+    ((mi, _),) = node.ctx.outbox
     assert (mi.message_id, mi.interval_us) == (tm.GLOBAL_POSITION_INT, 200_000)
     node.ctx.outbox.clear()
     # PROTOCOL_VERSION (300), which pymavlink lacks, goes out as a valid MAVLink 2 frame
     assert svc.request_message(tm.PROTOCOL_VERSION, PEER, node.t_us, ()) == tm.ACCEPTED
-    (pv, _), = node.ctx.outbox
+    ((pv, _),) = node.ctx.outbox
     frame = pv.pack(node.ctx.mav)
     assert frame[0] == 0xFD and int.from_bytes(frame[7:10], "little") == 300
     assert int.from_bytes(frame[10:12], "little") == 200
@@ -270,11 +299,16 @@ def test_request_before_there_is_anything_to_send_is_denied():
 def test_autopilot_version():
     ap = Autopilot(Airframe.load("x500"))
     av = TelemetryService(NodeContext(new_encoder(7), ap, sysid=7)).autopilot_version()
-    need = (mavlink.MAV_PROTOCOL_CAPABILITY_MAVLINK2 | mavlink.MAV_PROTOCOL_CAPABILITY_MISSION_INT
-            | mavlink.MAV_PROTOCOL_CAPABILITY_COMMAND_INT | mavlink.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE
-            | mavlink.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_LOCAL_NED
-            | mavlink.MAV_PROTOCOL_CAPABILITY_SET_ATTITUDE_TARGET | mavlink.MAV_PROTOCOL_CAPABILITY_MISSION_FENCE
-            | mavlink.MAV_PROTOCOL_CAPABILITY_MISSION_RALLY)
+    need = (
+        mavlink.MAV_PROTOCOL_CAPABILITY_MAVLINK2
+        | mavlink.MAV_PROTOCOL_CAPABILITY_MISSION_INT
+        | mavlink.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
+        | mavlink.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE
+        | mavlink.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_LOCAL_NED
+        | mavlink.MAV_PROTOCOL_CAPABILITY_SET_ATTITUDE_TARGET
+        | mavlink.MAV_PROTOCOL_CAPABILITY_MISSION_FENCE
+        | mavlink.MAV_PROTOCOL_CAPABILITY_MISSION_RALLY
+    )
     assert av.capabilities & need == need
     assert not av.capabilities & mavlink.MAV_PROTOCOL_CAPABILITY_FTP  # not implemented here
     v = av.flight_sw_version
@@ -285,6 +319,7 @@ def test_autopilot_version():
 
 
 # --------------------------------------------------------------------------- values
+
 
 @pytest.fixture(scope="module")
 def flying():
@@ -393,14 +428,18 @@ def test_highres_imu(idle):
 
 # --------------------------------------------------------------------------- health
 
+
 def test_sys_status_health_all_ok_and_the_gps_bit_clears_when_gps_fails():
     f = fly()
     node = Node(f)
     f.run(2.0)
     ss, _ = node.last("SYS_STATUS")
     ready = tm.GYRO | tm.ACCEL | tm.MAG | tm.BARO | tm.GPS | tm.AHRS | tm.MOTORS | tm.PREARM
-    for field in ("onboard_control_sensors_present", "onboard_control_sensors_enabled",
-                  "onboard_control_sensors_health"):
+    for field in (
+        "onboard_control_sensors_present",
+        "onboard_control_sensors_enabled",
+        "onboard_control_sensors_health",
+    ):
         assert getattr(ss, field) & ready == ready, field
     f.sim.sensors.set_fault("gps", "off")
     t_fault = node.t_us
@@ -426,6 +465,7 @@ def test_a_failed_magnetometer_clears_its_bit():
 
 
 # --------------------------------------------------------------------------- statustext
+
 
 def _decode(frames: list[bytes]):
     parser = mavlink.MAVLink(None)
@@ -462,6 +502,7 @@ def test_statustext_for_every_autopilot_event():
 
 
 # --------------------------------------------------------------------------- packing
+
 
 def test_every_message_packs_and_decodes(flying):
     node = flying

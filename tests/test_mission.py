@@ -120,22 +120,34 @@ def test_every_supported_command_validates():
 
 
 def test_fence_and_rally_items_validate():
-    fence = renumber([
-        *(at(0, m.MAV_CMD_NAV_FENCE_POLYGON_VERTEX_INCLUSION, lat, lon, 0.0, frame=m.MAV_FRAME_GLOBAL, param1=4)
-          for lat, lon in ((47.399, 8.543), (47.399, 8.548), (47.396, 8.548), (47.396, 8.543))),
-        *(at(0, m.MAV_CMD_NAV_FENCE_POLYGON_VERTEX_EXCLUSION, lat, lon, 0.0, frame=m.MAV_FRAME_GLOBAL, param1=3)
-          for lat, lon in ((47.3980, 8.5450), (47.3981, 8.5452), (47.3979, 8.5452))),
-        at(0, m.MAV_CMD_NAV_FENCE_CIRCLE_INCLUSION, frame=m.MAV_FRAME_GLOBAL, param1=300.0),
-        at(0, m.MAV_CMD_NAV_FENCE_CIRCLE_EXCLUSION, 47.3985, 8.546, frame=m.MAV_FRAME_GLOBAL, param1=10.0),
-        at(0, m.MAV_CMD_NAV_FENCE_RETURN_POINT, frame=m.MAV_FRAME_GLOBAL_RELATIVE_ALT, alt=20.0),
-    ], FENCE)
+    fence = renumber(
+        [
+            *(
+                at(0, m.MAV_CMD_NAV_FENCE_POLYGON_VERTEX_INCLUSION, lat, lon, 0.0, frame=m.MAV_FRAME_GLOBAL, param1=4)
+                for lat, lon in ((47.399, 8.543), (47.399, 8.548), (47.396, 8.548), (47.396, 8.543))
+            ),
+            *(
+                at(0, m.MAV_CMD_NAV_FENCE_POLYGON_VERTEX_EXCLUSION, lat, lon, 0.0, frame=m.MAV_FRAME_GLOBAL, param1=3)
+                for lat, lon in ((47.3980, 8.5450), (47.3981, 8.5452), (47.3979, 8.5452))
+            ),
+            at(0, m.MAV_CMD_NAV_FENCE_CIRCLE_INCLUSION, frame=m.MAV_FRAME_GLOBAL, param1=300.0),
+            at(0, m.MAV_CMD_NAV_FENCE_CIRCLE_EXCLUSION, 47.3985, 8.546, frame=m.MAV_FRAME_GLOBAL, param1=10.0),
+            at(0, m.MAV_CMD_NAV_FENCE_RETURN_POINT, frame=m.MAV_FRAME_GLOBAL_RELATIVE_ALT, alt=20.0),
+        ],
+        FENCE,
+    )
     assert validate_mission(fence, FENCE) == []
     shapes = Mission(fence, FENCE).fence_shapes()
     assert [type(s) for s in shapes] == [FencePolygon, FencePolygon, FenceCircle, FenceCircle]
     assert shapes[0].inclusion and not shapes[1].inclusion and len(shapes[1].vertices_deg) == 3
     assert shapes[2].radius_m == 300.0 and shapes[3].center_deg == pytest.approx((47.3985, 8.546))
-    rally = renumber([at(0, m.MAV_CMD_NAV_RALLY_POINT, alt=30.0), at(0, m.MAV_CMD_NAV_RALLY_POINT, 47.4, 8.55,
-                                                                       frame=m.MAV_FRAME_GLOBAL, alt=520.0)], RALLY)
+    rally = renumber(
+        [
+            at(0, m.MAV_CMD_NAV_RALLY_POINT, alt=30.0),
+            at(0, m.MAV_CMD_NAV_RALLY_POINT, 47.4, 8.55, frame=m.MAV_FRAME_GLOBAL, alt=520.0),
+        ],
+        RALLY,
+    )
     assert validate_mission(rally, RALLY) == []
 
 
@@ -148,41 +160,44 @@ def one(item):
     return renumber([at(0, m.MAV_CMD_NAV_TAKEOFF), item])
 
 
-@pytest.mark.parametrize("item, result", [
-    (at(0, m.MAV_CMD_NAV_LOITER_TURNS), m.MAV_MISSION_UNSUPPORTED),
-    (at(0, m.MAV_CMD_NAV_LOITER_TO_ALT), m.MAV_MISSION_UNSUPPORTED),
-    (at(0, m.MAV_CMD_NAV_SPLINE_WAYPOINT), m.MAV_MISSION_UNSUPPORTED),
-    (at(0, m.MAV_CMD_NAV_VTOL_TAKEOFF), m.MAV_MISSION_UNSUPPORTED),
-    (cmd(0, m.MAV_CMD_CONDITION_DELAY, 5), m.MAV_MISSION_UNSUPPORTED),
-    (cmd(0, m.MAV_CMD_DO_JUMP_TAG, 1, 1), m.MAV_MISSION_UNSUPPORTED),
-    (cmd(0, 31000), m.MAV_MISSION_UNSUPPORTED),
-    (at(0, m.MAV_CMD_NAV_FENCE_CIRCLE_INCLUSION, param1=100.0), m.MAV_MISSION_UNSUPPORTED),
-    (at(0, m.MAV_CMD_NAV_RALLY_POINT), m.MAV_MISSION_UNSUPPORTED),
-    (at(0, WP, frame=m.MAV_FRAME_LOCAL_NED), m.MAV_MISSION_UNSUPPORTED_FRAME),
-    (at(0, WP, frame=m.MAV_FRAME_GLOBAL_TERRAIN_ALT), m.MAV_MISSION_UNSUPPORTED_FRAME),
-    (at(0, WP, frame=m.MAV_FRAME_MISSION), m.MAV_MISSION_UNSUPPORTED_FRAME),
-    (cmd(0, m.MAV_CMD_DO_SET_HOME, 0), m.MAV_MISSION_UNSUPPORTED_FRAME),  # a location needs a global frame
-    (cmd(0, m.MAV_CMD_DO_CHANGE_SPEED, 1, 5, frame=m.MAV_FRAME_BODY_FRD), m.MAV_MISSION_UNSUPPORTED_FRAME),
-    (at(0, WP, lat=90.5), m.MAV_MISSION_INVALID_PARAM5_X),
-    (at(0, WP, lat=-91.0), m.MAV_MISSION_INVALID_PARAM5_X),
-    (at(0, WP, lon=180.5), m.MAV_MISSION_INVALID_PARAM6_Y),
-    (at(0, m.MAV_CMD_NAV_LAND, lon=-200.0), m.MAV_MISSION_INVALID_PARAM6_Y),
-    (at(0, WP, alt=NAN), m.MAV_MISSION_INVALID_PARAM7),
-    (at(0, m.MAV_CMD_NAV_TAKEOFF, alt=math.inf), m.MAV_MISSION_INVALID_PARAM7),
-    (at(0, WP, param1=-1.0), m.MAV_MISSION_INVALID_PARAM1),
-    (at(0, WP, param2=NAN), m.MAV_MISSION_INVALID_PARAM2),
-    (at(0, m.MAV_CMD_NAV_LOITER_TIME, param1=NAN), m.MAV_MISSION_INVALID_PARAM1),
-    (cmd(0, m.MAV_CMD_NAV_DELAY, -1, 12, 0, 0), m.MAV_MISSION_INVALID_PARAM1),
-    (cmd(0, m.MAV_CMD_DO_JUMP, 5, 1), m.MAV_MISSION_INVALID_PARAM1),  # beyond the 2 items
-    (cmd(0, m.MAV_CMD_DO_JUMP, -1, 1), m.MAV_MISSION_INVALID_PARAM1),
-    (cmd(0, m.MAV_CMD_DO_JUMP, 0.5, 1), m.MAV_MISSION_INVALID_PARAM1),
-    (cmd(0, m.MAV_CMD_DO_JUMP, 1, 1), m.MAV_MISSION_INVALID_PARAM1),  # to itself
-    (cmd(0, m.MAV_CMD_DO_JUMP, 0, -2), m.MAV_MISSION_INVALID_PARAM2),
-    (cmd(0, m.MAV_CMD_DO_CHANGE_SPEED, 1, NAN), m.MAV_MISSION_INVALID_PARAM2),
-    (cmd(0, m.MAV_CMD_CONDITION_YAW, NAN, 0, 0, 0), m.MAV_MISSION_INVALID_PARAM1),
-    (cmd(0, m.MAV_CMD_CONDITION_YAW, 90, 0, 2, 0), m.MAV_MISSION_INVALID_PARAM3),
-    (cmd(0, m.MAV_CMD_CONDITION_YAW, 90, 0, 1, 3), m.MAV_MISSION_INVALID_PARAM4),
-])
+@pytest.mark.parametrize(
+    "item, result",
+    [
+        (at(0, m.MAV_CMD_NAV_LOITER_TURNS), m.MAV_MISSION_UNSUPPORTED),
+        (at(0, m.MAV_CMD_NAV_LOITER_TO_ALT), m.MAV_MISSION_UNSUPPORTED),
+        (at(0, m.MAV_CMD_NAV_SPLINE_WAYPOINT), m.MAV_MISSION_UNSUPPORTED),
+        (at(0, m.MAV_CMD_NAV_VTOL_TAKEOFF), m.MAV_MISSION_UNSUPPORTED),
+        (cmd(0, m.MAV_CMD_CONDITION_DELAY, 5), m.MAV_MISSION_UNSUPPORTED),
+        (cmd(0, m.MAV_CMD_DO_JUMP_TAG, 1, 1), m.MAV_MISSION_UNSUPPORTED),
+        (cmd(0, 31000), m.MAV_MISSION_UNSUPPORTED),
+        (at(0, m.MAV_CMD_NAV_FENCE_CIRCLE_INCLUSION, param1=100.0), m.MAV_MISSION_UNSUPPORTED),
+        (at(0, m.MAV_CMD_NAV_RALLY_POINT), m.MAV_MISSION_UNSUPPORTED),
+        (at(0, WP, frame=m.MAV_FRAME_LOCAL_NED), m.MAV_MISSION_UNSUPPORTED_FRAME),
+        (at(0, WP, frame=m.MAV_FRAME_GLOBAL_TERRAIN_ALT), m.MAV_MISSION_UNSUPPORTED_FRAME),
+        (at(0, WP, frame=m.MAV_FRAME_MISSION), m.MAV_MISSION_UNSUPPORTED_FRAME),
+        (cmd(0, m.MAV_CMD_DO_SET_HOME, 0), m.MAV_MISSION_UNSUPPORTED_FRAME),  # a location needs a global frame
+        (cmd(0, m.MAV_CMD_DO_CHANGE_SPEED, 1, 5, frame=m.MAV_FRAME_BODY_FRD), m.MAV_MISSION_UNSUPPORTED_FRAME),
+        (at(0, WP, lat=90.5), m.MAV_MISSION_INVALID_PARAM5_X),
+        (at(0, WP, lat=-91.0), m.MAV_MISSION_INVALID_PARAM5_X),
+        (at(0, WP, lon=180.5), m.MAV_MISSION_INVALID_PARAM6_Y),
+        (at(0, m.MAV_CMD_NAV_LAND, lon=-200.0), m.MAV_MISSION_INVALID_PARAM6_Y),
+        (at(0, WP, alt=NAN), m.MAV_MISSION_INVALID_PARAM7),
+        (at(0, m.MAV_CMD_NAV_TAKEOFF, alt=math.inf), m.MAV_MISSION_INVALID_PARAM7),
+        (at(0, WP, param1=-1.0), m.MAV_MISSION_INVALID_PARAM1),
+        (at(0, WP, param2=NAN), m.MAV_MISSION_INVALID_PARAM2),
+        (at(0, m.MAV_CMD_NAV_LOITER_TIME, param1=NAN), m.MAV_MISSION_INVALID_PARAM1),
+        (cmd(0, m.MAV_CMD_NAV_DELAY, -1, 12, 0, 0), m.MAV_MISSION_INVALID_PARAM1),
+        (cmd(0, m.MAV_CMD_DO_JUMP, 5, 1), m.MAV_MISSION_INVALID_PARAM1),  # beyond the 2 items
+        (cmd(0, m.MAV_CMD_DO_JUMP, -1, 1), m.MAV_MISSION_INVALID_PARAM1),
+        (cmd(0, m.MAV_CMD_DO_JUMP, 0.5, 1), m.MAV_MISSION_INVALID_PARAM1),
+        (cmd(0, m.MAV_CMD_DO_JUMP, 1, 1), m.MAV_MISSION_INVALID_PARAM1),  # to itself
+        (cmd(0, m.MAV_CMD_DO_JUMP, 0, -2), m.MAV_MISSION_INVALID_PARAM2),
+        (cmd(0, m.MAV_CMD_DO_CHANGE_SPEED, 1, NAN), m.MAV_MISSION_INVALID_PARAM2),
+        (cmd(0, m.MAV_CMD_CONDITION_YAW, NAN, 0, 0, 0), m.MAV_MISSION_INVALID_PARAM1),
+        (cmd(0, m.MAV_CMD_CONDITION_YAW, 90, 0, 2, 0), m.MAV_MISSION_INVALID_PARAM3),
+        (cmd(0, m.MAV_CMD_CONDITION_YAW, 90, 0, 1, 3), m.MAV_MISSION_INVALID_PARAM4),
+    ],
+)
 def test_refusals_carry_their_result_code(item, result):
     items = one(item)
     assert codes(items) == [(1, result)]
@@ -196,8 +211,13 @@ def test_refusals_carry_their_result_code(item, result):
 def test_result_codes_are_the_mavlink_enum():
     # the brief guessed some numbers; these are MAV_MISSION_RESULT's
     assert (m.MAV_MISSION_UNSUPPORTED_FRAME, m.MAV_MISSION_UNSUPPORTED, m.MAV_MISSION_NO_SPACE) == (2, 3, 4)
-    assert (m.MAV_MISSION_INVALID_PARAM1, m.MAV_MISSION_INVALID_PARAM5_X, m.MAV_MISSION_INVALID_PARAM6_Y,
-            m.MAV_MISSION_INVALID_PARAM7, m.MAV_MISSION_INVALID_SEQUENCE) == (6, 10, 11, 12, 13)
+    assert (
+        m.MAV_MISSION_INVALID_PARAM1,
+        m.MAV_MISSION_INVALID_PARAM5_X,
+        m.MAV_MISSION_INVALID_PARAM6_Y,
+        m.MAV_MISSION_INVALID_PARAM7,
+        m.MAV_MISSION_INVALID_SEQUENCE,
+    ) == (6, 10, 11, 12, 13)
 
 
 def test_sequence_numbers_must_run_0_to_n_minus_1():
@@ -228,16 +248,25 @@ def vertex(lat, lon, n, command=m.MAV_CMD_NAV_FENCE_POLYGON_VERTEX_INCLUSION):
     return at(0, command, lat, lon, 0.0, frame=m.MAV_FRAME_GLOBAL, param1=n)
 
 
-@pytest.mark.parametrize("fence, bad_seq", [
-    ([vertex(47.39, 8.54, 2), vertex(47.40, 8.54, 2)], 0),  # fewer than 3 vertices
-    ([vertex(47.39, 8.54, 3.5)] * 3, 0),  # not a whole count
-    ([vertex(47.39, 8.54, 4), vertex(47.40, 8.54, 4), vertex(47.40, 8.55, 3)], 2),  # count changes
-    ([vertex(47.39, 8.54, 3), vertex(47.40, 8.54, 3),
-      vertex(47.40, 8.55, 3, m.MAV_CMD_NAV_FENCE_POLYGON_VERTEX_EXCLUSION)], 2),  # type changes
-    ([vertex(47.39, 8.54, 4), vertex(47.40, 8.54, 4), vertex(47.40, 8.55, 4)], 2),  # incomplete at the end
-    ([at(0, m.MAV_CMD_NAV_FENCE_CIRCLE_INCLUSION, frame=m.MAV_FRAME_GLOBAL, param1=0.0)], 0),
-    ([at(0, m.MAV_CMD_NAV_FENCE_CIRCLE_EXCLUSION, frame=m.MAV_FRAME_GLOBAL, param1=-5.0)], 0),
-])
+@pytest.mark.parametrize(
+    "fence, bad_seq",
+    [
+        ([vertex(47.39, 8.54, 2), vertex(47.40, 8.54, 2)], 0),  # fewer than 3 vertices
+        ([vertex(47.39, 8.54, 3.5)] * 3, 0),  # not a whole count
+        ([vertex(47.39, 8.54, 4), vertex(47.40, 8.54, 4), vertex(47.40, 8.55, 3)], 2),  # count changes
+        (
+            [
+                vertex(47.39, 8.54, 3),
+                vertex(47.40, 8.54, 3),
+                vertex(47.40, 8.55, 3, m.MAV_CMD_NAV_FENCE_POLYGON_VERTEX_EXCLUSION),
+            ],
+            2,
+        ),  # type changes
+        ([vertex(47.39, 8.54, 4), vertex(47.40, 8.54, 4), vertex(47.40, 8.55, 4)], 2),  # incomplete at the end
+        ([at(0, m.MAV_CMD_NAV_FENCE_CIRCLE_INCLUSION, frame=m.MAV_FRAME_GLOBAL, param1=0.0)], 0),
+        ([at(0, m.MAV_CMD_NAV_FENCE_CIRCLE_EXCLUSION, frame=m.MAV_FRAME_GLOBAL, param1=-5.0)], 0),
+    ],
+)
 def test_malformed_fences_are_refused(fence, bad_seq):
     items = renumber(fence, FENCE)
     problems = validate_mission(items, FENCE)
@@ -253,14 +282,16 @@ def test_fence_vertex_outside_the_globe_is_refused():
 
 # ---- DO_JUMP resolution ----
 def test_flight_order_follows_px4_jump_semantics():
-    items = renumber([
-        at(0, m.MAV_CMD_NAV_TAKEOFF),              # 0
-        at(0, WP),                                 # 1
-        at(0, WP),                                 # 2
-        cmd(0, m.MAV_CMD_DO_JUMP, 2, 1),           # 3: inner loop, once more
-        cmd(0, m.MAV_CMD_DO_JUMP, 1, 1),           # 4: outer loop, once more
-        cmd(0, m.MAV_CMD_NAV_RETURN_TO_LAUNCH),    # 5
-    ])
+    items = renumber(
+        [
+            at(0, m.MAV_CMD_NAV_TAKEOFF),  # 0
+            at(0, WP),  # 1
+            at(0, WP),  # 2
+            cmd(0, m.MAV_CMD_DO_JUMP, 2, 1),  # 3: inner loop, once more
+            cmd(0, m.MAV_CMD_DO_JUMP, 1, 1),  # 4: outer loop, once more
+            cmd(0, m.MAV_CMD_NAV_RETURN_TO_LAUNCH),  # 5
+        ]
+    )
     mission = Mission(items)
     # counts last for the run, as PX4: the inner loop is not re-armed by the outer one
     assert [it.seq for it in mission.flight_order()] == [0, 1, 2, 2, 1, 2, 5]
@@ -297,7 +328,9 @@ def test_square_plan_parses_into_items_fence_and_rally():
     )
     assert all(it.frame == m.MAV_FRAME_GLOBAL and it.mission_type == FENCE for it in plan.fence)
     assert [(it.command, it.lat_deg, it.lon_deg, it.z, it.frame) for it in plan.rally] == [
-        (5100, 47.3985, 8.5448, 30.0, rel), (5100, 47.397, 8.5465, 30.0, rel)]
+        (5100, 47.3985, 8.5448, 30.0, rel),
+        (5100, 47.397, 8.5465, 30.0, rel),
+    ]
     assert validate_mission(plan.rally, RALLY) == []
 
 
@@ -357,33 +390,48 @@ def item(doc, i):
     return doc["mission"]["items"][i]
 
 
-@pytest.mark.parametrize("change, where, result", [
-    (lambda d: d.update(fileType="Mission"), "fileType", None),
-    (lambda d: d.update(version=2), "version", None),
-    (lambda d: d["mission"].update(version=1), "mission.version", None),
-    (lambda d: d["mission"].pop("items"), "mission.items", None),
-    (lambda d: item(d, 1).update(params=[1, 2, 3]), "mission.items[1].params", None),
-    (lambda d: item(d, 1)["params"].__setitem__(2, "x"), "mission.items[1].params[2]", None),
-    (lambda d: item(d, 2)["params"].__setitem__(4, None), "mission.items[2].params[4]", None),
-    (lambda d: item(d, 2).update(command="16"), "mission.items[2].command", None),
-    (lambda d: item(d, 2).update(type="Waypoint"), "mission.items[2].type", None),
-    (lambda d: item(d, 3).update(doJumpId=2), "mission.items[3].doJumpId", None),
-    (lambda d: item(d, 7)["params"].__setitem__(0, 42), "mission.items[7].params[0]", m.MAV_MISSION_INVALID_PARAM1),
-    (lambda d: item(d, 2)["params"].__setitem__(4, 95.0), "mission.items[2]", m.MAV_MISSION_INVALID_PARAM5_X),
-    (lambda d: item(d, 2).update(frame=10), "mission.items[2]", m.MAV_MISSION_UNSUPPORTED_FRAME),
-    (lambda d: item(d, 2).update(command=18), "mission.items[2]", m.MAV_MISSION_UNSUPPORTED),
-    (lambda d: d["mission"].update(plannedHomePosition=[47.0, 8.0]), "mission.plannedHomePosition", None),
-    (lambda d: d["geoFence"]["polygons"][0]["polygon"].__delitem__(slice(2, None)),
-     "geoFence.polygons[0].polygon[0]", m.MAV_MISSION_INVALID_PARAM1),
-    (lambda d: d["geoFence"]["polygons"][0]["polygon"].__setitem__(1, [47.0]), "geoFence.polygons[0].polygon[1]",
-     None),
-    (lambda d: d["geoFence"]["circles"][0]["circle"].update(radius=0), "geoFence.circles[0].circle",
-     m.MAV_MISSION_INVALID_PARAM1),
-    (lambda d: d["geoFence"].update(version=1), "geoFence.version", None),
-    (lambda d: d["rallyPoints"]["points"].__setitem__(0, [47.0, 8.0]), "rallyPoints.points[0]", None),
-    (lambda d: d["rallyPoints"]["points"].__setitem__(1, [47.0, 190.0, 30.0]), "rallyPoints.points[1]",
-     m.MAV_MISSION_INVALID_PARAM6_Y),
-])
+@pytest.mark.parametrize(
+    "change, where, result",
+    [
+        (lambda d: d.update(fileType="Mission"), "fileType", None),
+        (lambda d: d.update(version=2), "version", None),
+        (lambda d: d["mission"].update(version=1), "mission.version", None),
+        (lambda d: d["mission"].pop("items"), "mission.items", None),
+        (lambda d: item(d, 1).update(params=[1, 2, 3]), "mission.items[1].params", None),
+        (lambda d: item(d, 1)["params"].__setitem__(2, "x"), "mission.items[1].params[2]", None),
+        (lambda d: item(d, 2)["params"].__setitem__(4, None), "mission.items[2].params[4]", None),
+        (lambda d: item(d, 2).update(command="16"), "mission.items[2].command", None),
+        (lambda d: item(d, 2).update(type="Waypoint"), "mission.items[2].type", None),
+        (lambda d: item(d, 3).update(doJumpId=2), "mission.items[3].doJumpId", None),
+        (lambda d: item(d, 7)["params"].__setitem__(0, 42), "mission.items[7].params[0]", m.MAV_MISSION_INVALID_PARAM1),
+        (lambda d: item(d, 2)["params"].__setitem__(4, 95.0), "mission.items[2]", m.MAV_MISSION_INVALID_PARAM5_X),
+        (lambda d: item(d, 2).update(frame=10), "mission.items[2]", m.MAV_MISSION_UNSUPPORTED_FRAME),
+        (lambda d: item(d, 2).update(command=18), "mission.items[2]", m.MAV_MISSION_UNSUPPORTED),
+        (lambda d: d["mission"].update(plannedHomePosition=[47.0, 8.0]), "mission.plannedHomePosition", None),
+        (
+            lambda d: d["geoFence"]["polygons"][0]["polygon"].__delitem__(slice(2, None)),
+            "geoFence.polygons[0].polygon[0]",
+            m.MAV_MISSION_INVALID_PARAM1,
+        ),
+        (
+            lambda d: d["geoFence"]["polygons"][0]["polygon"].__setitem__(1, [47.0]),
+            "geoFence.polygons[0].polygon[1]",
+            None,
+        ),
+        (
+            lambda d: d["geoFence"]["circles"][0]["circle"].update(radius=0),
+            "geoFence.circles[0].circle",
+            m.MAV_MISSION_INVALID_PARAM1,
+        ),
+        (lambda d: d["geoFence"].update(version=1), "geoFence.version", None),
+        (lambda d: d["rallyPoints"]["points"].__setitem__(0, [47.0, 8.0]), "rallyPoints.points[0]", None),
+        (
+            lambda d: d["rallyPoints"]["points"].__setitem__(1, [47.0, 190.0, 30.0]),
+            "rallyPoints.points[1]",
+            m.MAV_MISSION_INVALID_PARAM6_Y,
+        ),
+    ],
+)
 def test_bad_plans_name_the_file_and_the_json_path(change, where, result):
     with pytest.raises(PlanError) as e:
         parse_plan(edited(change), source="mine.plan")
@@ -394,8 +442,14 @@ def test_bad_plans_name_the_file_and_the_json_path(change, where, result):
 
 def test_unsupported_complex_items_are_refused_clearly():
     def corridor(d):
-        d["mission"]["items"][2] = {"type": "ComplexItem", "complexItemType": "CorridorScan", "version": 2,
-                                    "TransectStyleComplexItem": {"Items": []}, "polyline": []}
+        d["mission"]["items"][2] = {
+            "type": "ComplexItem",
+            "complexItemType": "CorridorScan",
+            "version": 2,
+            "TransectStyleComplexItem": {"Items": []},
+            "polyline": [],
+        }
+
     with pytest.raises(PlanError, match=r"mine.plan: mission.items\[2\]: complex item 'CorridorScan' is not supported"):
         parse_plan(edited(corridor), source="mine.plan")
     doc = json.loads((DATA / "survey.plan").read_text())

@@ -17,8 +17,9 @@ ON = MotorCheckConfig(enabled=True, command_threshold=0.2, timeout_us=100_000)  
 
 # ---- ESC telemetry -------------------------------------------------------------------------------
 def test_esc_telemetry_reports_every_rotor_at_50_hz_once_attached():
-    sim = Simulation(Airframe.load("x500"), Environment(), SensorConfig.noise_free(),
-                     rotor_speeds=(500.0, 510.0, 520.0, 530.0))
+    sim = Simulation(
+        Airframe.load("x500"), Environment(), SensorConfig.noise_free(), rotor_speeds=(500.0, 510.0, 520.0, 530.0)
+    )
     readings = [r for _ in range(100) for r in sim.step((0.5,) * 4)]
     assert not [r for r in readings if isinstance(r, EscReading)]  # no source: no ESC telemetry
     sim.sensors.attach_esc(lambda: sim.vehicle.state.rotor_speeds)
@@ -53,6 +54,7 @@ def test_esc_telemetry_changes_no_other_reading():
         if attach:
             sim.sensors.attach_esc(lambda: sim.vehicle.state.rotor_speeds)
         return [r for _ in range(500) for r in sim.step((0.0,) * 4) if not isinstance(r, EscReading)]
+
     assert run(True) == run(False)
 
 
@@ -124,6 +126,7 @@ def tilt_deg(state) -> float:
 @pytest.mark.parametrize("motor", [0, 3])
 def test_hexa_loses_a_motor_holds_position_and_lands_under_control(motor):
     from inline_airframes import hexa_airframe
+
     f = fly(airframe=hexa_airframe())  # noise and the EKF, as sitl run flies
     takeoff(f, 10.0)
     f.run(2.0)
@@ -151,6 +154,7 @@ def test_hexa_loses_a_motor_holds_position_and_lands_under_control(motor):
 def test_hexa_without_failure_handling_falls():
     """CA_FAILURE_MODE 0: the full allocation keeps asking for the dead motor and the hexa flips."""
     from inline_airframes import hexa_airframe
+
     f = fly(airframe=hexa_airframe(), params={"CA_FAILURE_MODE": 0}, noise=False)
     takeoff(f, 10.0)
     f.sim.vehicle.motor_failed[0] = True

@@ -29,23 +29,37 @@ HEXA_X = [(90, "cw"), (-90, "ccw"), (-30, "cw"), (150, "ccw"), (30, "ccw"), (-15
 OCTO_X = [(22.5 + 45 * i, "ccw" if i % 2 == 0 else "cw") for i in range(8)]
 
 
-def airframe(rotors, inertia=(0.03, 0.03, 0.055), mass_kg=2.5, com_offset_frd=(0.0, 0.0, 0.0), tilt_rad=0.0,
-             **motors) -> Airframe:
+def airframe(
+    rotors, inertia=(0.03, 0.03, 0.055), mass_kg=2.5, com_offset_frd=(0.0, 0.0, 0.0), tilt_rad=0.0, **motors
+) -> Airframe:
     """A frame with rotors at (angle deg from the nose, spin) on arms of ARM m. tilt_rad leans each
     rotor's axis about its arm, CCW rotors one way and CW ones the other (the tangential tilt of
     tilted hexas: the lean adds to each rotor's yaw moment, and alternate leans cancel sideways)."""
     rows = []
     for deg, spin in rotors:
         th = math.radians(deg)
-        row = {"position_frd_m": [ARM * math.cos(th) - com_offset_frd[0], ARM * math.sin(th) - com_offset_frd[1],
-                                  -com_offset_frd[2]], "spin": spin}
+        row = {
+            "position_frd_m": [
+                ARM * math.cos(th) - com_offset_frd[0],
+                ARM * math.sin(th) - com_offset_frd[1],
+                -com_offset_frd[2],
+            ],
+            "spin": spin,
+        }
         if tilt_rad:
             s = 1 if spin == "ccw" else -1
             e_t = (-math.sin(th), math.cos(th), 0.0)  # tangential (counter-clockwise seen from above)
             row["axis_frd"] = [s * math.sin(tilt_rad) * e_t[0], s * math.sin(tilt_rad) * e_t[1], -math.cos(tilt_rad)]
         rows.append(row)
-    m = {"thrust_coefficient_n_s2_rad2": KF, "moment_per_thrust_m": KM, "speed_min_rad_s": 100.0,
-         "speed_max_rad_s": 1000.0, "time_constant_up_s": 0.0125, "time_constant_down_s": 0.025, **motors}
+    m = {
+        "thrust_coefficient_n_s2_rad2": KF,
+        "moment_per_thrust_m": KM,
+        "speed_min_rad_s": 100.0,
+        "speed_max_rad_s": 1000.0,
+        "time_constant_up_s": 0.0125,
+        "time_constant_down_s": 0.025,
+        **motors,
+    }
     body = {"mass_kg": mass_kg, "inertia_kg_m2": list(inertia)}
     return Airframe.from_dict({"name": f"test{len(rotors)}", "body": body, "motors": m, "rotors": rows})
 
@@ -116,9 +130,7 @@ def test_hexa_moments_per_rotor_match_the_hand_computed_effectiveness():
     yaw   spin k_m k_f (CCW +): -, +, -, +, +, -;  force z: -k_f each."""
     af = airframe(HEXA_X)
     a, b = ARM / 2, ARM * math.sqrt(3) / 2
-    hand = KF * np.array([[-ARM, ARM, a, -a, -a, a],
-                          [0.0, 0.0, b, -b, b, -b],
-                          [-KM, KM, -KM, KM, KM, -KM]])
+    hand = KF * np.array([[-ARM, ARM, a, -a, -a, a], [0.0, 0.0, b, -b, b, -b], [-KM, KM, -KM, KM, KM, -KM]])
     np.testing.assert_allclose(np.array(af.moment_matrix), hand, rtol=1e-12, atol=1e-15)
     w = 600.0
     for i in range(6):
@@ -183,8 +195,9 @@ def test_tilted_hexa_hovers_in_place():
 
 def x500_flight(x500):
     env = Environment(wind=WindConfig((4.0, -2.0, 0.0), "moderate", (Gust(0.5, 1.0, (3.0, 0.0, 0.0)),)))
-    v = Vehicle(x500, env, position_ned=(0, 0, -20), rotor_speeds=[x500.hover_speed_rad_s] * 4, seed=5,
-                battery=x500.battery)
+    v = Vehicle(
+        x500, env, position_ned=(0, 0, -20), rotor_speeds=[x500.hover_speed_rad_s] * 4, seed=5, battery=x500.battery
+    )
     h, trace = x500.hover_command, []
     for k in range(2000):
         if k % 4 == 0:  # a 250 Hz controller: the motors lag behind every new command
@@ -204,8 +217,9 @@ def test_general_n_rotor_code_flies_the_x500_bit_for_bit_as_the_unrolled_quad(x5
 
 def test_motor_count_follows_the_airframe():
     af = airframe(HEXA_X)
-    sim = Simulation(af, Environment(), SensorConfig.noise_free(), position_ned=(0, 0, -10),
-                     rotor_speeds=af.hover_speeds_rad_s)
+    sim = Simulation(
+        af, Environment(), SensorConfig.noise_free(), position_ned=(0, 0, -10), rotor_speeds=af.hover_speeds_rad_s
+    )
     assert len(sim.commands) == 6 and all(math.isnan(u) for u in sim.commands)  # stopped until commanded
     sim.step()
     assert len(sim.truth().position_ned) == 3 and len(sim.vehicle.packed_state) == 19

@@ -52,7 +52,7 @@ def test_stream_is_standard_normal():
 
 
 def test_name_key_is_stable():
-    assert name_key("imu") == 0x487bb9e4  # CRC-32, the same in every process
+    assert name_key("imu") == 0x487BB9E4  # CRC-32, the same in every process
 
 
 def test_seed_validation():
@@ -61,4 +61,3 @@ def test_seed_validation():
             RunRandom(bad)
     with pytest.raises(ValueError):
         RunRandom(1).generator("")
-

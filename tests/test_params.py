@@ -136,11 +136,9 @@ def test_x500_defaults_applied(x500_defs):
     assert x500["MPC_THR_HOVER"] == 0.59  # the x500's hover thrust fraction, 0.592 (x500.toml)
     assert x500["NAV_DLL_ACT"] == 2
     assert x500["CA_ROTOR_COUNT"] == 4
-    rotors = [(x500[f"CA_ROTOR{i}_PX"], x500[f"CA_ROTOR{i}_PY"], x500[f"CA_ROTOR{i}_KM"])
-              for i in range(4)]
+    rotors = [(x500[f"CA_ROTOR{i}_PX"], x500[f"CA_ROTOR{i}_PY"], x500[f"CA_ROTOR{i}_KM"]) for i in range(4)]
     # derived from x500.toml's rotor positions and spins (km = +-moment_per_thrust_m, + for CCW)
-    assert rotors == [(0.174, 0.174, 0.016), (-0.174, -0.174, 0.016), (0.174, -0.174, -0.016),
-                      (-0.174, 0.174, -0.016)]
+    assert rotors == [(0.174, 0.174, 0.016), (-0.174, -0.174, 0.016), (0.174, -0.174, -0.016), (-0.174, 0.174, -0.016)]
     assert x500["RTL_RETURN_ALT"] == generic["RTL_RETURN_ALT"] == 60.0  # the TSV's default wins
 
 
@@ -206,23 +204,26 @@ def test_limits_compare_as_float32(store):
     assert store.set("MPC_THR_HOVER", max_f32).ok
 
 
-@pytest.mark.parametrize("name, value, status", [
-    ("MPC_THR_HOVER", 0.81, SetStatus.ABOVE_MAX),
-    ("MPC_THR_HOVER", 0.05, SetStatus.BELOW_MIN),
-    ("MPC_THR_HOVER", math.nan, SetStatus.NOT_FINITE),
-    ("MPC_THR_HOVER", math.inf, SetStatus.NOT_FINITE),
-    ("RTL_RETURN_ALT", 1e39, SetStatus.NOT_FINITE),  # finite double, no float32
-    ("MPC_THR_HOVER", "0.5", SetStatus.WRONG_TYPE),
-    ("MPC_THR_HOVER", None, SetStatus.WRONG_TYPE),
-    ("COM_RC_IN_MODE", True, SetStatus.WRONG_TYPE),
-    ("COM_RC_IN_MODE", 1.5, SetStatus.NOT_INTEGRAL),
-    ("COM_RC_IN_MODE", math.nan, SetStatus.NOT_INTEGRAL),
-    ("COM_RC_IN_MODE", 5, SetStatus.ABOVE_MAX),
-    ("SYS_AUTOSTART", -1, SetStatus.BELOW_MIN),
-    ("COM_ARM_AUTH_ID", 2**31, SetStatus.ABOVE_MAX),  # unbounded, but INT32
-    ("NAV_DLL_ACT", 4, SetStatus.NOT_IN_VALUES),  # in 0..6, but PX4 has no action 4
-    ("NO_SUCH_PARAM", 1, SetStatus.UNKNOWN_NAME),
-])
+@pytest.mark.parametrize(
+    "name, value, status",
+    [
+        ("MPC_THR_HOVER", 0.81, SetStatus.ABOVE_MAX),
+        ("MPC_THR_HOVER", 0.05, SetStatus.BELOW_MIN),
+        ("MPC_THR_HOVER", math.nan, SetStatus.NOT_FINITE),
+        ("MPC_THR_HOVER", math.inf, SetStatus.NOT_FINITE),
+        ("RTL_RETURN_ALT", 1e39, SetStatus.NOT_FINITE),  # finite double, no float32
+        ("MPC_THR_HOVER", "0.5", SetStatus.WRONG_TYPE),
+        ("MPC_THR_HOVER", None, SetStatus.WRONG_TYPE),
+        ("COM_RC_IN_MODE", True, SetStatus.WRONG_TYPE),
+        ("COM_RC_IN_MODE", 1.5, SetStatus.NOT_INTEGRAL),
+        ("COM_RC_IN_MODE", math.nan, SetStatus.NOT_INTEGRAL),
+        ("COM_RC_IN_MODE", 5, SetStatus.ABOVE_MAX),
+        ("SYS_AUTOSTART", -1, SetStatus.BELOW_MIN),
+        ("COM_ARM_AUTH_ID", 2**31, SetStatus.ABOVE_MAX),  # unbounded, but INT32
+        ("NAV_DLL_ACT", 4, SetStatus.NOT_IN_VALUES),  # in 0..6, but PX4 has no action 4
+        ("NO_SUCH_PARAM", 1, SetStatus.UNKNOWN_NAME),
+    ],
+)
 def test_refused_set_changes_nothing(x500_defs, state_file, name, value, status):
     store = ParamStore(x500_defs, state_file)
     rec = Recorder()
@@ -353,17 +354,21 @@ def test_corrupt_state_file_gives_defaults_and_a_warning(x500_defs, state_file, 
 
 def test_bad_lines_are_skipped_and_good_ones_kept(x500_defs, state_file, caplog):
     state_file.parent.mkdir(parents=True)
-    state_file.write_text("\n".join([
-        "# comment",
-        "MPC_XY_VEL_MAX\tREAL32\t9.5",        # good
-        "NO_SUCH_PARAM\tINT32\t1",           # unknown name
-        "COM_RC_IN_MODE\tREAL32\t1.0",       # type changed
-        "MPC_THR_HOVER\tREAL32\t0.95",       # above max
-        "NAV_DLL_ACT\tINT32\tfour",          # not a number
-        "MPC_LAND_SPEED\tREAL32\tnan",       # not finite
-        "just some words",                   # not three columns
-        "",
-    ]))
+    state_file.write_text(
+        "\n".join(
+            [
+                "# comment",
+                "MPC_XY_VEL_MAX\tREAL32\t9.5",  # good
+                "NO_SUCH_PARAM\tINT32\t1",  # unknown name
+                "COM_RC_IN_MODE\tREAL32\t1.0",  # type changed
+                "MPC_THR_HOVER\tREAL32\t0.95",  # above max
+                "NAV_DLL_ACT\tINT32\tfour",  # not a number
+                "MPC_LAND_SPEED\tREAL32\tnan",  # not finite
+                "just some words",  # not three columns
+                "",
+            ]
+        )
+    )
     with caplog.at_level(logging.WARNING, logger="firmware_bridge.params"):
         store = ParamStore(x500_defs, state_file)
     assert store.get("MPC_XY_VEL_MAX") == 9.5

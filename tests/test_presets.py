@@ -102,13 +102,13 @@ README = Path(__file__).resolve().parents[1] / "README.md"
 def _readme_example() -> str:
     text = README.read_text()
     start = text.index("### Add your own airframe")
-    block = text[text.index("```toml\n", start) + len("```toml\n"):]
-    return block[:block.index("```")]
+    block = text[text.index("```toml\n", start) + len("```toml\n") :]
+    return block[: block.index("```")]
 
 
 def _readme_error_rows() -> list[tuple[str, str]]:
     text = README.read_text()
-    table = text[text.index("| change | error |"):]
+    table = text[text.index("| change | error |") :]
     rows = []
     for line in table.splitlines()[2:]:
         if not line.startswith("|"):
@@ -143,7 +143,7 @@ def _nth_replace(text: str, old: str, new: str, n: int) -> str:
     i = -1
     for _ in range(n):
         i = text.index(old, i + 1)
-    return text[:i] + new + text[i + len(old):]
+    return text[:i] + new + text[i + len(old) :]
 
 
 def test_every_error_in_the_readme_is_the_error_a_user_gets(tmp_path):

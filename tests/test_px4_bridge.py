@@ -26,11 +26,11 @@ from pymavlink import mavutil
 from pymavlink.dialects.v20 import common as M
 
 from firmware_bridge.external import PX4_ACCEL_LSB_M_S2, commands_from_outputs, sensor_config
-from sitl.faults import parse_injection
 from firmware_bridge.px4.actuators import ActuatorMapper
 from firmware_bridge.px4.messages import BARO_BITS, FULL_RESET_BIT, MAG_BITS, HilSensorState
 from sitl import Airframe, Home
 from sitl.atmosphere import isa
+from sitl.faults import parse_injection
 
 pytestmark = pytest.mark.timeout(120)
 ROOT = Path(__file__).resolve().parent.parent
@@ -87,7 +87,7 @@ class ScriptedPx4:
         self.sock.settimeout(max(timeout_s, 1e-4))
         try:
             data = self.sock.recv(65536)
-        except (socket.timeout, BlockingIOError):
+        except (TimeoutError, BlockingIOError):
             return
         if not data:
             self.closed = True
@@ -153,9 +153,13 @@ class Server:
         self.port = free_port()
         self.log = tmp / f"server-{self.port}.log"
         self._log_file = open(self.log, "w")
-        self.proc = subprocess.Popen([*SITL, "run", "--firmware", "px4", "--px4-port", str(self.port), *args],
-                                     cwd=ROOT, stdout=self._log_file, stderr=subprocess.STDOUT,
-                                     env={**os.environ, "PYTHONUNBUFFERED": "1"})
+        self.proc = subprocess.Popen(
+            [*SITL, "run", "--firmware", "px4", "--px4-port", str(self.port), *args],
+            cwd=ROOT,
+            stdout=self._log_file,
+            stderr=subprocess.STDOUT,
+            env={**os.environ, "PYTHONUNBUFFERED": "1"},
+        )
         deadline = time.monotonic() + 30
         while wait and "waiting for PX4" not in self.text():
             assert self.proc.poll() is None, self.text()
@@ -212,6 +216,7 @@ def test_outputs_are_our_rotors_in_our_order_for_any_geometry(tmp_path):
     from inline_airframes import write_hexa_x
     from sitl_runtime.bridges import px4_parts
     from sitl_runtime.options import RunOptions
+
     for airframe in ("x500", "seed_plus", "hex_x", str(write_hexa_x(tmp_path))):  # '+' and hexa: no refusal any more
         (b,), _ = px4_parts(RunOptions(airframe=airframe, px4_port=free_port()))
         try:
@@ -265,8 +270,13 @@ def test_sensors_never_quiet_enough_to_look_stale():
 
 
 def test_bad_inject_option_is_a_clear_error():
-    r = subprocess.run([*SITL, "run", "--firmware", "px4", "--inject", "gps:sideways@3"], cwd=ROOT,
-                       capture_output=True, text=True, timeout=60)
+    r = subprocess.run(
+        [*SITL, "run", "--firmware", "px4", "--inject", "gps:sideways@3"],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
     assert r.returncode == 2 and "--inject 'gps:sideways@3'" in r.stderr and "Traceback" not in r.stderr
 
 
@@ -291,9 +301,8 @@ def test_handshake_and_sensors_at_rest(peer):
     assert 48 <= len(baro) <= 50 and 48 <= len(mag) <= 50  # 50 Hz each, only when sampled
     p_hpa = isa(HOME.alt_m)[0] / 100
     assert all(abs(s.abs_pressure - p_hpa) < 0.1 for s in baro)
-    assert all(abs(s.pressure_alt - HOME.alt_m) < 1.0 and abs(s.temperature - (15 - 0.0065 * 488)) < 0.1
-               for s in baro)
-    assert all(abs(math.sqrt(s.xmag ** 2 + s.ymag ** 2 + s.zmag ** 2) - 0.485) < 0.005 for s in mag)
+    assert all(abs(s.pressure_alt - HOME.alt_m) < 1.0 and abs(s.temperature - (15 - 0.0065 * 488)) < 0.1 for s in baro)
+    assert all(abs(math.sqrt(s.xmag**2 + s.ymag**2 + s.zmag**2) - 0.485) < 0.005 for s in mag)
     assert mag[0].zmag > 0.4 and mag[0].xmag > 0.2  # dip down, field north: level, nose north
     gps = got["HIL_GPS"]
     assert 9 <= len(gps) <= 10  # 10 Hz, the first after the 0.1 s latency
@@ -454,8 +463,10 @@ def test_closed_loop_hover_holds_altitude(peer):
     held_s = sum(1 for s in sensors if s.time_usec > 6_000_000) * 0.004
     assert held_s >= 29.9
     assert max(errors) < 0.2, max(errors)
-    print(f"closed loop: {len(sensors)} lockstep steps in {wall:.1f} s = {len(sensors) / wall:.0f} steps/s "
-          f"({len(sensors) * 0.004 / wall:.1f}x real time); max altitude error {max(errors) * 100:.1f} cm")
+    print(
+        f"closed loop: {len(sensors)} lockstep steps in {wall:.1f} s = {len(sensors) / wall:.0f} steps/s "
+        f"({len(sensors) * 0.004 / wall:.1f}x real time); max altitude error {max(errors) * 100:.1f} cm"
+    )
 
 
 def test_two_vehicles_in_one_loop_each_in_lockstep_with_its_px4(tmp_path):
@@ -495,8 +506,21 @@ def test_two_vehicles_in_one_loop_each_in_lockstep_with_its_px4(tmp_path):
 
 
 def test_pacing_no_noise_injection_and_logs(tmp_path):
-    srv = Server(tmp_path, "--speed", "5", "--no-noise", "--inject", "gps:off@1", "--inject", "baro:stuck@0.5",
-                 "--inject", "motor1:off@2.5", "--log", str(tmp_path / "logs"), wait=False)
+    srv = Server(
+        tmp_path,
+        "--speed",
+        "5",
+        "--no-noise",
+        "--inject",
+        "gps:off@1",
+        "--inject",
+        "baro:stuck@0.5",
+        "--inject",
+        "motor1:off@2.5",
+        "--log",
+        str(tmp_path / "logs"),
+        wait=False,
+    )
     try:
         p = srv.connect()  # PX4 started first: it retries until we listen
         got = p.collect("HIL_SENSOR", 125, keep=("HIL_GPS",))  # 0.5 s, free-running before any actuator

@@ -19,8 +19,7 @@ def elemental(roll, pitch, yaw):
 
 
 def random_angles(rng, n=200):
-    return [(rng.uniform(-math.pi, math.pi), rng.uniform(-1.5, 1.5), rng.uniform(-math.pi, math.pi))
-            for _ in range(n)]
+    return [(rng.uniform(-math.pi, math.pi), rng.uniform(-1.5, 1.5), rng.uniform(-math.pi, math.pi)) for _ in range(n)]
 
 
 def test_matrix_is_closed_form_of_000_eq4():

@@ -8,8 +8,15 @@ from sitl_runtime.options import RunOptions
 
 
 def _vehicle(tmp_path, speed, state_dir=None) -> BuiltinVehicle:
-    opts = RunOptions(speed=speed, scale_timeouts=True, gcs_bind_port=0, api_bind_port=0,
-                      gcs=("127.0.0.1", 9), api=("127.0.0.1", 9), state_dir=state_dir)
+    opts = RunOptions(
+        speed=speed,
+        scale_timeouts=True,
+        gcs_bind_port=0,
+        api_bind_port=0,
+        gcs=("127.0.0.1", 9),
+        api=("127.0.0.1", 9),
+        state_dir=state_dir,
+    )
     return build_vehicle(opts, 0)
 
 

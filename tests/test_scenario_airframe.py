@@ -10,9 +10,9 @@ from pathlib import Path
 import pytest
 
 from scenarios.schema import ScenarioError, load_scenario, loads_scenario, not_applicable
+from short_flights import takeoff_then
 from sitl import Airframe
 from sitl_cli.scenario_cli import run_cli
-from short_flights import takeoff_then
 
 ROOT = Path(__file__).resolve().parents[1]
 HOVER_BRIEFLY = """
@@ -42,19 +42,24 @@ def _short(name: str, tables: str = "") -> str:
 
 def test_not_for_loads_with_its_reasons_and_matches_name_or_rotor_count():
     sc = loads_scenario(_short("s", NOT_FOR_CF2 + '"rotors:6" = "a quad failure scenario"\n'))
-    assert sc.metadata.not_for == (("cf2", "a 27 g quad cannot carry the 1 kg payload"),
-                                   ("rotors:6", "a quad failure scenario"))
+    assert sc.metadata.not_for == (
+        ("cf2", "a 27 g quad cannot carry the 1 kg payload"),
+        ("rotors:6", "a quad failure scenario"),
+    )
     assert not_applicable(sc, Airframe.load("cf2")) == "not for cf2: a 27 g quad cannot carry the 1 kg payload"
     assert not_applicable(sc, Airframe.load("hex_x")) == "not for hex_x: a quad failure scenario"
     assert not_applicable(sc, Airframe.load("x500")) is None
 
 
-@pytest.mark.parametrize("entry, key, words", [
-    ('cf2 = ""', "metadata.not_for.cf2", "reason"),
-    ("cf2 = 3", "metadata.not_for.cf2", "expected a string"),
-    ('"rotors:9" = "x"', "metadata.not_for.rotors:9", "rotor count 3..8"),
-    ('"my frame" = "x"', "metadata.not_for.my frame", "airframe name"),
-])
+@pytest.mark.parametrize(
+    "entry, key, words",
+    [
+        ('cf2 = ""', "metadata.not_for.cf2", "reason"),
+        ("cf2 = 3", "metadata.not_for.cf2", "expected a string"),
+        ('"rotors:9" = "x"', "metadata.not_for.rotors:9", "rotor count 3..8"),
+        ('"my frame" = "x"', "metadata.not_for.my frame", "airframe name"),
+    ],
+)
 def test_a_bad_not_for_entry_is_refused(entry, key, words):
     with pytest.raises(ScenarioError) as e:
         loads_scenario(_short("s", f"[metadata.not_for]\n{entry}\n"), "s.toml")
@@ -86,7 +91,7 @@ def test_an_airframe_file_overrides_the_scenarios_and_a_bad_one_is_refused_befor
     f = _write(tmp_path, "flies", _short("flies"))
     bad = tmp_path / "two_rotors.toml"
     text = (ROOT / "sitl" / "airframes" / "seed_plus.toml").read_text()
-    bad.write_text(text[:text.index("[[rotors]]   # 3")])
+    bad.write_text(text[: text.index("[[rotors]]   # 3")])
     assert run_cli([str(f)], out=io.StringIO(), airframe=str(bad)) == 2
     err = capsys.readouterr().err
     assert "--airframe" in err and "two_rotors.toml" in err and "rotors" in err
@@ -95,12 +100,16 @@ def test_an_airframe_file_overrides_the_scenarios_and_a_bad_one_is_refused_befor
 
 
 def test_a_motor_the_airframe_lacks_is_refused_on_its_own_airframe_and_skipped_on_an_override(tmp_path, capsys):
-    fail_motor6 = takeoff_then("motor6", """
+    fail_motor6 = takeoff_then(
+        "motor6",
+        """
 [[steps]]
 action = "inject_failure"
 unit = "motor"
 instance = 6
-""", tables='[vehicle]\nairframe = "x500"\nparams = { SYS_FAILURE_EN = 1 }\n')
+""",
+        tables='[vehicle]\nairframe = "x500"\nparams = { SYS_FAILURE_EN = 1 }\n',
+    )
     f = _write(tmp_path, "motor6", fail_motor6)
     assert load_scenario(f).steps[-1].get("instance") == 6  # 1..8 in the file: any rotor count
     assert run_cli([str(f)], out=io.StringIO()) == 2
@@ -112,6 +121,7 @@ instance = 6
 
 def test_main_passes_airframe_to_scenario_run():
     from sitl_cli.main import build_parser
+
     args = build_parser().parse_args(["scenario", "run", "scenarios/", "--airframe", "cf2"])
     assert args.airframe == "cf2" and args.paths == ["scenarios/"]
 
@@ -119,6 +129,7 @@ def test_main_passes_airframe_to_scenario_run():
 def test_the_librarys_not_for_entries_name_a_preset_or_a_rotor_count():
     """A misspelt airframe name would never match, and the scenario would fly and fail."""
     from sitl.airframe import presets
+
     for f in sorted((ROOT / "scenarios").glob("*.toml")):
         for selector, reason in load_scenario(f).metadata.not_for:
             assert selector in presets() or selector.startswith("rotors:"), (f.name, selector)

@@ -4,19 +4,22 @@ wait_message on a MAVLink field (steps/wait_message.py), each flown through the 
 from __future__ import annotations
 
 import pytest
-from short_flights import takeoff_then
 
 from scenarios import ScenarioError, loads_scenario
 from scenarios.runner import run_scenario
+from short_flights import takeoff_then
 
 
 def test_set_param_mid_flight_is_confirmed_by_its_param_value():
     # GF_MAX_HOR_DIST set in the air: the runner's fence radius is what the vehicle confirmed
-    text = takeoff_then("set_param", '[[steps]]\naction = "set_param"\nname = "GF_MAX_HOR_DIST"\nvalue = 80\n'
-                        '\n[[steps]]\naction = "set_param"\nname = "MPC_XY_VEL_MAX"\nvalue = 4.5\n'
-                        '\n[[steps]]\naction = "land"\n'
-                        '\n[[steps]]\naction = "wait_until"\ncondition = "landed"\ntimeout_s = 30\n',
-                        time_limit_s=60)
+    text = takeoff_then(
+        "set_param",
+        '[[steps]]\naction = "set_param"\nname = "GF_MAX_HOR_DIST"\nvalue = 80\n'
+        '\n[[steps]]\naction = "set_param"\nname = "MPC_XY_VEL_MAX"\nvalue = 4.5\n'
+        '\n[[steps]]\naction = "land"\n'
+        '\n[[steps]]\naction = "wait_until"\ncondition = "landed"\ntimeout_s = 30\n',
+        time_limit_s=60,
+    )
     r = run_scenario(loads_scenario(text))
     assert r.passed, r.failures
     assert r.fence_radius_m == 80.0
@@ -27,10 +30,13 @@ def test_set_param_is_refused_for_an_unknown_parameter():
         loads_scenario(takeoff_then("bad", '[[steps]]\naction = "set_param"\nname = "NOT_A_PARAM"\nvalue = 1\n'))
 
 
-def _wait_message(op: str, value: float, timeout_s: float = 30, message: str = "GLOBAL_POSITION_INT",
-                  field: str = "relative_alt") -> str:
-    return (f'[[steps]]\naction = "wait_message"\nmessage = "{message}"\nfield = "{field}"\nop = "{op}"\n'
-            f'value = {value}\ntimeout_s = {timeout_s}\n')
+def _wait_message(
+    op: str, value: float, timeout_s: float = 30, message: str = "GLOBAL_POSITION_INT", field: str = "relative_alt"
+) -> str:
+    return (
+        f'[[steps]]\naction = "wait_message"\nmessage = "{message}"\nfield = "{field}"\nop = "{op}"\n'
+        f"value = {value}\ntimeout_s = {timeout_s}\n"
+    )
 
 
 def test_wait_message_waits_for_the_field_to_hold():
@@ -51,12 +57,15 @@ def test_wait_message_that_never_holds_fails_the_step_with_the_last_value():
     assert "GLOBAL_POSITION_INT.relative_alt > 50000: not within 2 s" in r.reason and "last relative_alt =" in r.reason
 
 
-@pytest.mark.parametrize("kw, key, words", [
-    ({"message": "NO_SUCH_MESSAGE"}, "message", "unknown MAVLink message"),
-    ({"field": "altitude"}, "field", "no numeric field 'altitude'"),
-    ({"message": "STATUSTEXT", "field": "text"}, "field", "no numeric field 'text'"),
-    ({"op": "~"}, "op", "expected one of > >= < <= == !="),
-])
+@pytest.mark.parametrize(
+    "kw, key, words",
+    [
+        ({"message": "NO_SUCH_MESSAGE"}, "message", "unknown MAVLink message"),
+        ({"field": "altitude"}, "field", "no numeric field 'altitude'"),
+        ({"message": "STATUSTEXT", "field": "text"}, "field", "no numeric field 'text'"),
+        ({"op": "~"}, "op", "expected one of > >= < <= == !="),
+    ],
+)
 def test_wait_message_is_refused_when_bad(kw, key, words):
     with pytest.raises(ScenarioError) as e:
         loads_scenario(takeoff_then("bad", _wait_message(kw.pop("op", ">"), 1, **kw)))

@@ -42,10 +42,13 @@ def test_every_step_and_expectation_has_its_readme_row():
 
 def test_a_kind_registers_once():
     with pytest.raises(ValueError, match="registered twice"):
+
         @register
         class Again(StepKind):
             action = "wait"
+
     with pytest.raises(ValueError, match="registered twice"):
+
         @register_expectation
         class AgainToo(ExpectationKind):
             type = "reach"
@@ -61,8 +64,8 @@ def test_the_loader_knows_every_registered_step():
 
 
 def test_the_scenario_side_uses_the_one_mode_table():
-    assert MODES == tuple(m.short_name for m in Mode)
-    assert MODE_NAMES == {m.custom_mode: m.short_name for m in Mode}
+    assert tuple(m.short_name for m in Mode) == MODES
+    assert {m.custom_mode: m.short_name for m in Mode} == MODE_NAMES
     assert Mode.from_short_name("HOLD") is Mode.AUTO_LOITER and Mode.from_short_name("nope") is None
     assert {Mode.from_short_name(n) for n in MANUAL_MODE_NAMES} == MANUAL_MODES  # manual_sticks' modes
     msg = _refused('[[steps]]\naction = "set_mode"\nmode = "LOITER"\n')

@@ -15,14 +15,15 @@ import pytest
 from scenarios import load_scenario
 from scenarios.plots import write_plots
 from scenarios.runner import CheckResult, run_scenario
-from sitl_cli.scenario_cli import run_cli
-
 from short_flights import takeoff_then
+from sitl_cli.scenario_cli import run_cli
 
 PLOTS = ("track", "altitude", "attitude", "speed", "setpoints")
 PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
 
-SHORT = takeoff_then("{name}", """
+SHORT = takeoff_then(
+    "{name}",
+    """
 [[steps]]
 action = "wait"
 s = 3
@@ -36,7 +37,10 @@ min_m = 2.0
 max_m = 4.0
 from_s = 5
 {extra}
-""", seed="{seed}", time_limit_s=60)
+""",
+    seed="{seed}",
+    time_limit_s=60,
+)
 TOO_HIGH = '[[expect]]\ntype = "reach"\nnorth_m = 0\neast_m = 0\nalt_m = 50\nradius_m = 1\n'
 
 
@@ -66,7 +70,7 @@ def test_a_failure_exits_1_and_the_summary_is_in_file_order(two_jobs):
     code, out, _ = two_jobs
     assert code == 1
     assert "PASS short_hover" in out and "FAIL too_high" in out and "1 passed, 1 failed" in out
-    table = out[out.index("scenario  "):]
+    table = out[out.index("scenario  ") :]
     assert table.index("short_hover") < table.index("too_high")
 
 
@@ -124,8 +128,9 @@ def test_a_failed_expectation_and_a_crash_are_marked_on_the_plots(files, tmp_pat
     assert r.passed
     clean = write_plots(r, tmp_path / "clean")
     assert [p.name for p in clean] == [f"{p}.png" for p in PLOTS]
-    r.checks.append(CheckResult("reach (north_m=20, east_m=10)", False, "closest 22 m", at_s=4.0,
-                                where_ned=(20.0, 10.0, -3.0)))
+    r.checks.append(
+        CheckResult("reach (north_m=20, east_m=10)", False, "closest 22 m", at_s=4.0, where_ned=(20.0, 10.0, -3.0))
+    )
     r.crashed, r.passed = True, False
     marked = write_plots(r, tmp_path / "marked")
     for a, b in zip(clean, marked):
@@ -159,6 +164,7 @@ def test_a_terminal_gets_one_status_line_refreshed_in_place(files):
 
 def test_bench_scenarios_prints_the_speed_up_and_each_ratio(files, capsys):
     from sitl_cli.bench_scenarios import library, print_scenarios
+
     assert {"hover.toml", "rtl.toml"} <= {f.name for f in library()}
     print_scenarios(jobs=(1, 2), files=files)
     out = capsys.readouterr().out

@@ -53,6 +53,7 @@ def of(readings, cls):
 
 # ------------------------------------------------------------------ magnetic field
 
+
 def test_field_ned():
     n, e, d = field_ned_tesla(MagneticField(math.radians(90.0), math.radians(60.0), 50e-6))
     assert (n, e, d) == pytest.approx((0.0, 25e-6, 50e-6 * math.sqrt(3) / 2), abs=1e-15)
@@ -67,17 +68,29 @@ def test_field_ned():
 
 # ------------------------------------------------------------------ configs
 
+
 def test_noise_free_zeros_noise_keeps_rates():
     nf = SensorConfig.noise_free()
     d = SensorConfig()
-    assert nf.imu == ImuConfig(rate_hz=d.imu.rate_hz, accel_noise_m_s2=0, accel_bias_rw_m_s2_sqrt_s=0,
-                               gyro_noise_rad_s=0, gyro_bias_rw_rad_s_sqrt_s=0)
+    assert nf.imu == ImuConfig(
+        rate_hz=d.imu.rate_hz,
+        accel_noise_m_s2=0,
+        accel_bias_rw_m_s2_sqrt_s=0,
+        gyro_noise_rad_s=0,
+        gyro_bias_rw_rad_s_sqrt_s=0,
+    )
     assert nf.mag == MagConfig(rate_hz=50, noise_tesla=0, bias_rw_tesla_sqrt_s=0)
     assert nf.baro == BaroConfig(rate_hz=50, noise_pa=0, bias_rw_pa_sqrt_s=0, drift_pa_s=0)
     g = nf.gps
     assert (g.rate_hz, g.latency_s, g.fix_type, g.satellites, g.eph_m, g.epv_m) == (10, 0.1, 3, 10, 0.8, 1.0)
-    assert (g.horizontal_noise_m, g.horizontal_bias_m, g.vertical_noise_m, g.vertical_bias_m,
-            g.velocity_horizontal_noise_m_s, g.velocity_vertical_noise_m_s) == (0, 0, 0, 0, 0, 0)
+    assert (
+        g.horizontal_noise_m,
+        g.horizontal_bias_m,
+        g.vertical_noise_m,
+        g.vertical_bias_m,
+        g.velocity_horizontal_noise_m_s,
+        g.velocity_vertical_noise_m_s,
+    ) == (0, 0, 0, 0, 0, 0)
 
 
 def test_config_validation():
@@ -90,13 +103,16 @@ def test_config_validation():
     BaroConfig(drift_pa_s=-0.01)  # drift may have either sign
 
 
-@pytest.mark.parametrize("config, name", [
-    (SensorConfig(imu=ImuConfig(rate_hz=300)), "imu"),  # 3333.3 us
-    (SensorConfig(mag=MagConfig(rate_hz=400)), "mag"),  # 2500 us, not a multiple of 1000
-    (SensorConfig(baro=BaroConfig(rate_hz=30)), "baro"),
-    (SensorConfig(gps=GpsConfig(rate_hz=7)), "gps"),
-    (SensorConfig(gps=GpsConfig(latency_s=0.1205)), "gps: latency"),
-])
+@pytest.mark.parametrize(
+    "config, name",
+    [
+        (SensorConfig(imu=ImuConfig(rate_hz=300)), "imu"),  # 3333.3 us
+        (SensorConfig(mag=MagConfig(rate_hz=400)), "mag"),  # 2500 us, not a multiple of 1000
+        (SensorConfig(baro=BaroConfig(rate_hz=30)), "baro"),
+        (SensorConfig(gps=GpsConfig(rate_hz=7)), "gps"),
+        (SensorConfig(gps=GpsConfig(latency_s=0.1205)), "gps: latency"),
+    ],
+)
 def test_period_must_be_whole_physics_steps(config, name):
     with pytest.raises(ValueError, match=name):
         make_suite(config)
@@ -109,6 +125,7 @@ def test_physics_dt_validation():
 
 
 # ------------------------------------------------------------------ noise-free truth
+
 
 def test_noise_free_level_at_rest():
     readings = run(make_suite(SensorConfig.noise_free()), 300_000)
@@ -148,6 +165,7 @@ def test_noise_free_moving_vehicle():
 
 # ------------------------------------------------------------------ scheduling
 
+
 def test_rates_over_one_second():
     """1 kHz physics, t = 0 .. 1 s inclusive (1001 steps): ticks at 0, P, 2P, ..., 1 s."""
     suite = make_suite(SensorConfig.noise_free())
@@ -174,8 +192,12 @@ def test_half_open_second_and_cheap_check():
 
 
 def test_next_due_includes_pending_gps():
-    cfg = SensorConfig(imu=ImuConfig(rate_hz=10), mag=MagConfig(rate_hz=10), baro=BaroConfig(rate_hz=10),
-                       gps=GpsConfig(rate_hz=1, latency_s=0.05))
+    cfg = SensorConfig(
+        imu=ImuConfig(rate_hz=10),
+        mag=MagConfig(rate_hz=10),
+        baro=BaroConfig(rate_hz=10),
+        gps=GpsConfig(rate_hz=1, latency_s=0.05),
+    )
     suite = make_suite(cfg.without_noise())
     calls = []
     assert len(suite.sample(0, lambda: calls.append(0) or level_at_rest())) == 3
@@ -202,6 +224,7 @@ def test_zero_latency_gps_delivered_at_once():
 
 # ------------------------------------------------------------------ noise
 
+
 def test_accel_and_gyro_noise_statistics():
     cfg = SensorConfig()
     suite = make_suite(cfg, seed=5, dt_us=4000)
@@ -220,8 +243,14 @@ def test_bias_random_walk_grows_as_sqrt_time():
     """White noise off: the accel error is the bias random walk alone, var = rw^2 t."""
     rw = 0.01
     cfg = SensorConfig.noise_free()
-    cfg = SensorConfig(imu=ImuConfig(accel_noise_m_s2=0.0, accel_bias_rw_m_s2_sqrt_s=rw, gyro_noise_rad_s=0.0,
-                                     gyro_bias_rw_rad_s_sqrt_s=0.0), mag=cfg.mag, baro=cfg.baro, gps=cfg.gps)
+    cfg = SensorConfig(
+        imu=ImuConfig(
+            accel_noise_m_s2=0.0, accel_bias_rw_m_s2_sqrt_s=rw, gyro_noise_rad_s=0.0, gyro_bias_rw_rad_s_sqrt_s=0.0
+        ),
+        mag=cfg.mag,
+        baro=cfg.baro,
+        gps=cfg.gps,
+    )
     finals = []
     for seed in range(300):
         suite = make_suite(cfg, seed=seed, dt_us=4000)
@@ -255,6 +284,7 @@ def test_same_seed_identical_readings():
 
 
 # ------------------------------------------------------------------ faults
+
 
 def test_fault_names_validated():
     suite = make_suite()
@@ -291,14 +321,23 @@ def test_fault_stuck_repeats_last_value_with_new_timestamps():
     for s in ("imu", "mag", "baro", "gps"):
         suite.set_fault(s, "stuck")
     after = []
-    moving = lambda t: Truth(t, (5.0, 5.0, -20.0), (1.0, 0.0, 0.0), euler_to_quat(0.3, 0.0, 1.0),  # noqa: E731
-                             (0.5, 0.0, 0.0), (1.0, 0.0, -9.0))
+    moving = lambda t: Truth(
+        t,
+        (5.0, 5.0, -20.0),
+        (1.0, 0.0, 0.0),
+        euler_to_quat(0.3, 0.0, 1.0),  # noqa: E731
+        (0.5, 0.0, 0.0),
+        (1.0, 0.0, -9.0),
+    )
     for t in range(501_000, 1_000_001, 1000):
         if t >= suite.next_due_us:
             after += suite.sample(t, lambda t=t: moving(t))
-    for cls, fields in [(ImuReading, ("accel_frd_m_s2", "gyro_frd_rad_s")), (MagReading, ("field_frd_tesla",)),
-                        (BaroReading, ("pressure_pa", "temperature_c", "pressure_alt_m")),
-                        (GpsReading, ("lat_deg", "lon_deg", "alt_m", "velocity_ned_m_s"))]:
+    for cls, fields in [
+        (ImuReading, ("accel_frd_m_s2", "gyro_frd_rad_s")),
+        (MagReading, ("field_frd_tesla",)),
+        (BaroReading, ("pressure_pa", "temperature_c", "pressure_alt_m")),
+        (GpsReading, ("lat_deg", "lon_deg", "alt_m", "velocity_ned_m_s")),
+    ]:
         last, stuck = of(before, cls)[-1], of(after, cls)
         assert stuck, cls
         assert all(getattr(r, f) == getattr(last, f) for r in stuck for f in fields), cls

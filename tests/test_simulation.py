@@ -23,8 +23,9 @@ def test_level_imu_at_rest_reads_minus_g_through_the_pipeline(x500):
 
 def run(seed, x500):
     env = Environment(wind=WindConfig((3.0, 1.0, 0.0), "moderate", (Gust(0.2, 0.5, (2.0, 0.0, 0.0)),)))
-    sim = Simulation(x500, env, SensorConfig(), seed=seed, position_ned=(0, 0, -30),
-                     rotor_speeds=[x500.hover_speed_rad_s] * 4)
+    sim = Simulation(
+        x500, env, SensorConfig(), seed=seed, position_ned=(0, 0, -30), rotor_speeds=[x500.hover_speed_rad_s] * 4
+    )
     states, readings = [], []
     for k in range(2000):
         readings += sim.step([x500.hover_command + 0.02 * math.sin(k / 50)] * 4)
@@ -48,8 +49,9 @@ def test_rates_must_be_whole_numbers_of_physics_steps():
 
 
 def sitl(*args, timeout=120):
-    return subprocess.run([sys.executable, "-m", "sitl_cli.main", *args], capture_output=True, text=True,
-                          timeout=timeout)
+    return subprocess.run(
+        [sys.executable, "-m", "sitl_cli.main", *args], capture_output=True, text=True, timeout=timeout
+    )
 
 
 def test_bench_physics_prints_steps_per_second():
@@ -68,13 +70,17 @@ def test_bad_airframe_is_a_clear_error_not_a_traceback(tmp_path):
 
 def test_bench_physics_steps_the_airframe_it_is_given(tmp_path):
     """`--airframe FILE`: a hexacopter file, six rotors stepped; a missing file is a clear error."""
-    rotors = "".join(f'[[rotors]]\nposition_frd_m = [{0.25 * math.cos(math.radians(a)):.6f}, '
-                     f'{0.25 * math.sin(math.radians(a)):.6f}, 0.0]\nspin = "{s}"\n'
-                     for a, s in [(90, "cw"), (-90, "ccw"), (-30, "cw"), (150, "ccw"), (30, "ccw"), (-150, "cw")])
+    rotors = "".join(
+        f"[[rotors]]\nposition_frd_m = [{0.25 * math.cos(math.radians(a)):.6f}, "
+        f'{0.25 * math.sin(math.radians(a)):.6f}, 0.0]\nspin = "{s}"\n'
+        for a, s in [(90, "cw"), (-90, "ccw"), (-30, "cw"), (150, "ccw"), (30, "ccw"), (-150, "cw")]
+    )
     path = tmp_path / "hexa.toml"
-    path.write_text('name = "hexa"\n[body]\nmass_kg = 2.5\ninertia_kg_m2 = [0.03, 0.03, 0.055]\n[motors]\n'
-                    "thrust_coefficient_n_s2_rad2 = 8.54858e-6\nmoment_per_thrust_m = 0.016\nspeed_min_rad_s = 100.0\n"
-                    "speed_max_rad_s = 1000.0\ntime_constant_up_s = 0.0125\ntime_constant_down_s = 0.025\n" + rotors)
+    path.write_text(
+        'name = "hexa"\n[body]\nmass_kg = 2.5\ninertia_kg_m2 = [0.03, 0.03, 0.055]\n[motors]\n'
+        "thrust_coefficient_n_s2_rad2 = 8.54858e-6\nmoment_per_thrust_m = 0.016\nspeed_min_rad_s = 100.0\n"
+        "speed_max_rad_s = 1000.0\ntime_constant_up_s = 0.0125\ntime_constant_down_s = 0.025\n" + rotors
+    )
     r = sitl("bench", "physics", "--seconds", "0.2", "--airframe", str(path))
     assert r.returncode == 0, r.stderr
     assert f"{path} (6 rotors)" in r.stdout and "steps/s" in r.stdout

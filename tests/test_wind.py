@@ -27,8 +27,7 @@ def model(config: WindConfig, seed: int = 1) -> WindModel:
     return WindModel(config, np.random.default_rng(seed))
 
 
-def run(m: WindModel, n: int, dt_s: float = DT_S, alt_m: float = ALT_M,
-        v_m_s: float = V_M_S) -> np.ndarray:
+def run(m: WindModel, n: int, dt_s: float = DT_S, alt_m: float = ALT_M, v_m_s: float = V_M_S) -> np.ndarray:
     return np.array([m.sample(i * dt_s, dt_s, alt_m, v_m_s) for i in range(n)])
 
 
@@ -43,6 +42,7 @@ def autocorrelation(x: np.ndarray, lag: int) -> float:
 
 
 # --- steady and gusts ---------------------------------------------------------------
+
 
 def test_steady_only_is_exact():
     steady = (3.25, -1.5, 0.125)
@@ -83,6 +83,7 @@ def test_overlapping_gusts_add():
 
 # --- turbulence statistics ----------------------------------------------------------
 
+
 def test_dryden_parameters_moderate_10m():
     p = dryden_low_altitude(30 * KNOT_M_S, 10.0)
     h_ft = 10.0 / 0.3048
@@ -103,8 +104,7 @@ def test_dryden_altitude_clamp():
     def values(p):
         return pytest.approx(list(vars(p).values()), rel=1e-12)
 
-    assert list(vars(dryden_low_altitude(w20, -5.0)).values()) == values(
-        dryden_low_altitude(w20, 10.0 * 0.3048))
+    assert list(vars(dryden_low_altitude(w20, -5.0)).values()) == values(dryden_low_altitude(w20, 10.0 * 0.3048))
     top = dryden_low_altitude(w20, 5000.0)
     assert list(vars(top).values()) == values(dryden_low_altitude(w20, 1000.0 * 0.3048))
     # At 1000 ft the factor 0.177 + 0.823 = 1: isotropic, L = h.
@@ -169,9 +169,9 @@ def test_zero_dt_reads_without_advancing():
 
 # --- determinism and random draws ---------------------------------------------------
 
+
 def test_same_seed_identical_different_seed_differs():
-    cfg = WindConfig(steady_ned_m_s=(2.0, 1.0, 0.0), turbulence="moderate",
-                     gusts=(Gust(1.0, 2.0, (1.0, 1.0, 0.0)),))
+    cfg = WindConfig(steady_ned_m_s=(2.0, 1.0, 0.0), turbulence="moderate", gusts=(Gust(1.0, 2.0, (1.0, 1.0, 0.0)),))
     n = 2500  # crosses block refills
     ma, mb, mc = model(cfg, 7), model(cfg, 7), model(cfg, 8)
     a = [ma.sample(i * 0.01, 0.01, 5.0 + 0.01 * i, 3.0) for i in range(n)]
@@ -186,8 +186,9 @@ def test_same_seed_identical_different_seed_differs():
 def test_no_turbulence_draws_nothing(turbulence):
     gen = np.random.default_rng(123)
     state = gen.bit_generator.state
-    m = WindModel(WindConfig(steady_ned_m_s=(1.0, 0.0, 0.0), turbulence=turbulence,
-                             gusts=(Gust(0.0, 1.0, (0.0, 1.0, 0.0)),)), gen)
+    m = WindModel(
+        WindConfig(steady_ned_m_s=(1.0, 0.0, 0.0), turbulence=turbulence, gusts=(Gust(0.0, 1.0, (0.0, 1.0, 0.0)),)), gen
+    )
     for i in range(5000):
         m.sample(i * 0.01, 0.01, 10.0, 3.0)
     assert gen.bit_generator.state == state
@@ -195,32 +196,39 @@ def test_no_turbulence_draws_nothing(turbulence):
 
 # --- validation ---------------------------------------------------------------------
 
-@pytest.mark.parametrize("kwargs, field", [
-    (dict(steady_ned_m_s=(1.0, float("nan"), 0.0)), "steady_ned_m_s"),
-    (dict(steady_ned_m_s=(1.0, 2.0)), "steady_ned_m_s"),
-    (dict(steady_ned_m_s=5.0), "steady_ned_m_s"),
-    (dict(steady_ned_m_s=("1", 0.0, 0.0)), "steady_ned_m_s"),
-    (dict(turbulence="extreme"), "turbulence"),
-    (dict(turbulence="Moderate"), "turbulence"),
-    (dict(turbulence=-1.0), "turbulence"),
-    (dict(turbulence=float("inf")), "turbulence"),
-    (dict(turbulence=True), "turbulence"),
-    (dict(gusts=("gust",)), "gusts"),
-    (dict(gusts=5), "gusts"),
-])
+
+@pytest.mark.parametrize(
+    "kwargs, field",
+    [
+        (dict(steady_ned_m_s=(1.0, float("nan"), 0.0)), "steady_ned_m_s"),
+        (dict(steady_ned_m_s=(1.0, 2.0)), "steady_ned_m_s"),
+        (dict(steady_ned_m_s=5.0), "steady_ned_m_s"),
+        (dict(steady_ned_m_s=("1", 0.0, 0.0)), "steady_ned_m_s"),
+        (dict(turbulence="extreme"), "turbulence"),
+        (dict(turbulence="Moderate"), "turbulence"),
+        (dict(turbulence=-1.0), "turbulence"),
+        (dict(turbulence=float("inf")), "turbulence"),
+        (dict(turbulence=True), "turbulence"),
+        (dict(gusts=("gust",)), "gusts"),
+        (dict(gusts=5), "gusts"),
+    ],
+)
 def test_bad_wind_config_names_field(kwargs, field):
     with pytest.raises(ValueError, match=f"WindConfig.{field}"):
         WindConfig(**kwargs)
 
 
-@pytest.mark.parametrize("args, field", [
-    ((0.0, 0.0, (1.0, 0.0, 0.0)), "duration_s"),
-    ((0.0, -1.0, (1.0, 0.0, 0.0)), "duration_s"),
-    ((0.0, float("nan"), (1.0, 0.0, 0.0)), "duration_s"),
-    ((float("inf"), 1.0, (1.0, 0.0, 0.0)), "start_s"),
-    ((0.0, 1.0, (1.0, 0.0, float("inf"))), "peak_ned_m_s"),
-    ((0.0, 1.0, (1.0, 0.0)), "peak_ned_m_s"),
-])
+@pytest.mark.parametrize(
+    "args, field",
+    [
+        ((0.0, 0.0, (1.0, 0.0, 0.0)), "duration_s"),
+        ((0.0, -1.0, (1.0, 0.0, 0.0)), "duration_s"),
+        ((0.0, float("nan"), (1.0, 0.0, 0.0)), "duration_s"),
+        ((float("inf"), 1.0, (1.0, 0.0, 0.0)), "start_s"),
+        ((0.0, 1.0, (1.0, 0.0, float("inf"))), "peak_ned_m_s"),
+        ((0.0, 1.0, (1.0, 0.0)), "peak_ned_m_s"),
+    ],
+)
 def test_bad_gust_names_field(args, field):
     with pytest.raises(ValueError, match=f"Gust.{field}"):
         Gust(*args)
@@ -236,9 +244,10 @@ def test_config_normalises_sequences():
     hash(cfg)
 
 
-@pytest.mark.parametrize("args", [(0.0, -0.01, 10.0, 1.0), (0.0, 0.01, 10.0, -1.0),
-                                  (0.0, 0.01, float("nan"), 1.0),
-                                  (0.0, float("nan"), 10.0, 1.0)])
+@pytest.mark.parametrize(
+    "args",
+    [(0.0, -0.01, 10.0, 1.0), (0.0, 0.01, 10.0, -1.0), (0.0, 0.01, float("nan"), 1.0), (0.0, float("nan"), 10.0, 1.0)],
+)
 def test_bad_sample_arguments(args):
     m = model(WindConfig(turbulence="light"))
     with pytest.raises(ValueError, match="WindModel.sample"):
@@ -251,9 +260,14 @@ def test_sample_cost_report():
     for label, cfg in [
         ("none", WindConfig(steady_ned_m_s=(3.0, 1.0, 0.0))),
         ("moderate", WindConfig(steady_ned_m_s=(3.0, 1.0, 0.0), turbulence="moderate")),
-        ("moderate+2 gusts", WindConfig(steady_ned_m_s=(3.0, 1.0, 0.0), turbulence="moderate",
-                                        gusts=(Gust(1.0, 2.0, (1.0, 0.0, 0.0)),
-                                               Gust(50.0, 2.0, (0.0, 1.0, 0.0))))),
+        (
+            "moderate+2 gusts",
+            WindConfig(
+                steady_ned_m_s=(3.0, 1.0, 0.0),
+                turbulence="moderate",
+                gusts=(Gust(1.0, 2.0, (1.0, 0.0, 0.0)), Gust(50.0, 2.0, (0.0, 1.0, 0.0))),
+            ),
+        ),
     ]:
         m = model(cfg)
         sample = m.sample

@@ -35,8 +35,9 @@ class Frame:
 
 
 def _frame(frame_class: int, frame_type: int, name: str, *motors: tuple[float, int]) -> Frame:
-    return Frame(frame_class, frame_type, name,
-                 tuple(MotorSlot(k, bearing, spin) for k, (bearing, spin) in enumerate(motors)))
+    return Frame(
+        frame_class, frame_type, name, tuple(MotorSlot(k, bearing, spin) for k, (bearing, spin) in enumerate(motors))
+    )
 
 
 # (angle from the nose in degrees, spin) of motors 1..n, as AP_MotorsMatrix.cpp lists them.
@@ -45,10 +46,20 @@ FRAMES: tuple[Frame, ...] = (
     _frame(1, 1, "quad X", (45, CCW), (-135, CCW), (-45, CW), (135, CW)),
     _frame(2, 0, "hexa plus", (0, CW), (180, CCW), (-120, CW), (60, CCW), (-60, CCW), (120, CW)),
     _frame(2, 1, "hexa X", (90, CW), (-90, CCW), (-30, CW), (150, CCW), (30, CCW), (-150, CW)),
-    _frame(3, 0, "octa plus", (0, CW), (180, CW), (45, CCW), (135, CCW), (-45, CCW), (-135, CCW),
-           (-90, CW), (90, CW)),
-    _frame(3, 1, "octa X", (22.5, CW), (-157.5, CW), (67.5, CCW), (157.5, CCW), (-22.5, CCW), (-112.5, CCW),
-           (-67.5, CW), (112.5, CW)),
+    _frame(3, 0, "octa plus", (0, CW), (180, CW), (45, CCW), (135, CCW), (-45, CCW), (-135, CCW), (-90, CW), (90, CW)),
+    _frame(
+        3,
+        1,
+        "octa X",
+        (22.5, CW),
+        (-157.5, CW),
+        (67.5, CCW),
+        (157.5, CCW),
+        (-22.5, CCW),
+        (-112.5, CCW),
+        (-67.5, CW),
+        (112.5, CW),
+    ),
 )
 
 
@@ -60,9 +71,13 @@ def match_frame(airframe: Airframe) -> tuple[Frame, tuple[int, ...]]:
     would fly other rotors than ours, so nothing may start.
     """
     overrides = dict(airframe.ardupilot_params)
-    tried = [f for f in FRAMES if len(f.motors) == airframe.num_rotors
-             and overrides.get("FRAME_CLASS", f.frame_class) == f.frame_class
-             and overrides.get("FRAME_TYPE", f.frame_type) == f.frame_type]
+    tried = [
+        f
+        for f in FRAMES
+        if len(f.motors) == airframe.num_rotors
+        and overrides.get("FRAME_CLASS", f.frame_class) == f.frame_class
+        and overrides.get("FRAME_TYPE", f.frame_type) == f.frame_type
+    ]
     reasons = []
     for frame in tried:
         try:
@@ -73,14 +88,19 @@ def match_frame(airframe: Airframe) -> tuple[Frame, tuple[int, ...]]:
     for frame in tried:
         try:
             motor_map(mirrored, frame.motors)
-            reasons.append(f"every rotor spins the other way from {frame.label}, and ArduCopter has no "
-                           "mirrored table for it")
+            reasons.append(
+                f"every rotor spins the other way from {frame.label}, and ArduCopter has no mirrored table for it"
+            )
         except ValueError:
             pass
     pinned = {k: v for k, v in overrides.items() if k in ("FRAME_CLASS", "FRAME_TYPE")}
     raise ValueError(
         f"airframe {airframe.name} ({airframe_path(airframe)}) matches no ArduCopter frame the bridge "
         f"supports, so ArduPilot would fly other rotors than ours. Its rotors (spin, bearing from the nose, "
-        f"right positive): {describe_rotors(airframe)}" + (f"; [ardupilot] sets {pinned}" if pinned else "") + ". "
+        f"right positive): {describe_rotors(airframe)}"
+        + (f"; [ardupilot] sets {pinned}" if pinned else "")
+        + ". "
         + ("; ".join(reasons) + ". " if reasons else "")
-        + "Supported, as AP_MotorsMatrix.cpp numbers them: " + "; ".join(f.label for f in FRAMES))
+        + "Supported, as AP_MotorsMatrix.cpp numbers them: "
+        + "; ".join(f.label for f in FRAMES)
+    )

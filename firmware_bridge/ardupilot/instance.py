@@ -69,8 +69,10 @@ def motor_injections(specs: Sequence[str], motor_count: int = 4) -> list[Injecti
     out = [parse_injection(s, motor_count) for s in specs]
     for spec, inj in zip(specs, out):
         if inj.target != "motor":
-            raise ValueError(f"--inject {spec!r}: with --firmware ardupilot only motors can be failed; ArduPilot "
-                             "simulates its own sensors from our kinematics: fail them with its SIM_* parameters")
+            raise ValueError(
+                f"--inject {spec!r}: with --firmware ardupilot only motors can be failed; ArduPilot "
+                "simulates its own sensors from our kinematics: fail them with its SIM_* parameters"
+            )
     return out
 
 
@@ -96,8 +98,10 @@ class Instance:
             self.sock.bind((vehicle.bind, vehicle.port))
         except OSError as e:
             self.sock.close()
-            raise OSError(f"{self.name}: cannot bind UDP {vehicle.bind}:{vehicle.port} for ArduPilot's JSON "
-                          f"backend: {e.strerror or e}") from None
+            raise OSError(
+                f"{self.name}: cannot bind UDP {vehicle.bind}:{vehicle.port} for ArduPilot's JSON "
+                f"backend: {e.strerror or e}"
+            ) from None
         self.sock.setblocking(False)
         self.port = self.sock.getsockname()[1]
         self._sockets: tuple[Any, ...] = (self.sock,)
@@ -196,12 +200,26 @@ class Instance:
             frame = parse_servo_frame(data)
         except BadFrame as e:
             self.ignored += 1
-            self._report(e.kind, "%s: ignored a datagram from %s:%d on UDP %d: %s (further ones of this kind "
-                                 "are ignored silently)", self.name, addr[0], addr[1], self.port, e)
+            self._report(
+                e.kind,
+                "%s: ignored a datagram from %s:%d on UDP %d: %s (further ones of this kind are ignored silently)",
+                self.name,
+                addr[0],
+                addr[1],
+                self.port,
+                e,
+            )
             return
         if addr != self.peer:
-            log.info("%s: ArduPilot at %s:%d (UDP %d, %d channels, %d Hz)", self.name, addr[0], addr[1],
-                     self.port, len(frame.pwm_us), frame.frame_rate_hz)
+            log.info(
+                "%s: ArduPilot at %s:%d (UDP %d, %d channels, %d Hz)",
+                self.name,
+                addr[0],
+                addr[1],
+                self.port,
+                len(frame.pwm_us),
+                frame.frame_rate_hz,
+            )
             self.peer = addr
         last = self.last_count
         if last is not None and frame.frame_count == last:
@@ -211,12 +229,23 @@ class Instance:
                 self.send(self.last_answer, addr)  # a resend: the same answer, no step
             return
         if last is not None and frame.frame_count < last:
-            log.info("%s: frame_count fell from %d to %d: ArduPilot restarted; restarting the vehicle at its "
-                     "start state and time 0 (run %d)", self.name, last, frame.frame_count, self.runs + 1)
+            log.info(
+                "%s: frame_count fell from %d to %d: ArduPilot restarted; restarting the vehicle at its "
+                "start state and time 0 (run %d)",
+                self.name,
+                last,
+                frame.frame_count,
+                self.runs + 1,
+            )
             self._start()
         elif last is not None and frame.frame_count > last + 1:
-            self._report("gap", "%s: frame_count jumped from %d to %d; stepping one frame per frame received",
-                         self.name, last, frame.frame_count)
+            self._report(
+                "gap",
+                "%s: frame_count jumped from %d to %d; stepping one frame per frame received",
+                self.name,
+                last,
+                frame.frame_count,
+            )
         answer = self.step(frame)
         if answer is None:
             return
@@ -242,8 +271,13 @@ class Instance:
         try:
             return state_line(float(self.t_exact_s), sim.truth())
         except ValueError:  # a non-finite state: the physics diverged
-            self._report("state", "%s: the simulated state is not finite at t = %.3f s; not answering "
-                                  "(restart ArduPilot to restart the vehicle)", self.name, vehicle.t_us * 1e-6)
+            self._report(
+                "state",
+                "%s: the simulated state is not finite at t = %.3f s; not answering "
+                "(restart ArduPilot to restart the vehicle)",
+                self.name,
+                vehicle.t_us * 1e-6,
+            )
             return None
 
     # ---- output ----

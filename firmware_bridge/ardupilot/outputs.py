@@ -48,7 +48,7 @@ def normalized(pwm_us: int) -> float:
 def motor_commands(pwm_us: Sequence[int], mapping: Sequence[int]) -> list[float]:
     """Our rotor commands (rotor order, [0, 1], NaN = stopped) from SERVO1..n; mapping[k] is
     the rotor that ArduPilot's motor k + 1 drives (frames.match_frame). SERVOn+1.. are ignored."""
-    return commands_from_outputs([normalized(p) for p in pwm_us[:len(mapping)]], mapping)
+    return commands_from_outputs([normalized(p) for p in pwm_us[: len(mapping)]], mapping)
 
 
 class MotorCheck:
@@ -64,7 +64,7 @@ class MotorCheck:
     error names the FRAME_CLASS / FRAME_TYPE our airframe is (frames.match_frame).
     """
 
-    def __init__(self, name: str, airframe_name: str, frame: "Frame"):
+    def __init__(self, name: str, airframe_name: str, frame: Frame):
         self.name = name
         self.airframe_name = airframe_name
         self.frame = frame
@@ -99,16 +99,36 @@ class MotorCheck:
         n, f = self.motors, self.frame
         extra = sorted(k for k in self._started if k >= n)
         ours = sorted(k for k in self._started if k < n)
-        setting = (f"set FRAME_CLASS {f.frame_class} and FRAME_TYPE {f.frame_type} ({f.name}; `sitl airframe "
-                   f"export {self.airframe_name} --ardupilot` writes the .parm)")
+        setting = (
+            f"set FRAME_CLASS {f.frame_class} and FRAME_TYPE {f.frame_type} ({f.name}; `sitl airframe "
+            f"export {self.airframe_name} --ardupilot` writes the .parm)"
+        )
         if extra and "more" not in self.reported:
             self.reported.add("more")
-            log.error("%s: ArduPilot spun up %d motors (SERVO%s), but airframe %s has %d: %s; only SERVO1-%d "
-                      "are flown", self.name, len(ours) + len(extra), ",".join(str(k + 1) for k in ours + extra),
-                      self.airframe_name, n, setting, n)
+            log.error(
+                "%s: ArduPilot spun up %d motors (SERVO%s), but airframe %s has %d: %s; only SERVO1-%d are flown",
+                self.name,
+                len(ours) + len(extra),
+                ",".join(str(k + 1) for k in ours + extra),
+                self.airframe_name,
+                n,
+                setting,
+                n,
+            )
         elif not extra and 2 <= len(ours) < n and "fewer" not in self.reported:
             self.reported.add("fewer")
             idle = [k + 1 for k in range(n) if not is_spinning(pwm_us[k])]
-            log.error("%s: ArduPilot spun up only motors %s of airframe %s's %d (%s): %s, and SERVO1-%d_FUNCTION "
-                      "%d-%d (Motor1-%d)", self.name, ",".join(str(k + 1) for k in ours), self.airframe_name, n,
-                      ", ".join(f"SERVO{k} at {pwm_us[k - 1]} us" for k in idle), setting, n, 33, 32 + n, n)
+            log.error(
+                "%s: ArduPilot spun up only motors %s of airframe %s's %d (%s): %s, and SERVO1-%d_FUNCTION "
+                "%d-%d (Motor1-%d)",
+                self.name,
+                ",".join(str(k + 1) for k in ours),
+                self.airframe_name,
+                n,
+                ", ".join(f"SERVO{k} at {pwm_us[k - 1]} us" for k in idle),
+                setting,
+                n,
+                33,
+                32 + n,
+                n,
+            )

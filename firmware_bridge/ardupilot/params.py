@@ -22,7 +22,13 @@ from .outputs import PWM_MAX_US, PWM_MIN_US
 # Our motor never stalls (it idles at speed_min for any command >= 0), so ArduPilot's spins can be
 # low; armed idle must stay above exactly PWM_MIN_US, which stops the motor (outputs.py).
 SPIN_ARM, SPIN_MIN, SPIN_MAX = 0.02, 0.03, 1.0
-IN_PLACE = ("FRAME_CLASS", "FRAME_TYPE", "MOT_SPIN_ARM", "MOT_SPIN_MIN", "MOT_SPIN_MAX")  # overrides used in the derivation
+IN_PLACE = (
+    "FRAME_CLASS",
+    "FRAME_TYPE",
+    "MOT_SPIN_ARM",
+    "MOT_SPIN_MIN",
+    "MOT_SPIN_MAX",
+)  # overrides used in the derivation
 LOW_ABOVE_CUTOFF_V_CELL = 0.1  # BATT_LOW_VOLT this much per cell above the pack's cut-off (BATT_CRT_VOLT)
 
 
@@ -49,8 +55,9 @@ def parm_file(af: Airframe) -> str:
     """The ArduCopter .parm text for the airframe; ValueError if it is no ArduCopter frame (frames.py)."""
     frame, mapping = match_frame(af)
     over = dict(af.ardupilot_params)
-    spin_arm, spin_min, spin_max = (over.get(k, d) for k, d in
-                                    (("MOT_SPIN_ARM", SPIN_ARM), ("MOT_SPIN_MIN", SPIN_MIN), ("MOT_SPIN_MAX", SPIN_MAX)))
+    spin_arm, spin_min, spin_max = (
+        over.get(k, d) for k, d in (("MOT_SPIN_ARM", SPIN_ARM), ("MOT_SPIN_MIN", SPIN_MIN), ("MOT_SPIN_MAX", SPIN_MAX))
+    )
     if not 0.0 <= spin_min < spin_max <= 1.0:
         raise ValueError(f"{af.source}: ardupilot.MOT_SPIN_MIN/MAX must satisfy 0 <= min < max <= 1")
     expo, rms = thrust_expo(af, spin_min, spin_max)
@@ -83,8 +90,11 @@ def parm_file(af: Airframe) -> str:
         f"# exactly {PWM_MIN_US} us stops the motor, so armed idle and flight minimum sit just above it. Our",
         f"# motor idles at speed_min ({af.speed_min_rad_s:g} rad/s) for any command >= 0 and never stalls: "
         "the spins can be low.",
-        *([f"# {', '.join(k for k in IN_PLACE if k in over)}: from the airframe's [ardupilot] table."]
-          if any(k in over for k in IN_PLACE) else []),
+        *(
+            [f"# {', '.join(k for k in IN_PLACE if k in over)}: from the airframe's [ardupilot] table."]
+            if any(k in over for k in IN_PLACE)
+            else []
+        ),
         "MOT_PWM_TYPE 0",
         f"MOT_PWM_MIN {PWM_MIN_US}",
         f"MOT_PWM_MAX {PWM_MAX_US}",

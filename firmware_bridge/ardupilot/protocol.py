@@ -48,8 +48,7 @@ def parse_servo_frame(data: bytes) -> ServoFrame:
     if layout is None:
         raise BadFrame("magic", f"magic {magic} is neither {MAGIC_16} (16 channels) nor {MAGIC_32} (32 channels)")
     if len(data) != layout.size:
-        raise BadFrame("length", f"{len(data)} bytes with magic {magic}: a servo frame of that magic "
-                                 f"has {layout.size}")
+        raise BadFrame("length", f"{len(data)} bytes with magic {magic}: a servo frame of that magic has {layout.size}")
     _, rate_hz, count, *pwm = layout.unpack(data)
     if rate_hz == 0:  # the step would be 1/0 s (the upstream examples skip such frames too)
         raise BadFrame("frame_rate", "frame_rate 0 Hz: no time step to take")

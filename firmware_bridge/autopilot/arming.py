@@ -30,8 +30,14 @@ def stale(seen_us: int | None, timeout_s: float, t_us: int) -> bool:
     return seen_us is None or (t_us - seen_us) * 1e-6 > timeout_s
 
 
-def prearm_failure(est: EstimatedState | None, mode: Mode, battery_remaining: float, h: Health,
-                   param: Callable[[str], float], t_us: int) -> str | None:
+def prearm_failure(
+    est: EstimatedState | None,
+    mode: Mode,
+    battery_remaining: float,
+    h: Health,
+    param: Callable[[str], float],
+    t_us: int,
+) -> str | None:
     """Why arming in `mode` is refused now (PX4's preflight checks), or None."""
     if est is None or not est.attitude_valid:
         return "attitude estimate not ready"
@@ -54,8 +60,9 @@ def prearm_failure(est: EstimatedState | None, mode: Mode, battery_remaining: fl
     return None
 
 
-def mode_failure(mode: Mode, est: EstimatedState | None, has_mission: bool, h: Health,
-                 param: Callable[[str], float], t_us: int) -> str | None:
+def mode_failure(
+    mode: Mode, est: EstimatedState | None, has_mission: bool, h: Health, param: Callable[[str], float], t_us: int
+) -> str | None:
     """Why `mode` cannot be entered now, or None."""
     if mode.needs_position and (est is None or not est.local_position_valid):
         return "no valid position estimate"

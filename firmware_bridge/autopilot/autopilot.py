@@ -41,8 +41,7 @@ from .mission import MissionItem, validate_mission
 from .mission_store import FENCE, MISSION, RALLY, MissionStore
 from .modes import Mode
 from .navigator import HoldTask, LandTask, MissionTask, NavContext, OrbitTask, RtlTask, TakeoffTask
-from .status import (OK, Ack, ActuatorOutputs, BatteryEstimate, CommanderStatus, HomeStatus, Result,
-                     VehicleStatus)
+from .status import OK, Ack, ActuatorOutputs, BatteryEstimate, CommanderStatus, HomeStatus, Result, VehicleStatus
 from .types import NAN, EstimatedState, Setpoint, TrajectorySetpoint, Vec3
 
 __all__ = ["Ack", "Autopilot", "FENCE", "MISSION", "OK", "RALLY", "Result"]
@@ -55,9 +54,17 @@ R = TypeVar("R")
 class Autopilot:
     """A PX4-style multicopter flight stack for one vehicle (implements api.AutopilotApi)."""
 
-    def __init__(self, airframe: Airframe, home: Home | None = None, *, params: ParamStore | None = None,
-                 magnetic: MagneticField | None = None, estimator: str = "ekf",
-                 state_dir: Path | str | None = None, defaults: dict[str, float | int] | None = None):
+    def __init__(
+        self,
+        airframe: Airframe,
+        home: Home | None = None,
+        *,
+        params: ParamStore | None = None,
+        magnetic: MagneticField | None = None,
+        estimator: str = "ekf",
+        state_dir: Path | str | None = None,
+        defaults: dict[str, float | int] | None = None,
+    ):
         """params: a store to use as it is; else the PX4 definitions with the airframe's defaults
         (airframe_params.px4_defaults: derived from the file, then its [px4] table) and then
         `defaults` as their defaults (what a saved or set value overrides), kept in
@@ -142,8 +149,9 @@ class Autopilot:
         if monitor:
             thrust = self.control.thrust_setpoint if armed else 0.0
             descend = sp.velocity_ned[2] if isinstance(sp, TrajectorySetpoint) else 0.0
-            self._landed = landed = self.land_detector.update(t_us, est, armed, thrust,
-                                                              descend if descend == descend else 0.0)
+            self._landed = landed = self.land_detector.update(
+                t_us, est, armed, thrust, descend if descend == descend else 0.0
+            )
             c.update_landed_state(ON_GROUND if not armed or landed else self._flight_phase())
             armed = c.armed
         self.commands = self._motors(dt, est, sp, self._landed and armed or not armed)
@@ -168,8 +176,9 @@ class Autopilot:
         if reason:
             return c.deny(f"Takeoff denied: {reason}")
         home_down = self.nav.home_ned[2]
-        self._takeoff_down = (self.origin.alt_m - alt_amsl_m) if alt_amsl_m == alt_amsl_m \
-            else home_down - self.param("MIS_TAKEOFF_ALT")
+        self._takeoff_down = (
+            (self.origin.alt_m - alt_amsl_m) if alt_amsl_m == alt_amsl_m else home_down - self.param("MIS_TAKEOFF_ALT")
+        )
         c.pending_mode = Mode.AUTO_TAKEOFF
         return OK
 
@@ -182,8 +191,9 @@ class Autopilot:
     def hold(self) -> Result:
         return self.set_mode(Mode.AUTO_LOITER)
 
-    def goto(self, lat_deg: float, lon_deg: float, alt_amsl_m: float, speed_m_s: float = NAN,
-             yaw_rad: float = NAN) -> Result:
+    def goto(
+        self, lat_deg: float, lon_deg: float, alt_amsl_m: float, speed_m_s: float = NAN, yaw_rad: float = NAN
+    ) -> Result:
         """DO_REPOSITION: fly to a point in Hold at a ground speed (NaN or <= 0: cruise)."""
         c = self.commander
         if not (abs(lat_deg) <= 90 and abs(lon_deg) <= 180 and math.isfinite(alt_amsl_m)):
@@ -198,12 +208,18 @@ class Autopilot:
         c.set_mode_now(Mode.AUTO_LOITER)
         return OK
 
-    def orbit(self, radius_m: float, speed_m_s: float = NAN, yaw_behaviour: int = 0, lat_deg: float = NAN,
-              lon_deg: float = NAN, alt_amsl_m: float = NAN) -> Result:
+    def orbit(
+        self,
+        radius_m: float,
+        speed_m_s: float = NAN,
+        yaw_behaviour: int = 0,
+        lat_deg: float = NAN,
+        lon_deg: float = NAN,
+        alt_amsl_m: float = NAN,
+    ) -> Result:
         """DO_ORBIT around a centre (NaN: here) at radius and tangential speed (+ clockwise)."""
         c = self.commander
-        if self.est is None or not self.est.local_position_valid or not c.armed or \
-                c.landed_state == ON_GROUND:
+        if self.est is None or not self.est.local_position_valid or not c.armed or c.landed_state == ON_GROUND:
             return c.deny("Orbit denied: not flying with a position estimate")
         radius = radius_m if radius_m == radius_m else 10.0
         if not 1.0 <= abs(radius) <= 1000.0:
@@ -222,8 +238,9 @@ class Autopilot:
         self.nav.cruise_speed = speed_m_s
         return OK
 
-    def set_home(self, lat_deg: float = NAN, lon_deg: float = NAN, alt_amsl_m: float = NAN,
-                 use_current: bool = False) -> Result:
+    def set_home(
+        self, lat_deg: float = NAN, lon_deg: float = NAN, alt_amsl_m: float = NAN, use_current: bool = False
+    ) -> Result:
         if use_current:
             if self.est is None:
                 return self.commander.deny("Set home denied: no position")
@@ -300,6 +317,7 @@ class Autopilot:
     def terminate(self) -> Result:
         self.commander.terminate("Flight termination by command")
         return OK
+
     def _enter_mode(self, mode: Mode, est: EstimatedState) -> None:
         """Start the task of a mode (also when re-entering it)."""
         c = self.commander
@@ -355,8 +373,12 @@ class Autopilot:
             return self._stopped
         mode = c.mode
         spooling = (self.t_us - c.armed_us) * 1e-6 < self.param("COM_SPOOLUP_TIME")
-        taking_off = mode is Mode.AUTO_TAKEOFF or (isinstance(self._task, MissionTask) and landed) \
-            or mode is Mode.OFFBOARD or mode.is_manual
+        taking_off = (
+            mode is Mode.AUTO_TAKEOFF
+            or (isinstance(self._task, MissionTask) and landed)
+            or mode is Mode.OFFBOARD
+            or mode.is_manual
+        )
         if landed and (spooling or not taking_off):
             if mode is Mode.AUTO_TAKEOFF and isinstance(self._task, TakeoffTask) and spooling:
                 self._task = TakeoffTask(self.nav, est, self._task.target[2])  # start the climb after spool-up
@@ -370,12 +392,12 @@ class Autopilot:
         task = self._task
         if isinstance(task, TakeoffTask) or (isinstance(task, MissionTask) and isinstance(task.sub, TakeoffTask)):
             return TAKEOFF
-        if isinstance(task, LandTask) or (isinstance(task, (RtlTask, MissionTask)) and
-                                          isinstance(getattr(task, "land", None) or getattr(task, "sub", None),
-                                                     LandTask)):
+        if isinstance(task, LandTask) or (
+            isinstance(task, (RtlTask, MissionTask))
+            and isinstance(getattr(task, "land", None) or getattr(task, "sub", None), LandTask)
+        ):
             return LANDING
         return IN_AIR
-
 
     # ------------------------------------------------------------------ state for the ground station
     @property
@@ -388,14 +410,31 @@ class Autopilot:
 
     def vehicle_status(self) -> VehicleStatus:
         c = self.commander
-        return VehicleStatus(self.t_us, c.armed, c.mode, c.landed_state, c.terminated, self.home_set,
-                             self.mission_current, self.num_motors)
+        return VehicleStatus(
+            self.t_us,
+            c.armed,
+            c.mode,
+            c.landed_state,
+            c.terminated,
+            self.home_set,
+            self.mission_current,
+            self.num_motors,
+        )
 
     def commander_status(self) -> CommanderStatus:
         c = self.commander
         h = c.health
-        return CommanderStatus(c.prearm_failure(), h.gcs_lost, h.sticks_lost, h.position_lost, h.fence_breached,
-                               h.gcs_seen_us, h.sticks_us, h.offboard_us, h.offboard_sp)
+        return CommanderStatus(
+            c.prearm_failure(),
+            h.gcs_lost,
+            h.sticks_lost,
+            h.position_lost,
+            h.fence_breached,
+            h.gcs_seen_us,
+            h.sticks_us,
+            h.offboard_us,
+            h.offboard_sp,
+        )
 
     def home_status(self) -> HomeStatus:
         lat, lon, alt = self.home_geodetic
@@ -515,8 +554,9 @@ class Autopilot:
         newly failed motor is announced, and handed to the allocator (CA_FAILURE_MODE decides)."""
         c = self.commander
         airborne = c.armed and c.landed_state != ON_GROUND
-        new = self.motor_check.update(esc.t_us, esc.rotor_speeds_rad_s, self.commands,
-                                      MotorCheckConfig.from_params(self.param), airborne)
+        new = self.motor_check.update(
+            esc.t_us, esc.rotor_speeds_rad_s, self.commands, MotorCheckConfig.from_params(self.param), airborne
+        )
         for i in new:
             self._emit(StatusText(2, f"Motor {i + 1} failure detected"))
             self._emit(MotorFailure(i + 1))
@@ -524,4 +564,3 @@ class Autopilot:
             removed = self.control.motor_failures(self.motor_check.failed)
             if removed:
                 self._emit(StatusText(4, f"Motor {removed[0] + 1} removed from allocation"))
-

@@ -44,8 +44,15 @@ class BatteryEstimator:
         return "none"
 
     def estimate(self) -> BatteryEstimate:
-        return BatteryEstimate(self.seen, self.voltage_v, self.current_a, self.consumed_mah, self.remaining,
-                               self.warning, int(self.param("BAT1_N_CELLS")) or 4)
+        return BatteryEstimate(
+            self.seen,
+            self.voltage_v,
+            self.current_a,
+            self.consumed_mah,
+            self.remaining,
+            self.warning,
+            int(self.param("BAT1_N_CELLS")) or 4,
+        )
 
     def _remaining(self, r: Any) -> float:
         """PX4's estimate: the cell voltage (load-compensated with BAT1_R_INTERNAL) gives the

@@ -13,13 +13,13 @@ from typing import Protocol
 
 from .arming import Health, mode_failure, prearm_failure, stale
 from .battery_estimator import LEVELS, BatteryEstimator
-from .events import ArmedChanged, Event, Failsafe, ModeChanged, LandedStateChanged, StatusText
+from .events import ArmedChanged, Event, Failsafe, LandedStateChanged, ModeChanged, StatusText
 from .failsafe import Action, battery_action, geofence_action, link_loss_action, offboard_loss_action
 from .geofence import breach
+from .land_detector import ON_GROUND
 from .mission_store import MISSION, MissionStore
 from .modes import Mode
 from .status import OK, Ack, Result
-from .land_detector import ON_GROUND
 from .types import EstimatedState, Vec3
 
 
@@ -37,8 +37,9 @@ class CommanderHooks(Protocol):
 
 
 class Commander:
-    def __init__(self, param: Callable[[str], float], emit: Callable[[Event], None], store: MissionStore,
-                 hooks: CommanderHooks):
+    def __init__(
+        self, param: Callable[[str], float], emit: Callable[[Event], None], store: MissionStore, hooks: CommanderHooks
+    ):
         self.param = param
         self.emit = emit
         self.store = store
@@ -220,8 +221,7 @@ class Commander:
                         self.apply(action, f"battery {level}")
         # geofence
         if flying and est.local_position_valid:
-            why = breach(est.position_ned, home_ned, p("GF_MAX_HOR_DIST"), p("GF_MAX_VER_DIST"),
-                         self.store.fence_zones)
+            why = breach(est.position_ned, home_ned, p("GF_MAX_HOR_DIST"), p("GF_MAX_VER_DIST"), self.store.fence_zones)
             if why and not h.fence_breached:
                 h.fence_breached = True
                 self.apply(geofence_action(p("GF_ACTION")), f"geofence breached ({why})")

@@ -84,5 +84,15 @@ class MotorFailure:
     motor: int
 
 
-Event = (StatusText | ArmedChanged | ModeChanged | LandedStateChanged | HomeChanged | Failsafe | MissionCurrent
-         | ItemReached | MissionFinished | MotorFailure)
+Event = (
+    StatusText
+    | ArmedChanged
+    | ModeChanged
+    | LandedStateChanged
+    | HomeChanged
+    | Failsafe
+    | MissionCurrent
+    | ItemReached
+    | MissionFinished
+    | MotorFailure
+)

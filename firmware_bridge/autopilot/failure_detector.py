@@ -18,8 +18,8 @@ the flag and the allocator would take the motor back, then remove it again).
 
 from __future__ import annotations
 
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
-from typing import Callable, Sequence
 
 RESPONSE_RATIO = 0.5  # measured / commanded speed below this counts as no response
 
@@ -33,9 +33,12 @@ class MotorCheckConfig:
     timeout_us: int  # FD_ACT_MOT_TOUT
 
     @classmethod
-    def from_params(cls, param: Callable[[str], float]) -> "MotorCheckConfig":
-        return cls(int(param("FD_ACT_EN")) == 1 and int(param("FD_ESCS_EN")) == 1,
-                   float(param("FD_ACT_MOT_THR")), round(param("FD_ACT_MOT_TOUT")) * 1000)
+    def from_params(cls, param: Callable[[str], float]) -> MotorCheckConfig:
+        return cls(
+            int(param("FD_ACT_EN")) == 1 and int(param("FD_ESCS_EN")) == 1,
+            float(param("FD_ACT_MOT_THR")),
+            round(param("FD_ACT_MOT_TOUT")) * 1000,
+        )
 
 
 class MotorFailureDetector:
@@ -53,8 +56,14 @@ class MotorFailureDetector:
         self._since_us = [None] * self.num_motors
         self.failed = ()
 
-    def update(self, t_us: int, rotor_speeds_rad_s: Sequence[float], commands: Sequence[float],
-               config: MotorCheckConfig, airborne: bool) -> tuple[int, ...]:
+    def update(
+        self,
+        t_us: int,
+        rotor_speeds_rad_s: Sequence[float],
+        commands: Sequence[float],
+        config: MotorCheckConfig,
+        airborne: bool,
+    ) -> tuple[int, ...]:
         """One ESC reading against the commands the motors were driven with; returns the motors
         newly flagged by this reading (usually none)."""
         if not config.enabled or not airborne:

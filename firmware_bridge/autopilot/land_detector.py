@@ -10,7 +10,7 @@ States are MAV_LANDED_STATE: ON_GROUND 1, IN_AIR 2, TAKEOFF 3, LANDING 4.
 from __future__ import annotations
 
 import math
-from typing import Callable
+from collections.abc import Callable
 
 from .types import EstimatedState
 
@@ -36,8 +36,11 @@ class LandDetector:
             if vd < -0.3 and thrust > 0.5 * p("MPC_THR_HOVER"):
                 self.landed = False
             return self.landed
-        still = (abs(vd) < p("LNDMC_Z_VEL_MAX") and math.hypot(vn, ve) < p("LNDMC_XY_VEL_MAX")
-                 and max(abs(w) for w in est.rate_frd) < p("LNDMC_ROT_MAX") * DEG)
+        still = (
+            abs(vd) < p("LNDMC_Z_VEL_MAX")
+            and math.hypot(vn, ve) < p("LNDMC_XY_VEL_MAX")
+            and max(abs(w) for w in est.rate_frd) < p("LNDMC_ROT_MAX") * DEG
+        )
         pushing_down = descend_sp_m_s > 0.5 * p("MPC_LAND_SPEED") and vd < 0.5 * descend_sp_m_s
         low_thrust = thrust < 0.3 * p("MPC_THR_HOVER")
         if still and (low_thrust or pushing_down):

@@ -9,8 +9,8 @@ throttle stick as climb rate, POSCTL also holds position with the sticks as velo
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Callable
 
 from sitl.rotation import euler_to_quat
 
@@ -87,16 +87,18 @@ class ManualModes:
         if mode is Mode.ALTCTL:
             a = G * math.tan(tilt)
             acc = (a * (fwd * cy - right * sy), a * (fwd * sy + right * cy), NAN)
-            return TrajectorySetpoint(position_ned=(NAN, NAN, down), velocity_ned=(NAN, NAN, vd),
-                                      acceleration_ned=acc, yaw_rad=self.yaw)
+            return TrajectorySetpoint(
+                position_ned=(NAN, NAN, down), velocity_ned=(NAN, NAN, vd), acceleration_ned=acc, yaw_rad=self.yaw
+            )
         # POSCTL: sticks are a velocity demand; centred = brake and hold the position
         vmax = p("MPC_VEL_MANUAL")
         if fwd == 0.0 and right == 0.0:
             if self.hold_ne is None and math.hypot(*est.velocity_ned[:2]) < p("MPC_HOLD_MAX_XY"):
                 self.hold_ne = (est.position_ned[0], est.position_ned[1])
             if self.hold_ne is not None:
-                return TrajectorySetpoint(position_ned=(*self.hold_ne, down), velocity_ned=(NAN, NAN, vd),
-                                          yaw_rad=self.yaw)
+                return TrajectorySetpoint(
+                    position_ned=(*self.hold_ne, down), velocity_ned=(NAN, NAN, vd), yaw_rad=self.yaw
+                )
             vel = (0.0, 0.0)
         else:
             self.hold_ne = None

@@ -33,8 +33,9 @@ class MissionStore:
         if mission_type == FENCE:
             self.fence_zones = self._zones(items)
         elif mission_type == RALLY:
-            self.rally_ned = tuple(self._ned(i.lat_deg, i.lon_deg, i.z if i.frame in AMSL_FRAMES
-                                             else home_alt_amsl_m + i.z) for i in items)
+            self.rally_ned = tuple(
+                self._ned(i.lat_deg, i.lon_deg, i.z if i.frame in AMSL_FRAMES else home_alt_amsl_m + i.z) for i in items
+            )
         self.lists[mission_type] = items
 
     def save(self, home_geodetic: tuple[float, float, float], vehicle_type: int) -> None:

@@ -111,33 +111,67 @@ class UnsupportedMode(ValueError):
 
 
 MANUAL_MODES = frozenset({Mode.MANUAL, Mode.STABILIZED, Mode.ACRO, Mode.ALTCTL, Mode.POSCTL})
-POSITION_MODES = frozenset({Mode.POSCTL, Mode.ORBIT, Mode.AUTO_TAKEOFF, Mode.AUTO_LOITER, Mode.AUTO_MISSION,
-                            Mode.AUTO_RTL, Mode.AUTO_LAND, Mode.AUTO_READY})
+POSITION_MODES = frozenset(
+    {
+        Mode.POSCTL,
+        Mode.ORBIT,
+        Mode.AUTO_TAKEOFF,
+        Mode.AUTO_LOITER,
+        Mode.AUTO_MISSION,
+        Mode.AUTO_RTL,
+        Mode.AUTO_LAND,
+        Mode.AUTO_READY,
+    }
+)
 LABELS = {
-    Mode.MANUAL: "Manual", Mode.ALTCTL: "Altitude", Mode.POSCTL: "Position", Mode.ORBIT: "Orbit",
+    Mode.MANUAL: "Manual",
+    Mode.ALTCTL: "Altitude",
+    Mode.POSCTL: "Position",
+    Mode.ORBIT: "Orbit",
     Mode.AUTO_READY: "Ready",
-    Mode.AUTO_TAKEOFF: "Takeoff", Mode.AUTO_LOITER: "Hold", Mode.AUTO_MISSION: "Mission",
-    Mode.AUTO_RTL: "Return", Mode.AUTO_LAND: "Land", Mode.ACRO: "Acro", Mode.OFFBOARD: "Offboard",
+    Mode.AUTO_TAKEOFF: "Takeoff",
+    Mode.AUTO_LOITER: "Hold",
+    Mode.AUTO_MISSION: "Mission",
+    Mode.AUTO_RTL: "Return",
+    Mode.AUTO_LAND: "Land",
+    Mode.ACRO: "Acro",
+    Mode.OFFBOARD: "Offboard",
     Mode.STABILIZED: "Stabilized",
 }
 # scenario-file names, in Mode order (scenarios/README.md lists them in this order)
 SHORT_NAMES = {
-    Mode.MANUAL: "MANUAL", Mode.ALTCTL: "ALTCTL", Mode.POSCTL: "POSCTL", Mode.ORBIT: "ORBIT",
-    Mode.AUTO_READY: "READY", Mode.AUTO_TAKEOFF: "TAKEOFF", Mode.AUTO_LOITER: "HOLD", Mode.AUTO_MISSION: "MISSION",
-    Mode.AUTO_RTL: "RTL", Mode.AUTO_LAND: "LAND", Mode.ACRO: "ACRO", Mode.OFFBOARD: "OFFBOARD",
+    Mode.MANUAL: "MANUAL",
+    Mode.ALTCTL: "ALTCTL",
+    Mode.POSCTL: "POSCTL",
+    Mode.ORBIT: "ORBIT",
+    Mode.AUTO_READY: "READY",
+    Mode.AUTO_TAKEOFF: "TAKEOFF",
+    Mode.AUTO_LOITER: "HOLD",
+    Mode.AUTO_MISSION: "MISSION",
+    Mode.AUTO_RTL: "RTL",
+    Mode.AUTO_LAND: "LAND",
+    Mode.ACRO: "ACRO",
+    Mode.OFFBOARD: "OFFBOARD",
     Mode.STABILIZED: "STABILIZED",
 }
-BY_NAME: dict[str, Mode] = {**{m.label: m for m in Mode}, **{m.name: m for m in Mode},
-                            **{n: m for m, n in SHORT_NAMES.items()}}
+BY_NAME: dict[str, Mode] = {
+    **{m.label: m for m in Mode},
+    **{m.name: m for m in Mode},
+    **{n: m for m, n in SHORT_NAMES.items()},
+}
 BY_SHORT_NAME: dict[str, Mode] = {n: m for m, n in SHORT_NAMES.items()}
 
 AUTO_MAIN = 4
 _AUTO_BY_SUB = {0: Mode.AUTO_MISSION, **{m.sub: m for m in Mode if m.main == AUTO_MAIN}}
 _BY_MAIN = {m.main: m for m in Mode if m.main != AUTO_MAIN and m.sub == 0}
 # modes PX4 has that this autopilot does not fly (px4_custom_mode.h): UNSUPPORTED rather than DENIED
-PX4_UNSUPPORTED_AUTO_SUB = {7: "Return to groundstation", 8: "Follow me", 9: "Precision land",
-                            10: "VTOL takeoff", **{11 + i: f"External {i + 1}" for i in range(8)}}
+PX4_UNSUPPORTED_AUTO_SUB = {
+    7: "Return to groundstation",
+    8: "Follow me",
+    9: "Precision land",
+    10: "VTOL takeoff",
+    **{11 + i: f"External {i + 1}" for i in range(8)},
+}
 PX4_UNSUPPORTED_MAIN = {8: "Rattitude", 9: "Simple", 10: "Termination"}
 # every custom_mode a PX4 vehicle may report in its heartbeat (QGroundControl's PX4 mode list)
-PX4_CUSTOM_MODES = frozenset({m.custom_mode for m in Mode}
-                             | {(AUTO_MAIN << 16) | (sub << 24) for sub in (7, 8, 9)})
+PX4_CUSTOM_MODES = frozenset({m.custom_mode for m in Mode} | {(AUTO_MAIN << 16) | (sub << 24) for sub in (7, 8, 9)})

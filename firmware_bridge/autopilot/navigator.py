@@ -10,14 +10,14 @@ when the task starts. Parameters are read each tick, so a change applies at once
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Callable
 
 from sitl.geodesy import Home, geodetic_to_ned
 
+from .events import Event, HomeChanged, ItemReached, MissionCurrent, MissionFinished, StatusText
 from .modes import Mode
 from .trajectory import LineReference
-from .events import Event, HomeChanged, ItemReached, MissionCurrent, MissionFinished, StatusText
 from .types import NAN, EstimatedState, TrajectorySetpoint, Vec3
 
 DEG = math.pi / 180.0
@@ -27,8 +27,7 @@ TAKEOFF_ACCEL_M_S2 = 1.0
 NAV_WAYPOINT, NAV_LOITER_UNLIM, NAV_LOITER_TIME, NAV_RETURN_TO_LAUNCH = 16, 17, 19, 20
 NAV_LAND, NAV_TAKEOFF, NAV_DELAY, CONDITION_YAW = 21, 22, 93, 115
 DO_JUMP, DO_CHANGE_SPEED, DO_SET_HOME = 177, 178, 179
-NAV_COMMANDS = {NAV_WAYPOINT, NAV_LOITER_UNLIM, NAV_LOITER_TIME, NAV_RETURN_TO_LAUNCH, NAV_LAND,
-                NAV_TAKEOFF, NAV_DELAY}
+NAV_COMMANDS = {NAV_WAYPOINT, NAV_LOITER_UNLIM, NAV_LOITER_TIME, NAV_RETURN_TO_LAUNCH, NAV_LAND, NAV_TAKEOFF, NAV_DELAY}
 FRAMES_AMSL = {0, 5}  # MAV_FRAME_GLOBAL, GLOBAL_INT: altitude above mean sea level
 
 
@@ -85,10 +84,18 @@ class Task:
 
     def fly_to(self, dt: float, target: Vec3, speed_xy: float | None = None) -> TrajectorySetpoint:
         p = self.ctx.param
-        pos, vel = self.ref.step(dt, target, speed_xy or self.ctx.speed_xy(), p("MPC_Z_V_AUTO_UP"),
-                                 p("MPC_Z_V_AUTO_DN"), p("MPC_ACC_HOR"), p("MPC_JERK_AUTO"))
-        return TrajectorySetpoint(position_ned=pos, velocity_ned=vel, acceleration_ned=self.ref.acceleration,
-                                  yaw_rad=self.yaw)
+        pos, vel = self.ref.step(
+            dt,
+            target,
+            speed_xy or self.ctx.speed_xy(),
+            p("MPC_Z_V_AUTO_UP"),
+            p("MPC_Z_V_AUTO_DN"),
+            p("MPC_ACC_HOR"),
+            p("MPC_JERK_AUTO"),
+        )
+        return TrajectorySetpoint(
+            position_ned=pos, velocity_ned=vel, acceleration_ned=self.ref.acceleration, yaw_rad=self.yaw
+        )
 
     def update(self, dt: float, est: EstimatedState) -> TrajectorySetpoint:  # pragma: no cover
         raise NotImplementedError
@@ -97,8 +104,7 @@ class Task:
 class HoldTask(Task):
     """AUTO.LOITER: stop and hold (at the braking point), or fly to a reposition target."""
 
-    def __init__(self, ctx, est, target: Vec3 | None = None, speed_xy: float | None = None,
-                 yaw: float = NAN):
+    def __init__(self, ctx, est, target: Vec3 | None = None, speed_xy: float | None = None, yaw: float = NAN):
         super().__init__(ctx, est)
         if target is None:  # brake to a stop and hold where it stopped
             v = est.velocity_ned
@@ -110,8 +116,13 @@ class HoldTask(Task):
         self.start = est.position_ned
 
     def update(self, dt, est):
-        yaw_goal = self.yaw_target if self.yaw_target == self.yaw_target else _yaw_toward(
-            est.position_ned, self.target, NAN) if not self.ref.at_target(self.target) else NAN
+        yaw_goal = (
+            self.yaw_target
+            if self.yaw_target == self.yaw_target
+            else _yaw_toward(est.position_ned, self.target, NAN)
+            if not self.ref.at_target(self.target)
+            else NAN
+        )
         self.slew_yaw(dt, yaw_goal)
         return self.fly_to(dt, self.target, self.speed_xy)
 
@@ -132,8 +143,9 @@ class TakeoffTask(Task):
         pos, vel = self.ref.step(dt, self.target, 1.0, speed, speed, TAKEOFF_ACCEL_M_S2, p("MPC_JERK_AUTO"))
         if self.ref.at_target(self.target) and abs(est.position_ned[2] - self.target[2]) < 0.3:
             self.done, self.next_mode, self.hold_target = True, Mode.AUTO_LOITER, self.target
-        return TrajectorySetpoint(position_ned=pos, velocity_ned=vel, acceleration_ned=self.ref.acceleration,
-                                  yaw_rad=self.yaw)
+        return TrajectorySetpoint(
+            position_ned=pos, velocity_ned=vel, acceleration_ned=self.ref.acceleration, yaw_rad=self.yaw
+        )
 
 
 class LandTask(Task):
@@ -160,10 +172,10 @@ class LandTask(Task):
             vz = slow + (fast - slow) * (agl - alt2) / max(alt1 - alt2, 1e-6)
         if not est.local_position_valid:
             return TrajectorySetpoint(velocity_ned=(0.0, 0.0, vz), yaw_rad=self.yaw)
-        pos, _ = self.ref.step(dt, (*self.target_xy, est.position_ned[2]), self.ctx.speed_xy(), 1.0, 1.0,
-                               p("MPC_ACC_HOR"))
-        return TrajectorySetpoint(position_ned=(pos[0], pos[1], NAN), velocity_ned=(0.0, 0.0, vz),
-                                  yaw_rad=self.yaw)
+        pos, _ = self.ref.step(
+            dt, (*self.target_xy, est.position_ned[2]), self.ctx.speed_xy(), 1.0, 1.0, p("MPC_ACC_HOR")
+        )
+        return TrajectorySetpoint(position_ned=(pos[0], pos[1], NAN), velocity_ned=(0.0, 0.0, vz), yaw_rad=self.yaw)
 
 
 class RtlTask(Task):
@@ -193,8 +205,10 @@ class RtlTask(Task):
         pos = est.position_ned
         if self.phase == "climb":
             sp = self.fly_to(dt, (self.ref.position[0], self.ref.position[1], self.cruise_down))
-            if self.ref.at_target((self.ref.position[0], self.ref.position[1], self.cruise_down)) and \
-                    abs(pos[2] - self.cruise_down) < 1.0:
+            if (
+                self.ref.at_target((self.ref.position[0], self.ref.position[1], self.cruise_down))
+                and abs(pos[2] - self.cruise_down) < 1.0
+            ):
                 self.phase = "return"
             return sp
         if self.phase == "return":
@@ -262,8 +276,9 @@ class OrbitTask(Task):
         else:
             yaw = NAN
         self.ref.position, self.ref.velocity = pos, vel
-        return TrajectorySetpoint(position_ned=pos, velocity_ned=vel, acceleration_ned=acc,
-                                  yaw_rad=yaw if yaw == yaw else est.yaw_rad)
+        return TrajectorySetpoint(
+            position_ned=pos, velocity_ned=vel, acceleration_ned=acc, yaw_rad=yaw if yaw == yaw else est.yaw_rad
+        )
 
 
 class MissionTask(Task):
@@ -332,8 +347,11 @@ class MissionTask(Task):
         cmd = item.command
         if cmd == NAV_TAKEOFF or (self.landed_at_start and cmd == NAV_WAYPOINT):
             self.landed_at_start = False
-            down = self.ctx.item_ned(item.frame, item.lat_deg, item.lon_deg, item.z)[2] \
-                if cmd == NAV_TAKEOFF else self.ctx.home_ned[2] - self.ctx.param("MIS_TAKEOFF_ALT")
+            down = (
+                self.ctx.item_ned(item.frame, item.lat_deg, item.lon_deg, item.z)[2]
+                if cmd == NAV_TAKEOFF
+                else self.ctx.home_ned[2] - self.ctx.param("MIS_TAKEOFF_ALT")
+            )
             self.sub = TakeoffTask(self.ctx, est, down)
             self.takeoff_for_waypoint = cmd != NAV_TAKEOFF
         elif cmd == NAV_LAND:
@@ -382,9 +400,11 @@ class MissionTask(Task):
                 self.sub = LandTask(self.ctx, est, (target[0], target[1]))
             return sp
         if cmd in (NAV_WAYPOINT, NAV_LOITER_UNLIM, NAV_LOITER_TIME):
-            target = self.ctx.item_ned(item.frame, item.lat_deg, item.lon_deg, item.z) \
-                if (item.lat_deg or item.lon_deg) else (self.ref.position[0], self.ref.position[1],
-                                                         self.ctx.item_ned(item.frame, 0, 0, item.z)[2])
+            target = (
+                self.ctx.item_ned(item.frame, item.lat_deg, item.lon_deg, item.z)
+                if (item.lat_deg or item.lon_deg)
+                else (self.ref.position[0], self.ref.position[1], self.ctx.item_ned(item.frame, 0, 0, item.z)[2])
+            )
             yaw_item = item.param4 * DEG if cmd == NAV_WAYPOINT and item.param4 == item.param4 else NAN
             goal = yaw_item if yaw_item == yaw_item else self.yaw_goal
             if goal != goal:
@@ -394,8 +414,11 @@ class MissionTask(Task):
             if not self.reached:
                 radius = item.param2 if cmd == NAV_WAYPOINT and item.param2 > 0 else self.ctx.param("NAV_ACC_RAD")
                 pos = est.position_ned
-                if self.ref.at_target(target) and math.dist(pos[:2], target[:2]) <= radius and \
-                        abs(pos[2] - target[2]) <= self.ctx.param("NAV_MC_ALT_RAD"):
+                if (
+                    self.ref.at_target(target)
+                    and math.dist(pos[:2], target[:2]) <= radius
+                    and abs(pos[2] - target[2]) <= self.ctx.param("NAV_MC_ALT_RAD")
+                ):
                     self.reached = True
                     hold = item.param1 if cmd in (NAV_WAYPOINT, NAV_LOITER_TIME) else math.inf
                     self.hold_until = self.t + max(hold, 0.0)

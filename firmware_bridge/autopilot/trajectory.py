@@ -26,8 +26,16 @@ class LineReference:
         self._speed = math.sqrt(sum(v * v for v in velocity_ned))
         self._accel = 0.0
 
-    def step(self, dt: float, target: Vec3, speed_xy: float, speed_up: float, speed_down: float,
-             accel: float, jerk: float = 4.0) -> tuple[Vec3, Vec3]:
+    def step(
+        self,
+        dt: float,
+        target: Vec3,
+        speed_xy: float,
+        speed_up: float,
+        speed_down: float,
+        accel: float,
+        jerk: float = 4.0,
+    ) -> tuple[Vec3, Vec3]:
         """Advance dt toward target; returns (position, velocity) of the reference."""
         p = self.position
         d = (target[0] - p[0], target[1] - p[1], target[2] - p[2])

@@ -29,8 +29,7 @@ Peer = tuple[str, int]  # (host, port) of the UDP peer a message came from
 class FaultInjector(Protocol):
     """Applies MAV_CMD_INJECT_FAILURE to the simulated world; returns (ok, reason)."""
 
-    def __call__(self, unit: int, failure_type: int, instance: int) -> tuple[bool, str]:
-        ...
+    def __call__(self, unit: int, failure_type: int, instance: int) -> tuple[bool, str]: ...
 
 
 @dataclass
@@ -49,11 +48,9 @@ class NodeContext:
 class Service(Protocol):
     handlers: dict[str, Callable[[Any, Peer, int], None]]
 
-    def tick(self, t_us: int) -> None:
-        ...
+    def tick(self, t_us: int) -> None: ...
 
-    def on_event(self, event: Event, t_us: int) -> None:
-        ...
+    def on_event(self, event: Event, t_us: int) -> None: ...
 
 
 def new_encoder(sysid: int, compid: int = 1) -> mavlink.MAVLink:

@@ -30,8 +30,15 @@ log = logging.getLogger(__name__)
 
 
 class VehicleNode:
-    def __init__(self, autopilot: AutopilotApi, links: list[UdpLink], *, sysid: int = 1,
-                 faults: FaultInjector | None = None, tlog: Path | None = None):
+    def __init__(
+        self,
+        autopilot: AutopilotApi,
+        links: list[UdpLink],
+        *,
+        sysid: int = 1,
+        faults: FaultInjector | None = None,
+        tlog: Path | None = None,
+    ):
         self.links = links
         self.ctx = NodeContext(new_encoder(sysid), autopilot, sysid=sysid, faults=faults)
         self.telemetry = TelemetryService(self.ctx)

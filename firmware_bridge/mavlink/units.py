@@ -53,6 +53,7 @@ def scaled(x, scale: float, limits: tuple[int, int], unknown: int = 0) -> int:
 
 # ---------------------------------------------------------------- position and altitude
 
+
 def deg_e7(deg: float) -> int:
     """Latitude / longitude in degrees -> degE7 (int32)."""
     return scaled(deg, 1e7, INT32)
@@ -87,6 +88,7 @@ def from_cm(v: int) -> float:
 
 # ---------------------------------------------------------------- velocity
 
+
 def cm_s(v: float) -> int:
     """m/s -> cm/s (int16: GLOBAL_POSITION_INT.vx/vy/vz)."""
     return scaled(v, 100.0, INT16)
@@ -111,6 +113,7 @@ def mm_s_u32(v: float) -> int:
 
 
 # ---------------------------------------------------------------- angles
+
 
 def cdeg(rad: float) -> int:
     """Signed angle in radians -> centidegrees (int16, not wrapped)."""
@@ -148,6 +151,7 @@ def from_heading_deg(v: int) -> float:
 
 
 # ---------------------------------------------------------------- power
+
 
 def mv(volts: float) -> int:
     """Volts -> millivolts (uint16, 65535 = unknown: SYS_STATUS.voltage_battery, BATTERY_STATUS.voltages[])."""
@@ -210,6 +214,7 @@ def from_cdegc(v: int) -> float:
 
 # ---------------------------------------------------------------- air data and IMU (float fields)
 
+
 def hpa(pa: float) -> float:
     """Pascal -> hectopascal = mbar (float: HIGHRES_IMU.abs_pressure, SCALED_PRESSURE.press_abs)."""
     return pa / PA_PER_HPA
@@ -256,6 +261,7 @@ def from_mrad_s(v: int) -> float:
 
 
 # ---------------------------------------------------------------- time
+
 
 def time_boot_ms(t_us: int) -> int:
     """Simulated time in us -> ms since boot (uint32, wraps as MAVLink's does after 49.7 days)."""

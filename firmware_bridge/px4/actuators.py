@@ -67,24 +67,33 @@ class ActuatorMapper:
         n = len(self.mapping)
         extra = [k + 1 for k in range(n, len(controls)) if not abs(controls[k]) <= EXTRA_OUTPUT_EPS]
         if extra:
-            self._error("extra", f"PX4 drives output(s) {', '.join(map(str, extra))} but airframe {self.airframe_name} "
-                        f"has {n} motors on outputs 1..{n}: set CA_ROTOR_COUNT {n} and PWM_MAIN_FUNC{n + 1}.. 0 "
-                        f"(`sitl airframe export {self.airframe_name} --px4` writes them); those outputs are ignored")
+            self._error(
+                "extra",
+                f"PX4 drives output(s) {', '.join(map(str, extra))} but airframe {self.airframe_name} "
+                f"has {n} motors on outputs 1..{n}: set CA_ROTOR_COUNT {n} and PWM_MAIN_FUNC{n + 1}.. 0 "
+                f"(`sitl airframe export {self.airframe_name} --px4` writes them); those outputs are ignored",
+            )
         motors = [float(c) for c in controls[:n]]
         bad = [k + 1 for k, u in enumerate(motors) if not 0.0 <= u <= 1.0]
         if bad:
-            self._error("range", f"PX4 motor output(s) {', '.join(map(str, bad))} outside [0, 1] "
-                        f"(e.g. {motors[bad[0] - 1]:g}): a servo or reversible function on a motor output? "
-                        f"Clamped (NaN stops the motor)")
+            self._error(
+                "range",
+                f"PX4 motor output(s) {', '.join(map(str, bad))} outside [0, 1] "
+                f"(e.g. {motors[bad[0] - 1]:g}): a servo or reversible function on a motor output? "
+                f"Clamped (NaN stops the motor)",
+            )
         if any(u == 0.0 for u in motors) and max((u for u in motors if u == u), default=0.0) > MISSING_MOTOR_OTHER:
             if self._missing_since_us is None:
                 self._missing_since_us = t_us
             elif t_us - self._missing_since_us >= MISSING_MOTOR_S * 1e6:
                 idle = [k + 1 for k, u in enumerate(motors) if u == 0.0]
-                self._error("fewer", f"PX4 drives fewer motors than airframe {self.airframe_name} has: output(s) "
-                            f"{', '.join(map(str, idle))} stayed at 0 for {MISSING_MOTOR_S:g} s while the others "
-                            f"fly; check CA_ROTOR_COUNT {n} and PWM_MAIN_FUNC1..{n} = 101..{100 + n} "
-                            f"(`sitl airframe export {self.airframe_name} --px4` writes them)")
+                self._error(
+                    "fewer",
+                    f"PX4 drives fewer motors than airframe {self.airframe_name} has: output(s) "
+                    f"{', '.join(map(str, idle))} stayed at 0 for {MISSING_MOTOR_S:g} s while the others "
+                    f"fly; check CA_ROTOR_COUNT {n} and PWM_MAIN_FUNC1..{n} = 101..{100 + n} "
+                    f"(`sitl airframe export {self.airframe_name} --px4` writes them)",
+                )
         else:
             self._missing_since_us = None
 

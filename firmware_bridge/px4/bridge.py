@@ -145,8 +145,11 @@ class Px4Bridge:
                 return
             if not self._started:
                 if not self.heartbeat_seen:
-                    log.warning("vehicle %d: no HEARTBEAT from PX4 within %.1f s; sending sensors anyway",
-                                self.index + 1, HEARTBEAT_WAIT_S)
+                    log.warning(
+                        "vehicle %d: no HEARTBEAT from PX4 within %.1f s; sending sensors anyway",
+                        self.index + 1,
+                        HEARTBEAT_WAIT_S,
+                    )
                 self._started = True
             elif self._sent:
                 self._step()
@@ -163,26 +166,39 @@ class Px4Bridge:
         self._sockets = ()
 
     def _disconnected(self, e: PeerGone) -> None:
-        log.warning("vehicle %d: PX4 disconnected at t = %.3f s (%s); %s", self.index + 1,
-                    self.sim.t_us * 1e-6, e, self._summary())
+        log.warning(
+            "vehicle %d: PX4 disconnected at t = %.3f s (%s); %s",
+            self.index + 1,
+            self.sim.t_us * 1e-6,
+            e,
+            self._summary(),
+        )
         self._drop_connection()
         log.info("vehicle %d: waiting for PX4 on TCP %s:%d", self.index + 1, *self.listener.address)
 
     def _failed(self) -> None:
-        log.exception("vehicle %d: the simulation failed at t = %.3f s; dropping PX4, the next "
-                      "connection starts from rest", self.index + 1, self.sim.t_us * 1e-6)
+        log.exception(
+            "vehicle %d: the simulation failed at t = %.3f s; dropping PX4, the next connection starts from rest",
+            self.index + 1,
+            self.sim.t_us * 1e-6,
+        )
         self._drop_connection()
         log.info("vehicle %d: waiting for PX4 on TCP %s:%d", self.index + 1, *self.listener.address)
 
     def _connected(self, sock, addr) -> None:
         if self.conn is not None:
-            log.warning("vehicle %d: a new connection from %s:%d replaces PX4 at %s:%d (PX4 restarted?)",
-                        self.index + 1, *addr, *self.conn.peer)
+            log.warning(
+                "vehicle %d: a new connection from %s:%d replaces PX4 at %s:%d (PX4 restarted?)",
+                self.index + 1,
+                *addr,
+                *self.conn.peer,
+            )
             self._drop_connection()
         self.connections += 1
         if self.vehicle.log_dir is not None:
-            tlog_path, csv_path = log_paths(Path(self.vehicle.log_dir), self.index,
-                                            "px4" if self.connections == 1 else f"px4-{self.connections}")
+            tlog_path, csv_path = log_paths(
+                Path(self.vehicle.log_dir), self.index, "px4" if self.connections == 1 else f"px4-{self.connections}"
+            )
             self._tlog, self._csv = Tlog(tlog_path), TruthCsv(csv_path, len(self.mapping))
         self.conn = Px4Connection(sock, addr, self.mav, self._tlog)
         self._sockets = (self.conn, self.listener)
@@ -237,8 +253,9 @@ class Px4Bridge:
         self._started = True
         end_us = self.vehicle.end_us
         if end_us is not None and self.sim.t_us >= end_us:
-            log.info("vehicle %d: %.1f s of simulated time done; %s", self.index + 1,
-                     self.sim.t_us * 1e-6, self._summary())
+            log.info(
+                "vehicle %d: %.1f s of simulated time done; %s", self.index + 1, self.sim.t_us * 1e-6, self._summary()
+            )
             self._done = True
             self.close()
             return
@@ -262,8 +279,7 @@ class Px4Bridge:
                 conn.send(hil_gps(self.mav, r))
         if self._state_interval_us and t >= self._next_state_us:
             env = sim.environment
-            conn.send(hil_state_quaternion(self.mav, sim.truth(), env.home, sim.vehicle.wind_ned_m_s,
-                                           env.gravity_m_s2))
+            conn.send(hil_state_quaternion(self.mav, sim.truth(), env.home, sim.vehicle.wind_ned_m_s, env.gravity_m_s2))
             self._next_state_us = max(self._next_state_us + self._state_interval_us, t + 1)
         if t >= self._next_heartbeat_us:
             conn.send(heartbeat(self.mav))
@@ -279,10 +295,17 @@ class Px4Bridge:
         self._lockstep_wait(t)
         if self.conn is not conn or self.sim is not sim:
             return  # replaced or reset while waiting
-        if (self.armed and not self._silenced and self._last_actuator_sim_us is not None
-                and t - self._last_actuator_sim_us >= MOTOR_SILENCE_US):
-            log.warning("vehicle %d: no actuator message from PX4 for %.1f s of simulated time: motors stopped",
-                        self.index + 1, MOTOR_SILENCE_US * 1e-6)
+        if (
+            self.armed
+            and not self._silenced
+            and self._last_actuator_sim_us is not None
+            and t - self._last_actuator_sim_us >= MOTOR_SILENCE_US
+        ):
+            log.warning(
+                "vehicle %d: no actuator message from PX4 for %.1f s of simulated time: motors stopped",
+                self.index + 1,
+                MOTOR_SILENCE_US * 1e-6,
+            )
             self._silenced = True
             self.commands = [math.nan] * len(self.mapping)
         csv = self._csv
@@ -307,8 +330,12 @@ class Px4Bridge:
             remaining = deadline - time.monotonic()
             if remaining <= 0:
                 self.lockstep_timeouts += 1
-                log.debug("vehicle %d: no actuator message for t = %d us within %.0f ms", self.index + 1, t,
-                          LOCKSTEP_WAIT_S * 1e3)
+                log.debug(
+                    "vehicle %d: no actuator message for t = %d us within %.0f ms",
+                    self.index + 1,
+                    t,
+                    LOCKSTEP_WAIT_S * 1e3,
+                )
                 return
             self._take_in(select.select(waiting, [], [], remaining)[0])
 
@@ -340,8 +367,13 @@ class Px4Bridge:
         elif kind == "HEARTBEAT":
             if not self.heartbeat_seen:
                 self.heartbeat_seen = True
-                log.info("vehicle %d: PX4 heartbeat (system %d, autopilot %d, %s)", self.index + 1,
-                         msg.get_srcSystem(), msg.autopilot, "armed" if msg.base_mode & 128 else "disarmed")
+                log.info(
+                    "vehicle %d: PX4 heartbeat (system %d, autopilot %d, %s)",
+                    self.index + 1,
+                    msg.get_srcSystem(),
+                    msg.autopilot,
+                    "armed" if msg.base_mode & 128 else "disarmed",
+                )
         elif kind == "COMMAND_LONG":
             self._on_command(msg)
 
@@ -351,29 +383,38 @@ class Px4Bridge:
             msg_id, interval_us = msg.param1, msg.param2
             if not (math.isfinite(msg_id) and math.isfinite(interval_us)) or interval_us < -1:
                 result = mavlink.MAV_RESULT_DENIED
-                log.warning("vehicle %d: SET_MESSAGE_INTERVAL with bad parameters %r, %r", self.index + 1,
-                            msg_id, interval_us)
+                log.warning(
+                    "vehicle %d: SET_MESSAGE_INTERVAL with bad parameters %r, %r", self.index + 1, msg_id, interval_us
+                )
             elif round(msg_id) == HIL_STATE_QUATERNION_ID:
                 # -1: off; 0: the default (every sensor step, as gazebo-classic); else the interval in us
-                self._state_interval_us = 0 if interval_us == -1 else SENSOR_PERIOD_US if interval_us == 0 \
-                    else max(1, round(interval_us))
+                self._state_interval_us = (
+                    0 if interval_us == -1 else SENSOR_PERIOD_US if interval_us == 0 else max(1, round(interval_us))
+                )
                 self._next_state_us = self.sim.t_us
                 result = mavlink.MAV_RESULT_ACCEPTED
-                log.info("vehicle %d: HIL_STATE_QUATERNION %s", self.index + 1,
-                         "off" if not self._state_interval_us else f"every {self._state_interval_us} us")
+                log.info(
+                    "vehicle %d: HIL_STATE_QUATERNION %s",
+                    self.index + 1,
+                    "off" if not self._state_interval_us else f"every {self._state_interval_us} us",
+                )
         else:
-            log.info("vehicle %d: PX4 sent command %d on the simulator link: unsupported", self.index + 1,
-                     msg.command)
+            log.info("vehicle %d: PX4 sent command %d on the simulator link: unsupported", self.index + 1, msg.command)
         assert self.conn is not None
-        self.conn.send(self.mav.command_ack_encode(msg.command, result, 0, 0, msg.get_srcSystem(),
-                                                   msg.get_srcComponent()))
+        self.conn.send(
+            self.mav.command_ack_encode(msg.command, result, 0, 0, msg.get_srcSystem(), msg.get_srcComponent())
+        )
 
     def _on_actuators(self, msg: Any) -> None:
         raw_us = int(msg.time_usec)
         if self.lockstep and 0 < raw_us < self._last_px4_time_us - CLOCK_BACK_US:
-            log.warning("vehicle %d: PX4's clock went back from %.3f s to %.3f s: PX4 restarted; "
-                        "vehicle reset to its start state", self.index + 1, self._last_px4_time_us * 1e-6,
-                        raw_us * 1e-6)
+            log.warning(
+                "vehicle %d: PX4's clock went back from %.3f s to %.3f s: PX4 restarted; "
+                "vehicle reset to its start state",
+                self.index + 1,
+                self._last_px4_time_us * 1e-6,
+                raw_us * 1e-6,
+            )
             self._reset_world()
             self._reset_bits = FULL_RESET_BIT  # as jMAVSim after a reset
             return
@@ -384,12 +425,20 @@ class Px4Bridge:
         self._answered_us = max(self._answered_us, answered)
         if not self.lockstep:
             self.lockstep = True
-            log.info("vehicle %d: first actuator message at t = %.3f s: lockstep from now on (PX4 flags %d)",
-                     self.index + 1, self.sim.t_us * 1e-6, msg.flags)
+            log.info(
+                "vehicle %d: first actuator message at t = %.3f s: lockstep from now on (PX4 flags %d)",
+                self.index + 1,
+                self.sim.t_us * 1e-6,
+                msg.flags,
+            )
         armed = bool(msg.mode & 128)
         if armed != self.armed:
-            log.info("vehicle %d: PX4 %s at t = %.3f s", self.index + 1, "armed" if armed else "disarmed",
-                     self.sim.t_us * 1e-6)
+            log.info(
+                "vehicle %d: PX4 %s at t = %.3f s",
+                self.index + 1,
+                "armed" if armed else "disarmed",
+                self.sim.t_us * 1e-6,
+            )
             self.armed = armed
         self.actuator_messages += 1
         self._last_actuator_sim_us = self.sim.t_us
@@ -399,5 +448,7 @@ class Px4Bridge:
     def _summary(self) -> str:
         conn = self.conn
         bad = conn.rx_bad if conn is not None else 0
-        return (f"{self.steps} steps ({self.steps * SENSOR_PERIOD_US * 1e-6:.1f} s), {self.actuator_messages} "
-                f"actuator messages, {self.lockstep_timeouts} lockstep waits timed out, {bad} bad frames")
+        return (
+            f"{self.steps} steps ({self.steps * SENSOR_PERIOD_US * 1e-6:.1f} s), {self.actuator_messages} "
+            f"actuator messages, {self.lockstep_timeouts} lockstep waits timed out, {bad} bad frames"
+        )

@@ -169,8 +169,9 @@ class Px4Connection:
             if self._stalled_since is None:
                 self._stalled_since = now
             if now - self._stalled_since > SEND_STALL_S or len(self._out) > MAX_UNSENT_BYTES:
-                raise PeerGone(f"PX4 stopped reading ({len(self._out)} bytes unsent for "
-                               f"{now - self._stalled_since:.1f} s)")
+                raise PeerGone(
+                    f"PX4 stopped reading ({len(self._out)} bytes unsent for {now - self._stalled_since:.1f} s)"
+                )
             if now >= deadline:
                 return False
             select.select([], [self.sock], [], min(deadline - now, 0.05))

@@ -14,8 +14,8 @@ from dataclasses import dataclass
 from pymavlink.dialects.v20 import common as mavlink
 
 from firmware_bridge.mavlink import units
-from sitl.rotation import quat_rotate
 from sitl.geodesy import Home, ned_to_geodetic
+from sitl.rotation import quat_rotate
 from sitl.sensors import BaroReading, GpsReading, ImuReading, MagReading, Reading, Truth
 
 # fields_updated groups as PX4 tests them (SimulatorMavlink.hpp SensorSource): whole masks
@@ -65,8 +65,24 @@ class HilSensorState:
 def hil_sensor(mav: mavlink.MAVLink, t_us: int, s: HilSensorState, fields_updated: int):
     """HIL_SENSOR of sensor id 0 (the one whose time_usec is PX4's clock); no airspeed sensor."""
     a, g, m = s.accel_frd_m_s2, s.gyro_frd_rad_s, s.mag_frd_gauss
-    return mav.hil_sensor_encode(t_us, a[0], a[1], a[2], g[0], g[1], g[2], m[0], m[1], m[2],
-                                 s.pressure_hpa, 0.0, s.pressure_alt_m, s.temperature_c, fields_updated, 0)
+    return mav.hil_sensor_encode(
+        t_us,
+        a[0],
+        a[1],
+        a[2],
+        g[0],
+        g[1],
+        g[2],
+        m[0],
+        m[1],
+        m[2],
+        s.pressure_hpa,
+        0.0,
+        s.pressure_alt_m,
+        s.temperature_c,
+        fields_updated,
+        0,
+    )
 
 
 def hil_gps(mav: mavlink.MAVLink, r: GpsReading):
@@ -74,10 +90,23 @@ def hil_gps(mav: mavlink.MAVLink, r: GpsReading):
     vn, ve, vd = r.velocity_ned_m_s
     ground = math.hypot(vn, ve)
     cog = units.heading_cdeg(math.atan2(ve, vn)) if ground >= COG_MIN_SPEED_M_S else units.UINT16_UNKNOWN
-    return mav.hil_gps_encode(r.t_us, r.fix_type, units.deg_e7(r.lat_deg), units.deg_e7(r.lon_deg),
-                              units.mm(r.alt_m), units.cm(r.eph_m), units.cm(r.epv_m),  # PX4 reads eph/epv as cm
-                              units.cm_s_u16(ground), units.cm_s(vn), units.cm_s(ve), units.cm_s(vd),
-                              cog, r.satellites, 0, 0)
+    return mav.hil_gps_encode(
+        r.t_us,
+        r.fix_type,
+        units.deg_e7(r.lat_deg),
+        units.deg_e7(r.lon_deg),
+        units.mm(r.alt_m),
+        units.cm(r.eph_m),
+        units.cm(r.epv_m),  # PX4 reads eph/epv as cm
+        units.cm_s_u16(ground),
+        units.cm_s(vn),
+        units.cm_s(ve),
+        units.cm_s(vd),
+        cog,
+        r.satellites,
+        0,
+        0,
+    )
 
 
 def hil_state_quaternion(mav: mavlink.MAVLink, truth: Truth, home: Home, wind_ned_m_s, gravity_m_s2: float):
@@ -98,9 +127,23 @@ def hil_state_quaternion(mav: mavlink.MAVLink, truth: Truth, home: Home, wind_ne
         return units.scaled(x, 1000.0, units.INT16)
 
     return mav.hil_state_quaternion_encode(
-        truth.t_us, [float(q) for q in truth.quaternion], w[0], w[1], w[2],
-        units.deg_e7(lat), units.deg_e7(lon), units.mm(alt), units.cm_s(v[0]), units.cm_s(v[1]), units.cm_s(v[2]),
-        units.cm_s_u16(air), units.cm_s_u16(air), milli(acc[0]), milli(acc[1]), milli(acc[2]))
+        truth.t_us,
+        [float(q) for q in truth.quaternion],
+        w[0],
+        w[1],
+        w[2],
+        units.deg_e7(lat),
+        units.deg_e7(lon),
+        units.mm(alt),
+        units.cm_s(v[0]),
+        units.cm_s(v[1]),
+        units.cm_s(v[2]),
+        units.cm_s_u16(air),
+        units.cm_s_u16(air),
+        milli(acc[0]),
+        milli(acc[1]),
+        milli(acc[2]),
+    )
 
 
 def heartbeat(mav: mavlink.MAVLink):

@@ -18,14 +18,18 @@ clears every output from n + 1 to 8, as `param set` values persist in parameters
 
 from __future__ import annotations
 
+from firmware_bridge.airframe_params import (
+    THR_HOVER_MAX,
+    THR_HOVER_MIN,
+    derived_px4_params,
+    px4_defaults,
+    rotor_full_thrust_n,
+)
+from firmware_bridge.external import airframe_path, airframe_ref, thrust_curve_fit
+from firmware_bridge.params import Value
 from sitl import Airframe
 from sitl.airframe import MAX_ROTORS
 from sitl.battery import Battery, rotor_power_w
-
-from firmware_bridge.airframe_params import (THR_HOVER_MAX, THR_HOVER_MIN, derived_px4_params, px4_defaults,
-                                             rotor_full_thrust_n)
-from firmware_bridge.external import airframe_path, airframe_ref, thrust_curve_fit
-from firmware_bridge.params import Value
 
 MOTOR1_FUNCTION = 101  # PX4's OutputFunction Motor1
 CLEARED_OUTPUTS = MAX_ROTORS  # outputs n+1..8 are cleared: 10016 sets 1..4, an earlier airframe's parameters.bson more
@@ -74,7 +78,7 @@ def params_file(af: Airframe) -> str:
         *([f"# {af.description}"] if af.description else []),
         "# A PX4 shell script of `param set` lines. PX4's init.d-posix/rcS sources `px4-rc.params` from PATH",
         "# after the airframe file and before the simulator and the flight modules start, so copy it under",
-        "# that name into a folder put first on PATH (README \"### PX4\"), or paste the lines into the pxh>",
+        '# that name into a folder put first on PATH (README "### PX4"), or paste the lines into the pxh>',
         "# shell and restart PX4.",
         "#",
         f"# Generated from the airframe file alone by `sitl airframe export {ref} --px4`",
@@ -93,9 +97,20 @@ def params_file(af: Airframe) -> str:
         ("CA_ROTOR_COUNT", n),
     ]
     for i in range(n):
-        out += [(k, derived[k]) for k in (f"CA_ROTOR{i}_PX", f"CA_ROTOR{i}_PY", f"CA_ROTOR{i}_PZ",
-                                          f"CA_ROTOR{i}_KM", f"CA_ROTOR{i}_CT",
-                                          f"CA_ROTOR{i}_AX", f"CA_ROTOR{i}_AY", f"CA_ROTOR{i}_AZ") if k in derived]
+        out += [
+            (k, derived[k])
+            for k in (
+                f"CA_ROTOR{i}_PX",
+                f"CA_ROTOR{i}_PY",
+                f"CA_ROTOR{i}_PZ",
+                f"CA_ROTOR{i}_KM",
+                f"CA_ROTOR{i}_CT",
+                f"CA_ROTOR{i}_AX",
+                f"CA_ROTOR{i}_AY",
+                f"CA_ROTOR{i}_AZ",
+            )
+            if k in derived
+        ]
     out += [
         "",
         f"# Outputs 1..{n} are motors 1..{n} (PWM_MAIN_FUNCn = {MOTOR1_FUNCTION}..{MOTOR1_FUNCTION + n - 1}): "

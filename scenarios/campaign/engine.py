@@ -57,6 +57,7 @@ class ClusterInfo:
 def quiet_dask() -> None:
     """Dask's INFO and WARNING chatter off; its errors still show."""
     import distributed  # noqa: F401  (its import sets its loggers' levels: set ours after)
+
     for name in ("distributed", "dask", "tornado", "bokeh"):
         logging.getLogger(name).setLevel(logging.ERROR)
 
@@ -66,13 +67,20 @@ def dask_client(scheduler: str | None = None, workers: int | None = None) -> Ite
     """A Client on `scheduler`, or on a LocalCluster of `workers` processes (1 thread each).
     Every worker imports the flight's modules before this yields (counted in startup_s)."""
     from distributed import Client, LocalCluster
+
     t0 = time.perf_counter()
     cluster = None
     if scheduler is None:
         n = workers or os.cpu_count() or 1
-        cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, dashboard_address=None,
-                               silence_logs=logging.ERROR, host="127.0.0.1",
-                               scheduler_kwargs={"dashboard_address": "127.0.0.1:0"})  # ephemeral ports only
+        cluster = LocalCluster(
+            n_workers=n,
+            threads_per_worker=1,
+            processes=True,
+            dashboard_address=None,
+            silence_logs=logging.ERROR,
+            host="127.0.0.1",
+            scheduler_kwargs={"dashboard_address": "127.0.0.1:0"},
+        )  # ephemeral ports only
         client = Client(cluster)
     else:
         try:
@@ -103,23 +111,43 @@ def _ignore_interrupt_plugin():
         def setup(self, worker: Any) -> None:
             import signal
             import threading
+
             if threading.current_thread() is threading.main_thread():
                 signal.signal(signal.SIGINT, signal.SIG_IGN)
 
     return IgnoreInterrupt()
 
 
-def fly_campaign(client: Any, c: Campaign, flights: list[Flight], on_row: Callable[[dict], None],
-                 on_progress: Callable[[Progress], None] | None = None, keep_logs: Path | None = None,
-                 poll_s: float = 0.25) -> list[tuple[Flight, str]]:
+def fly_campaign(
+    client: Any,
+    c: Campaign,
+    flights: list[Flight],
+    on_row: Callable[[dict], None],
+    on_progress: Callable[[Progress], None] | None = None,
+    keep_logs: Path | None = None,
+    poll_s: float = 0.25,
+) -> list[tuple[Flight, str]]:
     """Submit `flights`, call on_row(row) for each as it finishes (grid values and seed
     included; logs written first under keep_logs/<row id>/). Returns the flights that
     could not be flown, with why."""
     from distributed import as_completed
+
     from .rows import flight_values
+
     base = str(c.file.resolve().parent)
-    futures = {client.submit(fly_flight, f.row_id, f.data, str(c.file), base, keep_logs is not None,
-                             key=f"flight-{c.tag}-{f.row_id}", retries=RETRIES): f for f in flights}
+    futures = {
+        client.submit(
+            fly_flight,
+            f.row_id,
+            f.data,
+            str(c.file),
+            base,
+            keep_logs is not None,
+            key=f"flight-{c.tag}-{f.row_id}",
+            retries=RETRIES,
+        ): f
+        for f in flights
+    }
     progress = Progress(len(flights))
     errors: list[tuple[Flight, str]] = []
     ac = as_completed(list(futures))

@@ -59,8 +59,12 @@ class Campaign:
 
     def definition(self) -> dict:
         """What identifies the campaign (stored in the report's campaign.json)."""
-        return {"scenario_sha256": self.scenario_sha256, "vary": [a.text for a in self.axes],
-                "runs": self.runs, "seed_base": self.seed_base}
+        return {
+            "scenario_sha256": self.scenario_sha256,
+            "vary": [a.text for a in self.axes],
+            "runs": self.runs,
+            "seed_base": self.seed_base,
+        }
 
     @property
     def tag(self) -> str:
@@ -88,10 +92,19 @@ def build_campaign(file: str | Path, vary: list[str], runs: int = 1, seed_base: 
         raise CampaignError(f"--vary {dup}: given twice; expected each key once")
     seed_axis = next((a for a in axes if a.key == SEED_KEY), None)
     if seed_axis is not None and (seed_axis.per_flight or runs != 1):
-        raise CampaignError(f"--vary {SEED_KEY}: the seed is varied by its list or range, so expected --runs 1 "
-                            f"and no per-flight distribution of it")
-    c = Campaign(file, axes, runs, seed_base, hashlib.sha256(text).hexdigest(), data,
-                 [f"expect[{i}].{e.type}" for i, e in enumerate(base_sc.expect)])
+        raise CampaignError(
+            f"--vary {SEED_KEY}: the seed is varied by its list or range, so expected --runs 1 "
+            f"and no per-flight distribution of it"
+        )
+    c = Campaign(
+        file,
+        axes,
+        runs,
+        seed_base,
+        hashlib.sha256(text).hexdigest(),
+        data,
+        [f"expect[{i}].{e.type}" for i, e in enumerate(base_sc.expect)],
+    )
     seeds = list(seed_axis.values) if seed_axis is not None else [seed_base + i for i in range(runs)]
     grid = [a.values for a in c.grid_axes]
     total = len(seeds) * _product_size(grid)
@@ -113,8 +126,11 @@ def _product_size(grid: list[tuple]) -> int:
 def _flight(c: Campaign, point: tuple, seed: Any) -> Flight:
     data = copy.deepcopy(c.base_data)
     drawn = tuple(a.draw(seed) if isinstance(seed, int) else None for a in c.drawn_axes)
-    assignments = list(zip([a.key for a in c.grid_axes], point)) + [(SEED_KEY, seed)] \
+    assignments = (
+        list(zip([a.key for a in c.grid_axes], point))
+        + [(SEED_KEY, seed)]
         + list(zip([a.key for a in c.drawn_axes], drawn))
+    )
     for key, value in assignments:
         set_key(data, key, value)
     row_id = row_id_of([a.key for a in c.grid_axes], point, seed)

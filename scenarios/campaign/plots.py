@@ -36,8 +36,10 @@ def _safe(name: str) -> str:
 def write_plots(c: Campaign, rows: list[dict[str, str]], folder: Path) -> list[Path]:
     """Write the plots into `folder`; returns their paths."""
     import matplotlib
+
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+
     if not rows:
         return []
     out: list[Path] = []
@@ -69,15 +71,21 @@ def write_plots(c: Campaign, rows: list[dict[str, str]], folder: Path) -> list[P
                 ok = [r for r in rows if r["passed"] == "1"]
                 bad = [r for r in rows if r["passed"] != "1"]
                 for sel, colour, label in ((ok, "tab:green", "pass"), (bad, "tab:red", "fail")):
-                    ax.scatter([xs_of(r) for r in sel], [_num(r.get(m, "")) for r in sel], s=12, c=colour,
-                               alpha=0.6, label=label)
+                    ax.scatter(
+                        [xs_of(r) for r in sel],
+                        [_num(r.get(m, "")) for r in sel],
+                        s=12,
+                        c=colour,
+                        alpha=0.6,
+                        label=label,
+                    )
                 if order:
                     means = [_mean([_num(r.get(m, "")) for r in rows if r[key] == v]) for v in order]
                     ax.plot(range(len(order)), means, "k-", lw=1, label="mean")
                     ax.set_xticks(range(len(order)), order, rotation=45 if len(order) > 8 else 0, fontsize=7)
                 ax.set_title(m, fontsize=8)
                 ax.set_xlabel(key, fontsize=7)
-            for ax in list(axes.flat)[len(metrics):]:
+            for ax in list(axes.flat)[len(metrics) :]:
                 ax.axis("off")
             axes.flat[0].legend(fontsize=7)
             fig.tight_layout()
@@ -89,6 +97,7 @@ def write_plots(c: Campaign, rows: list[dict[str, str]], folder: Path) -> list[P
 
 def _heatmaps(c: Campaign, rows, folder: Path, metrics: list[str], plt) -> list[Path]:
     import numpy as np
+
     a, b = c.grid_axes
     va, vb = [fmt(v) for v in a.values], [fmt(v) for v in b.values]
     out = []
@@ -116,6 +125,7 @@ def _heatmaps(c: Campaign, rows, folder: Path, metrics: list[str], plt) -> list[
 
 def _save(fig, path: Path) -> Path:
     import matplotlib.pyplot as plt
+
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=90)
     plt.close(fig)

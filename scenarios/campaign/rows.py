@@ -64,7 +64,7 @@ class RowWriter:
         raw.seek(0)
         content = raw.read()
         if content and not content.endswith(b"\n"):  # a line cut short by a kill: drop it, it flies again
-            content = content[:content.rfind(b"\n") + 1]
+            content = content[: content.rfind(b"\n") + 1]
             raw.truncate(len(content))
         self._f = io.TextIOWrapper(raw, encoding="utf-8", newline="")
         self._w = csv.writer(self._f)
@@ -105,8 +105,10 @@ def check_definition(report: Path, c: Campaign) -> None:
         diff = [k for k in c.definition() if theirs.get(k) != mine[k]]
         if diff:
             shown = "; ".join(f"{k}: {theirs.get(k)!r} there, {mine[k]!r} here" for k in diff)
-            raise CampaignError(f"{path}: the report holds another campaign ({shown}); "
-                                f"rerun the same command to resume, or use another --report")
+            raise CampaignError(
+                f"{path}: the report holds another campaign ({shown}); "
+                f"rerun the same command to resume, or use another --report"
+            )
         return
     path.write_text(json.dumps(mine, indent=2) + "\n", encoding="utf-8")
 

@@ -21,8 +21,7 @@ _SEGMENT = re.compile(r"^([A-Za-z_][A-Za-z0-9_]*)((?:\[\d+\])*)$")
 _NUM = r"\s*([-+]?(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?)\s*"
 _DIST = re.compile(rf"^(normal|uniform)\({_NUM},{_NUM}\)(?:x(\d+))?$")
 _INT = re.compile(r"^[-+]?\d+$")
-EXPECTED = ("expected a range start:stop:step, a list a,b,c, or normal(mu,sigma) / uniform(a,b) "
-            "with an optional xN")
+EXPECTED = "expected a range start:stop:step, a list a,b,c, or normal(mu,sigma) / uniform(a,b) with an optional xN"
 
 
 class CampaignError(ValueError):
@@ -57,8 +56,9 @@ def parse_key(key: str) -> list[str | int]:
     for seg in key.split("."):
         m = _SEGMENT.match(seg)
         if m is None:
-            raise CampaignError(f"--vary {key}: expected a dotted scenario key such as "
-                                f"environment.wind.steady_m_s or steps[2].s")
+            raise CampaignError(
+                f"--vary {key}: expected a dotted scenario key such as environment.wind.steady_m_s or steps[2].s"
+            )
         path.append(m.group(1))
         path.extend(int(i) for i in re.findall(r"\[(\d+)\]", m.group(2)))
     return path
@@ -84,8 +84,10 @@ def parse_vary(text: str, seed_base: int = 0) -> Axis:
 
 def _range(key: str, spec: str) -> tuple[Any, ...]:
     parts = [p.strip() for p in spec.split(":")]
-    bad = CampaignError(f"--vary {key}: expected a range start:stop:step of numbers with a step that "
-                        f"goes from start toward stop, got {spec!r}")
+    bad = CampaignError(
+        f"--vary {key}: expected a range start:stop:step of numbers with a step that "
+        f"goes from start toward stop, got {spec!r}"
+    )
     if len(parts) != 3:
         raise bad
     try:
@@ -125,8 +127,10 @@ def _scalar(s: str) -> Any:
 def _distribution(key: str, spec: str, seed_base: int) -> Axis:
     m = _DIST.match(spec.replace(" ", ""))
     if m is None:
-        raise CampaignError(f"--vary {key}: expected normal(mu,sigma) or uniform(a,b), optionally followed "
-                            f"by xN for N grid values, got {spec!r}")
+        raise CampaignError(
+            f"--vary {key}: expected normal(mu,sigma) or uniform(a,b), optionally followed "
+            f"by xN for N grid values, got {spec!r}"
+        )
     name, p1, p2, count = m.group(1), float(m.group(2)), float(m.group(3)), m.group(4)
     if name == "normal" and p2 < 0:
         raise CampaignError(f"--vary {key}: expected sigma >= 0 in {spec!r}")
@@ -156,7 +160,7 @@ def set_key(data: dict, key: str, value: Any) -> None:
     path = parse_key(key)
     node: Any = data
     for i, seg in enumerate(path[:-1]):
-        here = ".".join(str(s) for s in path[:i + 1])
+        here = ".".join(str(s) for s in path[: i + 1])
         if isinstance(seg, int):
             if not isinstance(node, list) or not -len(node) <= seg < len(node):
                 size = len(node) if isinstance(node, list) else 0

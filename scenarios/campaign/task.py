@@ -25,6 +25,7 @@ def warm() -> int:
     """Import the flight's modules (run once per worker at start-up); returns the pid."""
     import scenarios.runner  # noqa: F401
     import sitl_runtime.builtin  # noqa: F401
+
     return os.getpid()
 
 
@@ -32,6 +33,7 @@ def fly_flight(row_id: str, data: dict, source: str, base: str, keep_logs: bool 
     """Fly one flight; returns {'row': {column: value}, 'logs': {relative path: bytes}}."""
     from ..runner import run_scenario
     from ..schema import scenario_from_data
+
     sc = scenario_from_data(data, source, Path(base))
     logs: dict[str, bytes] = {}
     if keep_logs:
@@ -65,6 +67,7 @@ def result_columns(result: Any) -> dict[str, Any]:
 def trace_metrics(trace: list[tuple]) -> dict[str, Any]:
     """landed and METRICS from the 10 Hz truth trace (NaN when it is empty)."""
     from ..runner import TRACE_FIELDS
+
     ix = {name: i for i, name in enumerate(TRACE_FIELDS)}
     out: dict[str, Any] = {"landed": False, **{m: math.nan for m in METRICS}}
     if not trace:
@@ -74,16 +77,17 @@ def trace_metrics(trace: list[tuple]) -> dict[str, Any]:
     out["landed"] = bool(trace[-1][g]) and bool(airborne)
     out["final_dist_home_m"] = math.hypot(trace[-1][n], trace[-1][e])
     out["max_alt_m"] = max(-r[d] for r in trace)
-    out["max_tilt_deg"] = max(math.degrees(math.acos(max(-1.0, min(1.0, math.cos(r[ix["roll_rad"]])
-                                                                    * math.cos(r[ix["pitch_rad"]])))))
-                              for r in trace)
-    out["max_speed_m_s"] = max(math.sqrt(r[ix["vn_m_s"]] ** 2 + r[ix["ve_m_s"]] ** 2 + r[ix["vd_m_s"]] ** 2)
-                               for r in trace)
+    out["max_tilt_deg"] = max(
+        math.degrees(math.acos(max(-1.0, min(1.0, math.cos(r[ix["roll_rad"]]) * math.cos(r[ix["pitch_rad"]])))))
+        for r in trace
+    )
+    out["max_speed_m_s"] = max(
+        math.sqrt(r[ix["vn_m_s"]] ** 2 + r[ix["ve_m_s"]] ** 2 + r[ix["vd_m_s"]] ** 2) for r in trace
+    )
     if "sp_down_m" in ix:
         sn, se, sd = ix["sp_north_m"], ix["sp_east_m"], ix["sp_down_m"]
         alt = [abs(r[d] - r[sd]) for r in airborne if math.isfinite(r[sd])]
-        xy = [math.hypot(r[n] - r[sn], r[e] - r[se]) for r in airborne
-              if math.isfinite(r[sn]) and math.isfinite(r[se])]
+        xy = [math.hypot(r[n] - r[sn], r[e] - r[se]) for r in airborne if math.isfinite(r[sn]) and math.isfinite(r[se])]
         out["max_alt_err_m"] = max(alt) if alt else math.nan
         out["max_xy_err_m"] = max(xy) if xy else math.nan
     return out

@@ -10,9 +10,11 @@ import pkgutil
 from .registry import EXPECTS, TRACE_FIELDS, ExpectationKind, evaluate, register
 
 # the families first, in the order of the README's table and of the error messages ...
-FAMILIES = ("motion",  # reach, altitude_band, max_tilt_deg, max_speed_m_s, land_near_home
-            "record",  # final_disarmed, mission_finished, statustext_seen, modes_sequence, failsafe
-            "limits")  # inside_fence, battery_above, crash_detected
+FAMILIES = (
+    "motion",  # reach, altitude_band, max_tilt_deg, max_speed_m_s, land_near_home
+    "record",  # final_disarmed, mission_finished, statustext_seen, modes_sequence, failsafe
+    "limits",
+)  # inside_fence, battery_above, crash_detected
 # ... then every other module of the package, by name
 for _name in (*FAMILIES, *sorted(m.name for m in pkgutil.iter_modules(__path__))):
     if _name != "registry":

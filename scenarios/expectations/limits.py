@@ -13,12 +13,21 @@ from .registry import ExpectationKind, register, where, where_at, window
 @register
 class InsideFence(ExpectationKind):
     type = "inside_fence"
-    keys: ClassVar[Keys] = {"radius_m": ("number", None), "max_alt_m": ("number", None), "margin_m": ("number", 0.0),
-                            "from_s": ("number", 0.0), "to_s": ("number", None)}
-    doc_keys = ("`radius_m` (unset: the scenario's GF_MAX_HOR_DIST, which must then be > 0), `max_alt_m` "
-                "(unset: GF_MAX_VER_DIST when > 0, else not checked), `margin_m` (0), `from_s` (0), `to_s` (end)")
-    doc = ("the truth never went farther than `radius_m + margin_m` from home horizontally, nor higher than "
-           "`max_alt_m + margin_m`")
+    keys: ClassVar[Keys] = {
+        "radius_m": ("number", None),
+        "max_alt_m": ("number", None),
+        "margin_m": ("number", 0.0),
+        "from_s": ("number", 0.0),
+        "to_s": ("number", None),
+    }
+    doc_keys = (
+        "`radius_m` (unset: the scenario's GF_MAX_HOR_DIST, which must then be > 0), `max_alt_m` "
+        "(unset: GF_MAX_VER_DIST when > 0, else not checked), `margin_m` (0), `from_s` (0), `to_s` (end)"
+    )
+    doc = (
+        "the truth never went farther than `radius_m + margin_m` from home horizontally, nor higher than "
+        "`max_alt_m + margin_m`"
+    )
 
     def check(self, t, a):
         if a["margin_m"] < 0:
@@ -33,8 +42,10 @@ class InsideFence(ExpectationKind):
         if a["radius_m"] is None:
             r = tl.param("GF_MAX_HOR_DIST", before=False)
             if r is None or r <= 0:
-                raise ScenarioError(f"{tl.source}: {e.where}.radius_m: expected radius_m, or GF_MAX_HOR_DIST > 0 "
-                                    f"set in [vehicle] params or a set_param step")
+                raise ScenarioError(
+                    f"{tl.source}: {e.where}.radius_m: expected radius_m, or GF_MAX_HOR_DIST > 0 "
+                    f"set in [vehicle] params or a set_param step"
+                )
             a["radius_m"] = float(r)
         if a["max_alt_m"] is None:
             v = tl.param("GF_MAX_VER_DIST", before=False)
@@ -51,13 +62,17 @@ class InsideFence(ExpectationKind):
         def outside(r: tuple) -> float:
             over = math.hypot(r[1], r[2]) - radius
             return max(over, -r[3] - top) if top is not None else over
+
         worst = max(rows, key=outside)
         excess = outside(worst)
         dist = math.hypot(worst[1], worst[2])
-        detail = (f"farthest {dist:.2f} m from home, altitude {-worst[3]:.2f} m at t={worst[0]:.1f} s: "
-                  + (f"{excess:.2f} m outside" if excess > 0 else "inside")
-                  + f" (fence {radius:g} m" + (f", {top:g} m up" if top is not None else "")
-                  + f", margin {margin:g} m)")
+        detail = (
+            f"farthest {dist:.2f} m from home, altitude {-worst[3]:.2f} m at t={worst[0]:.1f} s: "
+            + (f"{excess:.2f} m outside" if excess > 0 else "inside")
+            + f" (fence {radius:g} m"
+            + (f", {top:g} m up" if top is not None else "")
+            + f", margin {margin:g} m)"
+        )
         return CheckResult(desc, excess <= margin, detail, worst[0], where(worst))
 
 
@@ -78,8 +93,9 @@ class BatteryAbove(ExpectationKind):
         if not rows:
             return CheckResult(desc, False, "no battery charge in the trace (an ideal supply?)")
         low = min(rows, key=lambda r: r[14])
-        return CheckResult(desc, low[14] >= e.get("value"), f"lowest {low[14]:.3f} at t={low[0]:.1f} s",
-                           low[0], where(low))
+        return CheckResult(
+            desc, low[14] >= e.get("value"), f"lowest {low[14]:.3f} at t={low[0]:.1f} s", low[0], where(low)
+        )
 
 
 @register
@@ -96,5 +112,10 @@ class CrashDetected(ExpectationKind):
         if not result.crashed or t is None:
             return CheckResult(desc, False, "no crash", result.sim_time_s)
         ok = t >= e.get("from_s") and (by is None or t <= by)
-        return CheckResult(desc, ok, f"crashed at t={t:.1f} s ({result.crash_detail}); the flight stopped there",
-                           t, where_at(result.trace, t))
+        return CheckResult(
+            desc,
+            ok,
+            f"crashed at t={t:.1f} s ({result.crash_detail}); the flight stopped there",
+            t,
+            where_at(result.trace, t),
+        )

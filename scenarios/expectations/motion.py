@@ -15,10 +15,16 @@ _WINDOW = {"from_s": ("number", 0.0), "to_s": ("number", None)}
 @register
 class Reach(ExpectationKind):
     type = "reach"
-    keys: ClassVar[Keys] = {"north_m": ("number", REQ), "east_m": ("number", REQ), "alt_m": ("number", None),
-                            "radius_m": ("number", 2.0), "by_s": ("number", None)}
-    doc_keys = ("`north_m`, `east_m` (required), `alt_m` (unset: horizontal only), `radius_m` (2), "
-                "`by_s` (unset: any time)")
+    keys: ClassVar[Keys] = {
+        "north_m": ("number", REQ),
+        "east_m": ("number", REQ),
+        "alt_m": ("number", None),
+        "radius_m": ("number", 2.0),
+        "by_s": ("number", None),
+    }
+    doc_keys = (
+        "`north_m`, `east_m` (required), `alt_m` (unset: horizontal only), `radius_m` (2), `by_s` (unset: any time)"
+    )
     doc = "the vehicle came within `radius_m` of the point"
 
     def verdict(self, e, result, sc) -> CheckResult:
@@ -34,9 +40,16 @@ class Reach(ExpectationKind):
             if d2 <= e.get("radius_m") ** 2:
                 return CheckResult(desc, True, f"within {math.sqrt(d2):.2f} m at t={r[0]:.1f} s", r[0], where(r))
         when = closest[0] if closest is not None else None
-        return CheckResult(desc, False, f"closest {math.sqrt(best):.2f} m" + (f" at t={when:.1f} s" if when else "")
-                           + f", radius {e.get('radius_m'):g} m" + (f", by {by:g} s" if by is not None else ""),
-                           when, where(closest) if closest is not None else None)
+        return CheckResult(
+            desc,
+            False,
+            f"closest {math.sqrt(best):.2f} m"
+            + (f" at t={when:.1f} s" if when else "")
+            + f", radius {e.get('radius_m'):g} m"
+            + (f", by {by:g} s" if by is not None else ""),
+            when,
+            where(closest) if closest is not None else None,
+        )
 
 
 @register
@@ -59,8 +72,13 @@ class AltitudeBand(ExpectationKind):
             return CheckResult(desc, False, "no samples in the window")
         if bad:
             worst = max(bad, key=lambda r: max(e.get("min_m") + r[3], -r[3] - e.get("max_m")))
-            return CheckResult(desc, False, f"altitude {-worst[3]:.2f} m at t={worst[0]:.1f} s "
-                                            f"({len(bad)} of {len(rows)} samples outside)", worst[0], where(worst))
+            return CheckResult(
+                desc,
+                False,
+                f"altitude {-worst[3]:.2f} m at t={worst[0]:.1f} s ({len(bad)} of {len(rows)} samples outside)",
+                worst[0],
+                where(worst),
+            )
         lo, hi = min(-r[3] for r in rows), max(-r[3] for r in rows)
         return CheckResult(desc, True, f"altitude {lo:.2f}..{hi:.2f} m")
 
@@ -79,8 +97,9 @@ class _Peak(ExpectationKind):
         if not rows:
             return CheckResult(desc, False, "no samples in the window")
         peak, when, i = max((self.sample(r), r[0], i) for i, r in enumerate(rows))
-        return CheckResult(desc, peak <= e.get("value"), f"peak {peak:.2f} {self.unit} at t={when:.1f} s",
-                           when, where(rows[i]))
+        return CheckResult(
+            desc, peak <= e.get("value"), f"peak {peak:.2f} {self.unit} at t={when:.1f} s", when, where(rows[i])
+        )
 
 
 @register
@@ -112,14 +131,18 @@ class LandNearHome(ExpectationKind):
     type = "land_near_home"
     keys: ClassVar[Keys] = {"radius_m": ("number", 2.0), "by_s": ("number", None)}
     doc_keys = "`radius_m` (2), `by_s` (unset)"
-    doc = ("on the ground at the end, after having flown, within `radius_m` of home horizontally, "
-           "touched down by `by_s`")
+    doc = "on the ground at the end, after having flown, within `radius_m` of home horizontally, touched down by `by_s`"
 
     def verdict(self, e, result, sc) -> CheckResult:
         desc, by, trace = e.describe(), e.get("by_s"), result.trace
         if not trace or not trace[-1][10]:
-            return CheckResult(desc, False, "not on the ground at the end", trace[-1][0] if trace else None,
-                               where(trace[-1]) if trace else None)
+            return CheckResult(
+                desc,
+                False,
+                "not on the ground at the end",
+                trace[-1][0] if trace else None,
+                where(trace[-1]) if trace else None,
+            )
         i = len(trace) - 1
         while i > 0 and trace[i - 1][10]:
             i -= 1

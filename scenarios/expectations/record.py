@@ -37,8 +37,9 @@ class FinalDisarmed(ExpectationKind):
         if gcs is None or "HEARTBEAT" not in gcs.last:
             return CheckResult(desc, False, "no HEARTBEAT received", result.sim_time_s)
         armed = gcs.armed()
-        return CheckResult(desc, not armed, "still armed" if armed else "disarmed",
-                           result.sim_time_s if armed else None)
+        return CheckResult(
+            desc, not armed, "still armed" if armed else "disarmed", result.sim_time_s if armed else None
+        )
 
 
 @register
@@ -77,33 +78,45 @@ class ModesSequence(ExpectationKind):
     type = "modes_sequence"
     keys: ClassVar[Keys] = {"modes": ("modes", REQ)}
     doc_keys = "`modes` (required, list of mode names)"
-    doc = ("the modes from HEARTBEAT custom_mode, repeats collapsed, contain the list in order "
-           "(others may come between)")
+    doc = "the modes from HEARTBEAT custom_mode, repeats collapsed, contain the list in order (others may come between)"
 
     def verdict(self, e, result, sc) -> CheckResult:
         want = list(e.get("modes"))
         it: Iterator[str] = iter(result.modes)
         missing = next((m for m in want if not any(x == m for x in it)), None)
-        return CheckResult(e.describe(), missing is None, f"modes {' > '.join(result.modes)}"
-                           + (f"; {missing} missing from {' > '.join(want)}" if missing else ""))
+        return CheckResult(
+            e.describe(),
+            missing is None,
+            f"modes {' > '.join(result.modes)}" + (f"; {missing} missing from {' > '.join(want)}" if missing else ""),
+        )
 
 
 @register
 class Failsafe(ExpectationKind):
     type = "failsafe"
-    keys: ClassVar[Keys] = {"action": ("text", "ANY"), "reason": ("text", ""), "happens": ("bool", True),
-                            "from_s": ("number", 0.0), "to_s": ("number", None)}
-    doc_keys = (f"`action` (`ANY`; `{' '.join(FAILSAFE_ACTIONS[1:])}`, any case), `reason` (`\"\"`; substring, "
-                "case-insensitive, e.g. `data link`, `battery critical`, `geofence`, `no position estimate`, "
-                "`offboard`), `happens` (true), `from_s` (0), `to_s` (end)")
-    doc = ("`happens = true`: a failsafe matching the action and reason was announced in the window; `false`: "
-           "none was (with `ANY`: no failsafe at all, warnings included)")
+    keys: ClassVar[Keys] = {
+        "action": ("text", "ANY"),
+        "reason": ("text", ""),
+        "happens": ("bool", True),
+        "from_s": ("number", 0.0),
+        "to_s": ("number", None),
+    }
+    doc_keys = (
+        f'`action` (`ANY`; `{" ".join(FAILSAFE_ACTIONS[1:])}`, any case), `reason` (`""`; substring, '
+        "case-insensitive, e.g. `data link`, `battery critical`, `geofence`, `no position estimate`, "
+        "`offboard`), `happens` (true), `from_s` (0), `to_s` (end)"
+    )
+    doc = (
+        "`happens = true`: a failsafe matching the action and reason was announced in the window; `false`: "
+        "none was (with `ANY`: no failsafe at all, warnings included)"
+    )
 
     def check(self, t, a):
         action = a["action"].upper()
         if action not in FAILSAFE_ACTIONS:
-            raise t.fail("action", f"unknown failsafe action {a['action']!r}; expected one of "
-                                   f"{', '.join(FAILSAFE_ACTIONS)}")
+            raise t.fail(
+                "action", f"unknown failsafe action {a['action']!r}; expected one of {', '.join(FAILSAFE_ACTIONS)}"
+            )
         return {**a, "action": action}
 
     def verdict(self, e, result, sc) -> CheckResult:
@@ -111,8 +124,11 @@ class Failsafe(ExpectationKind):
         t0, t1 = e.get("from_s"), e.get("to_s")
         action, reason = e.get("action"), e.get("reason").lower()
         seen = failsafes(result.statustexts)
-        hits = [(t, why, act) for t, why, act in seen if t >= t0 and (t1 is None or t <= t1)
-                and (action == "ANY" or act == action) and reason in why.lower()]
+        hits = [
+            (t, why, act)
+            for t, why, act in seen
+            if t >= t0 and (t1 is None or t <= t1) and (action == "ANY" or act == action) and reason in why.lower()
+        ]
         listed = "; ".join(f"{why}, {act} at t={t:.1f} s" for t, why, act in seen) or "none"
         if hits:
             t, why, act = hits[0]

@@ -22,8 +22,23 @@ if TYPE_CHECKING:
 
 # trace row layout (indices are used by the expectations and plots): truth, then the autopilot's
 # position setpoint (NaN where free) and the pack's remaining charge (0..1, NaN without a battery)
-TRACE_FIELDS = ("t_s", "north_m", "east_m", "down_m", "vn_m_s", "ve_m_s", "vd_m_s", "roll_rad", "pitch_rad",
-                "yaw_rad", "on_ground", "sp_north_m", "sp_east_m", "sp_down_m", "battery_remaining")
+TRACE_FIELDS = (
+    "t_s",
+    "north_m",
+    "east_m",
+    "down_m",
+    "vn_m_s",
+    "ve_m_s",
+    "vd_m_s",
+    "roll_rad",
+    "pitch_rad",
+    "yaw_rad",
+    "on_ground",
+    "sp_north_m",
+    "sp_east_m",
+    "sp_down_m",
+    "battery_remaining",
+)
 
 
 class ExpectationKind:

@@ -11,13 +11,15 @@ import pkgutil
 from .registry import STEPS, StepFailed, StepKind, Ticks, Timeline, param_value, register
 
 # the families first, in the order of the README's table and of the error messages ...
-FAMILIES = ("vehicle",  # wait_ready, arm, disarm, takeoff, goto
-            "mission",  # upload_mission, start_mission
-            "flight",  # hold, rtl, land, set_mode
-            "params",  # set_param
-            "waits",  # wait, wait_until
-            "streams",  # offboard_*, manual_*
-            "faults")  # inject_failure, cut_link, restore_link
+FAMILIES = (
+    "vehicle",  # wait_ready, arm, disarm, takeoff, goto
+    "mission",  # upload_mission, start_mission
+    "flight",  # hold, rtl, land, set_mode
+    "params",  # set_param
+    "waits",  # wait, wait_until
+    "streams",  # offboard_*, manual_*
+    "faults",
+)  # inject_failure, cut_link, restore_link
 # ... then every other module of the package, by name
 for _name in (*FAMILIES, *sorted(m.name for m in pkgutil.iter_modules(__path__))):
     if _name != "registry":

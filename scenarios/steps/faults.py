@@ -21,19 +21,25 @@ MOTORS = MAX_ROTORS  # motor instances 1..n (0: all); checked against the airfra
 class InjectFailure(StepKind):
     action = "inject_failure"
     keys: ClassVar[Keys] = {"unit": ("text", REQ), "type": ("text", "off"), "instance": ("integer", 0)}
-    doc_keys = ("`unit` (required: `gps gyro accel mag baro motor`), `type` (`off`; `off stuck ok`, motors "
-                "`off ok`), `instance` (0: all; motors 1..n in the airframe's (PX4's) order, n its rotor count)")
-    doc = ("COMMAND_LONG INJECT_FAILURE (MAVSDK's `failure.inject`): p1 FAILURE_UNIT, p2 FAILURE_TYPE, p3 "
-           "instance; the vehicle's FaultInjector applies it to the simulated sensor or motor")
+    doc_keys = (
+        "`unit` (required: `gps gyro accel mag baro motor`), `type` (`off`; `off stuck ok`, motors "
+        "`off ok`), `instance` (0: all; motors 1..n in the airframe's (PX4's) order, n its rotor count)"
+    )
+    doc = (
+        "COMMAND_LONG INJECT_FAILURE (MAVSDK's `failure.inject`): p1 FAILURE_UNIT, p2 FAILURE_TYPE, p3 "
+        "instance; the vehicle's FaultInjector applies it to the simulated sensor or motor"
+    )
 
     def check(self, t, a, base):
         unit, kind, instance = a["unit"], a["type"], a["instance"]
         if unit not in FAILURE_UNITS:
-            raise t.fail("unit", f"unknown or unsimulated failure unit {unit!r}; "
-                                 f"expected one of {', '.join(FAILURE_UNITS)}")
+            raise t.fail(
+                "unit", f"unknown or unsimulated failure unit {unit!r}; expected one of {', '.join(FAILURE_UNITS)}"
+            )
         if kind not in FAILURE_TYPES:
-            raise t.fail("type", f"unknown or unsimulated failure type {kind!r}; "
-                                 f"expected one of {', '.join(FAILURE_TYPES)}")
+            raise t.fail(
+                "type", f"unknown or unsimulated failure type {kind!r}; expected one of {', '.join(FAILURE_TYPES)}"
+            )
         if unit == "motor" and kind == "stuck":
             raise t.fail("type", "a motor can only be failed 'off' or restored 'ok'")
         hi = MOTORS if unit == "motor" else 255
@@ -43,13 +49,19 @@ class InjectFailure(StepKind):
 
     def on_timeline(self, tl, st) -> None:
         if tl.param("SYS_FAILURE_EN") != 1:
-            raise tl.fail(st, "inject_failure needs SYS_FAILURE_EN = 1 (the vehicle refuses "
-                              "MAV_CMD_INJECT_FAILURE otherwise, as PX4): set it in [vehicle] params")
+            raise tl.fail(
+                st,
+                "inject_failure needs SYS_FAILURE_EN = 1 (the vehicle refuses "
+                "MAV_CMD_INJECT_FAILURE otherwise, as PX4): set it in [vehicle] params",
+            )
 
     def run(self, client, step) -> Ticks:
         unit, kind = step.get("unit"), step.get("type")
-        yield from client.command(f"inject_failure {unit} {kind}", mavlink.MAV_CMD_INJECT_FAILURE,
-                                  (FAILURE_UNITS[unit], FAILURE_TYPES[kind], step.get("instance")))
+        yield from client.command(
+            f"inject_failure {unit} {kind}",
+            mavlink.MAV_CMD_INJECT_FAILURE,
+            (FAILURE_UNITS[unit], FAILURE_TYPES[kind], step.get("instance")),
+        )
 
 
 @register

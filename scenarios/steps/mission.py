@@ -17,10 +17,18 @@ from .registry import StepFailed, StepKind, Ticks, register
 MISSION_TIMEOUT_US = 2_000_000
 ITEM_COMMANDS = ("waypoint", "takeoff", "land", "rtl", "loiter_time")
 # mission commands that carry a position (x/y lat/lon): the waypoints of the plots
-POSITION_COMMANDS = frozenset({mavlink.MAV_CMD_NAV_WAYPOINT, mavlink.MAV_CMD_NAV_LOITER_UNLIM,
-                               mavlink.MAV_CMD_NAV_LOITER_TURNS, mavlink.MAV_CMD_NAV_LOITER_TIME,
-                               mavlink.MAV_CMD_NAV_LAND, mavlink.MAV_CMD_NAV_TAKEOFF,
-                               mavlink.MAV_CMD_NAV_LOITER_TO_ALT, mavlink.MAV_CMD_NAV_SPLINE_WAYPOINT})
+POSITION_COMMANDS = frozenset(
+    {
+        mavlink.MAV_CMD_NAV_WAYPOINT,
+        mavlink.MAV_CMD_NAV_LOITER_UNLIM,
+        mavlink.MAV_CMD_NAV_LOITER_TURNS,
+        mavlink.MAV_CMD_NAV_LOITER_TIME,
+        mavlink.MAV_CMD_NAV_LAND,
+        mavlink.MAV_CMD_NAV_TAKEOFF,
+        mavlink.MAV_CMD_NAV_LOITER_TO_ALT,
+        mavlink.MAV_CMD_NAV_SPLINE_WAYPOINT,
+    }
+)
 AMSL_FRAMES = frozenset({mavlink.MAV_FRAME_GLOBAL, mavlink.MAV_FRAME_GLOBAL_INT})
 RELATIVE_FRAMES = frozenset({mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT, mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT})
 
@@ -37,7 +45,6 @@ class MissionItemSpec:
     acceptance_radius_m: float = 0.0  # 0: the autopilot's default
 
 
-
 def _item(t: Table) -> MissionItemSpec:
     command = t.text("command", "waypoint")
     if command not in ITEM_COMMANDS:
@@ -51,18 +58,25 @@ def _item(t: Table) -> MissionItemSpec:
         raise t.fail("north_m", "expected north_m and east_m, or lat and lon")
     if (north is None) != (east is None) or (lat is None) != (lon is None) or (north is not None and lat is not None):
         raise t.fail("north_m", "expected north_m and east_m, or lat and lon (not both, not half)")
-    item = MissionItemSpec(command, north, east, lat, lon, t.number("alt_m", 10.0), t.number("hold_s", 0.0),
-                           t.number("acceptance_radius_m", 0.0))
+    item = MissionItemSpec(
+        command,
+        north,
+        east,
+        lat,
+        lon,
+        t.number("alt_m", 10.0),
+        t.number("hold_s", 0.0),
+        t.number("acceptance_radius_m", 0.0),
+    )
     t.done()
     return item
-
 
 
 @register
 class UploadMission(StepKind):
     action = "upload_mission"
     keys: ClassVar[Keys] = {"items": ("items", None), "plan": ("text", None)}
-    doc_keys = "`items = [ ... ]` or `plan = \"file.plan\"` (relative to the scenario file)"
+    doc_keys = '`items = [ ... ]` or `plan = "file.plan"` (relative to the scenario file)'
     doc = "MISSION_COUNT / MISSION_REQUEST_INT / MISSION_ITEM_INT / MISSION_ACK"
 
     def read(self, t, base):
@@ -83,6 +97,7 @@ class UploadMission(StepKind):
             if not plan.is_absolute() and base is not None:
                 plan = base / plan
             from firmware_bridge.autopilot.mission import PlanError, parse_plan
+
             try:
                 parse_plan(plan)
             except PlanError as e:
@@ -106,12 +121,17 @@ class StartMission(StepKind):
 
 def mission_items(client, step) -> list[Any]:
     from firmware_bridge.autopilot.mission import MissionItem, parse_plan
+
     if step.get("plan") is not None:
         return list(parse_plan(Path(step.get("plan"))).mission)
     out = []
-    cmds = {"waypoint": mavlink.MAV_CMD_NAV_WAYPOINT, "takeoff": mavlink.MAV_CMD_NAV_TAKEOFF,
-            "land": mavlink.MAV_CMD_NAV_LAND, "rtl": mavlink.MAV_CMD_NAV_RETURN_TO_LAUNCH,
-            "loiter_time": mavlink.MAV_CMD_NAV_LOITER_TIME}
+    cmds = {
+        "waypoint": mavlink.MAV_CMD_NAV_WAYPOINT,
+        "takeoff": mavlink.MAV_CMD_NAV_TAKEOFF,
+        "land": mavlink.MAV_CMD_NAV_LAND,
+        "rtl": mavlink.MAV_CMD_NAV_RETURN_TO_LAUNCH,
+        "loiter_time": mavlink.MAV_CMD_NAV_LOITER_TIME,
+    }
     for seq, it in enumerate(step.get("items")):
         it: MissionItemSpec
         cmd = cmds[it.command]
@@ -126,8 +146,19 @@ def mission_items(client, step) -> list[Any]:
             lat_i, lon_i = 0, 0
         else:
             lat_i, lon_i = round(lat * 1e7), round(lon * 1e7)
-        out.append(MissionItem(seq, mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, cmd, param1=p1, param2=p2,
-                               param4=nan, x=lat_i, y=lon_i, z=it.alt_m))
+        out.append(
+            MissionItem(
+                seq,
+                mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT,
+                cmd,
+                param1=p1,
+                param2=p2,
+                param4=nan,
+                x=lat_i,
+                y=lon_i,
+                z=it.alt_m,
+            )
+        )
     return out
 
 
@@ -155,8 +186,9 @@ def upload(client, step) -> Ticks:
     client.gcs.send(mav.mission_count_encode(client.target, 1, len(items), 0))
     last_count_resend = 0
     while True:
-        m = yield from client._wait_for(lambda m: m.get_type() in ("MISSION_REQUEST_INT", "MISSION_REQUEST",
-                                                                   "MISSION_ACK"), MISSION_TIMEOUT_US)
+        m = yield from client._wait_for(
+            lambda m: m.get_type() in ("MISSION_REQUEST_INT", "MISSION_REQUEST", "MISSION_ACK"), MISSION_TIMEOUT_US
+        )
         if m is None:
             if last_count_resend < 2:
                 last_count_resend += 1
@@ -171,6 +203,22 @@ def upload(client, step) -> Ticks:
         if not 0 <= m.seq < len(items):
             raise StepFailed(f"upload_mission: the vehicle asked for item {m.seq} of {len(items)}")
         it = items[m.seq]
-        client.gcs.send(mav.mission_item_int_encode(client.target, 1, it.seq, it.frame, it.command,
-                                                    int(it.seq == 0), int(it.autocontinue), it.param1, it.param2,
-                                                    it.param3, it.param4, it.x, it.y, it.z, 0))
+        client.gcs.send(
+            mav.mission_item_int_encode(
+                client.target,
+                1,
+                it.seq,
+                it.frame,
+                it.command,
+                int(it.seq == 0),
+                int(it.autocontinue),
+                it.param1,
+                it.param2,
+                it.param3,
+                it.param4,
+                it.x,
+                it.y,
+                it.z,
+                0,
+            )
+        )

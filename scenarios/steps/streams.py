@@ -66,32 +66,68 @@ class Offboard(StepKind):
 @register
 class OffboardPosition(Offboard):
     action = "offboard_position"
-    keys: ClassVar[Keys] = {"north_m": ("number", REQ), "east_m": ("number", REQ), "alt_m": ("number", REQ),
-                            "yaw_deg": ("number", None), "duration_s": ("number", REQ), "start": ("bool", True),
-                            "keep": ("bool", False)}
-    doc_keys = ("`north_m`, `east_m`, `alt_m` (required), `yaw_deg` (unset: the heading is kept), "
-                "`duration_s` (required), `start` (true), `keep` (false)")
-    doc = ("SET_POSITION_TARGET_LOCAL_NED, frame LOCAL_NED, type mask 0x09F8 as MAVSDK's `set_position_ned` "
-           "(0x0DF8 without a yaw); z = -alt_m")
+    keys: ClassVar[Keys] = {
+        "north_m": ("number", REQ),
+        "east_m": ("number", REQ),
+        "alt_m": ("number", REQ),
+        "yaw_deg": ("number", None),
+        "duration_s": ("number", REQ),
+        "start": ("bool", True),
+        "keep": ("bool", False),
+    }
+    doc_keys = (
+        "`north_m`, `east_m`, `alt_m` (required), `yaw_deg` (unset: the heading is kept), "
+        "`duration_s` (required), `start` (true), `keep` (false)"
+    )
+    doc = (
+        "SET_POSITION_TARGET_LOCAL_NED, frame LOCAL_NED, type mask 0x09F8 as MAVSDK's `set_position_ned` "
+        "(0x0DF8 without a yaw); z = -alt_m"
+    )
 
     def builder(self, step, mav, target) -> Build:
         yaw, no_yaw = _yaw(step)
         n, e, d = step.get("north_m"), step.get("east_m"), -step.get("alt_m")
         return lambda t_us, _: mav.set_position_target_local_ned_encode(
-            _time_boot_ms(t_us), target, 1, mavlink.MAV_FRAME_LOCAL_NED, MASK_POSITION | no_yaw, n, e, d,
-            0, 0, 0, 0, 0, 0, yaw, 0)
+            _time_boot_ms(t_us),
+            target,
+            1,
+            mavlink.MAV_FRAME_LOCAL_NED,
+            MASK_POSITION | no_yaw,
+            n,
+            e,
+            d,
+            0,
+            0,
+            0,
+            0,
+            0,
+            0,
+            yaw,
+            0,
+        )
 
 
 @register
 class OffboardVelocity(Offboard):
     action = "offboard_velocity"
-    keys: ClassVar[Keys] = {"vn_m_s": ("number", None), "ve_m_s": ("number", None), "vd_m_s": ("number", None),
-                            "yaw_deg": ("number", None), "pattern": ("text", None), "radius_m": ("number", None),
-                            "period_s": ("number", None), "heading_deg": ("number", None),
-                            "duration_s": ("number", REQ), "start": ("bool", True), "keep": ("bool", False)}
-    doc_keys = ("`vn_m_s`, `ve_m_s`, `vd_m_s` (0 each), or `pattern = \"figure_eight\"` with `radius_m`, "
-                "`period_s` (required), `heading_deg` (0), `vd_m_s` (0); `yaw_deg` (unset), `duration_s` "
-                "(required), `start` (true), `keep` (false)")
+    keys: ClassVar[Keys] = {
+        "vn_m_s": ("number", None),
+        "ve_m_s": ("number", None),
+        "vd_m_s": ("number", None),
+        "yaw_deg": ("number", None),
+        "pattern": ("text", None),
+        "radius_m": ("number", None),
+        "period_s": ("number", None),
+        "heading_deg": ("number", None),
+        "duration_s": ("number", REQ),
+        "start": ("bool", True),
+        "keep": ("bool", False),
+    }
+    doc_keys = (
+        '`vn_m_s`, `ve_m_s`, `vd_m_s` (0 each), or `pattern = "figure_eight"` with `radius_m`, '
+        "`period_s` (required), `heading_deg` (0), `vd_m_s` (0); `yaw_deg` (unset), `duration_s` "
+        "(required), `start` (true), `keep` (false)"
+    )
     doc = "SET_POSITION_TARGET_LOCAL_NED, mask 0x09C7 as `set_velocity_ned` (0x0DC7 without a yaw)"
 
     def check_stream(self, t, a):
@@ -134,19 +170,43 @@ class OffboardVelocity(Offboard):
         def build(t_us: int, t_s: float) -> Any:
             vn_, ve_ = velocity(t_s)
             return mav.set_position_target_local_ned_encode(
-                _time_boot_ms(t_us), target, 1, mavlink.MAV_FRAME_LOCAL_NED, MASK_VELOCITY | no_yaw, 0, 0, 0,
-                vn_, ve_, vd, 0, 0, 0, yaw, 0)
+                _time_boot_ms(t_us),
+                target,
+                1,
+                mavlink.MAV_FRAME_LOCAL_NED,
+                MASK_VELOCITY | no_yaw,
+                0,
+                0,
+                0,
+                vn_,
+                ve_,
+                vd,
+                0,
+                0,
+                0,
+                yaw,
+                0,
+            )
+
         return build
 
 
 @register
 class OffboardAttitude(Offboard):
     action = "offboard_attitude"
-    keys: ClassVar[Keys] = {"roll_deg": ("number", 0.0), "pitch_deg": ("number", 0.0), "yaw_deg": ("number", 0.0),
-                            "thrust": ("number", REQ), "duration_s": ("number", REQ), "start": ("bool", True),
-                            "keep": ("bool", False)}
-    doc_keys = ("`roll_deg`, `pitch_deg` (0; within ±90), `yaw_deg` (0), `thrust` (required, 0..1 of full "
-                "thrust; the x500 hovers near 0.6), `duration_s` (required), `start` (true), `keep` (false)")
+    keys: ClassVar[Keys] = {
+        "roll_deg": ("number", 0.0),
+        "pitch_deg": ("number", 0.0),
+        "yaw_deg": ("number", 0.0),
+        "thrust": ("number", REQ),
+        "duration_s": ("number", REQ),
+        "start": ("bool", True),
+        "keep": ("bool", False),
+    }
+    doc_keys = (
+        "`roll_deg`, `pitch_deg` (0; within ±90), `yaw_deg` (0), `thrust` (required, 0..1 of full "
+        "thrust; the x500 hovers near 0.6), `duration_s` (required), `start` (true), `keep` (false)"
+    )
     doc = "SET_ATTITUDE_TARGET, mask 7 (body rates ignored) as `set_attitude`"
 
     def check_stream(self, t, a):
@@ -159,8 +219,9 @@ class OffboardAttitude(Offboard):
         yaw, _ = _yaw(step)
         q = euler_to_quat(math.radians(step.get("roll_deg")), math.radians(step.get("pitch_deg")), yaw)
         thrust = step.get("thrust")
-        return lambda t_us, _: mav.set_attitude_target_encode(_time_boot_ms(t_us), target, 1, MASK_ATTITUDE, q,
-                                                              0, 0, 0, thrust)
+        return lambda t_us, _: mav.set_attitude_target_encode(
+            _time_boot_ms(t_us), target, 1, MASK_ATTITUDE, q, 0, 0, 0, thrust
+        )
 
 
 @register
@@ -177,14 +238,25 @@ class OffboardStop(StepKind):
 @register
 class ManualSticks(StepKind):
     action = "manual_sticks"
-    keys: ClassVar[Keys] = {"x": ("number", 0.0), "y": ("number", 0.0), "z": ("number", 0.5), "r": ("number", 0.0),
-                            "duration_s": ("number", REQ), "mode": ("text", None), "keep": ("bool", False)}
-    doc_keys = ("`x` (pitch, forward +), `y` (roll, right +), `r` (yaw, right +): -1..1 (0); `z` (throttle 0..1, "
-                f"0.5: centre, hold altitude); `duration_s` (required); `mode` (unset; one of "
-                f"`{' '.join(MANUAL_MODE_NAMES)}`); `keep` (false)")
-    doc = ("MANUAL_CONTROL x, y, r times 1000 and z times 1000 (MAVSDK's `set_manual_control_input`); with "
-           "`mode`, DO_SET_MODE to it after the first 0.5 s (MAVSDK's `start_position_control()` / "
-           "`start_altitude_control()`)")
+    keys: ClassVar[Keys] = {
+        "x": ("number", 0.0),
+        "y": ("number", 0.0),
+        "z": ("number", 0.5),
+        "r": ("number", 0.0),
+        "duration_s": ("number", REQ),
+        "mode": ("text", None),
+        "keep": ("bool", False),
+    }
+    doc_keys = (
+        "`x` (pitch, forward +), `y` (roll, right +), `r` (yaw, right +): -1..1 (0); `z` (throttle 0..1, "
+        f"0.5: centre, hold altitude); `duration_s` (required); `mode` (unset; one of "
+        f"`{' '.join(MANUAL_MODE_NAMES)}`); `keep` (false)"
+    )
+    doc = (
+        "MANUAL_CONTROL x, y, r times 1000 and z times 1000 (MAVSDK's `set_manual_control_input`); with "
+        "`mode`, DO_SET_MODE to it after the first 0.5 s (MAVSDK's `start_position_control()` / "
+        "`start_altitude_control()`)"
+    )
 
     def check(self, t, a, base):
         if not a["duration_s"] > 0:
@@ -200,8 +272,9 @@ class ManualSticks(StepKind):
         """MANUAL_CONTROL: x pitch, y roll, r yaw in -1000..1000, z throttle 0..1000 (MAVSDK's manual_control)."""
         mav, target = client.gcs.mav, client.target
         x, y, z, r = (round(step.get(k) * 1000) for k in ("x", "y", "z", "r"))
-        yield from client.stream_step("manual", lambda t_us, _: mav.manual_control_encode(target, x, y, z, r, 0),
-                                      step, step.get("mode"))
+        yield from client.stream_step(
+            "manual", lambda t_us, _: mav.manual_control_encode(target, x, y, z, r, 0), step, step.get("mode")
+        )
 
 
 @register

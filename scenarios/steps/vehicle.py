@@ -23,15 +23,19 @@ class WaitReady(StepKind):
         deadline = client.t_us + round(step.get("timeout_s") * 1e6)
         while not self.ready(client.gcs.last):
             if client.t_us >= deadline:
-                raise StepFailed(f"wait_ready: not ready within {step.get('timeout_s'):g} s "
-                                 f"({client.gcs.summary()})")
+                raise StepFailed(f"wait_ready: not ready within {step.get('timeout_s'):g} s ({client.gcs.summary()})")
             yield
 
     @staticmethod
     def ready(g: dict) -> bool:
         gps = g.get("GPS_RAW_INT")
-        return ("HEARTBEAT" in g and "HOME_POSITION" in g and "GLOBAL_POSITION_INT" in g
-                and gps is not None and gps.fix_type >= 3)
+        return (
+            "HEARTBEAT" in g
+            and "HOME_POSITION" in g
+            and "GLOBAL_POSITION_INT" in g
+            and gps is not None
+            and gps.fix_type >= 3
+        )
 
 
 @register
@@ -62,15 +66,24 @@ class Takeoff(StepKind):
 
     def run(self, client, step) -> Ticks:
         alt = step.get("alt_m")
-        yield from client.command("takeoff", mavlink.MAV_CMD_NAV_TAKEOFF,
-                                  (NAN, 0, 0, NAN, NAN, NAN, NAN if math.isnan(alt) else client.home.alt_m + alt))
+        yield from client.command(
+            "takeoff",
+            mavlink.MAV_CMD_NAV_TAKEOFF,
+            (NAN, 0, 0, NAN, NAN, NAN, NAN if math.isnan(alt) else client.home.alt_m + alt),
+        )
 
 
 @register
 class Goto(StepKind):
     action = "goto"
-    keys: ClassVar[Keys] = {"north_m": ("number", None), "east_m": ("number", None), "lat": ("number", None),
-                            "lon": ("number", None), "alt_m": ("number", REQ), "speed_m_s": ("number", NAN)}
+    keys: ClassVar[Keys] = {
+        "north_m": ("number", None),
+        "east_m": ("number", None),
+        "lat": ("number", None),
+        "lon": ("number", None),
+        "alt_m": ("number", REQ),
+        "speed_m_s": ("number", NAN),
+    }
     doc_keys = "`north_m` + `east_m`, or `lat` + `lon`; `alt_m` (required); `speed_m_s` (unset: cruise)"
     doc = "COMMAND_INT DO_REPOSITION with CHANGE_MODE (switches to Hold), frame GLOBAL; returns at the ACK"
     needs = (("arm",), "the vehicle refuses DO_REPOSITION while it is not flying")
@@ -85,7 +98,19 @@ class Goto(StepKind):
     def run(self, client, step) -> Ticks:
         c = mavlink
         lat, lon = client._latlon(step.get("north_m"), step.get("east_m"), step.get("lat"), step.get("lon"))
-        yield from client.command("goto", c.MAV_CMD_DO_REPOSITION,
-                                  (step.get("speed_m_s"), c.MAV_DO_REPOSITION_FLAGS_CHANGE_MODE, 0, NAN,
-                                   0, 0, client.home.alt_m + step.get("alt_m")),
-                                  frame=c.MAV_FRAME_GLOBAL, x=round(lat * 1e7), y=round(lon * 1e7))
+        yield from client.command(
+            "goto",
+            c.MAV_CMD_DO_REPOSITION,
+            (
+                step.get("speed_m_s"),
+                c.MAV_DO_REPOSITION_FLAGS_CHANGE_MODE,
+                0,
+                NAN,
+                0,
+                0,
+                client.home.alt_m + step.get("alt_m"),
+            ),
+            frame=c.MAV_FRAME_GLOBAL,
+            x=round(lat * 1e7),
+            y=round(lon * 1e7),
+        )

@@ -11,10 +11,12 @@ from pymavlink.dialects.v20 import common as mavlink
 from ..keys import MODES, REQ, Keys
 from .registry import StepFailed, StepKind, Ticks, register
 
-_COND_RE = re.compile(r"^\s*(?:(landed|in_air|armed|disarmed|mission_finished)"
-                      r"|mode\s*==\s*([A-Z_]+)"
-                      r"|altitude\s*(>|<|above|below)\s*(-?[0-9.]+)"
-                      r"|time\s*>=?\s*([0-9.]+))\s*$")
+_COND_RE = re.compile(
+    r"^\s*(?:(landed|in_air|armed|disarmed|mission_finished)"
+    r"|mode\s*==\s*([A-Z_]+)"
+    r"|altitude\s*(>|<|above|below)\s*(-?[0-9.]+)"
+    r"|time\s*>=?\s*([0-9.]+))\s*$"
+)
 
 
 @dataclass(frozen=True)
@@ -99,9 +101,12 @@ class WaitUntil(StepKind):
     def check(self, t, a, base):
         cond = parse_condition(a["condition"])
         if cond is None:
-            raise t.fail("condition", "expected landed, in_air, armed, disarmed, mission_finished, "
-                                      f"'mode == NAME', 'altitude > M' / 'altitude < M' or 'time >= S', "
-                                      f"got {a['condition']!r}")
+            raise t.fail(
+                "condition",
+                "expected landed, in_air, armed, disarmed, mission_finished, "
+                f"'mode == NAME', 'altitude > M' / 'altitude < M' or 'time >= S', "
+                f"got {a['condition']!r}",
+            )
         return {**a, "condition": cond}
 
     def run(self, client, step) -> Ticks:
@@ -109,6 +114,5 @@ class WaitUntil(StepKind):
         deadline = client.t_us + round(step.get("timeout_s") * 1e6)
         while not client.gcs.holds(cond):
             if client.t_us >= deadline:
-                raise StepFailed(f"wait_until {cond}: not within {step.get('timeout_s'):g} s "
-                                 f"({client.gcs.summary()})")
+                raise StepFailed(f"wait_until {cond}: not within {step.get('timeout_s'):g} s ({client.gcs.summary()})")
             yield

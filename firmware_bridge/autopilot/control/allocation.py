@@ -93,10 +93,14 @@ def allocation_config(store: ParamStore) -> AllocationConfig:
     if count != used:
         logger.warning("CA_ROTOR_COUNT = %d: allocating %d rotors (at most %d)", count, used, MAX_ROTORS)
     rotors = tuple(
-        RotorGeometry((v[f"CA_ROTOR{i}_PX"], v[f"CA_ROTOR{i}_PY"], v[f"CA_ROTOR{i}_PZ"]),
-                      v[f"CA_ROTOR{i}_CT"], v[f"CA_ROTOR{i}_KM"],
-                      (v[f"CA_ROTOR{i}_AX"], v[f"CA_ROTOR{i}_AY"], v[f"CA_ROTOR{i}_AZ"]))
-        for i in range(used))
+        RotorGeometry(
+            (v[f"CA_ROTOR{i}_PX"], v[f"CA_ROTOR{i}_PY"], v[f"CA_ROTOR{i}_PZ"]),
+            v[f"CA_ROTOR{i}_CT"],
+            v[f"CA_ROTOR{i}_KM"],
+            (v[f"CA_ROTOR{i}_AX"], v[f"CA_ROTOR{i}_AY"], v[f"CA_ROTOR{i}_AZ"]),
+        )
+        for i in range(used)
+    )
     return AllocationConfig(rotors, int(v["MC_AIRMODE"]))
 
 
@@ -318,8 +322,9 @@ class ControlAllocator:
             at += d * ui
         return self._report(r, p, y, tuple(out), sat, ar, ap, ay, at)
 
-    def _allocate_unsaturated(self, r: float, p: float, y: float,
-                              tz: float) -> tuple[float, float, float, float] | None:
+    def _allocate_unsaturated(
+        self, r: float, p: float, y: float, tz: float
+    ) -> tuple[float, float, float, float] | None:
         """allocate() for four rotors in airmode 0 while no motor reaches 0 or 1 (the usual case),
         as straight-line code; None (nothing changed) as soon as one would: then allocate() runs
         the desaturation steps. Same arithmetic in the same order as the general path."""
@@ -346,8 +351,9 @@ class ControlAllocator:
         at = 0.0 + b0 * u0 + b1 * u1 + b2 * u2 + b3 * u3
         return self._report(r, p, y, (u0, u1, u2, u3), False, ar, ap, ay, at)
 
-    def _report(self, r: float, p: float, y: float, out: tuple, sat: bool, ar: float, ap: float,
-                ay: float, at: float) -> tuple[float, ...]:
+    def _report(
+        self, r: float, p: float, y: float, out: tuple, sat: bool, ar: float, ap: float, ay: float, at: float
+    ) -> tuple[float, ...]:
         """Record the outputs and the control they make (allocated, unallocated, saturation)."""
         self.motor_saturated = sat
         self.allocated_torque = (ar, ap, ay)

@@ -32,15 +32,17 @@ class AttitudeControlConfig:
     yaw_rate_max_rad_s: float
 
 
-ATTITUDE_PARAMS: Mapping[str, str | tuple[str, float]] = MappingProxyType({
-    "roll_p": "MC_ROLL_P",
-    "pitch_p": "MC_PITCH_P",
-    "yaw_p": "MC_YAW_P",
-    "yaw_weight": "MC_YAW_WEIGHT",
-    "roll_rate_max_rad_s": ("MC_ROLLRATE_MAX", DEG),
-    "pitch_rate_max_rad_s": ("MC_PITCHRATE_MAX", DEG),
-    "yaw_rate_max_rad_s": ("MC_YAWRATE_MAX", DEG),
-})
+ATTITUDE_PARAMS: Mapping[str, str | tuple[str, float]] = MappingProxyType(
+    {
+        "roll_p": "MC_ROLL_P",
+        "pitch_p": "MC_PITCH_P",
+        "yaw_p": "MC_YAW_P",
+        "yaw_weight": "MC_YAW_WEIGHT",
+        "roll_rate_max_rad_s": ("MC_ROLLRATE_MAX", DEG),
+        "pitch_rate_max_rad_s": ("MC_PITCHRATE_MAX", DEG),
+        "yaw_rate_max_rad_s": ("MC_YAWRATE_MAX", DEG),
+    }
+)
 
 
 class AttitudeControl:
@@ -85,10 +87,12 @@ class AttitudeControl:
         if abs(rx) > 1.0 - 1e-5 or abs(ry) > 1.0 - 1e-5:
             rw, rx, ry, rz = dw, dx, dy, dz  # opposite thrust axes: full attitude control
         else:  # qd_red *= q: a world-frame tilt correction applied to the current attitude
-            rw, rx, ry, rz = (rw * qw - rx * qx - ry * qy - rz * qz,
-                              rw * qx + rx * qw + ry * qz - rz * qy,
-                              rw * qy - rx * qz + ry * qw + rz * qx,
-                              rw * qz + rx * qy - ry * qx + rz * qw)
+            rw, rx, ry, rz = (
+                rw * qw - rx * qx - ry * qy - rz * qz,
+                rw * qx + rx * qw + ry * qz - rz * qy,
+                rw * qy - rx * qz + ry * qw + rz * qx,
+                rw * qz + rx * qy - ry * qx + rz * qw,
+            )
         # the yaw rest q_mix = qd_red^-1 * qd, a rotation about body z, scaled by the yaw weight
         mw = rw * dw + rx * dx + ry * dy + rz * dz
         mz = rw * dz - rx * dy + ry * dx - rz * dw
@@ -115,6 +119,8 @@ class AttitudeControl:
             r1 += 2.0 * (qy * qz + qw * qx) * y
             r2 += (qw * qw - qx * qx - qy * qy + qz * qz) * y
         lr, lp, ly = self._limits
-        return (-lr if r0 < -lr else lr if r0 > lr else r0,
-                -lp if r1 < -lp else lp if r1 > lp else r1,
-                -ly if r2 < -ly else ly if r2 > ly else r2)
+        return (
+            -lr if r0 < -lr else lr if r0 > lr else r0,
+            -lp if r1 < -lp else lp if r1 > lp else r1,
+            -ly if r2 < -ly else ly if r2 > ly else r2,
+        )

@@ -25,8 +25,16 @@ from dataclasses import replace
 from sitl.airframe import Airframe
 
 from ...params import ParamStore, Value, bind, param_names
-from ..types import (ActuatorSetpoint, AttitudeSetpoint, EstimatedState, Quat, RateSetpoint, Setpoint,
-                     TrajectorySetpoint, Vec3)
+from ..types import (
+    ActuatorSetpoint,
+    AttitudeSetpoint,
+    EstimatedState,
+    Quat,
+    RateSetpoint,
+    Setpoint,
+    TrajectorySetpoint,
+    Vec3,
+)
 from .allocation import ControlAllocator, ThrustCurve, allocation_config, allocation_param_names
 from .attitude import ATTITUDE_PARAMS, AttitudeControl, AttitudeControlConfig
 from .position import POSITION_PARAMS, PositionControl, PositionControlConfig
@@ -120,8 +128,7 @@ class MulticopterControl:
         self._allocator.reset()
         self._ran_position = False
 
-    def update(self, dt_s: float, est: EstimatedState, sp: Setpoint,
-               landed: bool = False) -> tuple[float, ...]:
+    def update(self, dt_s: float, est: EstimatedState, sp: Setpoint, landed: bool = False) -> tuple[float, ...]:
         """Normalized motor commands in [0, 1] (PX4 motor order; NaN = stopped) for one step of dt_s."""
         if self._stale:
             self._refresh()
@@ -153,8 +160,7 @@ class MulticopterControl:
                 # other way round.
                 sp = replace(sp, yaw_rad=math.nan)
             yaw = sp.yaw_rad  # the current yaw is only needed when the setpoint leaves it free
-            target = self._position.attitude_target(dt_s, pos, vel, yaw if yaw == yaw else est.yaw_rad,
-                                                    sp, landed)
+            target = self._position.attitude_target(dt_s, pos, vel, yaw if yaw == yaw else est.yaw_rad, sp, landed)
             self._att_sp, self._att_target = None, target  # the AttitudeSetpoint is made when asked for
             q_sp, thrust, yaw_ff = target
             rate_sp = self._attitude.update(q, q_sp, yaw_ff)
@@ -168,8 +174,9 @@ class MulticopterControl:
         else:
             raise TypeError(f"not a setpoint: {sp!r}")
         alloc = self._allocator
-        torque = self._rate.update(dt_s, est.rate_frd, rate_sp, landed,
-                                   alloc.saturation_positive, alloc.saturation_negative)
+        torque = self._rate.update(
+            dt_s, est.rate_frd, rate_sp, landed, alloc.saturation_positive, alloc.saturation_negative
+        )
         motor_thrust = alloc.allocate(torque, thrust)
         self._rate_sp, self._thrust, self._torque = rate_sp, thrust, torque
         out = self._thrust_curve.commands(motor_thrust)

@@ -67,26 +67,28 @@ class PositionControlConfig:
     land_speed_m_s: float
 
 
-POSITION_PARAMS: Mapping[str, str | tuple[str, float]] = MappingProxyType({
-    "pos_p_xy": "MPC_XY_P",
-    "pos_p_z": "MPC_Z_P",
-    "vel_p_xy": "MPC_XY_VEL_P_ACC",
-    "vel_i_xy": "MPC_XY_VEL_I_ACC",
-    "vel_d_xy": "MPC_XY_VEL_D_ACC",
-    "vel_p_z": "MPC_Z_VEL_P_ACC",
-    "vel_i_z": "MPC_Z_VEL_I_ACC",
-    "vel_d_z": "MPC_Z_VEL_D_ACC",
-    "vel_max_xy_m_s": "MPC_XY_VEL_MAX",
-    "vel_max_up_m_s": "MPC_Z_VEL_MAX_UP",
-    "vel_max_down_m_s": "MPC_Z_VEL_MAX_DN",
-    "hover_thrust": "MPC_THR_HOVER",
-    "thrust_min": "MPC_THR_MIN",
-    "thrust_max": "MPC_THR_MAX",
-    "thrust_xy_margin": "MPC_THR_XY_MARG",
-    "tilt_max_rad": ("MPC_TILTMAX_AIR", DEG),
-    "vel_deriv_cutoff_hz": "MPC_VELD_LP",
-    "land_speed_m_s": "MPC_LAND_SPEED",
-})
+POSITION_PARAMS: Mapping[str, str | tuple[str, float]] = MappingProxyType(
+    {
+        "pos_p_xy": "MPC_XY_P",
+        "pos_p_z": "MPC_Z_P",
+        "vel_p_xy": "MPC_XY_VEL_P_ACC",
+        "vel_i_xy": "MPC_XY_VEL_I_ACC",
+        "vel_d_xy": "MPC_XY_VEL_D_ACC",
+        "vel_p_z": "MPC_Z_VEL_P_ACC",
+        "vel_i_z": "MPC_Z_VEL_I_ACC",
+        "vel_d_z": "MPC_Z_VEL_D_ACC",
+        "vel_max_xy_m_s": "MPC_XY_VEL_MAX",
+        "vel_max_up_m_s": "MPC_Z_VEL_MAX_UP",
+        "vel_max_down_m_s": "MPC_Z_VEL_MAX_DN",
+        "hover_thrust": "MPC_THR_HOVER",
+        "thrust_min": "MPC_THR_MIN",
+        "thrust_max": "MPC_THR_MAX",
+        "thrust_xy_margin": "MPC_THR_XY_MARG",
+        "tilt_max_rad": ("MPC_TILTMAX_AIR", DEG),
+        "vel_deriv_cutoff_hz": "MPC_VELD_LP",
+        "land_speed_m_s": "MPC_LAND_SPEED",
+    }
+)
 
 
 def constrain_xy(v0x: float, v0y: float, v1x: float, v1y: float, vmax: float) -> tuple[float, float]:
@@ -183,13 +185,22 @@ class PositionControl:
         dx, dy, dz = self._vel_dot
         rx, ry, rz = (vel[0] - prev[0]) * k, (vel[1] - prev[1]) * k, (vel[2] - prev[2]) * k
         # a NaN difference: the state (re)appears, its derivative starts from rest
-        self._vel_dot = d = (dx + a * (rx - dx) if rx == rx else 0.0,
-                             dy + a * (ry - dy) if ry == ry else 0.0,
-                             dz + a * (rz - dz) if rz == rz else 0.0)
+        self._vel_dot = d = (
+            dx + a * (rx - dx) if rx == rx else 0.0,
+            dy + a * (ry - dy) if ry == ry else 0.0,
+            dz + a * (rz - dz) if rz == rz else 0.0,
+        )
         return d
 
-    def update(self, dt: float, position_ned: Vec3, velocity_ned: Vec3, yaw_rad: float,
-               sp: TrajectorySetpoint, landed: bool = False) -> AttitudeSetpoint:
+    def update(
+        self,
+        dt: float,
+        position_ned: Vec3,
+        velocity_ned: Vec3,
+        yaw_rad: float,
+        sp: TrajectorySetpoint,
+        landed: bool = False,
+    ) -> AttitudeSetpoint:
         """One control step: the attitude setpoint and collective thrust for a trajectory setpoint.
 
         position_ned / velocity_ned components are NaN where the estimate is invalid. While
@@ -197,8 +208,15 @@ class PositionControl:
         """
         return AttitudeSetpoint(*self.attitude_target(dt, position_ned, velocity_ned, yaw_rad, sp, landed))
 
-    def attitude_target(self, dt: float, position_ned: Vec3, velocity_ned: Vec3, yaw_rad: float,
-                        sp: TrajectorySetpoint, landed: bool = False) -> tuple[Quat, float, float]:
+    def attitude_target(
+        self,
+        dt: float,
+        position_ned: Vec3,
+        velocity_ned: Vec3,
+        yaw_rad: float,
+        sp: TrajectorySetpoint,
+        landed: bool = False,
+    ) -> tuple[Quat, float, float]:
         """update() as the fields of its AttitudeSetpoint: (quaternion, thrust, yaw-rate feed-forward)."""
         vel_dot = self._derivative(dt, velocity_ned)
         pos_sp, vel_sp, acc_sp = sp.position_ned, sp.velocity_ned, sp.acceleration_ned
@@ -330,8 +348,11 @@ class PositionControl:
         if not landed:
             iz += ez * c.vel_i_z * dt
             g = GRAVITY_M_S2
-            self.vel_int = (ix + ex * c.vel_i_xy * dt, iy + ey * c.vel_i_xy * dt,
-                            -g if iz < -g else g if iz > g else iz)
+            self.vel_int = (
+                ix + ex * c.vel_i_xy * dt,
+                iy + ey * c.vel_i_xy * dt,
+                -g if iz < -g else g if iz > g else iz,
+            )
         return tx, ty, tz
 
 

@@ -47,15 +47,19 @@ class RateControlConfig:
     accel_cutoff_hz: float = DGYRO_CUTOFF_HZ
 
 
-RATE_PARAMS: Mapping[str, str] = MappingProxyType({
-    **{f"{axis}_{g}": f"MC_{name}RATE_{g.upper()}"
-       for axis, name in (("roll", "ROLL"), ("pitch", "PITCH"), ("yaw", "YAW"))
-       for g in ("p", "i", "d", "k", "ff")},
-    "roll_int_lim": "MC_RR_INT_LIM",
-    "pitch_int_lim": "MC_PR_INT_LIM",
-    "yaw_int_lim": "MC_YR_INT_LIM",
-    "yaw_torque_cutoff_hz": "MC_YAW_TQ_CUTOFF",
-})
+RATE_PARAMS: Mapping[str, str] = MappingProxyType(
+    {
+        **{
+            f"{axis}_{g}": f"MC_{name}RATE_{g.upper()}"
+            for axis, name in (("roll", "ROLL"), ("pitch", "PITCH"), ("yaw", "YAW"))
+            for g in ("p", "i", "d", "k", "ff")
+        },
+        "roll_int_lim": "MC_RR_INT_LIM",
+        "pitch_int_lim": "MC_PR_INT_LIM",
+        "yaw_int_lim": "MC_YR_INT_LIM",
+        "yaw_torque_cutoff_hz": "MC_YAW_TQ_CUTOFF",
+    }
+)
 
 
 def _butterworth2(sample_hz: float, cutoff_hz: float) -> tuple[float, float, float, float, float] | None:
@@ -111,8 +115,15 @@ class RateControl:
         fc = self.config.yaw_torque_cutoff_hz
         self._yaw_alpha = dt / (dt + 1.0 / (2.0 * math.pi * fc)) if fc > 0.0 else 1.0
 
-    def update(self, dt: float, rate: Vec3, rate_sp: Vec3, landed: bool,
-               sat_pos: tuple[bool, bool, bool], sat_neg: tuple[bool, bool, bool]) -> Vec3:
+    def update(
+        self,
+        dt: float,
+        rate: Vec3,
+        rate_sp: Vec3,
+        landed: bool,
+        sat_pos: tuple[bool, bool, bool],
+        sat_neg: tuple[bool, bool, bool],
+    ) -> Vec3:
         """Normalized torque (FRD) for measured and desired body rates (rad/s)."""
         if dt != self._dt:
             self._set_dt(dt)
@@ -149,9 +160,11 @@ class RateControl:
             lx, ly, lz = self._lim
             px, py, pz = sat_pos
             nx, ny, nz = sat_neg
-            self.integral = (_integrate(ix, ex, dt, kix, lx, px, nx),
-                             _integrate(iy, ey, dt, kiy, ly, py, ny),
-                             _integrate(iz, ez, dt, kiz, lz, pz, nz))
+            self.integral = (
+                _integrate(ix, ex, dt, kix, lx, px, nx),
+                _integrate(iy, ey, dt, kiy, ly, py, ny),
+                _integrate(iz, ez, dt, kiz, lz, pz, nz),
+            )
         y = self._yaw_out
         self._yaw_out = tz = tz if y is None else y + self._yaw_alpha * (tz - y)
         return tx, ty, tz

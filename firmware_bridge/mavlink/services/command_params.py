@@ -49,11 +49,9 @@ _SENTINEL_CURRENT = -1  # MISSION_START / DO_SET_MISSION_CURRENT p1: keep the cu
 class TelemetryRequests(Protocol):
     """What the command service delegates to the telemetry service."""
 
-    def request_message(self, msg_id: int, peer: Peer, t_us: int, params: tuple[float, ...]) -> int:
-        ...
+    def request_message(self, msg_id: int, peer: Peer, t_us: int, params: tuple[float, ...]) -> int: ...
 
-    def set_interval(self, msg_id: int, interval_us: float, peer: Peer, t_us: int) -> int:
-        ...
+    def set_interval(self, msg_id: int, interval_us: float, peer: Peer, t_us: int) -> int: ...
 
 
 class Refuse(Exception):

@@ -50,12 +50,42 @@ from ...autopilot.modes import Mode, UnknownMode, UnsupportedMode
 from ...autopilot.types import NAN, EstimatedState
 from ..context import NodeContext, Peer
 from .command_params import (
-    ACCEPTED, ACTUATOR_SET_SIZE, DEFAULT_ORBIT_SPEED_M_S, DENIED, FAILED, FAILURE_TYPES, FAILURE_UNIT_MOTOR,
-    FAILURE_UNITS, FORCE_MAGIC, FRAMES_AMSL, FRAMES_RELATIVE, FRAMES_TERRAIN, LOG_EVERY_US, MODE_FLAG_AUTO,
-    MODE_FLAG_CUSTOM_MODE_ENABLED, MODE_FLAG_GUIDED, MODE_FLAG_MANUAL_INPUT, MODE_FLAG_STABILIZE,
-    MOTOR_TEST_MAX_S, MOTOR_TEST_PERCENT, MOTOR_TEST_STOP_S, MSG_AUTOPILOT_VERSION, MSG_HOME_POSITION, MSG_ID_MAX,
-    MSG_PROTOCOL_VERSION, NAN_AS_INT, UNSUPPORTED, Command, Refuse, TelemetryRequests, finite_or_nan, integer,
-    required, to_float, answer, wrap_pi,
+    ACCEPTED,
+    ACTUATOR_SET_SIZE,
+    DEFAULT_ORBIT_SPEED_M_S,
+    DENIED,
+    FAILED,
+    FAILURE_TYPES,
+    FAILURE_UNIT_MOTOR,
+    FAILURE_UNITS,
+    FORCE_MAGIC,
+    FRAMES_AMSL,
+    FRAMES_RELATIVE,
+    FRAMES_TERRAIN,
+    LOG_EVERY_US,
+    MODE_FLAG_AUTO,
+    MODE_FLAG_CUSTOM_MODE_ENABLED,
+    MODE_FLAG_GUIDED,
+    MODE_FLAG_MANUAL_INPUT,
+    MODE_FLAG_STABILIZE,
+    MOTOR_TEST_MAX_S,
+    MOTOR_TEST_PERCENT,
+    MOTOR_TEST_STOP_S,
+    MSG_AUTOPILOT_VERSION,
+    MSG_HOME_POSITION,
+    MSG_ID_MAX,
+    MSG_PROTOCOL_VERSION,
+    NAN_AS_INT,
+    UNSUPPORTED,
+    Command,
+    Refuse,
+    TelemetryRequests,
+    answer,
+    finite_or_nan,
+    integer,
+    required,
+    to_float,
+    wrap_pi,
 )
 from .setpoints import SetpointInputs
 
@@ -144,6 +174,7 @@ class CommandService:
                 handler(msg, peer, t_us)
             except Exception:  # a handler never raises (context.py)
                 logger.exception("%s from %s dropped", getattr(msg, "get_type", lambda: "?")(), peer)
+
         guarded.__name__ = handler.__name__
         return guarded
 
@@ -161,23 +192,40 @@ class CommandService:
 
     # ------------------------------------------------------------------ COMMAND_LONG / COMMAND_INT
     def _on_command_long(self, msg: Any, peer: Peer, t_us: int) -> None:
-        params = (to_float(msg.param1), to_float(msg.param2), to_float(msg.param3), to_float(msg.param4),
-                  to_float(msg.param5), to_float(msg.param6), to_float(msg.param7))
+        params = (
+            to_float(msg.param1),
+            to_float(msg.param2),
+            to_float(msg.param3),
+            to_float(msg.param4),
+            to_float(msg.param5),
+            to_float(msg.param6),
+            to_float(msg.param7),
+        )
         self._command(msg, params, None, None, None, peer, t_us)
 
     def _on_command_int(self, msg: Any, peer: Peer, t_us: int) -> None:
         x, y = int(msg.x), int(msg.y)
-        params = (to_float(msg.param1), to_float(msg.param2), to_float(msg.param3), to_float(msg.param4),
-                  float(x), float(y), to_float(msg.z))
+        params = (
+            to_float(msg.param1),
+            to_float(msg.param2),
+            to_float(msg.param3),
+            to_float(msg.param4),
+            float(x),
+            float(y),
+            to_float(msg.z),
+        )
         self._command(msg, params, int(msg.frame), x, y, peer, t_us)
 
-    def _command(self, msg: Any, params: tuple, frame: int | None, x: int | None, y: int | None,
-                 peer: Peer, t_us: int) -> None:
+    def _command(
+        self, msg: Any, params: tuple, frame: int | None, x: int | None, y: int | None, peer: Peer, t_us: int
+    ) -> None:
         command = int(msg.command)
         src_sys, src_comp = int(msg.get_srcSystem()), int(msg.get_srcComponent())
         ts, tc = int(msg.target_system), int(msg.target_component)
-        any_component = command in (mavlink.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES,
-                                    mavlink.MAV_CMD_REQUEST_PROTOCOL_VERSION)
+        any_component = command in (
+            mavlink.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES,
+            mavlink.MAV_CMD_REQUEST_PROTOCOL_VERSION,
+        )
         if not self._for_us(ts, None if any_component else tc):
             logger.debug("command %d for %d/%d ignored", command, ts, tc)
             return
@@ -309,8 +357,10 @@ class CommandService:
         flags = integer(cmd.p(2), "reposition flags", 0, 2**32 - 1, default=0)
         if flags & ~mavlink.MAV_DO_REPOSITION_FLAGS_CHANGE_MODE:
             raise Refuse(UNSUPPORTED, f"reposition flags {flags:#x} not supported")
-        if not flags & mavlink.MAV_DO_REPOSITION_FLAGS_CHANGE_MODE and \
-                self.ap.vehicle_status().mode is not Mode.AUTO_LOITER:
+        if (
+            not flags & mavlink.MAV_DO_REPOSITION_FLAGS_CHANGE_MODE
+            and self.ap.vehicle_status().mode is not Mode.AUTO_LOITER
+        ):
             raise Refuse(UNSUPPORTED, "reposition without CHANGE_MODE outside Hold")
         speed = finite_or_nan(cmd.p(1), "speed")
         yaw = finite_or_nan(cmd.p(4), "yaw")
@@ -338,14 +388,22 @@ class CommandService:
         speed = finite_or_nan(cmd.p(2), "velocity")
         clockwise = not (radius == radius and radius < 0)
         speed = speed if speed == speed else DEFAULT_ORBIT_SPEED_M_S
-        yaw_mode = integer(cmd.p(3), "yaw behaviour", 0, mavlink.ORBIT_YAW_BEHAVIOUR_UNCHANGED,
-                            default=mavlink.ORBIT_YAW_BEHAVIOUR_UNCHANGED)
+        yaw_mode = integer(
+            cmd.p(3),
+            "yaw behaviour",
+            0,
+            mavlink.ORBIT_YAW_BEHAVIOUR_UNCHANGED,
+            default=mavlink.ORBIT_YAW_BEHAVIOUR_UNCHANGED,
+        )
         if yaw_mode == mavlink.ORBIT_YAW_BEHAVIOUR_UNCHANGED:
             yaw_mode = int(self._param("MC_ORBIT_YAW_MOD", 0))
         lat, lon = self._lat_lon(cmd)
         alt = finite_or_nan(cmd.p(7), "altitude")
-        return answer(self.ap.orbit(abs(radius) if radius == radius else NAN,
-                                     speed if clockwise else -speed, yaw_mode, lat, lon, alt))
+        return answer(
+            self.ap.orbit(
+                abs(radius) if radius == radius else NAN, speed if clockwise else -speed, yaw_mode, lat, lon, alt
+            )
+        )
 
     def _change_speed(self, cmd: Command) -> tuple[int, str]:
         """DO_CHANGE_SPEED: p1 speed type (0 air / 1 ground: the horizontal cruise speed; 2 climb
@@ -513,6 +571,7 @@ class CommandService:
         def request(cmd: Command) -> tuple[int, str]:
             params = (float(msg_id),) + cmd.params[1:]
             return self._delegate(lambda t: t.request_message(msg_id, cmd.peer, cmd.t_us, params))
+
         return request
 
     def _delegate(self, call: Callable[[TelemetryRequests], Any]) -> tuple[int, str]:
@@ -543,8 +602,7 @@ class CommandService:
             result, reason = FAILED, "internal error"
         if result != ACCEPTED:
             logger.info("SET_MODE %#x: result %d (%s)", custom, result, reason)
-        self._ack(mavlink.MAV_CMD_DO_SET_MODE, result, int(msg.get_srcSystem()), int(msg.get_srcComponent()),
-                  peer)
+        self._ack(mavlink.MAV_CMD_DO_SET_MODE, result, int(msg.get_srcSystem()), int(msg.get_srcComponent()), peer)
 
     # ------------------------------------------------------------------ link
     def _on_heartbeat(self, msg: Any, peer: Peer, t_us: int) -> None:
@@ -558,6 +616,7 @@ class CommandService:
         sender. Anything else is an answer to someone's ping: not ours to answer (PX4)."""
         if int(msg.target_system) != 0 or int(msg.target_component) != 0:
             return
-        reply = self.ctx.mav.ping_encode(int(msg.time_usec), int(msg.seq), int(msg.get_srcSystem()),
-                                         int(msg.get_srcComponent()))
+        reply = self.ctx.mav.ping_encode(
+            int(msg.time_usec), int(msg.seq), int(msg.get_srcSystem()), int(msg.get_srcComponent())
+        )
         self.ctx.send(reply, to=peer)

@@ -60,11 +60,27 @@ from typing import Any
 
 from pymavlink.dialects.v20 import common as mavlink
 
-from firmware_bridge.autopilot.mission import (
-    ACCEPTED, ERROR, FENCE, FRAME_GLOBAL, FRAME_GLOBAL_INT, FRAME_RELATIVE, FRAME_RELATIVE_INT,
-    GLOBAL_FRAMES, MAX_ITEMS, MISSION, NO_SPACE, RALLY, UNSUPPORTED, UNSUPPORTED_FRAME, MissionItem,
-    MissionProblem, result_name, validate_mission)
 from firmware_bridge.autopilot.events import Event, ItemReached, MissionCurrent, MissionFinished
+from firmware_bridge.autopilot.mission import (
+    ACCEPTED,
+    ERROR,
+    FENCE,
+    FRAME_GLOBAL,
+    FRAME_GLOBAL_INT,
+    FRAME_RELATIVE,
+    FRAME_RELATIVE_INT,
+    GLOBAL_FRAMES,
+    MAX_ITEMS,
+    MISSION,
+    NO_SPACE,
+    RALLY,
+    UNSUPPORTED,
+    UNSUPPORTED_FRAME,
+    MissionItem,
+    MissionProblem,
+    result_name,
+    validate_mission,
+)
 from firmware_bridge.autopilot.modes import Mode
 
 from ..context import NodeContext, Peer
@@ -89,7 +105,7 @@ TARGET_COMPONENTS_EXTRA = (mavlink.MAV_COMP_ID_MISSIONPLANNER, mavlink.MAV_COMP_
 SEVERITY_CRITICAL = mavlink.MAV_SEVERITY_CRITICAL
 STATUSTEXT_LEN = 50
 
-_INT32_MIN, _INT32_MAX = -(2 ** 31), 2 ** 31 - 1
+_INT32_MIN, _INT32_MAX = -(2**31), 2**31 - 1
 _FLOAT32_MAX = 3.4028234663852886e38
 _TO_INT_FRAME = {FRAME_RELATIVE: FRAME_RELATIVE_INT, FRAME_GLOBAL: FRAME_GLOBAL_INT}
 _TO_FLOAT_FRAME = {FRAME_RELATIVE_INT: FRAME_RELATIVE, FRAME_GLOBAL_INT: FRAME_GLOBAL}
@@ -169,7 +185,8 @@ class MissionService:
     def __init__(self, ctx: NodeContext):
         self.ctx = ctx
         self.handlers: dict[str, Callable[[Any, Peer, int], None]] = {
-            name: self._guard(name, fn) for name, fn in (
+            name: self._guard(name, fn)
+            for name, fn in (
                 ("MISSION_COUNT", self._on_count),
                 ("MISSION_ITEM_INT", self._on_item_int),
                 ("MISSION_ITEM", self._on_item_float),
@@ -179,7 +196,8 @@ class MissionService:
                 ("MISSION_ACK", self._on_ack),
                 ("MISSION_CLEAR_ALL", self._on_clear_all),
                 ("MISSION_SET_CURRENT", self._on_set_current),
-            )}
+            )
+        }
         self._upload: _Upload | None = None
         self._downloads: dict[Partner, _Download] = {}
         self._last_done: _Done | None = None
@@ -220,13 +238,15 @@ class MissionService:
                 fn(msg, Partner(int(msg.get_srcSystem()), int(msg.get_srcComponent()), peer), int(t_us))
             except Exception:
                 log.exception("%s from %s: handler failed on %r", name, peer, msg)
+
         handler.__name__ = f"handle_{name.lower()}"
         return handler
 
     def _for_me(self, msg: Any) -> bool:
         """PX4's CHECK_SYSID_COMPID_MISSION."""
-        return (msg.target_system == self.ctx.sysid
-                and (msg.target_component == self.ctx.compid or msg.target_component in TARGET_COMPONENTS_EXTRA))
+        return msg.target_system == self.ctx.sysid and (
+            msg.target_component == self.ctx.compid or msg.target_component in TARGET_COMPONENTS_EXTRA
+        )
 
     @property
     def _mav(self) -> mavlink.MAVLink:
@@ -242,7 +262,7 @@ class MissionService:
             self.ctx.send(self._mav.statustext_encode(severity, data), to=to)
             return
         self._text_id = self._text_id % 0xFFFF + 1
-        chunks = [data[i:i + STATUSTEXT_LEN] for i in range(0, len(data), STATUSTEXT_LEN)]
+        chunks = [data[i : i + STATUSTEXT_LEN] for i in range(0, len(data), STATUSTEXT_LEN)]
         if len(chunks[-1]) == STATUSTEXT_LEN:
             chunks.append(b"")  # the receiver needs a short chunk to know the text ended
         for n, chunk in enumerate(chunks):
@@ -303,8 +323,7 @@ class MissionService:
         up = self._upload
         if up is None or up.partner != p:
             done = self._last_done
-            if (done is not None and done.partner == p and done.mission_type == mt
-                    and seq == done.count - 1):
+            if done is not None and done.partner == p and done.mission_type == mt and seq == done.count - 1:
                 self._ack(p, done.result, mt)  # our final ACK was lost: say it again
             elif up is not None:
                 self._text("Mission item ignored: another upload is in progress", p.peer)
@@ -348,17 +367,31 @@ class MissionService:
             x, y = _deg_to_e7(msg.x), _deg_to_e7(msg.y)
         else:
             x, y = _float_to_int(msg.x), _float_to_int(msg.y)
-        item = MissionItem(seq, frame, command, current=bool(msg.current), autocontinue=bool(msg.autocontinue),
-                           param1=float(msg.param1), param2=float(msg.param2), param3=float(msg.param3),
-                           param4=float(msg.param4), x=x, y=y, z=float(msg.z), mission_type=mission_type)
+        item = MissionItem(
+            seq,
+            frame,
+            command,
+            current=bool(msg.current),
+            autocontinue=bool(msg.autocontinue),
+            param1=float(msg.param1),
+            param2=float(msg.param2),
+            param3=float(msg.param3),
+            param4=float(msg.param4),
+            x=x,
+            y=y,
+            z=float(msg.z),
+            mission_type=mission_type,
+        )
         return item, bad_frame
 
     def _commit(self, up: _Upload) -> tuple[int, str]:
         """Validate and store a complete upload: (MAV_MISSION_RESULT, reason for a refusal)."""
         items = tuple(up.items)
         problems = list(validate_mission(items, up.mission_type))
-        problems += [MissionProblem(s, UNSUPPORTED_FRAME, f"frame {items[s].frame} needs MISSION_ITEM_INT")
-                     for s in up.float_int_frames]
+        problems += [
+            MissionProblem(s, UNSUPPORTED_FRAME, f"frame {items[s].frame} needs MISSION_ITEM_INT")
+            for s in up.float_int_frames
+        ]
         if problems:
             first = min(problems, key=lambda q: q.seq)
             log.info("mission upload (type %d, %d items) refused: %s", up.mission_type, len(items), first)
@@ -421,16 +454,38 @@ class MissionService:
         if dl.int_mode:
             frame = _TO_INT_FRAME.get(it.frame, it.frame)
             return self._mav.mission_item_int_encode(
-                p.sysid, p.compid, seq, frame, it.command, current, int(bool(it.autocontinue)), *params,
-                _i32(it.x), _i32(it.y), _f32(it.z), dl.mission_type)
+                p.sysid,
+                p.compid,
+                seq,
+                frame,
+                it.command,
+                current,
+                int(bool(it.autocontinue)),
+                *params,
+                _i32(it.x),
+                _i32(it.y),
+                _f32(it.z),
+                dl.mission_type,
+            )
         frame = _TO_FLOAT_FRAME.get(it.frame, it.frame)
         if frame in GLOBAL_FRAMES:
             x, y = it.x / 1e7, it.y / 1e7
         else:
             x, y = float(it.x), float(it.y)
         return self._mav.mission_item_encode(
-            p.sysid, p.compid, seq, frame, it.command, current, int(bool(it.autocontinue)), *params,
-            _f32(x), _f32(y), _f32(it.z), dl.mission_type)
+            p.sysid,
+            p.compid,
+            seq,
+            frame,
+            it.command,
+            current,
+            int(bool(it.autocontinue)),
+            *params,
+            _f32(x),
+            _f32(y),
+            _f32(it.z),
+            dl.mission_type,
+        )
 
     # ------------------------------------------------------------------ ack, clear, set current
     def _on_ack(self, msg: Any, p: Partner, t_us: int) -> None:

@@ -52,11 +52,16 @@ from typing import Any
 
 from pymavlink.dialects.v20 import common as mavlink
 
+from ...autopilot.events import Event
 from ...params import (
-    MAX_NAME_LENGTH, ParamDef, SetResult, SetStatus, Value, decode_bytewise_bytes,
+    MAX_NAME_LENGTH,
+    ParamDef,
+    SetResult,
+    SetStatus,
+    Value,
+    decode_bytewise_bytes,
     encode_bytewise_bytes,
 )
-from ...autopilot.events import Event
 from ..context import NodeContext, Peer
 
 logger = logging.getLogger(__name__)
@@ -68,8 +73,18 @@ CHANGED_BURST = 20  # unsolicited PARAM_VALUEs for on-board changes, per tick
 STATUSTEXT_LEN = 50
 _MAVLINK2_MAGIC, _MAVLINK1_MAGIC = 0xFD, 0xFE
 _PARAM_VALUE_TAIL = struct.Struct("<HH16sB")  # after the 4 value bytes: count, index, id, type
-_MAV_PARAM_TYPE_NAMES = {1: "UINT8", 2: "INT8", 3: "UINT16", 4: "INT16", 5: "UINT32",
-                         6: "INT32", 7: "UINT64", 8: "INT64", 9: "REAL32", 10: "REAL64"}
+_MAV_PARAM_TYPE_NAMES = {
+    1: "UINT8",
+    2: "INT8",
+    3: "UINT16",
+    4: "INT16",
+    5: "UINT32",
+    6: "INT32",
+    7: "UINT64",
+    8: "INT64",
+    9: "REAL32",
+    10: "REAL64",
+}
 
 
 @dataclass
@@ -84,7 +99,8 @@ class _ListStream:
 def _pack_bytewise(self: Any, mav: mavlink.MAVLink, force_mavlink1: bool = False) -> bytes:
     """PARAM_VALUE.pack with param_value taken from `_param_value_raw` (4 bytes), not a float."""
     payload = self._param_value_raw + _PARAM_VALUE_TAIL.pack(
-        self.param_count, self.param_index, self._param_id_raw, self.param_type)
+        self.param_count, self.param_index, self._param_id_raw, self.param_type
+    )
     return self._pack(mav, self.crc_extra, payload, force_mavlink1=force_mavlink1)
 
 
@@ -105,8 +121,8 @@ def _raw_field_bytes(msg: Any, offset: int, size: int) -> bytes | None:
         return None
     if msg_id != msg.get_msgId():
         return None
-    payload = bytes(buf[header_len:header_len + buf[1]])  # MAVLink 2 drops trailing zeros
-    return payload[offset:offset + size].ljust(size, b"\0")
+    payload = bytes(buf[header_len : header_len + buf[1]])  # MAVLink 2 drops trailing zeros
+    return payload[offset : offset + size].ljust(size, b"\0")
 
 
 def _raw_param_value(msg: Any) -> bytes:
@@ -181,8 +197,9 @@ class ParamService:
         index = int(msg.param_index)
         if index >= 0:
             if index >= self.store.count:
-                logger.info("PARAM_REQUEST_READ from %s: no parameter index %d (count %d)",
-                            peer, index, self.store.count)
+                logger.info(
+                    "PARAM_REQUEST_READ from %s: no parameter index %d (count %d)", peer, index, self.store.count
+                )
                 return
             self._send_value(self.store.definition(index), to=peer)
             return
@@ -246,8 +263,7 @@ class ParamService:
             return None
         raw = bytes(raw).split(b"\0", 1)[0][:MAX_NAME_LENGTH]  # 16 bytes: no terminator
         if not all(0x20 < b < 0x7F for b in raw):
-            logger.warning("%s from %s: param_id %r is not printable ASCII; ignored",
-                           _type_of(msg), peer, raw)
+            logger.warning("%s from %s: param_id %r is not printable ASCII; ignored", _type_of(msg), peer, raw)
             return None
         return raw.decode("ascii")
 
@@ -256,8 +272,7 @@ class ParamService:
         current = self.store.get(d.name)
         if msg.param_type != d.mav_param_type:
             got = _MAV_PARAM_TYPE_NAMES.get(msg.param_type, str(msg.param_type))
-            return SetResult(SetStatus.WRONG_TYPE, d.name, current,
-                             f"{d.name}: type {got} sent, is {d.type}")
+            return SetResult(SetStatus.WRONG_TYPE, d.name, current, f"{d.name}: type {got} sent, is {d.type}")
         try:
             value: Value = decode_bytewise_bytes(_raw_param_value(msg), d.type)
         except ValueError as e:
@@ -305,8 +320,8 @@ class ParamService:
         raw = encode_bytewise_bytes(self.store.get(name), d.type)
         (as_float,) = struct.unpack("<f", raw)
         msg = self.ctx.mav.param_value_encode(
-            name.encode("ascii"), as_float, d.mav_param_type, self.store.count,
-            self.store.index_of(name))
+            name.encode("ascii"), as_float, d.mav_param_type, self.store.count, self.store.index_of(name)
+        )
         msg._param_value_raw = raw
         msg.pack = types.MethodType(_pack_bytewise, msg)
         return msg
@@ -318,12 +333,11 @@ class ParamService:
             self.ctx.send(self.ctx.mav.statustext_encode(severity, data), to=None)
             return
         self._statustext_id = self._statustext_id % 0xFFFF + 1
-        chunks = [data[i:i + STATUSTEXT_LEN] for i in range(0, len(data), STATUSTEXT_LEN)]
+        chunks = [data[i : i + STATUSTEXT_LEN] for i in range(0, len(data), STATUSTEXT_LEN)]
         if len(chunks[-1]) == STATUSTEXT_LEN:
             chunks.append(b"")  # the text ends with a chunk shorter than 50 (a NUL)
         for seq, chunk in enumerate(chunks):
-            self.ctx.send(self.ctx.mav.statustext_encode(severity, chunk, self._statustext_id, seq),
-                          to=None)
+            self.ctx.send(self.ctx.mav.statustext_encode(severity, chunk, self._statustext_id, seq), to=None)
 
 
 def _type_of(msg: Any) -> str:

@@ -42,7 +42,6 @@ class SetpointInputs:
         self.for_us = for_us
         self.log_refusal = log_refusal
 
-
     def on_manual_control(self, msg: Any, peer: Peer, t_us: int) -> None:
         """x pitch, y roll, r yaw in [-1000, 1000] -> [-1, 1]; z throttle [0, 1000] -> [0, 1].
         As PX4, an axis out of its range (INT16_MAX marks an unused axis) reads as centred;
@@ -54,8 +53,14 @@ class SetpointInputs:
         if not any(valid):
             self.log_refusal("MANUAL_CONTROL", "no axis in range", t_us)
             return
-        self.ap.manual_control(Sticks(x=x / 1000.0 if valid[0] else 0.0, y=y / 1000.0 if valid[1] else 0.0,
-                                      z=z / 1000.0 if valid[2] else 0.5, r=r / 1000.0 if valid[3] else 0.0))
+        self.ap.manual_control(
+            Sticks(
+                x=x / 1000.0 if valid[0] else 0.0,
+                y=y / 1000.0 if valid[1] else 0.0,
+                z=z / 1000.0 if valid[2] else 0.5,
+                r=r / 1000.0 if valid[3] else 0.0,
+            )
+        )
 
     @staticmethod
     def _masked(mask: int, bits: tuple[int, int, int], values: tuple) -> tuple:
@@ -137,9 +142,15 @@ class SetpointInputs:
             raise ValueError("force setpoints not supported")
         if not (has_acc or any(v == v for v in pos) or any(v == v for v in vel)):
             raise ValueError("no position, velocity or acceleration")
-        self.ap.offboard_setpoint(TrajectorySetpoint(
-            position_ned=pos, velocity_ned=vel, acceleration_ned=acc,
-            yaw_rad=wrap_pi(yaw) if yaw == yaw else NAN, yaw_rate_rad_s=yaw_rate))
+        self.ap.offboard_setpoint(
+            TrajectorySetpoint(
+                position_ned=pos,
+                velocity_ned=vel,
+                acceleration_ned=acc,
+                yaw_rad=wrap_pi(yaw) if yaw == yaw else NAN,
+                yaw_rate_rad_s=yaw_rate,
+            )
+        )
 
     def on_attitude_target(self, msg: Any, peer: Peer, t_us: int) -> None:
         """Attitude (q w,x,y,z + thrust 0..1, body yaw rate as feed-forward unless ignored) or,

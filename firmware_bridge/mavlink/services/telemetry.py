@@ -42,8 +42,26 @@ from pymavlink.dialects.v20 import common as mavlink
 from ...autopilot.events import ArmedChanged, Event, Failsafe, HomeChanged, LandedStateChanged, ModeChanged, StatusText
 from ..context import NodeContext, Peer
 from .telemetry_messages import (  # noqa: F401  (the SYS_STATUS bits: part of this module's interface)
-    ACCEL, AHRS, ATT_STAB, BARO, BATTERY, GPS, GYRO, MAG, MOTORS, PREARM, PROTOCOL_VERSION, PWM_DISARMED_US,
-    PWM_MAX_US, PWM_MIN_US, RC, STATUSTEXT_CHUNK, XY_POS, ProtocolVersionMessage, TelemetryMessages)
+    ACCEL,
+    AHRS,
+    ATT_STAB,
+    BARO,
+    BATTERY,
+    GPS,
+    GYRO,
+    MAG,
+    MOTORS,
+    PREARM,
+    PROTOCOL_VERSION,
+    PWM_DISARMED_US,
+    PWM_MAX_US,
+    PWM_MIN_US,
+    RC,
+    STATUSTEXT_CHUNK,
+    XY_POS,
+    ProtocolVersionMessage,
+    TelemetryMessages,
+)
 
 log = logging.getLogger(__name__)
 
@@ -305,7 +323,7 @@ class TelemetryService:
             self.ctx.send(self.mav.statustext_encode(severity, raw, 0, 0), to)
             return
         self._statustext_id = self._statustext_id % 0xFFFF + 1
-        chunks = [raw[i:i + STATUSTEXT_CHUNK] for i in range(0, len(raw), STATUSTEXT_CHUNK)]
+        chunks = [raw[i : i + STATUSTEXT_CHUNK] for i in range(0, len(raw), STATUSTEXT_CHUNK)]
         if len(chunks[-1]) == STATUSTEXT_CHUNK:
             chunks.append(b"")
         for seq, chunk in enumerate(chunks[:256]):
@@ -333,8 +351,9 @@ class TelemetryService:
         """A ground station's (or own companion's) HEARTBEAT keeps the data link alive (PX4's rule)."""
         try:
             mtype, src = msg.type, msg.get_srcSystem()
-            if (mtype == M.MAV_TYPE_GCS and src != self.ctx.sysid) or \
-                    (mtype == M.MAV_TYPE_ONBOARD_CONTROLLER and src == self.ctx.sysid):
+            if (mtype == M.MAV_TYPE_GCS and src != self.ctx.sysid) or (
+                mtype == M.MAV_TYPE_ONBOARD_CONTROLLER and src == self.ctx.sysid
+            ):
                 self.ap.gcs_heartbeat()
         except Exception:
             log.exception("telemetry: heartbeat from %s", peer)

@@ -68,17 +68,25 @@ BATTERY = M.MAV_SYS_STATUS_SENSOR_BATTERY
 PREARM = M.MAV_SYS_STATUS_PREARM_CHECK
 
 # A sensor is healthy while its last sample is at most this old (us).
-SENSOR_TIMEOUT_US = {ImuReading: 500_000, MagReading: 500_000, BaroReading: 500_000,
-                     GpsReading: 1_000_000, BatteryReading: 1_000_000}
+SENSOR_TIMEOUT_US = {
+    ImuReading: 500_000,
+    MagReading: 500_000,
+    BaroReading: 500_000,
+    GpsReading: 1_000_000,
+    BatteryReading: 1_000_000,
+}
 
 STATUSTEXT_CHUNK = 50  # bytes of text per STATUSTEXT
 GPS_3D_FIX = M.GPS_FIX_TYPE_3D_FIX
 
 _AUTO_FLAGS = M.MAV_MODE_FLAG_AUTO_ENABLED | M.MAV_MODE_FLAG_GUIDED_ENABLED | M.MAV_MODE_FLAG_STABILIZE_ENABLED
 _IDENTITY_Q = (1.0, 0.0, 0.0, 0.0)
-_WARNING_TO_CHARGE_STATE = {"none": M.MAV_BATTERY_CHARGE_STATE_OK, "low": M.MAV_BATTERY_CHARGE_STATE_LOW,
-                            "critical": M.MAV_BATTERY_CHARGE_STATE_CRITICAL,
-                            "emergency": M.MAV_BATTERY_CHARGE_STATE_EMERGENCY}
+_WARNING_TO_CHARGE_STATE = {
+    "none": M.MAV_BATTERY_CHARGE_STATE_OK,
+    "low": M.MAV_BATTERY_CHARGE_STATE_LOW,
+    "critical": M.MAV_BATTERY_CHARGE_STATE_CRITICAL,
+    "emergency": M.MAV_BATTERY_CHARGE_STATE_EMERGENCY,
+}
 _NO_FAILSAFE_ACTIONS = ("none", "warn")
 
 
@@ -105,8 +113,14 @@ class ProtocolVersionMessage(M.MAVLink_message):
     instance_field = None
     instance_offset = -1
 
-    def __init__(self, version: int = 200, min_version: int = 100, max_version: int = 200,
-                 spec_version_hash=(0,) * 8, library_version_hash=(0,) * 8):
+    def __init__(
+        self,
+        version: int = 200,
+        min_version: int = 100,
+        max_version: int = 200,
+        spec_version_hash=(0,) * 8,
+        library_version_hash=(0,) * 8,
+    ):
         M.MAVLink_message.__init__(self, PROTOCOL_VERSION, "PROTOCOL_VERSION")
         self._fieldnames = self.fieldnames
         self._instance_field = None
@@ -116,10 +130,14 @@ class ProtocolVersionMessage(M.MAVLink_message):
         self.library_version_hash = list(library_version_hash)
 
     def pack(self, mav, force_mavlink1: bool = False) -> bytes:
-        return self._pack(mav, self.crc_extra,
-                          self.unpacker.pack(self.version, self.min_version, self.max_version,
-                                             *self.spec_version_hash, *self.library_version_hash),
-                          force_mavlink1=force_mavlink1)
+        return self._pack(
+            mav,
+            self.crc_extra,
+            self.unpacker.pack(
+                self.version, self.min_version, self.max_version, *self.spec_version_hash, *self.library_version_hash
+            ),
+            force_mavlink1=force_mavlink1,
+        )
 
 
 def _quat_to_euler(q) -> tuple[float, float, float]:
@@ -129,8 +147,6 @@ def _quat_to_euler(q) -> tuple[float, float, float]:
     pitch = math.asin(1.0 if s > 1.0 else -1.0 if s < -1.0 else s)
     yaw = math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
     return roll, pitch, yaw
-
-
 
 
 class TelemetryMessages:
@@ -149,10 +165,19 @@ class TelemetryMessages:
 
     def autopilot_version(self, t_us: int = 0, forced: bool = True) -> Any:
         return self.mav.autopilot_version_encode(
-            CAPABILITIES, FLIGHT_SW_VERSION, FLIGHT_SW_VERSION, 0, 0,
-            list(FLIGHT_CUSTOM_VERSION), list(FLIGHT_CUSTOM_VERSION), [0] * 8,
-            VENDOR_ID, PRODUCT_ID, UID_BASE | (self.ctx.sysid & 0xFF), [0] * 18)
-
+            CAPABILITIES,
+            FLIGHT_SW_VERSION,
+            FLIGHT_SW_VERSION,
+            0,
+            0,
+            list(FLIGHT_CUSTOM_VERSION),
+            list(FLIGHT_CUSTOM_VERSION),
+            [0] * 8,
+            VENDOR_ID,
+            PRODUCT_ID,
+            UID_BASE | (self.ctx.sysid & 0xFF),
+            [0] * 18,
+        )
 
     def heartbeat(self, t_us: int, forced: bool) -> Any:
         ap = self.ap
@@ -172,8 +197,7 @@ class TelemetryMessages:
             status = M.MAV_STATE_STANDBY
         # type: the MAV_TYPE parameter, which airframe_params derives from the rotor count
         # (2 quad, 13 hexa, 14 octo, 15 tricopter), as PX4's heartbeat reads it
-        return self.mav.heartbeat_encode(int(ap.param("MAV_TYPE")), M.MAV_AUTOPILOT_PX4, base, mode.custom_mode,
-                                         status)
+        return self.mav.heartbeat_encode(int(ap.param("MAV_TYPE")), M.MAV_AUTOPILOT_PX4, base, mode.custom_mode, status)
 
     def _control_flags(self, mode: Mode) -> int:
         """base_mode bits from PX4's vehicle_control_mode for this mode (ModeUtil/control_mode.cpp)."""
@@ -203,8 +227,13 @@ class TelemetryMessages:
             r = readings[kind]
             return r if r is not None and t_us - r.t_us <= timeout[kind] else None
 
-        imu, mag, baro, gps, bat = (fresh(ImuReading), fresh(MagReading), fresh(BaroReading),
-                                    fresh(GpsReading), fresh(BatteryReading))
+        imu, mag, baro, gps, bat = (
+            fresh(ImuReading),
+            fresh(MagReading),
+            fresh(BaroReading),
+            fresh(GpsReading),
+            fresh(BatteryReading),
+        )
         ok = {
             GYRO: imu is not None and imu.gyro_frd_rad_s is not None,
             ACCEL: imu is not None and imu.accel_frd_m_s2 is not None,
@@ -262,8 +291,9 @@ class TelemetryMessages:
         return self.mav.sys_status_encode(present, enabled, health, 0, volt, amp, rem, 0, 0, 0, 0, 0, 0)
 
     def extended_sys_state(self, t_us: int, forced: bool) -> Any:
-        return self.mav.extended_sys_state_encode(M.MAV_VTOL_STATE_UNDEFINED,
-                                                  int(self.ap.vehicle_status().landed_state))
+        return self.mav.extended_sys_state_encode(
+            M.MAV_VTOL_STATE_UNDEFINED, int(self.ap.vehicle_status().landed_state)
+        )
 
     def _home_down(self, down: float) -> float:
         """Height above home of a point `down` m below the origin."""
@@ -279,8 +309,16 @@ class TelemetryMessages:
         lat, lon, alt = ned_to_geodetic(ap.origin, n, e, d)
         hdg = u.heading_cdeg(est.yaw_rad) if est.attitude_valid else u.UINT16_UNKNOWN
         return self.mav.global_position_int_encode(
-            u.time_boot_ms(t_us), u.deg_e7(lat), u.deg_e7(lon), u.mm(alt), u.mm(self._home_down(d)),
-            u.cm_s(vn), u.cm_s(ve), u.cm_s(vd), hdg)
+            u.time_boot_ms(t_us),
+            u.deg_e7(lat),
+            u.deg_e7(lon),
+            u.mm(alt),
+            u.mm(self._home_down(d)),
+            u.cm_s(vn),
+            u.cm_s(ve),
+            u.cm_s(vd),
+            hdg,
+        )
 
     def local_position_ned(self, t_us: int, forced: bool) -> Any:
         est = self.ap.est
@@ -314,10 +352,23 @@ class TelemetryMessages:
         vn, ve, _ = g.velocity_ned_m_s
         alt = u.mm(g.alt_m)
         return self.mav.gps_raw_int_encode(
-            g.measured_t_us, int(g.fix_type), u.deg_e7(g.lat_deg), u.deg_e7(g.lon_deg), alt,
-            u.cm(g.eph_m), u.cm(g.epv_m), u.cm_s_u16(math.hypot(vn, ve)), u.heading_cdeg(math.atan2(ve, vn)),
+            g.measured_t_us,
+            int(g.fix_type),
+            u.deg_e7(g.lat_deg),
+            u.deg_e7(g.lon_deg),
+            alt,
+            u.cm(g.eph_m),
+            u.cm(g.epv_m),
+            u.cm_s_u16(math.hypot(vn, ve)),
+            u.heading_cdeg(math.atan2(ve, vn)),
             max(0, min(254, int(g.satellites))),
-            alt, u.mm_u32(g.eph_m), u.mm_u32(g.epv_m), 0, 0, 0)
+            alt,
+            u.mm_u32(g.eph_m),
+            u.mm_u32(g.epv_m),
+            0,
+            0,
+            0,
+        )
 
     def gps_global_origin(self, t_us: int, forced: bool) -> Any:
         """The geodetic origin of the local NED frame, once the estimate is global (PX4)."""
@@ -332,8 +383,9 @@ class TelemetryMessages:
         if not home.set:
             return None
         x, y, z = home.position_ned
-        return self.mav.home_position_encode(u.deg_e7(home.lat_deg), u.deg_e7(home.lon_deg), u.mm(home.alt_m), x, y, z,
-                                             _IDENTITY_Q, 0.0, 0.0, 0.0, t_us)
+        return self.mav.home_position_encode(
+            u.deg_e7(home.lat_deg), u.deg_e7(home.lon_deg), u.mm(home.alt_m), x, y, z, _IDENTITY_Q, 0.0, 0.0, 0.0, t_us
+        )
 
     def battery_status(self, t_us: int, forced: bool) -> Any:
         b = self.ap.battery_status()
@@ -350,10 +402,21 @@ class TelemetryMessages:
                 else:
                     ext[i - 10] = cell_mv
         return self.mav.battery_status_encode(
-            0, M.MAV_BATTERY_FUNCTION_ALL, M.MAV_BATTERY_TYPE_LIPO, u.INT16_UNKNOWN, voltages,
-            u.ca(b.current_a), u.mah(b.consumed_mah), -1, u.percent(b.remaining), 0,
-            _WARNING_TO_CHARGE_STATE.get(b.warning, M.MAV_BATTERY_CHARGE_STATE_UNDEFINED), ext,
-            M.MAV_BATTERY_MODE_UNKNOWN, 0)
+            0,
+            M.MAV_BATTERY_FUNCTION_ALL,
+            M.MAV_BATTERY_TYPE_LIPO,
+            u.INT16_UNKNOWN,
+            voltages,
+            u.ca(b.current_a),
+            u.mah(b.consumed_mah),
+            -1,
+            u.percent(b.remaining),
+            0,
+            _WARNING_TO_CHARGE_STATE.get(b.warning, M.MAV_BATTERY_CHARGE_STATE_UNDEFINED),
+            ext,
+            M.MAV_BATTERY_MODE_UNKNOWN,
+            0,
+        )
 
     def vfr_hud(self, t_us: int, forced: bool) -> Any:
         ap = self.ap
@@ -363,8 +426,14 @@ class TelemetryMessages:
         vn, ve, vd = est.velocity_ned
         ground = math.hypot(vn, ve)
         thrust = ap.actuator_outputs().thrust
-        return self.mav.vfr_hud_encode(ground, ground, u.heading_deg(est.yaw_rad), u.percent_u16(thrust),
-                                       ap.origin.alt_m - est.position_ned[2], -vd)
+        return self.mav.vfr_hud_encode(
+            ground,
+            ground,
+            u.heading_deg(est.yaw_rad),
+            u.percent_u16(thrust),
+            ap.origin.alt_m - est.position_ned[2],
+            -vd,
+        )
 
     def altitude(self, t_us: int, forced: bool) -> Any:
         ap = self.ap
@@ -376,8 +445,15 @@ class TelemetryMessages:
         monotonic = baro.pressure_alt_m if baro is not None else math.nan
         valid = est.altitude_valid
         nan = math.nan
-        return self.mav.altitude_encode(t_us, monotonic, ap.origin.alt_m - d if valid else nan,
-                                        -d if valid else nan, self._home_down(d) if valid else nan, nan, nan)
+        return self.mav.altitude_encode(
+            t_us,
+            monotonic,
+            ap.origin.alt_m - d if valid else nan,
+            -d if valid else nan,
+            self._home_down(d) if valid else nan,
+            nan,
+            nan,
+        )
 
     def highres_imu(self, t_us: int, forced: bool) -> Any:
         ap = self.ap
@@ -416,8 +492,24 @@ class TelemetryMessages:
         sent[0] = imu.t_us
         sent[1] = mag.t_us if mag is not None else -1
         sent[2] = baro.t_us if baro is not None else -1
-        return self.mav.highres_imu_encode(imu.t_us, acc[0], acc[1], acc[2], gyro[0], gyro[1], gyro[2],
-                                           field[0], field[1], field[2], press, 0.0, p_alt, temp, bits, 0)
+        return self.mav.highres_imu_encode(
+            imu.t_us,
+            acc[0],
+            acc[1],
+            acc[2],
+            gyro[0],
+            gyro[1],
+            gyro[2],
+            field[0],
+            field[1],
+            field[2],
+            press,
+            0.0,
+            p_alt,
+            temp,
+            bits,
+            0,
+        )
 
     def _pwm_outputs(self) -> list[int]:
         """One PWM value (us) per motor, in PX4's motor order (see PWM_MIN_US)."""
