@@ -252,7 +252,7 @@ def check_determinism(scenario: Scenario) -> tuple[bool, str]:
     a, b = run_scenario(scenario), run_scenario(scenario)
     if a.trace == b.trace:
         return True, f"{len(a.trace)} samples identical"
-    for i, (ra, rb) in enumerate(zip(a.trace, b.trace)):
+    for ra, rb in zip(a.trace, b.trace):
         if ra != rb:
             return False, f"traces differ first at t={ra[0]:.2f} s: {ra} vs {rb}"
     return False, f"traces differ in length: {len(a.trace)} vs {len(b.trace)}"

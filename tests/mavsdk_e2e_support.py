@@ -117,7 +117,7 @@ class Sitl:
         while (self.log_dir / f"sitl-output-{n}.txt").exists():
             n += 1
         self.output = self.log_dir / f"sitl-output-{n}.txt"
-        self._out = open(self.output, "wb")  # noqa: SIM115 (the child's stdout until stop())
+        self._out = open(self.output, "wb")
         env = dict(os.environ, PYTHONUNBUFFERED="1")
         self.proc = subprocess.Popen(
             cmd,

@@ -63,7 +63,7 @@ class Node:
         return [(t, m) for t, m, _, _ in self.log if t >= t_us and (name is None or m.get_type() == name)]
 
     def last(self, name: str):
-        for t, m, to, truth in reversed(self.log):
+        for _t, m, _to, truth in reversed(self.log):
             if m.get_type() == name:
                 return m, truth
         raise AssertionError(f"no {name} sent")
@@ -515,7 +515,7 @@ def test_every_message_packs_and_decodes(flying):
     seen = set()
     parser = mavlink.MAVLink(None)
     mav = node.ctx.mav
-    for t, m, to, _ in node.log:
+    for _t, m, _to, _ in node.log:
         frame = m.pack(mav)
         back = parser.decode(bytearray(frame))
         assert back.get_type() == m.get_type()

@@ -321,14 +321,12 @@ def test_fault_stuck_repeats_last_value_with_new_timestamps():
     for s in ("imu", "mag", "baro", "gps"):
         suite.set_fault(s, "stuck")
     after = []
-    moving = lambda t: Truth(
-        t,
-        (5.0, 5.0, -20.0),
-        (1.0, 0.0, 0.0),
-        euler_to_quat(0.3, 0.0, 1.0),  # noqa: E731
-        (0.5, 0.0, 0.0),
-        (1.0, 0.0, -9.0),
-    )
+
+    def moving(t: int) -> Truth:
+        return Truth(
+            t, (5.0, 5.0, -20.0), (1.0, 0.0, 0.0), euler_to_quat(0.3, 0.0, 1.0), (0.5, 0.0, 0.0), (1.0, 0.0, -9.0)
+        )
+
     for t in range(501_000, 1_000_001, 1000):
         if t >= suite.next_due_us:
             after += suite.sample(t, lambda t=t: moving(t))

@@ -355,9 +355,8 @@ class Autopilot:
         task = self._task
         if task is None:  # landed in Hold or Return: stay put
             return TrajectorySetpoint(position_ned=est.position_ned, yaw_rad=est.yaw_rad)
-        if isinstance(task, MissionTask):
-            if task.seq != self.mission_current:
-                self.mission_current = task.seq
+        if isinstance(task, MissionTask) and task.seq != self.mission_current:
+            self.mission_current = task.seq
         sp: Setpoint = task.update(dt, est)
         if task.done and task.next_mode is not None:
             c.pending_mode = task.next_mode

@@ -47,11 +47,11 @@ def write_plots(c: Campaign, rows: list[dict[str, str]], folder: Path) -> list[P
     for axis in c.grid_axes + c.drawn_axes:
         key = axis.key
         order = [fmt(v) for v in axis.values] if axis.values else None
-        xs_of = (lambda r: order.index(r[key])) if order else (lambda r: _num(r[key]))
+        xs_of = (lambda r, order=order, key=key: order.index(r[key])) if order else (lambda r, key=key: _num(r[key]))
         fig, ax = plt.subplots(figsize=(6, 4))
         if order:
             rates = []
-            for i, v in enumerate(order):
+            for v in order:
                 sel = [r for r in rows if r[key] == v]
                 rates.append(sum(r["passed"] == "1" for r in sel) / len(sel) if sel else math.nan)
             ax.plot(range(len(order)), rates, "o-")
