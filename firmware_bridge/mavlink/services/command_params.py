@@ -6,13 +6,16 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Any, Protocol
+from typing import TYPE_CHECKING, Any, Protocol
 
 from pymavlink.dialects.v20 import common as mavlink
 
 from ...autopilot.status import Result
 from ...autopilot.types import NAN
 from ..context import Peer
+
+if TYPE_CHECKING:
+    from ...autopilot.api import AutopilotApi
 
 ACCEPTED = mavlink.MAV_RESULT_ACCEPTED
 DENIED = mavlink.MAV_RESULT_DENIED
@@ -148,3 +151,11 @@ def answer(r: Result | int | object) -> tuple[int, str]:
     if value not in _MAV_RESULTS:
         return FAILED, f"bad result {r!r}"
     return value, reason
+
+
+def param_or(ap: AutopilotApi, name: str, default: float) -> float:
+    """The autopilot's parameter `name` as a float, or `default` if it has no such parameter."""
+    try:
+        return float(ap.param(name))
+    except KeyError:
+        return default

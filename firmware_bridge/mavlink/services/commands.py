@@ -21,7 +21,9 @@ Commands (COMMAND_LONG, COMMAND_INT)
 - The vehicle-side answers are the Autopilot's ``Result`` (its reason is already queued as a
   STATUSTEXT event by the autopilot); refusals decided here are logged.
 
-Per command (PX4 behaviour unless a "choice" is noted in the method's docstring).
+Per command (PX4 behaviour unless a "choice" is noted in the method's docstring); the
+navigation commands (takeoff, land, RTL, reposition, orbit, speed, home, mission start /
+current) are in nav_commands.py, the checks every handler shares in command_params.py.
 
 Messages (the sticks and setpoints in setpoints.py)
 --------
@@ -42,26 +44,19 @@ from typing import Any
 
 from pymavlink.dialects.v20 import common as mavlink
 
-from sitl.geodesy import ned_to_geodetic
-
 from ...autopilot.api import AutopilotApi
 from ...autopilot.events import Event
 from ...autopilot.modes import Mode, UnknownMode, UnsupportedMode
-from ...autopilot.types import NAN, EstimatedState
 from ..context import NodeContext, Peer
 from .command_params import (
     ACCEPTED,
     ACTUATOR_SET_SIZE,
-    DEFAULT_ORBIT_SPEED_M_S,
     DENIED,
     FAILED,
     FAILURE_TYPES,
     FAILURE_UNIT_MOTOR,
     FAILURE_UNITS,
     FORCE_MAGIC,
-    FRAMES_AMSL,
-    FRAMES_RELATIVE,
-    FRAMES_TERRAIN,
     LOG_EVERY_US,
     MODE_FLAG_AUTO,
     MODE_FLAG_CUSTOM_MODE_ENABLED,
@@ -83,15 +78,14 @@ from .command_params import (
     answer,
     finite_or_nan,
     integer,
+    param_or,
     required,
     to_float,
-    wrap_pi,
 )
+from .nav_commands import NavCommands
 from .setpoints import SetpointInputs
 
 logger = logging.getLogger(__name__)
-
-_SENTINEL_CURRENT = -1  # MISSION_START / DO_SET_MISSION_CURRENT p1: keep the current item
 
 
 class CommandService:
@@ -117,6 +111,7 @@ class CommandService:
         self.actuator_set: dict[int, float] = {}  # DO_SET_ACTUATOR values by 0-based actuator index
         self._logged: dict[str, int] = {}
         inputs = SetpointInputs(ctx, self._for_us, self._log_refusal)
+        nav = NavCommands(ctx)
         self.handlers: dict[str, Callable[[Any, Peer, int], None]] = {
             "COMMAND_LONG": self._guard(self._on_command_long),
             "COMMAND_INT": self._guard(self._on_command_int),
@@ -133,15 +128,15 @@ class CommandService:
         self.commands: dict[int, Callable[[Command], tuple[int, str]]] = {
             c.MAV_CMD_COMPONENT_ARM_DISARM: self._arm_disarm,
             c.MAV_CMD_DO_SET_MODE: self._do_set_mode,
-            c.MAV_CMD_NAV_TAKEOFF: self._takeoff,
-            c.MAV_CMD_NAV_LAND: self._land,
-            c.MAV_CMD_NAV_RETURN_TO_LAUNCH: self._rtl,
-            c.MAV_CMD_DO_REPOSITION: self._reposition,
-            c.MAV_CMD_DO_ORBIT: self._orbit,
-            c.MAV_CMD_DO_CHANGE_SPEED: self._change_speed,
-            c.MAV_CMD_DO_SET_HOME: self._set_home,
-            c.MAV_CMD_MISSION_START: self._mission_start,
-            c.MAV_CMD_DO_SET_MISSION_CURRENT: self._set_mission_current,
+            c.MAV_CMD_NAV_TAKEOFF: nav.takeoff,
+            c.MAV_CMD_NAV_LAND: nav.land,
+            c.MAV_CMD_NAV_RETURN_TO_LAUNCH: nav.rtl,
+            c.MAV_CMD_DO_REPOSITION: nav.reposition,
+            c.MAV_CMD_DO_ORBIT: nav.orbit,
+            c.MAV_CMD_DO_CHANGE_SPEED: nav.change_speed,
+            c.MAV_CMD_DO_SET_HOME: nav.set_home,
+            c.MAV_CMD_MISSION_START: nav.mission_start,
+            c.MAV_CMD_DO_SET_MISSION_CURRENT: nav.set_mission_current,
             c.MAV_CMD_DO_MOTOR_TEST: self._motor_test,
             c.MAV_CMD_DO_SET_ACTUATOR: self._set_actuator,
             c.MAV_CMD_DO_FLIGHTTERMINATION: self._terminate,
@@ -263,38 +258,6 @@ class CommandService:
         ack = self.ctx.mav.command_ack_encode(command, result, 0, 0, sys, comp)
         self.ctx.send(ack, to=peer)
 
-    # ---- altitude and position helpers
-    def _home_alt_amsl(self) -> float:
-        return float(self.ap.home_status().alt_m)
-
-    def _alt_amsl(self, cmd: Command) -> float:
-        """param7 / z as AMSL (NaN stays NaN), converted from a COMMAND_INT frame."""
-        z = finite_or_nan(cmd.p(7), "altitude")
-        if not cmd.is_int or cmd.frame in FRAMES_AMSL:
-            return z
-        if cmd.frame in FRAMES_RELATIVE:
-            return self._home_alt_amsl() + z
-        if cmd.frame in FRAMES_TERRAIN:
-            return self.ap.origin.alt_m + z  # flat terrain at the origin's altitude
-        raise Refuse(DENIED, f"frame {cmd.frame} not supported")
-
-    @staticmethod
-    def _lat_lon(cmd: Command) -> tuple[float, float]:
-        """Both given (and valid) or both NaN; half a position is refused."""
-        lat, lon = cmd.lat_lon()
-        lat, lon = finite_or_nan(lat, "latitude"), finite_or_nan(lon, "longitude")
-        if (lat != lat) != (lon != lon):
-            raise Refuse(DENIED, "only one of latitude / longitude given")
-        if lat == lat and not (abs(lat) <= 90.0 and abs(lon) <= 180.0):
-            raise Refuse(DENIED, f"invalid coordinates {lat:g}, {lon:g}")
-        return lat, lon
-
-    def _estimate(self) -> EstimatedState:
-        est = self.ap.est
-        if est is None or not est.local_position_valid:
-            raise Refuse(DENIED, "no position estimate")
-        return est
-
     # ---- commands
     def _arm_disarm(self, cmd: Command) -> tuple[int, str]:
         """p1 1 arm / 0 disarm, p2 21196 forced. A forced disarm kills in the air; a forced
@@ -336,122 +299,6 @@ class CommandService:
         sub = integer(cmd.p(3), "custom sub mode", 0, 255, default=0)
         return self._set_mode(base, main, sub)
 
-    def _takeoff(self, cmd: Command) -> tuple[int, str]:
-        """p7 (z) AMSL altitude, NaN: MIS_TAKEOFF_ALT above home. p4 yaw and p5/p6 position are
-        not used (the autopilot takes off where it stands, keeping its heading)."""
-        return answer(self.ap.takeoff(self._alt_amsl(cmd)))
-
-    def _land(self, cmd: Command) -> tuple[int, str]:
-        """Land at the current position (PX4 "Landing at current position"; p5/p6 ignored)."""
-        return answer(self.ap.land())
-
-    def _rtl(self, cmd: Command) -> tuple[int, str]:
-        return answer(self.ap.rtl())
-
-    def _reposition(self, cmd: Command) -> tuple[int, str]:
-        """DO_REPOSITION: fly to p5/p6/p7 in Hold at ground speed p1 (<= 0 or NaN: cruise),
-        heading p4 rad (NaN: keep). p2 bit 0 (CHANGE_MODE) switches to Hold; without it the
-        command only applies while already in Hold, and other flag bits are UNSUPPORTED (PX4).
-        NaN lat/lon keeps the horizontal position, NaN alt the altitude; all of lat, lon, alt
-        and yaw NaN is QGC's "Pause": brake and hold where the vehicle stops (PX4)."""
-        flags = integer(cmd.p(2), "reposition flags", 0, 2**32 - 1, default=0)
-        if flags & ~mavlink.MAV_DO_REPOSITION_FLAGS_CHANGE_MODE:
-            raise Refuse(UNSUPPORTED, f"reposition flags {flags:#x} not supported")
-        if (
-            not flags & mavlink.MAV_DO_REPOSITION_FLAGS_CHANGE_MODE
-            and self.ap.vehicle_status().mode is not Mode.AUTO_LOITER
-        ):
-            raise Refuse(UNSUPPORTED, "reposition without CHANGE_MODE outside Hold")
-        speed = finite_or_nan(cmd.p(1), "speed")
-        yaw = finite_or_nan(cmd.p(4), "yaw")
-        lat, lon = self._lat_lon(cmd)
-        alt = self._alt_amsl(cmd)
-        if lat != lat and alt != alt and yaw != yaw:
-            return answer(self.ap.hold())
-        if lat != lat or alt != alt:
-            est = self._estimate()
-            n, e, d = est.position_ned
-            here_lat, here_lon, here_alt = ned_to_geodetic(self.ap.origin, n, e, d)
-            if lat != lat:
-                lat, lon = here_lat, here_lon
-            if alt != alt:
-                alt = here_alt
-        speed = speed if speed == speed and speed > 0 else NAN
-        return answer(self.ap.goto(lat, lon, alt, speed, wrap_pi(yaw) if yaw == yaw else NAN))
-
-    def _orbit(self, cmd: Command) -> tuple[int, str]:
-        """DO_ORBIT: p1 radius (sign: + clockwise, NaN default), p2 tangential speed (NaN 1 m/s),
-        p3 yaw behaviour 0-4 (NaN or 5 UNCHANGED: MC_ORBIT_YAW_MOD), p5/p6 centre (NaN: here),
-        p7 altitude AMSL (NaN: current). As PX4 (and MAVSDK, which sends frame 3 with an AMSL z)
-        the COMMAND_INT frame is not used: z is always AMSL. p4 (orbit count) is ignored."""
-        radius = finite_or_nan(cmd.p(1), "radius")
-        speed = finite_or_nan(cmd.p(2), "velocity")
-        clockwise = not (radius == radius and radius < 0)
-        speed = speed if speed == speed else DEFAULT_ORBIT_SPEED_M_S
-        yaw_mode = integer(
-            cmd.p(3),
-            "yaw behaviour",
-            0,
-            mavlink.ORBIT_YAW_BEHAVIOUR_UNCHANGED,
-            default=mavlink.ORBIT_YAW_BEHAVIOUR_UNCHANGED,
-        )
-        if yaw_mode == mavlink.ORBIT_YAW_BEHAVIOUR_UNCHANGED:
-            yaw_mode = int(self._param("MC_ORBIT_YAW_MOD", 0))
-        lat, lon = self._lat_lon(cmd)
-        alt = finite_or_nan(cmd.p(7), "altitude")
-        return answer(
-            self.ap.orbit(
-                abs(radius) if radius == radius else NAN, speed if clockwise else -speed, yaw_mode, lat, lon, alt
-            )
-        )
-
-    def _change_speed(self, cmd: Command) -> tuple[int, str]:
-        """DO_CHANGE_SPEED: p1 speed type (0 air / 1 ground: the horizontal cruise speed; 2 climb
-        / 3 descent: UNSUPPORTED), p2 m/s (-1 or NaN: no change, -2: back to MPC_XY_CRUISE).
-        p3 (throttle) is not used by a multicopter."""
-        kind = integer(cmd.p(1), "speed type", 0, 3, default=1)
-        if kind in (2, 3):
-            raise Refuse(UNSUPPORTED, "climb/descent speed change not supported")
-        speed = finite_or_nan(cmd.p(2), "speed")
-        if speed != speed or speed == -1:
-            return ACCEPTED, ""
-        if speed == -2:
-            return answer(self.ap.change_speed(self._param("MPC_XY_CRUISE", NAN)))
-        return answer(self.ap.change_speed(speed))
-
-    def _set_home(self, cmd: Command) -> tuple[int, str]:
-        """DO_SET_HOME: p1 1 = here, else p5/p6/p7 (all needed; COMMAND_INT frames converted).
-        DENIED while COM_HOME_EN is 0 (PX4)."""
-        if int(self._param("COM_HOME_EN", 1)) == 0:
-            raise Refuse(DENIED, "home position disabled (COM_HOME_EN)")
-        use_current = finite_or_nan(cmd.p(1), "param1")
-        if use_current == use_current and use_current > 0.5:
-            return answer(self.ap.set_home(use_current=True))
-        lat, lon = self._lat_lon(cmd)
-        alt = self._alt_amsl(cmd)
-        if not (lat == lat and alt == alt):
-            raise Refuse(DENIED, "home position needs latitude, longitude and altitude")
-        return answer(self.ap.set_home(lat, lon, alt))
-
-    def _mission_start(self, cmd: Command) -> tuple[int, str]:
-        """MISSION_START: p1 first item (NaN or -1: the current one), then arm if disarmed, as
-        PX4's commander does (p2, the last item, is not supported and ignored)."""
-        first = integer(cmd.p(1), "first item", _SENTINEL_CURRENT, 2**16, default=_SENTINEL_CURRENT)
-        result, reason = answer(self.ap.start_mission(None if first == _SENTINEL_CURRENT else first))
-        if result != ACCEPTED or self.ap.vehicle_status().armed:
-            return result, reason
-        return answer(self.ap.arm())
-
-    def _set_mission_current(self, cmd: Command) -> tuple[int, str]:
-        """DO_SET_MISSION_CURRENT: p1 seq (NaN or -1: keep), p2 1 restarts the current item."""
-        seq = integer(cmd.p(1), "mission item", _SENTINEL_CURRENT, 2**16, default=_SENTINEL_CURRENT)
-        reset = integer(cmd.p(2), "reset", 0, 1, default=0)
-        if seq == _SENTINEL_CURRENT:
-            if not reset or not self.ap.mission_items(0):
-                return ACCEPTED, ""
-            seq = self.ap.vehicle_status().mission_current
-        return answer(self.ap.set_current_item(seq))
-
     def _motor_test(self, cmd: Command) -> tuple[int, str]:
         """DO_MOTOR_TEST: p1 motor (1-based), p2 throttle type (PERCENT only, as PX4), p3 value
         0-100 %, p4 timeout s (NaN/0 or above 3 s: 3 s), p5 motor count (more than 1:
@@ -459,7 +306,7 @@ class CommandService:
         vs = self.ap.vehicle_status()
         if vs.armed:
             raise Refuse(DENIED, "motor test while armed")
-        if int(self._param("COM_MOT_TEST_EN", 1)) != 1:
+        if int(param_or(self.ap, "COM_MOT_TEST_EN", 1)) != 1:
             raise Refuse(DENIED, "motor test disabled (COM_MOT_TEST_EN)")
         motor = integer(cmd.p(1), "motor", 1, vs.num_motors)
         kind = integer(cmd.p(2), "throttle type", 0, 255, default=MOTOR_TEST_PERCENT)
@@ -514,7 +361,7 @@ class CommandService:
         with the reason). Applied by ctx.faults: ACCEPTED, or
         UNSUPPORTED with its reason (PX4's failure injector answers unsupported combinations
         so); no injector: UNSUPPORTED."""
-        if int(self._param("SYS_FAILURE_EN", 0)) != 1:
+        if int(param_or(self.ap, "SYS_FAILURE_EN", 0)) != 1:
             raise Refuse(DENIED, "failure injection disabled (SYS_FAILURE_EN)")
         unit = integer(cmd.p(1), "failure unit", 0, 255)
         kind = integer(cmd.p(2), "failure type", 0, 255)
@@ -578,12 +425,6 @@ class CommandService:
         if self.telemetry is None:
             raise Refuse(UNSUPPORTED, "no telemetry service")
         return answer(call(self.telemetry))
-
-    def _param(self, name: str, default: float) -> float:
-        try:
-            return float(self.ap.param(name))
-        except KeyError:
-            return default
 
     # ------------------------------------------------------------------ SET_MODE
     def _on_set_mode(self, msg: Any, peer: Peer, t_us: int) -> None:
