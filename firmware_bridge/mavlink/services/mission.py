@@ -3,7 +3,7 @@
 Sans-I/O (see ``..context``): handlers keyed by message type, ``tick(t_us)`` for retries,
 timeouts and the 1 Hz MISSION_CURRENT, ``on_event`` for the autopilot's mission progress.
 The behaviour follows PX4's ``src/modules/mavlink/mavlink_mission.cpp`` except where this
-docstring says otherwise.
+docstring says otherwise; the item conversions are in mission_codec.py.
 
 Upload (GCS -> vehicle), mission_type 0 mission, 1 fence, 2 rally:
   MISSION_COUNT(n) -> MISSION_REQUEST_INT(0) -> MISSION_ITEM_INT(0) -> ... -> MISSION_ACK.
@@ -53,7 +53,6 @@ are ignored (PX4's check). A handler never raises: anything unexpected is logged
 from __future__ import annotations
 
 import logging
-import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
@@ -65,11 +64,6 @@ from firmware_bridge.autopilot.mission import (
     ACCEPTED,
     ERROR,
     FENCE,
-    FRAME_GLOBAL,
-    FRAME_GLOBAL_INT,
-    FRAME_RELATIVE,
-    FRAME_RELATIVE_INT,
-    GLOBAL_FRAMES,
     MAX_ITEMS,
     MISSION,
     NO_SPACE,
@@ -84,6 +78,7 @@ from firmware_bridge.autopilot.mission import (
 from firmware_bridge.autopilot.modes import Mode
 
 from ..context import NodeContext, Peer
+from .mission_codec import decode_item, encode_item
 
 log = logging.getLogger(__name__)
 
@@ -104,11 +99,6 @@ TYPES = (MISSION, FENCE, RALLY)
 TARGET_COMPONENTS_EXTRA = (mavlink.MAV_COMP_ID_MISSIONPLANNER, mavlink.MAV_COMP_ID_ALL)
 SEVERITY_CRITICAL = mavlink.MAV_SEVERITY_CRITICAL
 STATUSTEXT_LEN = 50
-
-_INT32_MIN, _INT32_MAX = -(2**31), 2**31 - 1
-_FLOAT32_MAX = 3.4028234663852886e38
-_TO_INT_FRAME = {FRAME_RELATIVE: FRAME_RELATIVE_INT, FRAME_GLOBAL: FRAME_GLOBAL_INT}
-_TO_FLOAT_FRAME = {FRAME_RELATIVE_INT: FRAME_RELATIVE, FRAME_GLOBAL_INT: FRAME_GLOBAL}
 
 
 @dataclass(frozen=True)
@@ -155,28 +145,6 @@ class _Done:
     mission_type: int
     count: int
     result: int
-
-
-def _i32(v: int) -> int:
-    return max(_INT32_MIN, min(_INT32_MAX, int(v)))
-
-
-def _f32(v: float) -> float:
-    """A float a MAVLink float field can carry (huge values become +-inf, NaN stays)."""
-    v = float(v)
-    return math.copysign(math.inf, v) if math.isfinite(v) and abs(v) > _FLOAT32_MAX else v
-
-
-def _deg_to_e7(v: float) -> int:
-    """Float MISSION_ITEM degrees to degE7; non-finite -> INT32_MAX, beyond any latitude, so
-    a positioned item is refused by validation."""
-    v = float(v)
-    return _i32(round(v * 1e7)) if math.isfinite(v) else _INT32_MAX
-
-
-def _float_to_int(v: float) -> int:
-    v = float(v)
-    return _i32(round(v)) if math.isfinite(v) else 0
 
 
 class MissionService:
@@ -340,7 +308,7 @@ class MissionService:
         if seq != len(up.items):
             return  # PX4: ignore it; the retry asks for the expected item again
         up.int_mode = int_msg
-        item, int_frame_in_float = self._decode(msg, seq, mt, int_msg)
+        item, int_frame_in_float = decode_item(msg, seq, mt, int_msg)
         if int_frame_in_float:
             up.float_int_frames.append(seq)
         up.items.append(item)
@@ -355,34 +323,6 @@ class MissionService:
             self._text(why, p.peer)
         if mt == MISSION and result == ACCEPTED:
             self._send_current(force=True)
-
-    @staticmethod
-    def _decode(msg: Any, seq: int, mission_type: int, int_msg: bool) -> tuple[MissionItem, bool]:
-        frame, command = int(msg.frame), int(msg.command)
-        bad_frame = False
-        if int_msg:
-            x, y = int(msg.x), int(msg.y)
-        elif frame in GLOBAL_FRAMES:
-            bad_frame = frame not in (FRAME_GLOBAL, FRAME_RELATIVE)  # PX4: INT frames need MISSION_ITEM_INT
-            x, y = _deg_to_e7(msg.x), _deg_to_e7(msg.y)
-        else:
-            x, y = _float_to_int(msg.x), _float_to_int(msg.y)
-        item = MissionItem(
-            seq,
-            frame,
-            command,
-            current=bool(msg.current),
-            autocontinue=bool(msg.autocontinue),
-            param1=float(msg.param1),
-            param2=float(msg.param2),
-            param3=float(msg.param3),
-            param4=float(msg.param4),
-            x=x,
-            y=y,
-            z=float(msg.z),
-            mission_type=mission_type,
-        )
-        return item, bad_frame
 
     def _commit(self, up: _Upload) -> tuple[int, str]:
         """Validate and store a complete upload: (MAV_MISSION_RESULT, reason for a refusal)."""
@@ -443,49 +383,10 @@ class MissionService:
             self._ack(p, ERROR, mt)
             return
         dl.int_mode = int_mode
-        self.ctx.send(self._encode_item(dl, seq), to=p.peer)
+        current = dl.mission_type == MISSION and seq == self._current_seq()
+        item = encode_item(self._mav, p.sysid, p.compid, seq, dl.items[seq], dl.mission_type, current, dl.int_mode)
+        self.ctx.send(item, to=p.peer)
         dl.sent = max(dl.sent, seq + 1)
-
-    def _encode_item(self, dl: _Download, seq: int) -> Any:
-        it = dl.items[seq]
-        p = dl.partner
-        current = int(dl.mission_type == MISSION and seq == self._current_seq())
-        params = (_f32(it.param1), _f32(it.param2), _f32(it.param3), _f32(it.param4))
-        if dl.int_mode:
-            frame = _TO_INT_FRAME.get(it.frame, it.frame)
-            return self._mav.mission_item_int_encode(
-                p.sysid,
-                p.compid,
-                seq,
-                frame,
-                it.command,
-                current,
-                int(bool(it.autocontinue)),
-                *params,
-                _i32(it.x),
-                _i32(it.y),
-                _f32(it.z),
-                dl.mission_type,
-            )
-        frame = _TO_FLOAT_FRAME.get(it.frame, it.frame)
-        if frame in GLOBAL_FRAMES:
-            x, y = it.x / 1e7, it.y / 1e7
-        else:
-            x, y = float(it.x), float(it.y)
-        return self._mav.mission_item_encode(
-            p.sysid,
-            p.compid,
-            seq,
-            frame,
-            it.command,
-            current,
-            int(bool(it.autocontinue)),
-            *params,
-            _f32(x),
-            _f32(y),
-            _f32(it.z),
-            dl.mission_type,
-        )
 
     # ------------------------------------------------------------------ ack, clear, set current
     def _on_ack(self, msg: Any, p: Partner, t_us: int) -> None:
