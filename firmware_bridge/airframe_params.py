@@ -16,7 +16,7 @@ from dataclasses import replace
 
 from sitl.airframe import UP_FRD, Airframe, AirframeError
 
-from .params import SITL_DEFAULTS, ParamDefinitionError, Value, load_definitions
+from .param_defs import SITL_DEFAULTS, ParamDefinitionError, Value, load_definitions
 
 # MAV_TYPE by rotor count. MAVLink has no 5- or 7-rotor type: those take the next larger one,
 # so QGroundControl still draws a multirotor of about the right shape.

@@ -68,7 +68,7 @@ def position_given(north, east, lat, lon) -> bool:
 
 def check_param(t: Table, name: str, value: Any, key: str) -> None:
     """`name` must be a PX4 parameter of the simulator, and an INT32 one gets a whole number."""
-    from firmware_bridge.params import SITL_DEFAULTS, load_definitions
+    from firmware_bridge.param_defs import SITL_DEFAULTS, load_definitions
 
     defs = {d.name: d for d in load_definitions(SITL_DEFAULTS)}
     if name not in defs:

@@ -11,7 +11,7 @@ import functools
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from firmware_bridge.params import SITL_DEFAULTS, load_definitions
+from firmware_bridge.param_defs import SITL_DEFAULTS, load_definitions
 from sitl import Home
 from sitl.world import WorldSpec
 

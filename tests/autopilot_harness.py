@@ -9,7 +9,8 @@ from typing import Any, TypeVar
 from firmware_bridge.airframe_params import px4_defaults
 from firmware_bridge.autopilot.autopilot import Autopilot
 from firmware_bridge.autopilot.mission import MissionItem
-from firmware_bridge.params import ParamStore, load_definitions
+from firmware_bridge.param_defs import load_definitions
+from firmware_bridge.params import ParamStore
 from sitl import Airframe, Environment, SensorConfig, Simulation
 from sitl.geodesy import ned_to_geodetic
 

@@ -20,7 +20,8 @@ from firmware_bridge.autopilot.control.allocation import (
     allocation_config,
     effectiveness_matrix,
 )
-from firmware_bridge.params import ParamStore, load_definitions
+from firmware_bridge.param_defs import load_definitions
+from firmware_bridge.params import ParamStore
 
 S = math.sqrt(3.0) / 2.0  # 0.866...
 

@@ -24,7 +24,8 @@ from firmware_bridge.autopilot.types import (
     RateSetpoint,
     TrajectorySetpoint,
 )
-from firmware_bridge.params import ParamStore, bind, load_definitions
+from firmware_bridge.param_defs import load_definitions
+from firmware_bridge.params import ParamStore, bind
 from sitl import Airframe, Vehicle
 from sitl.rotation import euler_to_quat, quat_multiply
 

@@ -11,14 +11,8 @@ from pymavlink.dialects.v20 import common as mavlink
 from firmware_bridge.autopilot.autopilot import Autopilot
 from firmware_bridge.mavlink.context import NodeContext, new_encoder
 from firmware_bridge.mavlink.services.params import LIST_BURST, LIST_RATE_HZ, ParamService
-from firmware_bridge.params import (
-    MAV_PARAM_TYPE_INT32,
-    MAV_PARAM_TYPE_REAL32,
-    decode_bytewise,
-    decode_bytewise_bytes,
-    encode_bytewise,
-    encode_bytewise_bytes,
-)
+from firmware_bridge.param_defs import MAV_PARAM_TYPE_INT32, MAV_PARAM_TYPE_REAL32
+from firmware_bridge.params import decode_bytewise, decode_bytewise_bytes, encode_bytewise, encode_bytewise_bytes
 from sitl.airframe import Airframe
 from sitl.geodesy import Home
 

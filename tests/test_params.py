@@ -9,23 +9,25 @@ from pathlib import Path
 import pytest
 
 from firmware_bridge.airframe_params import px4_defaults
-from firmware_bridge.params import (
-    DEG,
+from firmware_bridge.param_defs import (
     MAV_PARAM_TYPE_INT32,
     MAV_PARAM_TYPE_REAL32,
     ParamDef,
     ParamDefinitionError,
-    ParamStore,
     SetStatus,
+    load_definitions,
+    parse_tsv,
+)
+from firmware_bridge.params import (
+    DEG,
+    ParamStore,
     bind,
     decode_bytewise,
     decode_bytewise_bytes,
     encode_bytewise,
     encode_bytewise_bytes,
-    load_definitions,
     param_names,
     param_type_from_mav,
-    parse_tsv,
 )
 from sitl import Airframe
 

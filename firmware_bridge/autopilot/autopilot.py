@@ -26,7 +26,8 @@ from sitl.magnetic import MagneticField
 from sitl.sensors import BatteryReading, EscReading
 
 from ..airframe_params import px4_defaults
-from ..params import ParamStore, load_definitions
+from ..param_defs import load_definitions
+from ..params import ParamStore
 from .arming import Health
 from .battery_estimator import BatteryEstimator
 from .commander import Commander

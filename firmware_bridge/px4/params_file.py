@@ -26,7 +26,7 @@ from firmware_bridge.airframe_params import (
     rotor_full_thrust_n,
 )
 from firmware_bridge.external import airframe_path, airframe_ref, thrust_curve_fit
-from firmware_bridge.params import Value
+from firmware_bridge.param_defs import Value
 from sitl import Airframe
 from sitl.airframe import MAX_ROTORS
 from sitl.battery import Battery, rotor_power_w

@@ -24,7 +24,8 @@ from dataclasses import replace
 
 from sitl.airframe import Airframe
 
-from ...params import ParamStore, Value, bind, param_names
+from ...param_defs import Value
+from ...params import ParamStore, bind, param_names
 from ..types import (
     ActuatorSetpoint,
     AttitudeSetpoint,

@@ -53,15 +53,8 @@ from typing import Any
 from pymavlink.dialects.v20 import common as mavlink
 
 from ...autopilot.events import Event
-from ...params import (
-    MAX_NAME_LENGTH,
-    ParamDef,
-    SetResult,
-    SetStatus,
-    Value,
-    decode_bytewise_bytes,
-    encode_bytewise_bytes,
-)
+from ...param_defs import MAX_NAME_LENGTH, ParamDef, SetStatus, Value
+from ...params import SetResult, decode_bytewise_bytes, encode_bytewise_bytes
 from ..context import NodeContext, Peer
 
 logger = logging.getLogger(__name__)
