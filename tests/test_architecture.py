@@ -104,3 +104,13 @@ def test_the_layer_test_can_fail(tmp_path):
     )
     assert set(imported_modules(f, runtime_only=True)) == {"typing", "sitl_runtime.root"}
     assert "sitl_cli" in set(imported_modules(f))
+
+
+MAX_LINES = 600  # a file longer than this has more than one job: split it
+
+
+def test_no_source_file_is_over_600_lines():
+    files = [f for pkg in (*LAYERS, "tests", "benchmarks") for f in sorted((ROOT / pkg).rglob("*.py"))]
+    assert len(files) > 100
+    long = {f.relative_to(ROOT).as_posix(): n for f in files if (n := len(f.read_text().splitlines())) > MAX_LINES}
+    assert not long, f"files over {MAX_LINES} lines: {long}"
