@@ -21,7 +21,7 @@ import sys
 import tempfile
 import threading
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any
 
@@ -32,6 +32,7 @@ from firmware_bridge.autopilot.modes import Mode
 
 ROOT = Path(__file__).resolve().parents[1]
 NAN = float("nan")
+OTHER_SYSTEM = 42  # a system id no test vehicle has: messages to it must change nothing
 SPEED = 4  # the vehicle runs at 4x real time: its 1 Hz streams arrive at 4 Hz
 
 # PX4 custom modes (main << 16 | sub << 24), from the product's one mode table
@@ -493,3 +494,15 @@ def running_vehicle():
     v.cleanup()
     assert "Traceback" not in log, log[-4000:]
     assert code in (0, -15), f"vehicle exited with {code}\n{log[-2000:]}"
+
+
+def connected_gcs(vehicle: VehicleProcess) -> Iterator[Gcs]:
+    """Body of a module fixture: a `Gcs` connected to `vehicle` (its heartbeat seen, ours going
+    out, position and home known), with an empty `state` for facts learned by earlier tests."""
+    g = Gcs(vehicle.gcs_sock)
+    g.wait_vehicle(timeout=15.0)
+    g.send_heartbeat()
+    g.wait_until(lambda: g.last["GLOBAL_POSITION_INT"].lat != 0 and "HOME_POSITION" in g.last, 20, "position and home")
+    g.state = {}
+    yield g
+    g.close()
