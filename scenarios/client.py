@@ -125,6 +125,7 @@ class Client:
 
     def set_mode(self, name: str) -> Ticks:
         mode = Mode.from_short_name(name)
+        assert mode is not None, f"unknown mode {name!r}"  # the schema checked the name
         main, sub = mode.main, mode.sub
         yield from self.command(
             f"set_mode {name}", mavlink.MAV_CMD_DO_SET_MODE, (mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, main, sub)

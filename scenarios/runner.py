@@ -216,11 +216,11 @@ def run_scenario(
             result.reason = (
                 f"error: {type(e).__name__}: {e} ({traceback.format_exc(limit=-3).strip().splitlines()[-3:]})"
             )
-        for e in scenario.expect:
+        for expectation in scenario.expect:
             try:
-                result.checks.append(evaluate(e, result, scenario))
+                result.checks.append(evaluate(expectation, result, scenario))
             except Exception as err:
-                result.checks.append(CheckResult(e.describe(), False, f"error: {type(err).__name__}: {err}"))
+                result.checks.append(CheckResult(expectation.describe(), False, f"error: {type(err).__name__}: {err}"))
         result.passed = not result.reason and all(c.passed for c in result.checks)
         if log_dir is not None:
             log_dir.mkdir(parents=True, exist_ok=True)

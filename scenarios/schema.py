@@ -330,10 +330,11 @@ def _scenario(top: Table, source: str, base: Path | None) -> Scenario:
     v.done()
     vehicle = VehicleSpec(airframe, home, tuple(params), battery_remaining)
 
-    e = top.table("environment", {})
-    steady, turbulence, gusts = (0.0, 0.0, 0.0), "none", []
-    if e.has("wind"):
-        w = e.table("wind")
+    env = top.table("environment", {})
+    steady, gusts = (0.0, 0.0, 0.0), []
+    turbulence: str | float = "none"
+    if env.has("wind"):
+        w = env.table("wind")
         steady = w.vec3("steady_ned_m_s", (0.0, 0.0, 0.0))
         if w.has("steady_m_s") or w.has("from_deg"):  # speed and the direction it comes from, as a forecast
             if w.has("steady_ned_m_s"):
@@ -354,7 +355,7 @@ def _scenario(top: Table, source: str, base: Path | None) -> Scenario:
             g.done()
         w.used.add("gusts")
         w.done()
-    e.done()
+    env.done()
     environment = EnvironmentSpec(steady, turbulence, tuple(gusts))
 
     steps = tuple(_step(s, base) for s in top.tables("steps"))

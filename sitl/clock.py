@@ -15,6 +15,7 @@ import logging
 import select
 import time
 from collections.abc import Sequence
+from typing import Any
 
 log = logging.getLogger(__name__)
 # further behind than this: stop trying to catch up. Above the 50-150 ms stalls a shared
@@ -37,9 +38,10 @@ class Pacer:
         """Wall time (monotonic s) at which simulated time sim_t_us is due."""
         if self._origin_wall is None:
             self._origin_wall, self._origin_sim_us = time.monotonic(), sim_t_us
+        assert self.speed is not None, "deadline() of an unpaced clock"
         return self._origin_wall + (sim_t_us - self._origin_sim_us) * 1e-6 / self.speed
 
-    def wait_until(self, sim_t_us: int, sockets: Sequence = ()) -> list:
+    def wait_until(self, sim_t_us: int, sockets: Sequence[Any] = ()) -> list[Any]:
         """Block until sim_t_us is due, returning early with the sockets that are readable.
 
         Returns an empty list (false) once the tick is due. With no speed limit it never waits.

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
+from typing import Any
 
 from .airframe import Airframe
 from .environment import Environment
@@ -42,8 +43,8 @@ class Simulation:
         *,
         seed: int = 0,
         physics_rate_hz: float = 1000.0,
-        **initial_state,
-    ):
+        **initial_state: Any,  # Vehicle's keyword arguments (position_ned, euler, ...)
+    ) -> None:
         self.environment = environment if environment is not None else Environment()
         self.random = RunRandom(seed)
         self.physics_dt_us = round(1e6 / physics_rate_hz)
@@ -79,7 +80,8 @@ class Simulation:
     def truth(self) -> Truth:
         v = self.vehicle
         x = v.packed_state  # the layout VehicleState slices (dynamics.py)
-        return Truth(v.t_us, x[0:3], x[3:6], x[6:10], x[10:13], v.specific_force_frd())
+        # slices of the packed state have the fields' lengths
+        return Truth(v.t_us, x[0:3], x[3:6], x[6:10], x[10:13], v.specific_force_frd())  # type: ignore[arg-type]
 
     def step(self, commands: Sequence[float] | None = None) -> list[Reading]:
         """One physics tick. Returns the sensor readings taken at its start (often none).

@@ -214,6 +214,7 @@ def spawn(config: dict, start_timeout_s: float = 120.0) -> Child:
     want = int(config.get("instances", 1))
     timer = threading.Timer(start_timeout_s, proc.kill)  # a child that never comes up ends readline
     timer.start()
+    assert proc.stdout is not None  # stdout=PIPE
     try:
         while len(child.ports) < want:
             line = proc.stdout.readline()

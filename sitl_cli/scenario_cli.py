@@ -23,13 +23,17 @@ import time
 import xml.etree.ElementTree as ET
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:  # imported lazily at run time (sitl's other commands do not load the scenarios)
+    from scenarios.schema import Scenario
 
 
 @dataclass(frozen=True)
 class Planned:
     """One scenario as it will be flown: on which airframe, or why not (skip)."""
 
-    scenario: object  # scenarios.schema.Scenario, the airframe override applied
+    scenario: Scenario  # the airframe override applied
     airframe: str  # the airframe's name
     skip: str | None = None
 

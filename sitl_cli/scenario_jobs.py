@@ -84,8 +84,9 @@ def fly_all(
     outcomes: list[Outcome | None] = [None] * len(scenarios)
     if jobs == 1:
         for i, sc in enumerate(scenarios):
-            outcomes[i] = fly_one(i, sc, report, speed, check_determinism, on_event)
-            on_done(i, outcomes[i])
+            outcome = fly_one(i, sc, report, speed, check_determinism, on_event)
+            outcomes[i] = outcome
+            on_done(i, outcome)
         return outcomes  # type: ignore[return-value]
     ctx = multiprocessing.get_context("spawn")  # a fresh interpreter: nothing inherited but the arguments
     events = ctx.Queue()
@@ -100,10 +101,11 @@ def fly_all(
                 done, pending = cf.wait(pending, timeout=0)
                 if done:
                     _drain(events, on_event, wait_s=0)
-                for f in sorted(done, key=futures.get):
+                for f in sorted(done, key=futures.__getitem__):
                     i = futures[f]
-                    outcomes[i] = _outcome(f, scenarios[i])
-                    on_done(i, outcomes[i])
+                    finished = _outcome(f, scenarios[i])
+                    outcomes[i] = finished
+                    on_done(i, finished)
         except BaseException:
             pool.shutdown(wait=True, cancel_futures=True)
             raise
@@ -145,4 +147,5 @@ def _init_worker(events, level: int) -> None:
 
 
 def _work(index: int, scenario, report, speed, check_determinism) -> Outcome:
+    assert _EVENTS is not None, "_init_worker ran first"
     return fly_one(index, scenario, report, speed, check_determinism, _EVENTS.put)

@@ -10,10 +10,14 @@ from __future__ import annotations
 import functools
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from firmware_bridge.params import SITL_DEFAULTS, load_definitions
 from sitl import Home
 from sitl.world import WorldSpec
+
+if TYPE_CHECKING:
+    from sitl.wind import Gust
 
 CONTROL_RATE_HZ = 250  # the built-in autopilot's control loop and the MAVLink side's tick (simulated time)
 CONTROL_PERIOD_US = 1_000_000 // CONTROL_RATE_HZ
@@ -43,7 +47,7 @@ class RunOptions:
     duration_s: float | None = None  # stop after this much simulated time
     processes: int | None = None  # worker processes for the instances; None: as process_count decides
     scale_timeouts: bool = False  # link-loss timeouts times the speed (clients on the wall clock: sitl run)
-    gusts: tuple = ()  # sitl.wind.Gust discrete gusts on top of the steady wind
+    gusts: tuple[Gust, ...] = ()  # sitl.wind.Gust discrete gusts on top of the steady wind
     battery_remaining: float = 1.0  # the pack's state of charge at the start, (0, 1] (a part-drained pack)
     firmware: str = "builtin"  # who flies: "builtin" (our autopilot), "px4" or "ardupilot" (real SITL firmware)
     px4_port: int = 4560  # --firmware px4: instance i listens for PX4 on TCP px4_port + i

@@ -16,14 +16,16 @@ import os
 import signal
 import sys
 from collections.abc import Callable, Sequence
+from typing import TypeVar
 
 from .options import RunOptions
 
 log = logging.getLogger("sitl.run")
 VEHICLES_PER_PROCESS = 16  # at 1x (fewer at a higher speed factor): each costs a few % of a core
 
+S = TypeVar("S")  # what fly's setup argument is; run_in_processes hands it on
 # fly(opts, indices, setup, header): fly vehicles `indices` in this process until stopped
-Fly = Callable[[RunOptions, Sequence[int], object, bool], None]
+Fly = Callable[[RunOptions, Sequence[int], S, bool], None]
 
 
 def process_count(opts: RunOptions) -> int:
@@ -42,7 +44,7 @@ def speed_text(speed: float | None) -> str:
     return "as fast as possible" if speed is None else f"{speed:g}x real time"
 
 
-def _worker(fly: Fly, opts: RunOptions, indices: Sequence[int], setup: object) -> None:
+def _worker(fly: Fly[S], opts: RunOptions, indices: Sequence[int], setup: S) -> None:
     signal.signal(signal.SIGTERM, signal.SIG_DFL)  # not the parent's forwarding handler
     signal.signal(signal.SIGINT, signal.default_int_handler)
     try:
@@ -54,13 +56,13 @@ def _worker(fly: Fly, opts: RunOptions, indices: Sequence[int], setup: object) -
         sys.exit(2)
 
 
-def run_in_processes(opts: RunOptions, k: int, fly: Fly, setup: object) -> None:
+def run_in_processes(opts: RunOptions, k: int, fly: Fly[S], setup: S) -> None:
     """Fly opts.instances vehicles in k worker processes (contiguous ranges of indices); raises
     SystemExit with the first failed worker's code."""
     n = opts.instances
     parts = [range(i * n // k, (i + 1) * n // k) for i in range(k)]
     methods = multiprocessing.get_all_start_methods()
-    ctx = multiprocessing.get_context("fork" if "fork" in methods else "spawn")
+    ctx = multiprocessing.get_context("fork") if "fork" in methods else multiprocessing.get_context("spawn")
     print(
         f"{n} vehicles in {k} processes ("
         + ", ".join(f"{p.start + 1}..{p.stop}" for p in parts)

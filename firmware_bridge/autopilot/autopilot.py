@@ -258,7 +258,8 @@ class Autopilot:
         items = tuple(items)
         problems = validate_mission(items, mission_type)
         if problems:
-            seq, code, reason = problems[0]
+            first = problems[0]
+            seq, code, reason = first.seq, first.result, first.reason
             self._emit(StatusText(4, f"Mission rejected: item {seq}: {reason}"))
             return Result(Ack.DENIED, f"item {seq}: {reason}", code)
         self.store.put(items, mission_type, self.home_geodetic[2])

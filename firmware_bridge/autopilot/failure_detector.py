@@ -80,9 +80,10 @@ class MotorFailureDetector:
             if not low:
                 since[i] = None
                 continue
-            if since[i] is None:
-                since[i] = t_us
-            if t_us - since[i] >= config.timeout_us:
+            since_us = since[i]
+            if since_us is None:
+                since[i] = since_us = t_us
+            if t_us - since_us >= config.timeout_us:
                 new.append(i)
         if new:
             self.failed = tuple(sorted((*self.failed, *new)))

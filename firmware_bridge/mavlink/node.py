@@ -15,7 +15,7 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-from pymavlink.dialects.v20 import common as mavlink  # type: ignore[import-untyped]
+from pymavlink.dialects.v20 import common as mavlink
 
 from ..autopilot.api import AutopilotApi
 from .context import FaultInjector, NodeContext, Peer, Service, new_encoder

@@ -18,6 +18,8 @@ clears every output from n + 1 to 8, as `param set` values persist in parameters
 
 from __future__ import annotations
 
+from typing import cast
+
 from firmware_bridge.airframe_params import (
     THR_HOVER_MAX,
     THR_HOVER_MIN,
@@ -70,7 +72,7 @@ def params_file(af: Airframe) -> str:
     drain = max(DRAIN_ROUND_S, round(endurance / DRAIN_ROUND_S) * DRAIN_ROUND_S)
     a = af.speed_min_rad_s / af.speed_max_rad_s
     span = af.speed_max_rad_s - af.speed_min_rad_s
-    mav_type = derived["MAV_TYPE"]
+    mav_type = cast(int, derived["MAV_TYPE"])  # a MAV_TYPE enum value
     out: list[str | tuple[str, Value]] = [
         "#!/bin/sh",
         f"# PX4 parameters for airframe {af.name} ({airframe_path(af)}), when real PX4 SITL flies it through",

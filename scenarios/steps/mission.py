@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, ClassVar
+from typing import Any, ClassVar, cast
 
 from pymavlink.dialects.v20 import common as mavlink
 
@@ -132,8 +132,8 @@ def mission_items(client, step) -> list[Any]:
         "rtl": mavlink.MAV_CMD_NAV_RETURN_TO_LAUNCH,
         "loiter_time": mavlink.MAV_CMD_NAV_LOITER_TIME,
     }
+    it: MissionItemSpec
     for seq, it in enumerate(step.get("items")):
-        it: MissionItemSpec
         cmd = cmds[it.command]
         if it.command == "rtl":
             out.append(MissionItem(seq, mavlink.MAV_FRAME_MISSION, cmd))
@@ -174,7 +174,7 @@ def waypoints_ned(home, items: list[Any]) -> list[tuple[float, float, float]]:
             amsl = home.alt_m + it.z
         else:  # terrain frames: the terrain is flat at home
             amsl = home.alt_m + it.z
-        out.append(tuple(geodetic_to_ned(home, it.x / 1e7, it.y / 1e7, amsl)))
+        out.append(cast("tuple[float, float, float]", tuple(geodetic_to_ned(home, it.x / 1e7, it.y / 1e7, amsl))))
     return out
 
 

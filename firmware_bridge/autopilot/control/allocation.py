@@ -283,9 +283,9 @@ class ControlAllocator:
         mr, mp, mt = self._mr, self._mp, self._mt
         airmode = self.config.airmode
         if n == 4 and airmode == 0 and not self.failed:  # the quadrotor's fast path
-            out = self._allocate_unsaturated(r, p, y, tz)
-            if out is not None:
-                return out
+            fast = self._allocate_unsaturated(r, p, y, tz)
+            if fast is not None:
+                return fast
         if airmode == 2:
             u = [a * r + b * p + c * y + d * tz for a, b, c, d in zip(mr, mp, self._my, mt)]
             self._desaturate(u, mt)
@@ -322,9 +322,7 @@ class ControlAllocator:
             at += d * ui
         return self._report(r, p, y, tuple(out), sat, ar, ap, ay, at)
 
-    def _allocate_unsaturated(
-        self, r: float, p: float, y: float, tz: float
-    ) -> tuple[float, float, float, float] | None:
+    def _allocate_unsaturated(self, r: float, p: float, y: float, tz: float) -> tuple[float, ...] | None:
         """allocate() for four rotors in airmode 0 while no motor reaches 0 or 1 (the usual case),
         as straight-line code; None (nothing changed) as soon as one would: then allocate() runs
         the desaturation steps. Same arithmetic in the same order as the general path."""

@@ -147,7 +147,7 @@ class MulticopterControl:
         if ran_position and not self._ran_position:
             self._position.restart()  # its velocity derivative would span the gap
         self._ran_position = ran_position
-        if ran_position:
+        if isinstance(sp, TrajectorySetpoint):  # ran_position, narrowed for mypy
             pos, vel = est.position_ned, est.velocity_ned
             if not est.local_position_valid:
                 pos, vel = (math.nan, math.nan, pos[2]), (math.nan, math.nan, vel[2])

@@ -138,6 +138,8 @@ def thrust_to_attitude(tx: float, ty: float, tz: float, yaw: float) -> tuple[flo
 class PositionControl:
     """PX4's PositionControl in plain floats; state: velocity integrator and velocity derivative."""
 
+    vel_int: Vec3
+
     def __init__(self, config: PositionControlConfig):
         self.config = config
         self._dt_alpha = (0.0, 1.0)
@@ -157,7 +159,7 @@ class PositionControl:
 
     def reset(self) -> None:
         """Clear the integrator and the derivative filter."""
-        self.vel_int: Vec3 = (0.0, 0.0, 0.0)
+        self.vel_int = (0.0, 0.0, 0.0)
         self._vel_prev: Vec3 | None = None
         self._vel_dot: Vec3 = (0.0, 0.0, 0.0)
         self.vel_sp_ned: Vec3 = (NAN, NAN, NAN)

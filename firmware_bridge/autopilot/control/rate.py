@@ -77,9 +77,11 @@ def _butterworth2(sample_hz: float, cutoff_hz: float) -> tuple[float, float, flo
 class RateControl:
     """PX4's RateControl in plain floats; state: integrator, last rate, filters."""
 
+    integral: Vec3
+
     def __init__(self, config: RateControlConfig):
         self._dt = 0.0
-        self._lpf = None
+        self._lpf: tuple[float, float, float, float, float] | None = None
         self._yaw_alpha = 1.0
         self.set_config(config)
         self.reset()
@@ -99,7 +101,7 @@ class RateControl:
 
     def reset(self) -> None:
         """Clear the integrator and the filters."""
-        self.integral: Vec3 = (0.0, 0.0, 0.0)
+        self.integral = (0.0, 0.0, 0.0)
         self.restart()
 
     def restart(self) -> None:

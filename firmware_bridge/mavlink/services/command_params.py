@@ -94,6 +94,7 @@ class Command:
         """(lat, lon) in degrees, NaN where not given."""
         if not self.is_int:
             return self.p(5), self.p(6)
+        assert self.x is not None and self.y is not None  # a COMMAND_INT carries both
         if self.x == INT32_MAX and self.y == INT32_MAX:
             return NAN, NAN
         return self.x / 1e7, self.y / 1e7

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
-from typing import Any
+from typing import Any, cast
 
 from pymavlink.dialects.v20 import common as mavlink
 
@@ -18,7 +18,7 @@ from sitl.geodesy import geodetic_to_ned
 from sitl.rotation import quat_rotate
 
 from ...autopilot.manual import Sticks
-from ...autopilot.types import NAN, NAN3, ActuatorSetpoint, AttitudeSetpoint, RateSetpoint, TrajectorySetpoint
+from ...autopilot.types import NAN, NAN3, ActuatorSetpoint, AttitudeSetpoint, Quat, RateSetpoint, TrajectorySetpoint
 from ..context import NodeContext, Peer
 from .command_params import FRAMES_AMSL, FRAMES_RELATIVE, FRAMES_TERRAIN, wrap_pi
 
@@ -128,7 +128,7 @@ class SetpointInputs:
                     amsl = self.ap.origin.alt_m + alt
                 else:
                     raise ValueError(f"frame {frame} not supported")
-                pos = tuple(geodetic_to_ned(self.ap.origin, lat, lon, amsl))
+                pos = cast("tuple[float, float, float]", tuple(geodetic_to_ned(self.ap.origin, lat, lon, amsl)))
             vel = self._masked(mask, (PT_VX, PT_VY, PT_VZ), (msg.vx, msg.vy, msg.vz))
             acc = self._masked(mask, (PT_AX, PT_AY, PT_AZ), (msg.afx, msg.afy, msg.afz))
             self._trajectory(mask, pos, vel, acc, msg)
@@ -177,7 +177,7 @@ class SetpointInputs:
             ff = 0.0 if mask & AT_YAW_RATE else rates[2]
             if not math.isfinite(ff):
                 return self.log_refusal(kind, "NaN or infinite yaw rate", t_us)
-            self.ap.offboard_setpoint(AttitudeSetpoint(tuple(v / norm for v in q), thrust, ff))
+            self.ap.offboard_setpoint(AttitudeSetpoint(cast("Quat", tuple(v / norm for v in q)), thrust, ff))
             return
         if mask & (AT_ROLL_RATE | AT_PITCH_RATE):
             return self.log_refusal(kind, "neither attitude nor roll and pitch rates", t_us)

@@ -143,6 +143,7 @@ class _Stream:
         if self.reanchor:
             self.anchor, self.k, self.reanchor = t_us, 0, False
         num, den, anchor = self.num, self.den, self.anchor
+        assert num is not None, "a stopped stream is not advanced"
         k = self.k + 1
         due = anchor + (k * num) // den
         if due <= t_us:  # late: skip to the first grid point after t_us

@@ -90,7 +90,7 @@ _WARNING_TO_CHARGE_STATE = {
 _NO_FAILSAFE_ACTIONS = ("none", "warn")
 
 
-class ProtocolVersionMessage(M.MAVLink_message):
+class ProtocolVersionMessage(mavlink.MAVLink_message):
     """PROTOCOL_VERSION (300), which pymavlink 2.4's common dialect lacks (crc_extra 217, 22 bytes).
 
     QGC 4.4/5.0 request it and fall back to MAVLink 1 for every link if it does not come.
