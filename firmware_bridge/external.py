@@ -18,13 +18,18 @@ import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, replace
 from pathlib import Path
+from typing import TYPE_CHECKING, TypeVar
 
 from sitl import Airframe, SensorConfig, Simulation
 from sitl.airframe import presets
 from sitl.faults import Injection
 
+if TYPE_CHECKING:
+    from _typeshed import DataclassInstance
+
 log = logging.getLogger(__name__)
 
+C = TypeVar("C", bound="DataclassInstance")  # a sensor config (sensor_config lifts its noises)
 FIT_SAMPLES = 1001  # points of the thrust-curve fits on [0, 1]
 
 
@@ -188,7 +193,7 @@ def sensor_config(noise: bool, floor: bool = True) -> SensorConfig:
     if not floor:
         return cfg
 
-    def lift(c):  # type: ignore[no-untyped-def]
+    def lift(c: C) -> C:
         return replace(c, **{k: max(getattr(c, k), v) for k, v in NOISE_FLOOR.items() if hasattr(c, k)})
 
     return SensorConfig(lift(cfg.imu), lift(cfg.mag), lift(cfg.baro), cfg.gps)

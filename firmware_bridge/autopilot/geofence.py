@@ -4,6 +4,7 @@ uploaded fence items (inclusion/exclusion polygons and circles). Local NED metre
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 Point = tuple[float, float]
@@ -30,7 +31,13 @@ class Zone:
         return inside
 
 
-def breach(position_ned, home_ned, max_hor_m: float, max_ver_m: float, zones: tuple[Zone, ...]) -> str | None:
+def breach(
+    position_ned: Sequence[float],
+    home_ned: Sequence[float],
+    max_hor_m: float,
+    max_ver_m: float,
+    zones: tuple[Zone, ...],
+) -> str | None:
     """Why the position is outside the fence, or None. 0 disables a cylinder limit."""
     if max_hor_m > 0 and math.dist(position_ned[:2], home_ned[:2]) > max_hor_m:
         return f"horizontal distance to home above {max_hor_m:g} m"

@@ -59,7 +59,9 @@ class ManualModes:
         self.hold_down = NAN
         self.hold_ne = None
 
-    def update(self, mode: Mode, dt: float, est: EstimatedState, s: Sticks):
+    def update(
+        self, mode: Mode, dt: float, est: EstimatedState, s: Sticks
+    ) -> RateSetpoint | AttitudeSetpoint | TrajectorySetpoint:
         p = self.param
         if self.yaw != self.yaw:
             self.reset(est)

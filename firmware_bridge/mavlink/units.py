@@ -34,11 +34,11 @@ PA_PER_HPA = 100.0
 STANDARD_GRAVITY = 9.80665
 
 
-def _finite(x) -> bool:
+def _finite(x: object) -> bool:
     return isinstance(x, (int, float)) and x == x and x not in (math.inf, -math.inf)
 
 
-def scaled(x, scale: float, limits: tuple[int, int], unknown: int = 0) -> int:
+def scaled(x: float | None, scale: float, limits: tuple[int, int], unknown: int = 0) -> int:
     """round(x * scale) clamped to limits; `unknown` for NaN / None; +-inf clamps."""
     if x is None or x != x:
         return unknown

@@ -32,6 +32,7 @@ from __future__ import annotations
 import logging
 import math
 import select
+import socket
 import time
 from collections.abc import Sequence
 from pathlib import Path
@@ -43,7 +44,7 @@ from firmware_bridge.external import ExternalVehicle, airframe_ref
 from firmware_bridge.mavlink.tlog import Tlog
 from sitl.clock import Pacer
 from sitl.faults import FaultSchedule
-from sitl.sensors import GpsReading
+from sitl.sensors import GpsReading, Reading
 from sitl.truth_csv import TruthCsv, log_paths
 
 from .actuators import ActuatorMapper, px4_motor_map
@@ -185,7 +186,7 @@ class Px4Bridge:
         self._drop_connection()
         log.info("vehicle %d: waiting for PX4 on TCP %s:%d", self.index + 1, *self.listener.address)
 
-    def _connected(self, sock, addr) -> None:
+    def _connected(self, sock: socket.socket, addr: tuple[str, int]) -> None:
         if self.conn is not None:
             log.warning(
                 "vehicle %d: a new connection from %s:%d replaces PX4 at %s:%d (PX4 restarted?)",
@@ -239,7 +240,7 @@ class Px4Bridge:
         self._next_state_us = 0
         self._next_heartbeat_us = 0
         self._reset_bits = 0
-        self._carry: list = []  # readings taken between sensor steps (none with the default rates)
+        self._carry: list[Reading] = []  # readings taken between sensor steps (none with the default rates)
         self._physics_per_step = SENSOR_PERIOD_US // self.sim.physics_dt_us
         for _ in range(self._physics_per_step):  # t = 0 -> 4 ms at rest, motors stopped
             self.sim.step(self.commands)

@@ -257,7 +257,9 @@ class PositionControl:
             az = FAILSAFE_DESCENT_ACC_M_S2
         return (NAN, NAN, NAN), (vx, vy, vz), (ax, ay, az)
 
-    def _control(self, dt, pos, vel, vel_dot, pos_sp, vel_ff, acc_ff, landed) -> Vec3:
+    def _control(
+        self, dt: float, pos: Vec3, vel: Vec3, vel_dot: Vec3, pos_sp: Vec3, vel_ff: Vec3, acc_ff: Vec3, landed: bool
+    ) -> Vec3:
         c = self.config
         vx, vy, vz = vel
         # ---- position P -> velocity setpoint (PX4 _positionControl) ----
