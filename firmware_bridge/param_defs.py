@@ -34,7 +34,7 @@ FLOAT32_MAX = 3.4028234663852886e38
 
 DEFINITION_FILES = ("px4_params.tsv", "px4_params_extra.tsv")
 
-_TSV_TYPES: Mapping[str, str] = MappingProxyType(
+_TSV_TYPES: Mapping[str, ParamType] = MappingProxyType(
     {"Int32": "INT32", "INT32": "INT32", "Float": "REAL32", "REAL32": "REAL32"}
 )
 _NO_VALUES: Mapping[int, str] = MappingProxyType({})
@@ -247,6 +247,8 @@ def parse_tsv(text: str, source: str = "<string>") -> tuple[ParamDef, ...]:
             raise ParamDefinitionError(f"{where}: {name}: unknown type {row['type']!r}")
         what = f"{where}: {name}"
         default = _parse_number(row["default"], param_type, f"{what} default")
+        if default is None:
+            raise ParamDefinitionError(f"{what}: no default")
         lo = _parse_number(row.get("min", ""), param_type, f"{what} min")
         hi = _parse_number(row.get("max", ""), param_type, f"{what} max")
         values = _parse_values(row.get("values", ""), what)
@@ -257,7 +259,7 @@ def parse_tsv(text: str, source: str = "<string>") -> tuple[ParamDef, ...]:
                     type=param_type,
                     default=default,
                     min=lo,
-                    max=hi,  # type: ignore[arg-type]
+                    max=hi,
                     unit=row.get("unit", ""),
                     description=row.get("description", ""),
                     values=values,

@@ -138,6 +138,8 @@ def thrust_to_attitude(tx: float, ty: float, tz: float, yaw: float) -> tuple[flo
 class PositionControl:
     """PX4's PositionControl in plain floats; state: velocity integrator and velocity derivative."""
 
+    vel_int: Vec3
+
     def __init__(self, config: PositionControlConfig):
         self.config = config
         self._dt_alpha = (0.0, 1.0)
@@ -157,7 +159,7 @@ class PositionControl:
 
     def reset(self) -> None:
         """Clear the integrator and the derivative filter."""
-        self.vel_int: Vec3 = (0.0, 0.0, 0.0)
+        self.vel_int = (0.0, 0.0, 0.0)
         self._vel_prev: Vec3 | None = None
         self._vel_dot: Vec3 = (0.0, 0.0, 0.0)
         self.vel_sp_ned: Vec3 = (NAN, NAN, NAN)
@@ -255,7 +257,9 @@ class PositionControl:
             az = FAILSAFE_DESCENT_ACC_M_S2
         return (NAN, NAN, NAN), (vx, vy, vz), (ax, ay, az)
 
-    def _control(self, dt, pos, vel, vel_dot, pos_sp, vel_ff, acc_ff, landed) -> Vec3:
+    def _control(
+        self, dt: float, pos: Vec3, vel: Vec3, vel_dot: Vec3, pos_sp: Vec3, vel_ff: Vec3, acc_ff: Vec3, landed: bool
+    ) -> Vec3:
         c = self.config
         vx, vy, vz = vel
         # ---- position P -> velocity setpoint (PX4 _positionControl) ----

@@ -176,7 +176,7 @@ class MissionService:
         self._finished = False
         self._last_reached = -1
         self._reached_repeats = REACHED_REPEATS
-        self._current_key: tuple | None = None
+        self._current_key: tuple[int, ...] | None = None
         self._periodic_us: int | None = None
         self._text_id = 0
 
@@ -413,6 +413,7 @@ class MissionService:
     def _on_clear_all(self, msg: Any, p: Partner, t_us: int) -> None:
         mt = int(getattr(msg, "mission_type", 0))
         self._forget(p)
+        kinds: tuple[int, ...]
         if mt == MISSION_TYPE_ALL:
             kinds = TYPES
         elif mt in TYPES:
