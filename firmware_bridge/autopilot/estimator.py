@@ -49,6 +49,7 @@ from typing import Any
 from sitl.atmosphere import pressure_altitude_m
 from sitl.geodesy import Home, geodetic_to_ned
 from sitl.magnetic import MagneticField
+from sitl.rotation import euler_to_quat
 from sitl.sensors import BaroReading, GpsReading, ImuReading, MagReading, Reading, Truth
 
 from .estimator_config import GPS_3D_FIX, EstimatorConfig
@@ -61,7 +62,6 @@ from .estimator_math import (
     integrate_bias,
     predict,
     propagate,
-    quat_from_euler,
     rotate_world,
     wrap_pi,
 )
@@ -331,11 +331,11 @@ class Estimator:
         pitch = math.atan2(fx, math.hypot(fy, fz))
         yaw = 0.0
         if m is not None:
-            q = quat_from_euler(roll, pitch, 0.0)
+            q = euler_to_quat(roll, pitch, 0.0)
             mn, me = field_ne(q, m)
             if mn * mn + me * me > 0.0:
                 yaw = wrap_pi(self.magnetic.declination_rad - math.atan2(me, mn))
-        self._q = quat_from_euler(roll, pitch, yaw)
+        self._q = euler_to_quat(roll, pitch, yaw)
         self._att_init = True
         self._corr = (0.0, 0.0, 0.0)
         self._align_until_us = (self._t_us or 0) + round(self.config.align_s * 1e6)

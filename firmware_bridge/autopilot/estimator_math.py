@@ -58,18 +58,6 @@ def fuse(p: list[float], x: list[float], h0: float, h1: float, h2: float, y: flo
     return True
 
 
-def quat_from_euler(roll: float, pitch: float, yaw: float) -> Quat:
-    cr, sr = math.cos(roll / 2), math.sin(roll / 2)
-    cp, sp = math.cos(pitch / 2), math.sin(pitch / 2)
-    cy, sy = math.cos(yaw / 2), math.sin(yaw / 2)
-    return (
-        cr * cp * cy + sr * sp * sy,
-        sr * cp * cy - cr * sp * sy,
-        cr * sp * cy + sr * cp * sy,
-        cr * cp * sy - sr * sp * cy,
-    )
-
-
 def rotate_world(q: Quat, ax: float, ay: float, az: float) -> Quat:
     """q rotated by the small NED rotation vector (ax, ay, az) rad: exp(a) * q, normalised."""
     dx, dy, dz = 0.5 * ax, 0.5 * ay, 0.5 * az
