@@ -46,8 +46,6 @@ DEFAULT_ORBIT_SPEED_M_S = 1.0  # PX4 FlightTaskOrbit's default tangential speed
 ACTUATOR_SET_SIZE = 6  # DO_SET_ACTUATOR: p1..p6 of actuator set p7
 LOG_EVERY_US = 1_000_000  # a repeated setpoint refusal is logged at most once per second
 
-_SENTINEL_CURRENT = -1  # MISSION_START / DO_SET_MISSION_CURRENT p1: keep the current item
-
 
 class TelemetryRequests(Protocol):
     """What the command service delegates to the telemetry service."""
