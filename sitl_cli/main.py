@@ -65,6 +65,19 @@ def _peer(text: str) -> tuple[str, int]:
         raise argparse.ArgumentTypeError(f"expected HOST:PORT, got {text!r}") from None
 
 
+def _bind_ports(text: str) -> tuple[int, int]:
+    """GCS,API local ports (0 or 1..65535), or one 0 for any free ports on both."""
+    try:
+        ports = tuple(int(v) for v in text.split(","))
+    except ValueError:
+        ports = ()
+    if ports == (0,):
+        return (0, 0)
+    if len(ports) != 2 or not all(0 <= p < 65536 for p in ports):
+        raise argparse.ArgumentTypeError(f"--bind-ports: expected GCS,API ports (0: any free), got {text!r}")
+    return (ports[0], ports[1])
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="sitl", description="MAVLink SITL multirotor in pure Python")
     sub = p.add_subparsers(dest="command", required=True)
@@ -103,6 +116,14 @@ def build_parser() -> argparse.ArgumentParser:
         help="API peer of vehicle 1; vehicle i uses PORT+i-1 (default 127.0.0.1:14540)",
     )
     run.add_argument("--bind", default="127.0.0.1", help="local address to bind (default loopback)")
+    run.add_argument(
+        "--bind-ports",
+        type=_bind_ports,
+        default=(18570, 14580),
+        metavar="GCS,API",
+        help="local UDP ports vehicle 1 sends from (vehicle i: +i-1); default 18570,14580 as PX4 SITL; "
+        "0: any free ports (a port in use is an error)",
+    )
     run.add_argument("--log", type=Path, default=None, metavar="DIR", help="write a .tlog and a truth CSV")
     run.add_argument(
         "--state-dir",
@@ -322,6 +343,9 @@ def run_options(args: argparse.Namespace) -> RunOptions:
             "--inject is for --firmware px4 or ardupilot; the built-in autopilot takes "
             "MAV_CMD_INJECT_FAILURE (e.g. MAVSDK's failure plugin)"
         )
+    for port in args.bind_ports:
+        if port and port + args.instances - 1 > 65535:
+            raise ValueError(f"--bind-ports: {port} + {args.instances - 1} instances is out of range")
     if args.firmware == "px4":
         if not 0 < args.px4_port < 65536 - args.instances:
             raise ValueError(f"--px4-port {args.px4_port} is out of range")
@@ -341,6 +365,8 @@ def run_options(args: argparse.Namespace) -> RunOptions:
         gcs=args.gcs,
         api=args.api,
         bind=args.bind,
+        gcs_bind_port=args.bind_ports[0],
+        api_bind_port=args.bind_ports[1],
         log_dir=args.log,
         state_dir=args.state_dir,
         estimator=args.estimator,

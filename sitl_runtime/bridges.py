@@ -24,6 +24,7 @@ from typing import Protocol, TypeVar
 from firmware_bridge.ardupilot.frames import match_frame
 from firmware_bridge.ardupilot.instance import Instance, instance_port, motor_injections
 from firmware_bridge.external import ExternalVehicle, firmware_file_hint, sensor_config
+from firmware_bridge.mavlink.link import PortInUse
 from firmware_bridge.px4.actuators import px4_motor_map
 from firmware_bridge.px4.bridge import Px4Bridge
 from sitl import Airframe, Simulation
@@ -33,6 +34,7 @@ from sitl.loop import Part, run_loop
 from sitl.world import build_world
 
 from .options import RunOptions
+from .ports import ARDUPILOT_HINT, PX4_HINT, in_use
 
 log = logging.getLogger(__name__)
 
@@ -92,14 +94,39 @@ def _built(make: Callable[[int], P], count: int) -> list[P]:
     return parts
 
 
+def _named_port(
+    make: Callable[[int], P], host: str, port_of: Callable[[int], int], protocol: str, what: str, hint: str
+) -> Callable[[int], P]:
+    """make, with a taken port raised as PortInUse naming it and what it is for (sitl_runtime.ports)."""
+
+    def build(i: int) -> P:
+        try:
+            return make(i)
+        except OSError as e:
+            if not in_use(e):
+                raise
+            purpose = f"the {what} of vehicle {i + 1}"
+            raise PortInUse(f"{what} {i + 1}", host, port_of(i), protocol, purpose, hint) from None
+
+    return build
+
+
 def px4_parts(opts: RunOptions) -> tuple[list[Px4Bridge], str]:
     """The PX4 bridges of opts (vehicle i on TCP opts.px4_port + i, where PX4's `simulator_mavlink
     start -c 4560+i` connects) and the banner. PX4's ground-station and API ports (14550, 14540)
-    stay PX4's: we open none of them. Raises ValueError for a bad --inject, OSError for a busy port."""
+    stay PX4's: we open none of them. Raises ValueError for a bad --inject, PortInUse (an OSError) for a busy port."""
     airframe = Airframe.load(opts.airframe)
     mapping = px4_motor_map(airframe)
     injections = _in_our_order([parse_injection(s, len(mapping)) for s in opts.inject], mapping)
-    bridges = _built(lambda i: Px4Bridge(_vehicle(opts, i, opts.px4_port + i, injections)), opts.instances)
+    make = _named_port(
+        lambda i: Px4Bridge(_vehicle(opts, i, opts.px4_port + i, injections)),
+        opts.bind,
+        lambda i: opts.px4_port + i,
+        "TCP",
+        "PX4 simulator link",
+        PX4_HINT,
+    )
+    bridges = _built(make, opts.instances)
     speed = "as fast as PX4 answers (lockstep)" if opts.speed is None else f"{opts.speed:g}x real time"
     lines = [
         f"vehicle {b.index + 1}: waiting for PX4 on TCP {b.listener.address[0]}:{b.listener.address[1]} "
@@ -119,14 +146,20 @@ def px4_parts(opts: RunOptions) -> tuple[list[Px4Bridge], str]:
 def ardupilot_parts(opts: RunOptions) -> tuple[list[Instance], str]:
     """The ArduPilot JSON backends of opts (vehicle i on UDP opts.ardupilot_port + 10 i; port 0: an
     ephemeral one each) and the banner. Raises ValueError for an airframe that is no ArduCopter
-    frame or an --inject that is not a motor, OSError for a busy port."""
+    frame or an --inject that is not a motor, PortInUse (an OSError) for a busy port."""
     airframe = Airframe.load(opts.airframe)
     specs = motor_injections(opts.inject, airframe.num_rotors)  # ArduPilot's motor numbers
     _, mapping = match_frame(airframe)
     injections = _in_our_order(specs, mapping)
-    instances = _built(
-        lambda i: Instance(_vehicle(opts, i, instance_port(opts.ardupilot_port, i), injections)), opts.instances
+    make = _named_port(
+        lambda i: Instance(_vehicle(opts, i, instance_port(opts.ardupilot_port, i), injections)),
+        opts.bind,
+        lambda i: instance_port(opts.ardupilot_port, i),
+        "UDP",
+        "ArduPilot JSON backend",
+        ARDUPILOT_HINT,
     )
+    instances = _built(make, opts.instances)
     speed = "as fast as ArduPilot goes" if opts.speed is None else f"at {opts.speed:g}x real time at most"
     lines = [inst.describe() for inst in instances]
     lines.append(

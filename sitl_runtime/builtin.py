@@ -16,12 +16,14 @@ from __future__ import annotations
 
 import logging
 from collections.abc import Sequence
+from pathlib import Path
 from typing import Any, Literal
 
 from firmware_bridge.autopilot.autopilot import Autopilot
 from firmware_bridge.inject_failure import FaultInjector
-from firmware_bridge.mavlink.link import UdpLink
+from firmware_bridge.mavlink.link import PortInUse, UdpLink
 from firmware_bridge.mavlink.node import VehicleNode
+from firmware_bridge.params import ParamStore
 from sitl import SensorConfig, Simulation
 from sitl.battery import BatteryConfig
 from sitl.clock import Pacer
@@ -29,6 +31,7 @@ from sitl.truth_csv import TruthCsv, log_paths
 from sitl.world import build_world
 
 from .options import CONTROL_PERIOD_US, CONTROL_RATE_HZ, RunOptions, speed_scaled_timeouts
+from .ports import BUILTIN_HINT
 
 log = logging.getLogger("sitl.run")
 
@@ -39,12 +42,16 @@ def bind_port(base: int, index: int) -> int:
 
 
 def build_flight(
-    opts: RunOptions, index: int = 0, battery: BatteryConfig | None | Literal["airframe"] = "airframe"
+    opts: RunOptions,
+    index: int = 0,
+    battery: BatteryConfig | None | Literal["airframe"] = "airframe",
+    params: ParamStore | None = None,
 ) -> tuple[Simulation, Autopilot]:
     """The world of instance `index` with the built-in autopilot attached, nothing on the network.
 
     The pack is the airframe file's [battery] (the autopilot's BAT1_* are derived from it, so
     what it estimates and what drains agree); `battery` None is an ideal supply (bench flight).
+    `params`: the autopilot's parameter store (a reboot's; default a new one, from the state dir).
     """
     sensors = SensorConfig() if opts.noise else SensorConfig.noise_free()
     sim = build_world(opts.world_spec(), index, sensors=sensors, battery=battery)
@@ -54,6 +61,7 @@ def build_flight(
     autopilot = Autopilot(
         sim.vehicle.airframe,
         env.home,
+        params=params,
         magnetic=env.magnetic,
         estimator=opts.estimator,
         state_dir=state_dir,
@@ -63,40 +71,112 @@ def build_flight(
     return sim, autopilot
 
 
+def _kept_params(old: ParamStore) -> ParamStore:
+    """A new store with old's definitions and values (a reboot without a state dir keeps them in memory)."""
+    store = ParamStore(old.definitions)
+    for name, value in old.items():
+        if value != store.get(name):
+            store.set(name, value)
+    return store
+
+
 class BuiltinVehicle:
-    """One simulated vehicle with the built-in autopilot, its MAVLink node and logs."""
+    """One simulated vehicle with the built-in autopilot, its MAVLink node and logs.
+
+    MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN (docs/running.md §3): a reboot rebuilds the world and the
+    autopilot as at start (a new boot at simulated time 0, on the ground at home) with the
+    parameters and missions kept, and a new node on the same sockets; a shutdown closes it all.
+    Both wait for BuiltinPart.advance (after the ACK has gone out).
+    """
 
     def __init__(self, opts: RunOptions, index: int):
+        self.opts = opts
         self.index = index
-        sysid = 1 + index
+        self.sysid = 1 + index
+        self.boots = 1
+        self.boot_us = 0  # the run's simulated time (us) when this boot began: run time = sim.t_us + boot_us
+        self.pending: str | None = None  # "reboot" / "shutdown", done at the next tick
+        self.shut_down = False
         self.sim, self.autopilot = build_flight(opts, index)
-        links = [
-            UdpLink(f"gcs{sysid}", (opts.bind, bind_port(opts.gcs_bind_port, index)), opts.gcs),
-            UdpLink(
-                f"api{sysid}", (opts.bind, bind_port(opts.api_bind_port, index)), (opts.api[0], opts.api[1] + index)
-            ),
-        ]
-        tlog = None
-        self.truth: TruthCsv | None = None
-        if opts.log_dir is not None:
-            opts.log_dir.mkdir(parents=True, exist_ok=True)
-            tlog, truth = log_paths(opts.log_dir, index)
-            self.truth = TruthCsv(truth, self.sim.vehicle.airframe.num_rotors)
+        gcs_bind = (opts.bind, bind_port(opts.gcs_bind_port, index))
+        self.links = [_link(f"gcs{self.sysid}", gcs_bind, opts.gcs, index, "ground-station")]
         try:
-            self.node = VehicleNode(self.autopilot, links, sysid=sysid, faults=FaultInjector(self.sim), tlog=tlog)
+            self.links.append(
+                _link(
+                    f"api{self.sysid}",
+                    (opts.bind, bind_port(opts.api_bind_port, index)),
+                    (opts.api[0], opts.api[1] + index),
+                    index,
+                    "API",
+                )
+            )
+            self.tlog: Path | None = None
+            self.truth: TruthCsv | None = None
+            if opts.log_dir is not None:
+                opts.log_dir.mkdir(parents=True, exist_ok=True)
+                self.tlog, truth = log_paths(opts.log_dir, index)
+                self.truth = TruthCsv(truth, self.sim.vehicle.airframe.num_rotors)
+            self.node = self._new_node()
         except BaseException:
-            for link in links:
+            for link in self.links:
                 link.close()
             raise
-        self.node.commands.on_reboot = self.reboot
 
-    def reboot(self) -> None:
-        log.info("vehicle %d: reboot requested (parameters and missions are kept)", self.index + 1)
+    def _new_node(self) -> VehicleNode:
+        node = VehicleNode(self.autopilot, self.links, sysid=self.sysid, faults=FaultInjector(self.sim), tlog=self.tlog)
+        node.commands.on_reboot = self.request_reboot
+        node.commands.on_shutdown = self.request_shutdown
+        return node
+
+    def request_reboot(self) -> None:
+        self.pending = "reboot"
+
+    def request_shutdown(self) -> None:
+        self.pending = "shutdown"
+
+    def reboot(self, run_t_us: int) -> None:
+        """Boot again at run time run_t_us: a new world and autopilot, parameters and missions kept."""
+        opts, old = self.opts, self.autopilot
+        missions = dict(old.missions) if old.state_dir is None else {}  # with a state dir the new one loads them
+        params = _kept_params(old.params) if old.params.state_file is None else None
+        self.sim, self.autopilot = build_flight(opts, self.index, params=params)
+        for kind, items in missions.items():
+            if items:
+                self.autopilot.upload(items, kind)
+        node = self.node
+        node.links = []  # the sockets stay: only its tlog closes
+        node.close()
+        self.node = self._new_node()
+        self.boots += 1
+        self.boot_us = run_t_us
+        if self.truth is not None and opts.log_dir is not None:
+            self.truth.close()
+            truth = log_paths(opts.log_dir, self.index, f"boot{self.boots}")[1]
+            self.truth = TruthCsv(truth, self.sim.vehicle.airframe.num_rotors)
+        log.info(
+            "vehicle %d: rebooted (boot %d at t = %.1f s of simulated time; parameters and missions kept)",
+            self.index + 1,
+            self.boots,
+            run_t_us * 1e-6,
+        )
+
+    def shutdown(self, run_t_us: int) -> None:
+        self.close()
+        self.shut_down = True
+        log.info("vehicle %d: shut down at t = %.1f s of simulated time", self.index + 1, run_t_us * 1e-6)
 
     def close(self) -> None:
         self.node.close()
         if self.truth is not None:
             self.truth.close()
+
+
+def _link(name: str, bind: tuple[str, int], remote: tuple[str, int], index: int, what: str) -> UdpLink:
+    try:
+        return UdpLink(name, bind, remote)
+    except PortInUse as e:
+        purpose = f"the {what} link of vehicle {index + 1}, sending to {remote[0]}:{remote[1]}"
+        raise PortInUse(e.link, e.host, e.port, e.protocol, purpose, BUILTIN_HINT) from None
 
 
 def build_vehicle(opts: RunOptions, index: int = 0) -> BuiltinVehicle:
@@ -107,6 +187,10 @@ def build_vehicle(opts: RunOptions, index: int = 0) -> BuiltinVehicle:
 
 class BuiltinPart:
     """The vehicles of one process on one clock, as a sitl.loop part: all advance together.
+
+    The part's simulated time is the run's: a vehicle that rebooted counts its own from its boot
+    (run time = sim.t_us + boot_us); a vehicle that shut down no longer advances, and the part
+    is finished once all have (docs/running.md §3).
 
     poll_each_tick: take in what came before every tick instead of listening (a client in the
     same process and the same simulated time, the scenario runner's, sends just before the
@@ -125,10 +209,16 @@ class BuiltinPart:
         self.pacer = pacer
         self.end_us = end_us  # stop once simulated time reaches this (us); None: until stopped
         self.poll_each_tick = poll_each_tick
-        self._sim0 = self.vehicles[0].sim
-        self._steps = CONTROL_PERIOD_US // self._sim0.physics_dt_us
-        self._owner = {link.sock: (v, link) for v in self.vehicles for link in v.node.links}
-        self._sockets: tuple[Any, ...] = () if poll_each_tick else tuple(self._owner)
+        self._steps = CONTROL_PERIOD_US // self.vehicles[0].sim.physics_dt_us
+        self._live = list(self.vehicles)
+        self._clock = self._live[0]  # the vehicle whose sim tells the run's time
+        self._sockets: tuple[Any, ...] = ()
+        self._owner: dict[Any, tuple[BuiltinVehicle, UdpLink]] = {}
+        self._listen()
+
+    def _listen(self) -> None:
+        self._owner = {link.sock: (v, link) for v in self._live for link in v.node.links}
+        self._sockets = () if self.poll_each_tick else tuple(self._owner)
 
     @property
     def sockets(self) -> Sequence[Any]:
@@ -136,14 +226,15 @@ class BuiltinPart:
 
     @property
     def finished(self) -> bool:
-        return self.end_us is not None and self._sim0.t_us >= self.end_us
+        return not self._live or (self.end_us is not None and self.t_us >= self.end_us)
 
     @property
     def t_us(self) -> int:
-        return self._sim0.t_us
+        clock = self._clock
+        return clock.sim.t_us + clock.boot_us
 
     def due_us(self) -> int:
-        return self._sim0.t_us
+        return self.t_us
 
     def stop_at(self, t_us: int) -> None:
         """Advance no further than simulated time t_us."""
@@ -156,9 +247,27 @@ class BuiltinPart:
             v.node.poll(v.sim.t_us, [link])
             v.node.flush()
 
+    def _boot_or_stop(self) -> None:
+        """Reboots and shutdowns asked for since the last tick (their ACKs have gone out)."""
+        t_us = self.t_us
+        for v in [v for v in self._live if v.pending is not None]:
+            action, v.pending = v.pending, None
+            if action == "reboot":
+                v.reboot(t_us)
+            else:
+                v.shutdown(t_us)
+                self._live.remove(v)
+        if self._live and self._clock not in self._live:
+            self._clock = self._live[0]
+        self._listen()
+
     def advance(self) -> None:
         steps = self._steps
-        for v in self.vehicles:
+        for v in self._live:
+            if v.pending is not None:
+                self._boot_or_stop()
+                break
+        for v in self._live:
             sim, node = v.sim, v.node
             if self.poll_each_tick:
                 node.poll(sim.t_us)

@@ -1,6 +1,10 @@
 """`sitl run`'s root: build the parts of a RunOptions and drive them with sitl.loop.run_loop
 until stopped (SIGINT, SIGTERM) or opts.duration_s of simulated time.
 
+A vehicle shut down by MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN stops alone (PX4 SITL runs a process
+per vehicle); the run ends, with status 0, once all have (docs/running.md §3). A local port in
+use is an error naming it (sitl_runtime.ports), never a silent fallback.
+
 opts.firmware picks who flies: "builtin" (our autopilot: sitl_runtime.builtin, many vehicles
 split over worker processes by sitl_runtime.processes) or "px4" / "ardupilot" (real SITL
 firmware through the bridges: run_external_firmware).
@@ -91,7 +95,8 @@ def fly_builtin(opts: RunOptions, indices: Sequence[int], setup: Setup | None, h
         if finish is not None:
             finish()
     which = "" if header else f"vehicles {run.vehicles[0].index + 1}..{run.vehicles[-1].index + 1} "
-    log.info("%sstopped at t = %.1f s of simulated time", which, run.vehicles[0].sim.t_us * 1e-6)
+    why = " (every vehicle shut down)" if all(v.shut_down for v in run.vehicles) else ""
+    log.info("%sstopped at t = %.1f s of simulated time%s", which, run.part.t_us * 1e-6, why)
 
 
 def run_external_firmware(opts: RunOptions) -> None:

@@ -21,6 +21,28 @@ PEER_RECHECK_S = 0.1  # the peer list is rebuilt at most this often (and wheneve
 MAX_DATAGRAM = 65535
 
 
+class PortInUse(OSError):
+    """A local port that cannot be bound because something else holds it (EADDRINUSE).
+
+    A second vehicle on the same port would not be reachable and would still send from another
+    port to the same ground station, so this is an error, never a fallback (docs/running.md §2).
+    `purpose` says what the port is for and `hint` how to choose others (the composition root
+    fills them in: it knows the options)."""
+
+    def __init__(self, link: str, host: str, port: int, protocol: str = "UDP", purpose: str = "", hint: str = ""):
+        self.link, self.host, self.port, self.protocol = link, host, port, protocol
+        self.purpose, self.hint = purpose, hint
+        super().__init__(errno.EADDRINUSE, str(self))
+
+    def __str__(self) -> str:
+        what = self.purpose or self.link
+        text = f"{self.protocol} port {self.host}:{self.port} ({what}) is already in use"
+        return f"{text}; {self.hint}" if self.hint else text
+
+    def __reduce__(self) -> tuple[object, ...]:  # picklable with its fields (worker processes)
+        return (PortInUse, (self.link, self.host, self.port, self.protocol, self.purpose, self.hint))
+
+
 class UdpLink:
     def __init__(self, name: str, bind: tuple[str, int], remote: tuple[str, int] | None):
         self.name = name
@@ -30,10 +52,10 @@ class UdpLink:
         try:
             self.sock.bind(bind)
         except OSError as e:
-            if e.errno != errno.EADDRINUSE or bind[1] == 0:
-                raise
-            log.warning("%s: port %d is in use, binding an ephemeral port instead", name, bind[1])
-            self.sock.bind((bind[0], 0))
+            self.sock.close()
+            if e.errno == errno.EADDRINUSE:
+                raise PortInUse(name, bind[0], bind[1]) from None
+            raise
         self.local = self.sock.getsockname()
         self._peers: dict[tuple[str, int], float] = {}  # learned peer -> last heard (monotonic s)
         self._peer_list: list[tuple[str, int]] | None = None  # peers() until _peer_list_until
