@@ -97,6 +97,8 @@ class VehicleProcess:
             f"127.0.0.1:{self.api_port}",
             "--speed",
             str(speed),
+            "--bind-ports",
+            "0",  # any free local ports: a vehicle left running elsewhere does not take ours
             *extra,
         ]
         self.started = time.monotonic()

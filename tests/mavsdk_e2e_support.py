@@ -108,6 +108,8 @@ class Sitl:
             str(self.log_dir),
             "--state-dir",
             str(self.state_dir),
+            "--bind-ports",
+            "0",  # any free local ports: a vehicle left running elsewhere does not take ours
         ]
         if self.instances != 1:
             cmd += ["--instances", str(self.instances)]

@@ -40,6 +40,8 @@ def test_tlog_and_truth_csv_are_readable(tmp_path):
             "4",
             "--log",
             str(tmp_path),
+            "--bind-ports",
+            "0",
         ],
         stdout=subprocess.DEVNULL,
         stderr=subprocess.PIPE,
