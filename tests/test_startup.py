@@ -109,6 +109,18 @@ def test_px4_listener_port_taken():
 
 
 @pytest.mark.timeout(60)
+def test_ardupilot_backend_port_taken():
+    held = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    held.bind(("127.0.0.1", 0))
+    port = held.getsockname()[1]
+    try:  # vehicle 2 of two: the one already built is closed, the run ends
+        r = sitl_run("--firmware", "ardupilot", "--ardupilot-port", str(port - 10), "--instances", "2")
+    finally:
+        held.close()
+    assert_refused(r, port, "UDP", "ArduPilot JSON backend of vehicle 2", "--ardupilot-port", "--instances")
+
+
+@pytest.mark.timeout(60)
 def test_shutdown_acks_then_the_run_exits_zero(vehicle):
     v, g, _ = vehicle
     armed = g.command_long(M.MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN, 3)
