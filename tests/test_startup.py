@@ -177,3 +177,65 @@ def test_reboot_restarts_in_place_with_parameters_kept(vehicle):
     refused = g.command_long(M.MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN, 1)
     assert refused.result == M.MAV_RESULT_DENIED, "no reboot while armed"
     assert v.alive()
+
+
+@pytest.mark.timeout(90)
+def test_shutting_down_one_vehicle_leaves_the_others_flying(tmp_path):
+    """--instances 2: vehicle 2 shut down goes silent, vehicle 1 keeps its heartbeats; the run ends
+    (status 0) when vehicle 1 shuts down too."""
+    sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    sock.bind(("127.0.0.1", 0))
+    sock.settimeout(0.2)
+    cmd = [sys.executable, "-m", "sitl_cli.main", "run", "--instances", "2", "--bind-ports", "0", "--speed", "4"]
+    cmd += ["--gcs", f"127.0.0.1:{sock.getsockname()[1]}", "--api", f"127.0.0.1:{free_port()}"]
+    err = open(tmp_path / "stderr.txt", "wb")
+    proc = subprocess.Popen(cmd, cwd=ROOT, stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=err)
+    mav = M.MAVLink(None, srcSystem=255, srcComponent=190)
+    rx = M.MAVLink(None)
+    rx.robust_parsing = True
+    addr: dict[int, tuple[str, int]] = {}
+
+    def receive(seconds: float) -> list[tuple[float, object]]:
+        out, end = [], time.monotonic() + seconds
+        while time.monotonic() < end:
+            try:
+                data, a = sock.recvfrom(65535)
+            except TimeoutError:
+                continue
+            for m in rx.parse_buffer(data) or []:
+                if m.get_type() == "HEARTBEAT" and m.get_srcComponent() == 1:
+                    addr.setdefault(m.get_srcSystem(), a)
+                out.append((time.monotonic(), m))
+        return out
+
+    def shut_down(sysid: int) -> float:
+        sock.sendto(
+            mav.command_long_encode(sysid, 1, M.MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN, 0, 2, 0, 0, 0, 0, 0, 0).pack(mav),
+            addr[sysid],
+        )
+        for t, m in receive(3.0):
+            if m.get_type() == "COMMAND_ACK" and m.get_srcSystem() == sysid:
+                assert m.result == M.MAV_RESULT_ACCEPTED
+                return t
+        raise AssertionError(f"no COMMAND_ACK from vehicle {sysid}")
+
+    try:
+        deadline = time.monotonic() + 30
+        while len(addr) < 2 and time.monotonic() < deadline:
+            receive(0.5)
+        assert set(addr) == {1, 2}, f"heartbeats from {sorted(addr)}"
+        acked = shut_down(2)
+        later = [(t, m) for t, m in receive(3.0) if t > acked + 0.5 and m.get_type() == "HEARTBEAT"]
+        assert not [m for _, m in later if m.get_srcSystem() == 2], "vehicle 2 is still sending"
+        assert len([m for _, m in later if m.get_srcSystem() == 1]) >= 4, "vehicle 1 stopped too"
+        assert proc.poll() is None, "the run ended with one vehicle left"
+        shut_down(1)
+        assert proc.wait(timeout=20) == 0
+        log = (tmp_path / "stderr.txt").read_text()
+        assert "vehicle 2: shut down" in log and "every vehicle shut down" in log, log[-2000:]
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait(timeout=5)
+        sock.close()
+        err.close()
