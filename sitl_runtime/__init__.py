@@ -8,4 +8,5 @@ builtin   one vehicle of the built-in autopilot (build_vehicle) and the loop par
 lockstep  a client in the vehicles' simulated time as a loop part (the scenario runner's ground station)
 root      `sitl run`: the parts of a RunOptions on run_loop, signals, duration, dispatch on opts.firmware
 processes many vehicles at a speed factor over worker processes
+ports     what each local port is for, and how to pick others when one is taken (docs/running.md §2)
 """
