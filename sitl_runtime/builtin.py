@@ -98,18 +98,8 @@ class BuiltinVehicle:
         self.pending: str | None = None  # "reboot" / "shutdown", done at the next tick
         self.shut_down = False
         self.sim, self.autopilot = build_flight(opts, index)
-        gcs_bind = (opts.bind, bind_port(opts.gcs_bind_port, index))
-        self.links = [_link(f"gcs{self.sysid}", gcs_bind, opts.gcs, index, "ground-station")]
+        self.links = open_links(opts, index)
         try:
-            self.links.append(
-                _link(
-                    f"api{self.sysid}",
-                    (opts.bind, bind_port(opts.api_bind_port, index)),
-                    (opts.api[0], opts.api[1] + index),
-                    index,
-                    "API",
-                )
-            )
             self.tlog: Path | None = None
             self.truth: TruthCsv | None = None
             if opts.log_dir is not None:
@@ -171,12 +161,35 @@ class BuiltinVehicle:
             self.truth.close()
 
 
-def _link(name: str, bind: tuple[str, int], remote: tuple[str, int], index: int, what: str) -> UdpLink:
+def open_links(opts: RunOptions, index: int) -> list[UdpLink]:
+    """Vehicle `index`'s ground-station and API links, bound as PX4 SITL binds them; a taken port
+    raises PortInUse saying what it is for and how to choose others (docs/running.md §2)."""
+    sysid = index + 1
+    wanted = (
+        (f"gcs{sysid}", bind_port(opts.gcs_bind_port, index), opts.gcs, "ground-station"),
+        (f"api{sysid}", bind_port(opts.api_bind_port, index), (opts.api[0], opts.api[1] + index), "API"),
+    )
+    links: list[UdpLink] = []
     try:
-        return UdpLink(name, bind, remote)
-    except PortInUse as e:
-        purpose = f"the {what} link of vehicle {index + 1}, sending to {remote[0]}:{remote[1]}"
-        raise PortInUse(e.link, e.host, e.port, e.protocol, purpose, BUILTIN_HINT) from None
+        for name, port, remote, what in wanted:
+            try:
+                links.append(UdpLink(name, (opts.bind, port), remote))
+            except PortInUse as e:
+                purpose = f"the {what} link of vehicle {sysid}, sending to {remote[0]}:{remote[1]}"
+                raise PortInUse(e.link, e.host, e.port, e.protocol, purpose, BUILTIN_HINT) from None
+    except BaseException:
+        for link in links:
+            link.close()
+        raise
+    return links
+
+
+def check_ports(opts: RunOptions) -> None:
+    """Raise PortInUse now if a link of any of opts' vehicles could not bind (before worker
+    processes start, so that none flies and the error comes once)."""
+    for i in range(opts.instances):
+        for link in open_links(opts, i):
+            link.close()
 
 
 def build_vehicle(opts: RunOptions, index: int = 0) -> BuiltinVehicle:

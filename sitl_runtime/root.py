@@ -27,7 +27,7 @@ from sitl import Airframe
 from sitl.clock import Pacer
 from sitl.loop import run_loop
 
-from .builtin import BuiltinPart, build_vehicle
+from .builtin import BuiltinPart, build_vehicle, check_ports
 from .options import RunOptions
 from .processes import process_count, run_in_processes, speed_text
 
@@ -119,6 +119,7 @@ def run(opts: RunOptions, setup: Setup | None = None) -> None:
         fly_builtin(opts, range(opts.instances), setup, True)
         return
     Airframe.load(opts.airframe)  # a bad file: one error here rather than one from each process
+    check_ports(opts)  # a taken port: likewise, and before any vehicle flies
     run_in_processes(opts, k, fly_builtin, setup)
 
 
