@@ -1,6 +1,10 @@
 """`sitl run`'s root: build the parts of a RunOptions and drive them with sitl.loop.run_loop
 until stopped (SIGINT, SIGTERM) or opts.duration_s of simulated time.
 
+A vehicle shut down by MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN stops alone (PX4 SITL runs a process
+per vehicle); the run ends, with status 0, once all have (docs/running.md §3). A local port in
+use is an error naming it (sitl_runtime.ports), never a silent fallback.
+
 opts.firmware picks who flies: "builtin" (our autopilot: sitl_runtime.builtin, many vehicles
 split over worker processes by sitl_runtime.processes) or "px4" / "ardupilot" (real SITL
 firmware through the bridges: run_external_firmware).
@@ -23,7 +27,7 @@ from sitl import Airframe
 from sitl.clock import Pacer
 from sitl.loop import run_loop
 
-from .builtin import BuiltinPart, build_vehicle
+from .builtin import BuiltinPart, build_vehicle, check_ports
 from .options import RunOptions
 from .processes import process_count, run_in_processes, speed_text
 
@@ -91,7 +95,8 @@ def fly_builtin(opts: RunOptions, indices: Sequence[int], setup: Setup | None, h
         if finish is not None:
             finish()
     which = "" if header else f"vehicles {run.vehicles[0].index + 1}..{run.vehicles[-1].index + 1} "
-    log.info("%sstopped at t = %.1f s of simulated time", which, run.vehicles[0].sim.t_us * 1e-6)
+    why = " (every vehicle shut down)" if all(v.shut_down for v in run.vehicles) else ""
+    log.info("%sstopped at t = %.1f s of simulated time%s", which, run.part.t_us * 1e-6, why)
 
 
 def run_external_firmware(opts: RunOptions) -> None:
@@ -114,6 +119,7 @@ def run(opts: RunOptions, setup: Setup | None = None) -> None:
         fly_builtin(opts, range(opts.instances), setup, True)
         return
     Airframe.load(opts.airframe)  # a bad file: one error here rather than one from each process
+    check_ports(opts)  # a taken port: likewise, and before any vehicle flies
     run_in_processes(opts, k, fly_builtin, setup)
 
 
