@@ -153,6 +153,14 @@ def build_parser() -> argparse.ArgumentParser:
         "WHAT gps, mag, baro, accel, gyro, imu, motor or motor1..motorN (N rotors); FAULT off, stuck (sensors) "
         "or ok; e.g. gps:off@30 motor2:off@20 (repeat the option for several)",
     )
+    run.add_argument(
+        "--signing-key-file",
+        type=Path,
+        default=None,
+        metavar="FILE",
+        help="MAVLink 2 signing: FILE holds a passphrase, the key is its SHA-256 (as MAVProxy's `signing setup`); "
+        "sets MAV_SIGN_CFG to 1 unless a saved value says otherwise (docs/signing.md)",
+    )
     bench = sub.add_parser("bench", help="print performance figures")
     bench.add_argument("what", choices=["physics", "flight", "link", "scenarios", "campaign"])
     bench.add_argument("--seconds", type=float, default=20.0, help="simulated seconds (physics)")
@@ -330,6 +338,12 @@ def run_options(args: argparse.Namespace) -> RunOptions:
     if args.firmware == "ardupilot" and not 0 <= args.ardupilot_port <= 65535 - 10 * (args.instances - 1):
         raise ValueError(f"--ardupilot-port {args.ardupilot_port} is out of range")
     # ardupilot's --inject is checked before anything binds (ardupilot.instance.motor_injections)
+    if args.signing_key_file is not None:
+        from firmware_bridge.mavlink.signing import read_passphrase
+
+        if args.firmware != "builtin":
+            raise ValueError("--signing-key-file is for the built-in autopilot (PX4 and ArduPilot SITL do their own)")
+        read_passphrase(args.signing_key_file)  # a missing, unreadable or empty file: one clear error now
     return RunOptions(
         airframe=args.airframe,
         home=Home(*args.home) if args.home else Home(),
@@ -352,6 +366,7 @@ def run_options(args: argparse.Namespace) -> RunOptions:
         px4_port=args.px4_port,
         ardupilot_port=args.ardupilot_port,
         inject=tuple(args.inject),
+        signing_key_file=args.signing_key_file,
     )
 
 

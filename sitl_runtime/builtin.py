@@ -22,6 +22,7 @@ from firmware_bridge.autopilot.autopilot import Autopilot
 from firmware_bridge.inject_failure import FaultInjector
 from firmware_bridge.mavlink.link import UdpLink
 from firmware_bridge.mavlink.node import VehicleNode
+from firmware_bridge.mavlink.signing import SIGN_CFG_PARAM, key_from_passphrase, read_passphrase
 from sitl import SensorConfig, Simulation
 from sitl.battery import BatteryConfig
 from sitl.clock import Pacer
@@ -50,6 +51,8 @@ def build_flight(
     sim = build_world(opts.world_spec(), index, sensors=sensors, battery=battery)
     state_dir = opts.state_dir / f"vehicle{index + 1}" if opts.state_dir and opts.instances > 1 else opts.state_dir
     scaled = speed_scaled_timeouts(opts.speed) if opts.scale_timeouts else {}
+    if opts.signing_key_file is not None:  # a key given means enforce it, unless a saved MAV_SIGN_CFG says otherwise
+        scaled = {**scaled, SIGN_CFG_PARAM: 1}  # docs/signing.md §3
     env = sim.environment
     autopilot = Autopilot(
         sim.vehicle.airframe,
@@ -70,6 +73,7 @@ class BuiltinVehicle:
         self.index = index
         sysid = 1 + index
         self.sim, self.autopilot = build_flight(opts, index)
+        key = key_from_passphrase(read_passphrase(opts.signing_key_file)) if opts.signing_key_file else None
         links = [
             UdpLink(f"gcs{sysid}", (opts.bind, bind_port(opts.gcs_bind_port, index)), opts.gcs),
             UdpLink(
@@ -83,7 +87,15 @@ class BuiltinVehicle:
             tlog, truth = log_paths(opts.log_dir, index)
             self.truth = TruthCsv(truth, self.sim.vehicle.airframe.num_rotors)
         try:
-            self.node = VehicleNode(self.autopilot, links, sysid=sysid, faults=FaultInjector(self.sim), tlog=tlog)
+            self.node = VehicleNode(
+                self.autopilot,
+                links,
+                sysid=sysid,
+                faults=FaultInjector(self.sim),
+                tlog=tlog,
+                signing_key=key,
+                state_dir=self.autopilot.state_dir,
+            )
         except BaseException:
             for link in links:
                 link.close()

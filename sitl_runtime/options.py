@@ -53,6 +53,7 @@ class RunOptions:
     px4_port: int = 4560  # --firmware px4: instance i listens for PX4 on TCP px4_port + i
     ardupilot_port: int = 9002  # --firmware ardupilot: instance i listens for ArduPilot on UDP ardupilot_port + 10 i
     inject: tuple[str, ...] = ()  # --firmware px4/ardupilot: failures WHAT:FAULT@S (firmware_bridge.external)
+    signing_key_file: Path | None = None  # a passphrase: MAVLink 2 signing with its SHA-256 (docs/signing.md)
 
     def world_spec(self) -> WorldSpec:
         """What every vehicle's world of this run is made of (sitl.world.build_world)."""

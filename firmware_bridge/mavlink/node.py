@@ -6,6 +6,11 @@ protocol timeouts, the autopilot's events). Every message in and out can be writ
 a .tlog (8-byte big-endian microseconds since the epoch, then the raw frame, as
 pymavlink's tools and QGroundControl's replay read it). Nothing from the network can
 raise out of here: a bad datagram is logged and dropped.
+
+Signing (docs/signing.md) lives here and in signing.py, below the services: one pymavlink
+MAVLinkSigning shared by the encoder and every decoder, SETUP_SIGNING handled by the node.
+MAVLink 1 peers (docs/signing.md §7): a peer heard only in MAVLink 1 gets what we send to it
+packed as MAVLink 1 (messages with ids above 255 skipped) until it sends a MAVLink 2 frame.
 """
 
 from __future__ import annotations
@@ -24,9 +29,11 @@ from .services.commands import CommandService
 from .services.mission import MissionService
 from .services.params import ParamService
 from .services.telemetry import TelemetryService
+from .signing import SIGN_CFG_PARAM, Signing, SigningDecoder
 from .tlog import Tlog
 
 log = logging.getLogger(__name__)
+MAX_TRACKED_PEERS = 1024  # peers whose MAVLink version is remembered, before the silent ones are forgotten
 
 
 class VehicleNode:
@@ -38,9 +45,17 @@ class VehicleNode:
         sysid: int = 1,
         faults: FaultInjector | None = None,
         tlog: Path | None = None,
+        signing_key: bytes | None = None,
+        state_dir: Path | None = None,
     ):
+        """signing_key: the 32-byte key (--signing-key-file); state_dir: where a key set by
+        SETUP_SIGNING is kept (docs/signing.md §5)."""
         self.links = links
         self.ctx = NodeContext(new_encoder(sysid), autopilot, sysid=sysid, faults=faults)
+        self.signing = Signing(
+            signing_key, sign_cfg=self._sign_cfg, state_dir=state_dir, sysid=sysid, compid=self.ctx.compid
+        )
+        self.ctx.mav.signing = self.signing.state
         self.telemetry = TelemetryService(self.ctx)
         self.commands = CommandService(self.ctx, telemetry=self.telemetry)
         self.services: list[Service] = [self.telemetry, self.commands, ParamService(self.ctx), MissionService(self.ctx)]
@@ -48,17 +63,23 @@ class VehicleNode:
         for service in self.services:
             for name, handler in service.handlers.items():
                 self.handlers.setdefault(name, []).append(handler)
+        self.handlers.setdefault("SETUP_SIGNING", []).append(self.signing.on_setup_signing)
         self._decoders = {id(link): self._decoder() for link in links}
         self._peer_link: dict[Peer, UdpLink] = {}
         self._tlog = Tlog(tlog) if tlog is not None else None
+        self._v2_peers: set[Peer] = set()  # peers that sent a MAVLink 2 frame: v2 for good
+        self._v1_peers: set[Peer] = set()  # peers heard only in MAVLink 1 so far
         self.rx_count = 0
         self.rx_errors = 0
 
-    @staticmethod
-    def _decoder() -> mavlink.MAVLink:
-        d = mavlink.MAVLink(None)
-        d.robust_parsing = True
-        return d
+    def _decoder(self) -> mavlink.MAVLink:
+        return SigningDecoder(self.signing)
+
+    def _sign_cfg(self) -> float:
+        try:
+            return self.ctx.autopilot.params.get(SIGN_CFG_PARAM)
+        except KeyError:  # a parameter table without it: signing is optional
+            return 0
 
     # ------------------------------------------------------------------ incoming
     def poll(self, t_us: int, links: list[UdpLink] | None = None) -> None:
@@ -89,6 +110,8 @@ class VehicleNode:
                 continue
             if msg.get_srcSystem() == self.ctx.sysid and msg.get_srcComponent() == self.ctx.compid:
                 continue  # our own messages echoed back
+            if addr not in self._v2_peers:
+                self._note_version(msg, addr)
             self.rx_count += 1
             self._log(msg.get_msgbuf())
             for handler in self.handlers.get(kind, ()):
@@ -96,6 +119,28 @@ class VehicleNode:
                     handler(msg, addr, t_us)
                 except Exception:  # a handler bug must not take the vehicle down
                     log.exception("handler for %s failed", kind)
+
+    def _note_version(self, msg: Any, addr: Peer) -> None:
+        """Track the peer's MAVLink version (docs/signing.md §7): v1 until it sends v2, as PX4."""
+        if msg.get_msgbuf()[0] == mavlink.PROTOCOL_MARKER_V1:
+            if addr not in self._v1_peers:
+                if len(self._v1_peers) >= MAX_TRACKED_PEERS:
+                    self._v1_peers &= {p for link in self.links for p in link.peers()}
+                self._v1_peers.add(addr)
+                log.info("%s speaks MAVLink 1: answering it in MAVLink 1 until it sends MAVLink 2", addr)
+        else:
+            if len(self._v2_peers) >= MAX_TRACKED_PEERS:  # many short-lived peers: keep the live ones
+                live = {p for link in self.links for p in link.peers()}
+                self._v2_peers &= live
+                self._v1_peers &= live
+            self._v2_peers.add(addr)
+            if addr in self._v1_peers:
+                self._v1_peers.discard(addr)
+                log.info("%s now speaks MAVLink 2: answering it in MAVLink 2", addr)
+
+    def peer_speaks_v1(self, addr: Peer) -> bool:
+        """Whether what we send to `addr` is packed as MAVLink 1."""
+        return addr in self._v1_peers
 
     # ------------------------------------------------------------------ outgoing
     def tick(self, t_us: int) -> None:
@@ -124,7 +169,9 @@ class VehicleNode:
                 log.exception("could not pack %s", msg.get_type())
                 continue
             self._log(frame)
-            if to is None:
+            if self._v1_peers:  # someone speaks MAVLink 1: per peer (else pack once for all)
+                self._send_by_version(msg, frame, to)
+            elif to is None:
                 for link in self.links:
                     link.send(frame)
             else:
@@ -134,6 +181,31 @@ class VehicleNode:
                 else:
                     for link in self.links:
                         link.send(frame, to)
+
+    def _send_by_version(self, msg: Any, frame: bytes, to: Peer | None) -> None:
+        """Send `frame` (MAVLink 2) to v2 peers and a MAVLink 1 packing of `msg` to v1 peers; a
+        message with an id above 255 has no MAVLink 1 form and is skipped for them."""
+        v1: bytes | None = None
+        v1_tried = False
+        v1_peers = self._v1_peers
+        if to is None:
+            targets = [(link, peer) for link in self.links for peer in link.peers()]
+        else:
+            peer_link = self._peer_link.get(to)
+            targets = [(peer_link, to)] if peer_link is not None else [(link, to) for link in self.links]
+        for link, peer in targets:
+            if peer not in v1_peers:
+                link.send(frame, peer)
+                continue
+            if not v1_tried:
+                v1_tried = True
+                if msg.get_msgId() <= 255:
+                    try:
+                        v1 = msg.pack(self.ctx.mav, force_mavlink1=True)
+                    except Exception:
+                        log.exception("could not pack %s as MAVLink 1", msg.get_type())
+            if v1 is not None:
+                link.send(v1, peer)
 
     def _log(self, frame: bytes) -> None:
         if self._tlog is not None:
