@@ -11,6 +11,8 @@ the address a request came from). Everything runs in simulated time that the tes
 from __future__ import annotations
 
 import socket
+import threading
+import time
 from pathlib import Path
 from typing import Any
 
@@ -107,11 +109,19 @@ class Client:
 class Bench:
     """One built-in vehicle (sysid 1) on ephemeral ports whose broadcasts go to `gcs`'s socket."""
 
-    def __init__(self, tmp_path: Path, *, key_file: Path | None = None, state_dir: Path | None = None):
-        self.gcs_sock = free_udp_socket()
+    def __init__(
+        self,
+        tmp_path: Path,
+        *,
+        key_file: Path | None = None,
+        state_dir: Path | None = None,
+        gcs: tuple[str, int] | None = None,
+    ):
+        """gcs: where the vehicle broadcasts (default: a socket of ours that `client()` hands out)."""
+        self.gcs_sock: socket.socket | None = free_udp_socket() if gcs is None else None
         self._api_sink = free_udp_socket()  # the API link's remote: a port nobody reads, never 14540
         opts = RunOptions(
-            gcs=self.gcs_sock.getsockname(),
+            gcs=gcs or self.gcs_sock.getsockname(),
             api=self._api_sink.getsockname(),
             gcs_bind_port=0,
             api_bind_port=0,
@@ -130,6 +140,21 @@ class Bench:
         """A client on the socket the vehicle broadcasts to (the first one only) or its own."""
         sock, self.gcs_sock = self.gcs_sock, None
         return Client(self.addr, sock=sock, **kw)
+
+    def run_in_background(self, stop: threading.Event) -> threading.Thread:
+        """Fly on a thread at about real time until `stop` is set (for clients in other processes)."""
+
+        def loop() -> None:
+            period_s = CONTROL_PERIOD_US / 1e6
+            next_s = time.monotonic()
+            while not stop.is_set():
+                self.pump(1)
+                next_s += period_s
+                time.sleep(max(0.0, next_s - time.monotonic()))
+
+        t = threading.Thread(target=loop, daemon=True, name="vehicle")
+        t.start()
+        return t
 
     def pump(self, ticks: int = 5) -> None:
         v = self.vehicle
