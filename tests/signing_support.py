@@ -69,6 +69,7 @@ class Client:
                 self.dec.signing.allow_unsigned_callback = lambda mav, msg_id: True
         self.msgs: list[Any] = []
         self.frames: list[bytes] = []  # every datagram received, raw
+        self.heard_from: tuple[str, int] | None = None  # where the last datagram came from
         self.bad = 0
 
     def send(self, msg: Any) -> bytes:
@@ -85,7 +86,7 @@ class Client:
     def drain(self) -> None:
         while True:
             try:
-                data, _ = self.sock.recvfrom(65535)
+                data, self.heard_from = self.sock.recvfrom(65535)
             except BlockingIOError:
                 return
             self.frames.append(data)

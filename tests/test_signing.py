@@ -279,3 +279,35 @@ def test_the_passphrase_file_gives_the_key_mavproxy_would_use(tmp_path):
         assert b.node.signing.state.secret_key == key_from_passphrase(PASSPHRASE)
     finally:
         b.close()
+
+
+def test_sitl_run_with_a_key_file_signs_and_drops_unsigned_commands(tmp_path):
+    """The whole path: `sitl run --signing-key-file` as a process, a ground station on its port."""
+    import time
+
+    from fake_qgc import VehicleProcess
+
+    vehicle = VehicleProcess("--signing-key-file", str(key_file(tmp_path)))
+    try:
+        vehicle.gcs_sock.setblocking(False)
+        gcs = Client(("127.0.0.1", 0), key=KEY, sock=vehicle.gcs_sock)
+        deadline = time.monotonic() + 30
+        while not gcs.take("HEARTBEAT") and time.monotonic() < deadline:  # verified with the key
+            time.sleep(0.05)
+        assert gcs.heard_from is not None, "no heartbeat that verifies with the key"
+        gcs.vehicle_addr = gcs.heard_from  # as QGroundControl learns the vehicle
+        stranger = Client(gcs.vehicle_addr)
+        stranger.arm()
+        time.sleep(1.0)
+        assert acks(stranger, 400) == []
+        gcs.arm()
+        deadline = time.monotonic() + 10
+        results: list[int] = []
+        while not results and time.monotonic() < deadline:
+            time.sleep(0.05)
+            results = acks(gcs, 400)
+        assert results == [mavlink.MAV_RESULT_ACCEPTED] and gcs.bad == 0
+        assert "MAV_SIGN_CFG 1" in vehicle.log()
+    finally:
+        vehicle.stop()
+        vehicle.cleanup()
