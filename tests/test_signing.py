@@ -246,6 +246,20 @@ def test_a_key_set_by_setup_signing_is_stored_0600_and_reloads_after_restart(tmp
         b.close()
 
 
+def test_a_restart_signs_after_the_timestamps_it_already_used(tmp_path):
+    state = tmp_path / "state"
+    b = Bench(tmp_path, state_dir=state)
+    setup_signing(Client(b.addr), KEY, wall_timestamp() + 10**9)  # far ahead of the wall clock
+    b.pump(300)
+    reached = b.node.signing.state.timestamp
+    b.close()
+    b = Bench(tmp_path, state_dir=state)
+    try:
+        assert b.node.signing.state.timestamp >= reached > wall_timestamp()
+    finally:
+        b.close()
+
+
 def test_the_command_line_key_wins_over_a_stored_one(tmp_path):
     state = tmp_path / "state"
     b = Bench(tmp_path, state_dir=state)

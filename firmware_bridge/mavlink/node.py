@@ -212,6 +212,7 @@ class VehicleNode:
             self._tlog.write(frame)
 
     def close(self) -> None:
+        self.signing.close()
         if self._tlog is not None:
             self._tlog.close()
             self._tlog = None

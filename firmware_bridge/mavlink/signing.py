@@ -192,6 +192,7 @@ class Signing:
         self.failure = ""  # why the last signed frame failed its check: "replay", "bad_signature" or ""
         self._counts = dict.fromkeys(SigningCounters.__dataclass_fields__, 0)
         self._logged_at = 0.0
+        self._stored = False  # whether the key in force is the state dir's (then close() keeps its timestamp)
         stored = self._file.load() if self._file is not None else None
         if key is not None:
             if stored is not None and stored[0] != key:
@@ -200,6 +201,7 @@ class Signing:
             log.info("signing: key from --signing-key-file; %s", self._mode_text())
         elif stored is not None:
             self._set(stored[0], max(stored[1], wall_timestamp()), persist=False)
+            self._stored = True
             log.info("signing: key loaded from %s; %s", self._file and self._file.path, self._mode_text())
 
     # ------------------------------------------------------------------ state
@@ -226,6 +228,7 @@ class Signing:
         s.sign_outgoing = key is not None
         s.stream_timestamps.clear()  # a new key starts new streams; old-key frames fail anyway
         if persist and self._file is not None:
+            self._stored = key is not None
             try:
                 if key is None:
                     self._file.remove()
@@ -233,6 +236,16 @@ class Signing:
                     self._file.save(key, timestamp)
             except OSError as e:
                 log.error("signing: could not store the key in %s: %s", self._file.path, e)
+
+    def close(self) -> None:
+        """Keep the stored key's timestamp where signing got to, so that a restart never signs
+        with a timestamp a peer has already seen (we may run ahead of the wall clock)."""
+        key = self.state.secret_key
+        if self._stored and self._file is not None and key is not None:
+            try:
+                self._file.save(key, self.state.timestamp)
+            except OSError as e:
+                log.error("signing: could not store the timestamp in %s: %s", self._file.path, e)
 
     def _mode_text(self) -> str:
         cfg = int(self._sign_cfg())
