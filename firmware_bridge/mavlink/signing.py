@@ -191,7 +191,7 @@ class Signing:
         self.sysid, self.compid = sysid, compid
         self.failure = ""  # why the last signed frame failed its check: "replay", "bad_signature" or ""
         self._counts = dict.fromkeys(SigningCounters.__dataclass_fields__, 0)
-        self._logged_at = 0.0
+        self._logged_at = self._setup_logged_at = -LOG_EVERY_S
         self._stored = False  # whether the key in force is the state dir's (then close() keeps its timestamp)
         stored = self._file.load() if self._file is not None else None
         if key is not None:
@@ -287,7 +287,14 @@ class Signing:
             return
         if self.enabled and not msg.get_signed():
             self._counts["setup_refused"] += 1
-            log.warning("signing: SETUP_SIGNING from %s ignored: not signed with the current key", peer)
+            now = time.monotonic()
+            if now - self._setup_logged_at >= LOG_EVERY_S:  # a flood of them must not flood the log
+                self._setup_logged_at = now
+                log.warning(
+                    "signing: SETUP_SIGNING from %s ignored: not signed with the current key (%d so far)",
+                    peer,
+                    self._counts["setup_refused"],
+                )
             return
         key = bytes(int(b) & 0xFF for b in msg.secret_key).ljust(KEY_LENGTH, b"\0")[:KEY_LENGTH]
         timestamp = int(msg.initial_timestamp)
