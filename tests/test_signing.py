@@ -8,12 +8,14 @@ import stat
 import struct
 import subprocess
 import sys
+import time
 
 import pytest
 from pymavlink.dialects.v20 import common as mavlink
 
 from firmware_bridge.mavlink.signing import (
     KEY_FILE_NAME,
+    LOG_EVERY_S,
     SigningKeyError,
     key_from_passphrase,
     read_passphrase,
@@ -145,6 +147,20 @@ def test_a_frame_accepted_on_one_link_cannot_be_replayed_on_the_other(bench):
     bench.pump(10)
     assert acks(gcs, REQUEST_MESSAGE) == []
     assert bench.node.signing.counters().rejected_replay == 1
+
+
+def test_a_flood_of_unsigned_commands_is_counted_and_logged_once(bench, caplog):
+    stranger = Client(bench.addr)
+    started = time.monotonic()
+    for _ in range(20):  # in bursts the socket's receive buffer holds
+        for _ in range(10):
+            stranger.arm()
+            setup_signing(stranger, OTHER_KEY)
+        bench.pump(2)
+    assert bench.node.signing.counters().rejected_unsigned == 400 and not bench.armed
+    warnings = [r for r in caplog.records if r.name.endswith("signing") and r.levelname == "WARNING"]
+    allowed = 1 + int((time.monotonic() - started) / LOG_EVERY_S)  # one per LOG_EVERY_S of wall time
+    assert 1 <= len(warnings) <= allowed, [r.getMessage() for r in warnings]
 
 
 def test_heartbeats_pass_unsigned(bench):
@@ -297,8 +313,6 @@ def test_the_passphrase_file_gives_the_key_mavproxy_would_use(tmp_path):
 
 def test_sitl_run_with_a_key_file_signs_and_drops_unsigned_commands(tmp_path):
     """The whole path: `sitl run --signing-key-file` as a process, a ground station on its port."""
-    import time
-
     from fake_qgc import VehicleProcess
 
     vehicle = VehicleProcess("--signing-key-file", str(key_file(tmp_path)))
