@@ -200,7 +200,7 @@ def test_setup_signing_signed_with_the_current_key_changes_the_key(bench):
     assert acks(new, 400) == [mavlink.MAV_RESULT_ACCEPTED] and new.bad == 0
 
 
-def test_setup_signing_with_an_unsigned_message_when_signing_is_enforced_is_dropped_before(bench):
+def test_an_unsigned_setup_signing_under_enforced_signing_is_dropped_as_any_unsigned_message(bench):
     setup_signing(Client(bench.addr), bytes(32), 0)  # even the disabling form
     bench.pump(5)
     assert bench.node.signing.enabled and bench.node.signing.counters().rejected_unsigned == 1
@@ -339,3 +339,23 @@ def test_sitl_run_with_a_key_file_signs_and_drops_unsigned_commands(tmp_path):
     finally:
         vehicle.stop()
         vehicle.cleanup()
+
+
+def test_a_saved_mav_sign_cfg_wins_over_the_key_files_default(tmp_path):
+    state = tmp_path / "state"
+    b = Bench(tmp_path, key_file=key_file(tmp_path), state_dir=state)
+    gcs = b.client(key=KEY)
+    gcs.send(gcs.mav.param_set_encode(1, 1, b"MAV_SIGN_CFG", struct.unpack("<f", struct.pack("<i", 0))[0], 6))
+    b.pump(10)
+    assert b.vehicle.autopilot.params.get("MAV_SIGN_CFG") == 0
+    b.close()
+    b = Bench(tmp_path, key_file=key_file(tmp_path), state_dir=state)
+    try:
+        assert b.vehicle.autopilot.params.get("MAV_SIGN_CFG") == 0
+        stranger = Client(b.addr)  # signing optional again: unsigned commands obeyed, replies signed
+        stranger.arm()
+        b.pump(10)
+        (ack,) = stranger.take("COMMAND_ACK")
+        assert ack.result == mavlink.MAV_RESULT_ACCEPTED and ack.get_msgbuf()[2] & mavlink.MAVLINK_IFLAG_SIGNED
+    finally:
+        b.close()
