@@ -23,6 +23,7 @@ from firmware_bridge.autopilot.autopilot import Autopilot
 from firmware_bridge.inject_failure import FaultInjector
 from firmware_bridge.mavlink.link import PortInUse, UdpLink
 from firmware_bridge.mavlink.node import VehicleNode
+from firmware_bridge.mavlink.signing import SIGN_CFG_PARAM, key_from_passphrase, read_passphrase
 from firmware_bridge.params import ParamStore
 from sitl import SensorConfig, Simulation
 from sitl.battery import BatteryConfig
@@ -57,6 +58,8 @@ def build_flight(
     sim = build_world(opts.world_spec(), index, sensors=sensors, battery=battery)
     state_dir = opts.state_dir / f"vehicle{index + 1}" if opts.state_dir and opts.instances > 1 else opts.state_dir
     scaled = speed_scaled_timeouts(opts.speed) if opts.scale_timeouts else {}
+    if opts.signing_key_file is not None:  # a key given means enforce it, unless a saved MAV_SIGN_CFG says otherwise
+        scaled = {**scaled, SIGN_CFG_PARAM: 1}  # docs/signing.md §3
     env = sim.environment
     autopilot = Autopilot(
         sim.vehicle.airframe,
@@ -98,6 +101,10 @@ class BuiltinVehicle:
         self.pending: str | None = None  # "reboot" / "shutdown", done at the next tick
         self.shut_down = False
         self.sim, self.autopilot = build_flight(opts, index)
+        # docs/signing.md: the key given on the command line (a reboot keeps the one in use)
+        self.signing_key = (
+            key_from_passphrase(read_passphrase(opts.signing_key_file)) if opts.signing_key_file else None
+        )
         self.links = open_links(opts, index)
         try:
             self.tlog: Path | None = None
@@ -113,7 +120,15 @@ class BuiltinVehicle:
             raise
 
     def _new_node(self) -> VehicleNode:
-        node = VehicleNode(self.autopilot, self.links, sysid=self.sysid, faults=FaultInjector(self.sim), tlog=self.tlog)
+        node = VehicleNode(
+            self.autopilot,
+            self.links,
+            sysid=self.sysid,
+            faults=FaultInjector(self.sim),
+            tlog=self.tlog,
+            signing_key=self.signing_key,
+            state_dir=self.autopilot.state_dir,
+        )
         node.commands.on_reboot = self.request_reboot
         node.commands.on_shutdown = self.request_shutdown
         return node
@@ -134,6 +149,8 @@ class BuiltinVehicle:
             if items:
                 self.autopilot.upload(items, kind)
         node = self.node
+        if self.signing_key is None and old.state_dir is None:  # a key set by SETUP_SIGNING: kept in memory
+            self.signing_key = node.signing.state.secret_key
         node.links = []  # the sockets stay: only its tlog closes
         node.close()
         self.node = self._new_node()
