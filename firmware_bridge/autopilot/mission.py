@@ -3,13 +3,13 @@
 The names live in four modules, one job each, and are all importable from here:
   mission_items   protocol numbers, what each command does in a mission (`handling`), MissionItem
   mission_fence   fence geometry: FencePolygon, FenceCircle, `fence_shapes`
-  mission_check   upload validation (`validate_mission`, `check_mission`) and `Mission` (DO_JUMPs)
+  mission_check   upload validation (`validate_mission`, `check_mission`, `limit_problems`) and `Mission`
   mission_plan    QGroundControl .plan files: `parse_plan`, `to_plan`, PlanFile, PlanError
 """
 
 from __future__ import annotations
 
-from .mission_check import Mission, check_mission, is_whole, validate_mission
+from .mission_check import Mission, check_mission, is_whole, limit_problems, validate_mission
 from .mission_fence import FenceCircle, FencePolygon, FenceShape, fence_shapes, scan_fence
 from .mission_items import (
     ACCEPTED,
@@ -164,4 +164,5 @@ __all__ = [
     "scan_fence",
     "to_plan",
     "validate_mission",
+    "limit_problems",
 ]

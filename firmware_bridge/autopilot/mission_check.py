@@ -1,7 +1,9 @@
 """Upload validation of mission, fence and rally lists (MAV_MISSION_RESULT codes) and DO_JUMP resolution.
 
 `validate_mission` lists every problem, `check_mission` raises the first; `Mission` is a validated
-list that knows its flight order (DO_JUMP as PX4: see mission_items).
+list that knows its flight order (DO_JUMP as PX4: see mission_items). `limit_problems` checks a
+valid list against the limits around home (limits.py, docs/limits.md §3): it needs the vehicle's
+home and parameters, so the mission service calls it at upload, after `validate_mission`.
 """
 
 from __future__ import annotations
@@ -11,8 +13,20 @@ import math
 from collections.abc import Iterator, Mapping, Sequence
 from dataclasses import dataclass
 
+from sitl.geodesy import Home, geodetic_to_ned
+
+from .limits import (
+    MAX_FROM_HOME_M,
+    Envelope,
+    altitude_problem,
+    fence_problem,
+    first_waypoint_problem,
+    horizontal_problem,
+    speed_problem,
+)
 from .mission_fence import FenceShape, fence_shapes, scan_fence
 from .mission_items import (
+    AMSL_FRAMES,
     CONDITION_YAW,
     DO_CHANGE_SPEED,
     DO_JUMP,
@@ -36,6 +50,7 @@ from .mission_items import (
     NAV_DELAY,
     NAV_LAND,
     NAV_LOITER_TIME,
+    NAV_LOITER_UNLIM,
     NAV_TAKEOFF,
     NAV_WAYPOINT,
     NO_SPACE,
@@ -169,6 +184,90 @@ def check_mission(items: Sequence[MissionItem], mission_type: int = MISSION) -> 
     if problems:
         p = problems[0]
         raise MissionError(p.seq, p.result, p.reason)
+
+
+# ---- limits around home (docs/limits.md §3) ----
+_FIRST_WAYPOINT = frozenset({NAV_WAYPOINT, NAV_LOITER_UNLIM, NAV_LOITER_TIME, NAV_LAND})
+
+
+def limit_problems(
+    items: Sequence[MissionItem],
+    mission_type: int,
+    env: Envelope,
+    origin: Home,
+    start_ne: tuple[float, float] | None = None,
+    mis_dist_1wp_m: float = 0.0,
+) -> list[MissionProblem]:
+    """The items of a valid list that lie outside the limits, at most one problem each.
+
+    Every position an item carries is checked against the simulator's envelope around home
+    (`env`; relative altitudes are above home); a mission's positions also against the geofence
+    that `env` holds (DO_SET_HOME aside, as PX4), a DO_CHANGE_SPEED against the speed bound and a
+    fence circle's radius against the distance bound. A mission item at latitude = longitude = 0
+    is flown where the vehicle is and a NAV_TAKEOFF climbs where it stands: only their altitude is
+    checked. The first waypoint (PX4's feasibility check) must be closer than MIS_DIST_1WP to
+    start_ne (the vehicle's position; None: not checked). Codes: a horizontal problem is
+    INVALID_PARAM5_X or INVALID_PARAM6_Y, whichever axis is the farther off; an altitude
+    problem INVALID_PARAM7; a radius or speed the parameter's own."""
+    problems: list[MissionProblem] = []
+    first_done = start_ne is None
+    for it in items:
+        p = _item_limit_problem(it, mission_type, env, origin)
+        if not first_done and mission_type == MISSION and it.command in _FIRST_WAYPOINT and (it.x or it.y):
+            first_done = True
+            assert start_ne is not None
+            n, e, _ = geodetic_to_ned(origin, it.lat_deg, it.lon_deg, origin.alt_m)
+            dn, de = n - start_ne[0], e - start_ne[1]
+            why = first_waypoint_problem(math.hypot(dn, de), mis_dist_1wp_m)
+            if why and p is None:
+                p = MissionProblem(it.seq, _axis_code(dn, de), why)
+        if p is not None:
+            problems.append(p)
+    return problems
+
+
+def _axis_code(dn: float, de: float) -> int:
+    """INVALID_PARAM5_X (latitude) when the north offset is the larger, else INVALID_PARAM6_Y."""
+    code: int = INVALID_PARAM6_Y if abs(de) > abs(dn) else INVALID_PARAM5_X
+    return code
+
+
+def _item_limit_problem(it: MissionItem, mission_type: int, env: Envelope, origin: Home) -> MissionProblem | None:
+    c, s = it.command, it.seq
+    if mission_type == MISSION:
+        if c == DO_CHANGE_SPEED:
+            why = speed_problem(it.param2)
+            return MissionProblem(s, INVALID_PARAM2, why) if why else None
+        if not (c in POSITION_NAV or (c == DO_SET_HOME and it.param1 != 1)):
+            return None
+        horizontal = c != NAV_TAKEOFF and bool(it.x or it.y)
+        has_alt, fence = True, c != DO_SET_HOME
+    elif mission_type == FENCE:
+        if c in FENCE_CIRCLES and not it.param1 <= MAX_FROM_HOME_M:
+            why = f"fence circle radius {it.param1:.6g} m beyond the simulator's {MAX_FROM_HOME_M:.0f} m"
+            return MissionProblem(s, INVALID_PARAM1, why)
+        horizontal, has_alt, fence = True, c not in FENCE_POLYGONS | FENCE_CIRCLES, False
+    else:
+        horizontal, has_alt, fence = True, True, False
+    n, e = env.home_ned[0], env.home_ned[1]
+    if horizontal:
+        n, e, _ = geodetic_to_ned(origin, it.lat_deg, it.lon_deg, origin.alt_m)
+        why = horizontal_problem(env, n, e)
+        if why:
+            return MissionProblem(s, _axis_code(n - env.home_ned[0], e - env.home_ned[1]), why)
+    if not has_alt:
+        return None
+    down = env.origin_alt_m - (it.z if it.frame in AMSL_FRAMES else env.home_alt_m + it.z)
+    why = altitude_problem(env, down)
+    if why:
+        return MissionProblem(s, INVALID_PARAM7, why)
+    if fence:
+        why = fence_problem(env, (n, e, down))
+        if why:
+            level = fence_problem(env, (n, e, env.home_ned[2]))  # the same point at home's altitude
+            code = INVALID_PARAM7 if level is None else _axis_code(n - env.home_ned[0], e - env.home_ned[1])
+            return MissionProblem(s, code, why)
+    return None
 
 
 @dataclass(frozen=True)

@@ -11,6 +11,9 @@ import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 
+from sitl.geodesy import Home, geodetic_to_ned
+
+from .geofence import Zone
 from .mission_items import (
     FENCE_CIRCLE_INCLUSION,
     FENCE_CIRCLES,
@@ -100,3 +103,20 @@ def fence_shapes(items: Sequence[MissionItem]) -> tuple[FenceShape, ...]:
         p = problems[0]
         raise MissionError(p.seq, p.result, p.reason)
     return tuple(shapes)
+
+
+def fence_zones(items: Sequence[MissionItem], origin: Home) -> tuple[Zone, ...]:
+    """The fence items' shapes as geofence zones in local NED (north, east) around the origin,
+    at the origin's altitude (what the geofence tests a position against); MissionError if malformed."""
+    zones = []
+    for s in fence_shapes(items):
+        if isinstance(s, FencePolygon):
+            zones.append(Zone(s.inclusion, tuple(_ne(origin, lat, lon) for lat, lon in s.vertices_deg)))
+        else:
+            zones.append(Zone(s.inclusion, centre=_ne(origin, *s.center_deg), radius_m=s.radius_m))
+    return tuple(zones)
+
+
+def _ne(origin: Home, lat: float, lon: float) -> tuple[float, float]:
+    n, e, _ = geodetic_to_ned(origin, lat, lon, origin.alt_m)
+    return (n, e)

@@ -4,13 +4,13 @@ and the geofence fly them, kept across restarts as a QGroundControl plan in the 
 from __future__ import annotations
 
 import logging
-from collections.abc import Sequence
 from pathlib import Path
 
 from sitl.geodesy import Home, geodetic_to_ned
 
 from .geofence import Zone
-from .mission import FencePolygon, MissionItem, PlanError, PlanFile, fence_shapes, parse_plan, to_plan
+from .mission import MissionItem, PlanError, PlanFile, parse_plan, to_plan
+from .mission_fence import fence_zones
 from .types import Vec3
 
 log = logging.getLogger(__name__)
@@ -31,7 +31,7 @@ class MissionStore:
     def put(self, items: tuple[MissionItem, ...], mission_type: int, home_alt_amsl_m: float) -> None:
         """Replace one list (validated by the caller); relative altitudes are above home."""
         if mission_type == FENCE:
-            self.fence_zones = self._zones(items)
+            self.fence_zones = fence_zones(items, self.origin)
         elif mission_type == RALLY:
             self.rally_ned = tuple(
                 self._ned(i.lat_deg, i.lon_deg, i.z if i.frame in AMSL_FRAMES else home_alt_amsl_m + i.z) for i in items
@@ -65,14 +65,3 @@ class MissionStore:
     def _ned(self, lat: float, lon: float, alt_amsl: float) -> Vec3:
         n, e, d = geodetic_to_ned(self.origin, lat, lon, alt_amsl)
         return (n, e, d)
-
-    def _zones(self, items: Sequence[MissionItem]) -> tuple[Zone, ...]:
-        """mission.fence_shapes in local NED (north, east) at the origin's altitude."""
-        alt = self.origin.alt_m
-        zones = []
-        for s in fence_shapes(items):
-            if isinstance(s, FencePolygon):
-                zones.append(Zone(s.inclusion, tuple(self._ned(lat, lon, alt)[:2] for lat, lon in s.vertices_deg)))
-            else:
-                zones.append(Zone(s.inclusion, centre=self._ned(*s.center_deg, alt)[:2], radius_m=s.radius_m))
-        return tuple(zones)

@@ -56,12 +56,15 @@ class TelemetryRequests(Protocol):
 
 
 class Refuse(Exception):
-    """A command refused before it reached the autopilot: its MAV_RESULT and why."""
+    """A command refused before it reached the autopilot: its MAV_RESULT and why. `announce`:
+    the reason also goes out as a STATUSTEXT (a limit refusal, docs/limits.md §2, as PX4's
+    navigator announces "Reposition is outside geofence"); other refusals are only logged."""
 
-    def __init__(self, result: int, reason: str):
+    def __init__(self, result: int, reason: str, announce: bool = False):
         super().__init__(reason)
         self.result = result
         self.reason = reason
+        self.announce = announce
 
 
 @dataclass(frozen=True)

@@ -19,7 +19,8 @@ Commands (COMMAND_LONG, COMMAND_INT)
   home, GLOBAL_TERRAIN_ALT(_INT) (10, 11) above the terrain, which is flat at the origin's
   altitude in this simulator. COMMAND_LONG carries degrees in p5/p6 and AMSL in p7.
 - The vehicle-side answers are the Autopilot's ``Result`` (its reason is already queued as a
-  STATUSTEXT event by the autopilot); refusals decided here are logged.
+  STATUSTEXT event by the autopilot); refusals decided here are logged, and a target outside
+  the limits (docs/limits.md §2) is also announced as a STATUSTEXT, queued as the autopilot's are.
 
 Per command (PX4 behaviour unless a "choice" is noted in the method's docstring); the
 navigation commands (takeoff, land, RTL, reposition, orbit, speed, home, mission start /
@@ -45,7 +46,7 @@ from typing import Any
 from pymavlink.dialects.v20 import common as mavlink
 
 from ...autopilot.api import AutopilotApi
-from ...autopilot.events import Event
+from ...autopilot.events import Event, StatusText
 from ...autopilot.modes import Mode, UnknownMode, UnsupportedMode
 from ..context import NodeContext, Peer
 from .command_params import (
@@ -110,7 +111,7 @@ class CommandService:
         self.on_shutdown: Callable[[], None] | None = None
         self.actuator_set: dict[int, float] = {}  # DO_SET_ACTUATOR values by 0-based actuator index
         self._logged: dict[str, int] = {}
-        inputs = SetpointInputs(ctx, self._for_us, self._log_refusal)
+        self.setpoints = inputs = SetpointInputs(ctx, self._for_us, self._log_refusal)
         nav = NavCommands(ctx)
         self.handlers: dict[str, Callable[[Any, Peer, int], None]] = {
             "COMMAND_LONG": self._guard(self._on_command_long),
@@ -239,6 +240,8 @@ class CommandService:
                 result, reason = handler(cmd)
         except Refuse as r:
             result, reason = r.result, r.reason
+            if r.announce:
+                self.ap.events.append(StatusText(mavlink.MAV_SEVERITY_CRITICAL, reason))
         except Exception:
             logger.exception("command %d failed", command)
             result, reason = FAILED, "internal error"

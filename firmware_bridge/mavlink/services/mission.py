@@ -12,7 +12,8 @@ Upload (GCS -> vehicle), mission_type 0 mission, 1 fence, 2 rally:
   requested is ignored and the request is repeated every RETRY_US (250 ms, PX4); after
   TIMEOUT_US (5 s, PX4) without a message from the sender the upload is dropped with a
   STATUSTEXT "Operation timeout" (PX4) and a MISSION_ACK OPERATION_CANCELLED (the protocol's
-  cancel; PX4 sends none). When all items are in, `validate_mission` decides: ACK ACCEPTED
+  cancel; PX4 sends none). When all items are in, `validate_mission` and then
+  `limit_problems` (positions around home, the geofence, MIS_DIST_1WP: docs/limits.md §3) decide: ACK ACCEPTED
   and `autopilot.upload` (skipped when the items equal the stored ones, as PX4 skips an
   unchanged CRC), or the first problem's MAV_MISSION_RESULT, a STATUSTEXT with the reason,
   and nothing changes. A new MISSION_COUNT from the same peer restarts its upload from item
@@ -60,6 +61,7 @@ from typing import Any
 from pymavlink.dialects.v20 import common as mavlink
 
 from firmware_bridge.autopilot.events import Event, ItemReached, MissionCurrent, MissionFinished
+from firmware_bridge.autopilot.limits import envelope_of
 from firmware_bridge.autopilot.mission import (
     ACCEPTED,
     ERROR,
@@ -72,6 +74,7 @@ from firmware_bridge.autopilot.mission import (
     UNSUPPORTED_FRAME,
     MissionItem,
     MissionProblem,
+    limit_problems,
     result_name,
     validate_mission,
 )
@@ -332,11 +335,32 @@ class MissionService:
             MissionProblem(s, UNSUPPORTED_FRAME, f"frame {items[s].frame} needs MISSION_ITEM_INT")
             for s in up.float_int_frames
         ]
+        if not problems:
+            problems = self._limit_problems(items, up.mission_type)
         if problems:
             first = min(problems, key=lambda q: q.seq)
             log.info("mission upload (type %d, %d items) refused: %s", up.mission_type, len(items), first)
             return first.result, f"Mission rejected: {first}"
         return self._store(items, up.mission_type), ""
+
+    def _limit_problems(self, items: tuple, mission_type: int) -> list[MissionProblem]:
+        """The items outside the limits around home (docs/limits.md §3): a mission also against
+        the geofence and, from where the vehicle is (home without an estimate), MIS_DIST_1WP."""
+        ap = self.ctx.autopilot
+        start: tuple[float, float] | None = None
+        mis_dist_1wp = 0.0
+        if mission_type == MISSION:
+            est, home = ap.est, ap.home_status()
+            if est is not None and est.local_position_valid:
+                start = (est.position_ned[0], est.position_ned[1])
+            elif home.set:
+                start = (home.position_ned[0], home.position_ned[1])
+            try:
+                mis_dist_1wp = float(ap.param("MIS_DIST_1WP"))
+            except KeyError:
+                pass
+        env = envelope_of(ap, fence=mission_type == MISSION)
+        return limit_problems(items, mission_type, env, ap.origin, start, mis_dist_1wp)
 
     def _store(self, items: tuple, mission_type: int) -> int:
         """Hand a validated list to the autopilot (unchanged lists are left alone, as PX4)."""

@@ -4,18 +4,21 @@ speed, home and mission start / current item (MAV_CMD_NAV_* and their DO_* compa
 They are kept apart from the command service's addressing, ACK and dispatch (commands.py)
 because they alone read positions: COMMAND_INT frames and lat/lon/alt are converted here, once,
 for all of them. Each handler takes a normalised Command and returns (MAV_RESULT, reason), or
-raises Refuse; PX4 behaviour unless a "choice" is noted in its docstring.
+raises Refuse; PX4 behaviour unless a "choice" is noted in its docstring. Every target is
+checked against the limits around home first (autopilot/limits.py, docs/limits.md §2): outside
+them the command is DENIED with the reason, announced as a STATUSTEXT, and nothing changes.
 """
 
 from __future__ import annotations
 
 from pymavlink.dialects.v20 import common as mavlink
 
-from sitl.geodesy import ned_to_geodetic
+from sitl.geodesy import geodetic_to_ned, ned_to_geodetic
 
 from ...autopilot.api import AutopilotApi
+from ...autopilot.limits import envelope_of, position_problem, speed_problem
 from ...autopilot.modes import Mode
-from ...autopilot.types import NAN, EstimatedState
+from ...autopilot.types import NAN, EstimatedState, Vec3
 from ..context import NodeContext
 from .command_params import (
     ACCEPTED,
@@ -73,6 +76,27 @@ class NavCommands:
             raise Refuse(DENIED, f"invalid coordinates {lat:g}, {lon:g}")
         return lat, lon
 
+    def _here_ne(self) -> tuple[float, float]:
+        """Where the vehicle is (north, east m), home without a position estimate."""
+        est = self.ap.est
+        if est is not None and est.local_position_valid:
+            return est.position_ned[0], est.position_ned[1]
+        home = self.ap.home_status().position_ned
+        return home[0], home[1]
+
+    def _within_limits(self, what: str, target_ned: Vec3, fence: bool = False) -> None:
+        """Refuse (DENIED, announced) a target outside the limits around home, and with `fence`
+        outside the geofence when GF_ACTION makes PX4 refuse such targets (docs/limits.md §2)."""
+        why = position_problem(envelope_of(self.ap, fence), target_ned, fence)
+        if why:
+            raise Refuse(DENIED, f"{what} denied: target {why}", announce=True)
+
+    @staticmethod
+    def _speed_within_limits(what: str, speed_m_s: float) -> None:
+        why = speed_problem(speed_m_s)
+        if why:
+            raise Refuse(DENIED, f"{what} denied: {why}", announce=True)
+
     def _estimate(self) -> EstimatedState:
         est = self.ap.est
         if est is None or not est.local_position_valid:
@@ -82,8 +106,12 @@ class NavCommands:
     # ---- commands
     def takeoff(self, cmd: Command) -> tuple[int, str]:
         """p7 (z) AMSL altitude, NaN: MIS_TAKEOFF_ALT above home. p4 yaw and p5/p6 position are
-        not used (the autopilot takes off where it stands, keeping its heading)."""
-        return answer(self.ap.takeoff(self._alt_amsl(cmd)))
+        not used (the autopilot takes off where it stands, keeping its heading). The target, here
+        at that altitude, must be within the limits (not the geofence: PX4 checks no takeoff)."""
+        alt = self._alt_amsl(cmd)
+        target_alt = alt if alt == alt else self._home_alt_amsl() + param_or(self.ap, "MIS_TAKEOFF_ALT", 0.0)
+        self._within_limits("Takeoff", (*self._here_ne(), self.ap.origin.alt_m - target_alt))
+        return answer(self.ap.takeoff(alt))
 
     def land(self, cmd: Command) -> tuple[int, str]:
         """Land at the current position (PX4 "Landing at current position"; p5/p6 ignored)."""
@@ -97,7 +125,8 @@ class NavCommands:
         heading p4 rad (NaN: keep). p2 bit 0 (CHANGE_MODE) switches to Hold; without it the
         command only applies while already in Hold, and other flag bits are UNSUPPORTED (PX4).
         NaN lat/lon keeps the horizontal position, NaN alt the altitude; all of lat, lon, alt
-        and yaw NaN is QGC's "Pause": brake and hold where the vehicle stops (PX4)."""
+        and yaw NaN is QGC's "Pause": brake and hold where the vehicle stops (PX4). The target
+        must be within the limits and the geofence, and the speed within its bound."""
         flags = integer(cmd.p(2), "reposition flags", 0, 2**32 - 1, default=0)
         if flags & ~mavlink.MAV_DO_REPOSITION_FLAGS_CHANGE_MODE:
             raise Refuse(UNSUPPORTED, f"reposition flags {flags:#x} not supported")
@@ -120,18 +149,25 @@ class NavCommands:
                 lat, lon = here_lat, here_lon
             if alt != alt:
                 alt = here_alt
+        self._within_limits("Reposition", geodetic_to_ned(self.ap.origin, lat, lon, alt), fence=True)
         speed = speed if speed == speed and speed > 0 else NAN
+        self._speed_within_limits("Reposition", speed)
         return answer(self.ap.goto(lat, lon, alt, speed, wrap_pi(yaw) if yaw == yaw else NAN))
 
     def orbit(self, cmd: Command) -> tuple[int, str]:
         """DO_ORBIT: p1 radius (sign: + clockwise, NaN default), p2 tangential speed (NaN 1 m/s),
         p3 yaw behaviour 0-4 (NaN or 5 UNCHANGED: MC_ORBIT_YAW_MOD), p5/p6 centre (NaN: here),
         p7 altitude AMSL (NaN: current). As PX4 (and MAVSDK, which sends frame 3 with an AMSL z)
-        the COMMAND_INT frame is not used: z is always AMSL. p4 (orbit count) is ignored."""
+        the COMMAND_INT frame is not used: z is always AMSL. p4 (orbit count) is ignored. The
+        centre must be within the limits and the speed within its bound; within it the speed is
+        clamped to MPC_XY_VEL_MAX, as PX4's orbit task does."""
         radius = finite_or_nan(cmd.p(1), "radius")
         speed = finite_or_nan(cmd.p(2), "velocity")
         clockwise = not (radius == radius and radius < 0)
         speed = speed if speed == speed else DEFAULT_ORBIT_SPEED_M_S
+        self._speed_within_limits("Orbit", speed)
+        vel_max = param_or(self.ap, "MPC_XY_VEL_MAX", speed)
+        speed = max(-vel_max, min(vel_max, speed))
         yaw_mode = integer(
             cmd.p(3),
             "yaw behaviour",
@@ -143,6 +179,8 @@ class NavCommands:
             yaw_mode = int(param_or(self.ap, "MC_ORBIT_YAW_MOD", 0))
         lat, lon = self._lat_lon(cmd)
         alt = finite_or_nan(cmd.p(7), "altitude")
+        n, e = self._here_ne() if lat != lat else geodetic_to_ned(self.ap.origin, lat, lon, self.ap.origin.alt_m)[:2]
+        self._within_limits("Orbit", (n, e, self.ap.origin.alt_m - alt if alt == alt else NAN))
         return answer(
             self.ap.orbit(
                 abs(radius) if radius == radius else NAN, speed if clockwise else -speed, yaw_mode, lat, lon, alt
@@ -165,7 +203,8 @@ class NavCommands:
 
     def set_home(self, cmd: Command) -> tuple[int, str]:
         """DO_SET_HOME: p1 1 = here, else p5/p6/p7 (all needed; COMMAND_INT frames converted).
-        DENIED while COM_HOME_EN is 0 (PX4)."""
+        DENIED while COM_HOME_EN is 0 (PX4). A new home must be within the limits around the
+        current one (choice: PX4 has no such check; a home 1000 km away would make RTL fly there)."""
         if int(param_or(self.ap, "COM_HOME_EN", 1)) == 0:
             raise Refuse(DENIED, "home position disabled (COM_HOME_EN)")
         use_current = finite_or_nan(cmd.p(1), "param1")
@@ -175,6 +214,7 @@ class NavCommands:
         alt = self._alt_amsl(cmd)
         if not (lat == lat and alt == alt):
             raise Refuse(DENIED, "home position needs latitude, longitude and altitude")
+        self._within_limits("Set home", geodetic_to_ned(self.ap.origin, lat, lon, alt))
         return answer(self.ap.set_home(lat, lon, alt))
 
     def mission_start(self, cmd: Command) -> tuple[int, str]:

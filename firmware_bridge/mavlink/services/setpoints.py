@@ -3,11 +3,16 @@ _GLOBAL_INT, SET_ATTITUDE_TARGET and SET_ACTUATOR_CONTROL_TARGET, as PX4's mavli
 reads them, handed to the autopilot as Sticks and setpoints (autopilot/types.py; NED world,
 FRD body, SI units). A setpoint with a NaN or infinite value in a field it asks to be used,
 an unsupported frame or an impossible mask is dropped (logged, at most once per second per
-reason) and nothing changes. The command service puts these handlers in its table.
+reason) and nothing changes. A setpoint out of range (autopilot/limits.py, docs/limits.md §4:
+a position beyond the envelope around home, a velocity, acceleration or angular rate beyond its
+bound) is rejected the same way, counted in `SetpointInputs.out_of_range` and logged with the
+count at most once per second: the autopilot keeps the setpoint it had. The command service puts
+these handlers in its table.
 """
 
 from __future__ import annotations
 
+import logging
 import math
 from collections.abc import Callable
 from typing import Any, cast
@@ -17,10 +22,20 @@ from pymavlink.dialects.v20 import common as mavlink
 from sitl.geodesy import geodetic_to_ned
 from sitl.rotation import quat_rotate
 
+from ...autopilot.limits import (
+    acceleration_problem,
+    altitude_problem,
+    envelope_of,
+    horizontal_problem,
+    rate_problem,
+    velocity_problem,
+)
 from ...autopilot.manual import Sticks
 from ...autopilot.types import NAN, NAN3, ActuatorSetpoint, AttitudeSetpoint, Quat, RateSetpoint, TrajectorySetpoint
 from ..context import NodeContext, Peer
-from .command_params import FRAMES_AMSL, FRAMES_RELATIVE, FRAMES_TERRAIN, wrap_pi
+from .command_params import FRAMES_AMSL, FRAMES_RELATIVE, FRAMES_TERRAIN, LOG_EVERY_US, wrap_pi
+
+logger = logging.getLogger(__name__)
 
 # POSITION_TARGET_TYPEMASK
 PT_X, PT_Y, PT_Z = 1, 2, 4
@@ -41,6 +56,25 @@ class SetpointInputs:
         self.ap = ctx.autopilot
         self.for_us = for_us
         self.log_refusal = log_refusal
+        self.out_of_range = 0  # setpoints rejected as out of range (docs/limits.md §4)
+        self._out_of_range_logged_us: int | None = None
+
+    def _reject(self, kind: str, reason: str, t_us: int) -> None:
+        """An out-of-range setpoint: counted, logged at most once per second, not applied."""
+        self.out_of_range += 1
+        last = self._out_of_range_logged_us
+        if last is None or t_us - last >= LOG_EVERY_US or t_us < last:
+            self._out_of_range_logged_us = t_us
+            logger.warning("%s rejected: %s (%d out-of-range setpoints so far)", kind, reason, self.out_of_range)
+
+    def _trajectory_problem(self, pos: tuple, vel: tuple, acc: tuple, yaw_rate: float) -> str | None:
+        """Why a trajectory setpoint (local NED, NaN: not given) is out of range, or None."""
+        if any(v == v for v in pos):
+            env = envelope_of(self.ap, fence=False)
+            why = horizontal_problem(env, pos[0], pos[1]) or altitude_problem(env, pos[2])
+            if why:
+                return f"position {why}"
+        return velocity_problem(vel) or acceleration_problem(acc) or rate_problem((yaw_rate,), "yaw rate")
 
     def on_manual_control(self, msg: Any, peer: Peer, t_us: int) -> None:
         """x pitch, y roll, r yaw in [-1000, 1000] -> [-1, 1]; z throttle [0, 1000] -> [0, 1].
@@ -98,7 +132,7 @@ class SetpointInputs:
                     acc = tuple(quat_rotate(est.quaternion, acc))
             else:
                 return self.log_refusal(kind, f"frame {frame} not supported", t_us)
-            self._trajectory(mask, pos, vel, acc, msg)
+            self._trajectory(kind, t_us, mask, pos, vel, acc, msg)
         except ValueError as e:
             self.log_refusal(kind, str(e), t_us)
 
@@ -131,17 +165,20 @@ class SetpointInputs:
                 pos = cast("tuple[float, float, float]", tuple(geodetic_to_ned(self.ap.origin, lat, lon, amsl)))
             vel = self._masked(mask, (PT_VX, PT_VY, PT_VZ), (msg.vx, msg.vy, msg.vz))
             acc = self._masked(mask, (PT_AX, PT_AY, PT_AZ), (msg.afx, msg.afy, msg.afz))
-            self._trajectory(mask, pos, vel, acc, msg)
+            self._trajectory(kind, t_us, mask, pos, vel, acc, msg)
         except ValueError as e:
             self.log_refusal(kind, str(e), t_us)
 
-    def _trajectory(self, mask: int, pos: tuple, vel: tuple, acc: tuple, msg: Any) -> None:
+    def _trajectory(self, kind: str, t_us: int, mask: int, pos: tuple, vel: tuple, acc: tuple, msg: Any) -> None:
         yaw, yaw_rate = self._masked(mask, (PT_YAW, PT_YAW_RATE, 0), (msg.yaw, msg.yaw_rate, 0.0))[:2]
         has_acc = any(v == v for v in acc)
         if has_acc and mask & PT_FORCE:
             raise ValueError("force setpoints not supported")
         if not (has_acc or any(v == v for v in pos) or any(v == v for v in vel)):
             raise ValueError("no position, velocity or acceleration")
+        why = self._trajectory_problem(pos, vel, acc, yaw_rate)
+        if why:
+            return self._reject(kind, why, t_us)
         self.ap.offboard_setpoint(
             TrajectorySetpoint(
                 position_ned=pos,
@@ -177,6 +214,9 @@ class SetpointInputs:
             ff = 0.0 if mask & AT_YAW_RATE else rates[2]
             if not math.isfinite(ff):
                 return self.log_refusal(kind, "NaN or infinite yaw rate", t_us)
+            why = rate_problem((ff,), "yaw rate")
+            if why:
+                return self._reject(kind, why, t_us)
             self.ap.offboard_setpoint(AttitudeSetpoint(cast("Quat", tuple(v / norm for v in q)), thrust, ff))
             return
         if mask & (AT_ROLL_RATE | AT_PITCH_RATE):
@@ -184,6 +224,9 @@ class SetpointInputs:
         rate = (rates[0], rates[1], 0.0 if mask & AT_YAW_RATE else rates[2])
         if not all(math.isfinite(v) for v in rate):
             return self.log_refusal(kind, "NaN or infinite body rate", t_us)
+        why = rate_problem(rate)
+        if why:
+            return self._reject(kind, why, t_us)
         self.ap.offboard_setpoint(RateSetpoint(rate, thrust))
 
     def on_actuator_control_target(self, msg: Any, peer: Peer, t_us: int) -> None:
