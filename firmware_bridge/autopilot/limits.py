@@ -145,8 +145,9 @@ def first_waypoint_problem(distance_m: float, mis_dist_1wp_m: float) -> str | No
 
 # ---- rates of change
 def _norm(v: Sequence[float]) -> float:
-    """The norm of the given (non-NaN) components; 0 when none is given."""
-    return math.sqrt(sum(x * x for x in v if x == x))
+    """The norm of a 3-vector's given (non-NaN) components; 0 when none is given."""
+    x, y, z = v[0], v[1], v[2]
+    return math.hypot(x if x == x else 0.0, y if y == y else 0.0, z if z == z else 0.0)
 
 
 def speed_problem(speed_m_s: float, what: str = "speed") -> str | None:
@@ -169,7 +170,10 @@ def acceleration_problem(acceleration_ned: Sequence[float]) -> str | None:
 
 def rate_problem(rates_rad_s: Sequence[float], what: str = "body rate") -> str | None:
     """Any angular rate component beyond MAX_RATE_RAD_S (NaN: not given)."""
-    worst = max((abs(r) for r in rates_rad_s if r == r), default=0.0)
+    worst = 0.0
+    for r in rates_rad_s:
+        if abs(r) > worst:  # NaN compares False: not given
+            worst = abs(r)
     if not worst <= MAX_RATE_RAD_S:
         return f"{what} {worst:.6g} rad/s beyond the simulator's {MAX_RATE_RAD_S:.4g} rad/s"
     return None

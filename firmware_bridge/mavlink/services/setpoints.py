@@ -23,6 +23,7 @@ from sitl.geodesy import geodetic_to_ned
 from sitl.rotation import quat_rotate
 
 from ...autopilot.limits import (
+    Envelope,
     acceleration_problem,
     altitude_problem,
     envelope_of,
@@ -58,6 +59,8 @@ class SetpointInputs:
         self.log_refusal = log_refusal
         self.out_of_range = 0  # setpoints rejected as out of range (docs/limits.md §4)
         self._out_of_range_logged_us: int | None = None
+        self._envelope_cache: Envelope | None = None
+        self._envelope_us = -1
 
     def _reject(self, kind: str, reason: str, t_us: int) -> None:
         """An out-of-range setpoint: counted, logged at most once per second, not applied."""
@@ -67,10 +70,16 @@ class SetpointInputs:
             self._out_of_range_logged_us = t_us
             logger.warning("%s rejected: %s (%d out-of-range setpoints so far)", kind, reason, self.out_of_range)
 
-    def _trajectory_problem(self, pos: tuple, vel: tuple, acc: tuple, yaw_rate: float) -> str | None:
+    def _envelope(self, t_us: int) -> Envelope:
+        """The envelope around home, built at most once per tick (home moves between ticks only)."""
+        if self._envelope_us != t_us or self._envelope_cache is None:
+            self._envelope_cache, self._envelope_us = envelope_of(self.ap, fence=False), t_us
+        return self._envelope_cache
+
+    def _trajectory_problem(self, t_us: int, pos: tuple, vel: tuple, acc: tuple, yaw_rate: float) -> str | None:
         """Why a trajectory setpoint (local NED, NaN: not given) is out of range, or None."""
-        if any(v == v for v in pos):
-            env = envelope_of(self.ap, fence=False)
+        if pos[0] == pos[0] or pos[1] == pos[1] or pos[2] == pos[2]:
+            env = self._envelope(t_us)
             why = horizontal_problem(env, pos[0], pos[1]) or altitude_problem(env, pos[2])
             if why:
                 return f"position {why}"
@@ -176,7 +185,7 @@ class SetpointInputs:
             raise ValueError("force setpoints not supported")
         if not (has_acc or any(v == v for v in pos) or any(v == v for v in vel)):
             raise ValueError("no position, velocity or acceleration")
-        why = self._trajectory_problem(pos, vel, acc, yaw_rate)
+        why = self._trajectory_problem(t_us, pos, vel, acc, yaw_rate)
         if why:
             return self._reject(kind, why, t_us)
         self.ap.offboard_setpoint(
