@@ -82,6 +82,7 @@ def _build_vehicle(sc: Scenario, gcs_port: int, api_port: int, log_dir: Path | N
         log_dir=log_dir,
         gusts=sc.environment.gusts,
         battery_remaining=sc.vehicle.battery_remaining,
+        battery=sc.vehicle.battery,
     )
     return build_vehicle(opts, 0)
 

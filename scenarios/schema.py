@@ -22,6 +22,7 @@ from sitl.airframe import MAX_ROTORS, MIN_ROTORS, Airframe
 from sitl.geodesy import Home
 from sitl.strict_toml import ConfigError, Table, parse
 from sitl.wind import Gust
+from sitl.world import PACKS
 
 from .expectations import EXPECTS
 from .keys import MODES, REQ, ScenarioError, check_param, read_value
@@ -108,6 +109,7 @@ class VehicleSpec:
     home: Home = field(default_factory=Home)
     params: tuple[tuple[str, float | int], ...] = ()
     battery_remaining: float = 1.0  # the simulated pack's state of charge at the start, (0, 1]
+    battery: str = "sim"  # the pack: "sim" (PX4's simulated, never drops the vehicle) or "real" (docs/battery.md)
 
 
 @dataclass(frozen=True)
@@ -324,11 +326,20 @@ def _scenario(top: Table, source: str, base: Path | None) -> Scenario:
             check_param(p, name, value, name)
             params.append((name, value))
         p.done()
+    battery = v.text("battery", "sim")
+    if battery not in PACKS:
+        raise v.fail("battery", f"expected one of {', '.join(repr(p) for p in PACKS)}, got {battery!r}")
     battery_remaining = v.number("battery_remaining", 1.0)
     if not 0.0 < battery_remaining <= 1.0:
         raise v.fail("battery_remaining", f"expected a state of charge in (0, 1], got {battery_remaining!r}")
+    if battery_remaining != 1.0 and battery != "real":
+        raise v.fail(
+            "battery_remaining",
+            'a part-drained pack needs battery = "real" (the simulated pack is full again at every '
+            "disarm; lower SIM_BAT_MIN_PCT in params to let it drain further)",
+        )
     v.done()
-    vehicle = VehicleSpec(airframe, home, tuple(params), battery_remaining)
+    vehicle = VehicleSpec(airframe, home, tuple(params), battery_remaining, battery)
 
     env = top.table("environment", {})
     steady, gusts = (0.0, 0.0, 0.0), []

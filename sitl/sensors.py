@@ -261,7 +261,19 @@ class EscReading:
     rotor_speeds_rad_s: tuple[float, ...]
 
 
-Reading = ImuReading | MagReading | BaroReading | GpsReading | BatteryReading | EscReading
+@dataclass(frozen=True, slots=True)
+class CrashReading:
+    """The world's report of a crash: a touchdown faster than CRASH_IMPACT_SPEED_M_S or tilted
+    past CRASH_TILT_COS (vehicle.py). No real sensor: it is how the firmware learns that the
+    vehicle hit the ground, to tell its operator (docs/battery.md §3)."""
+
+    t_us: int  # the touchdown
+    impact_speed_m_s: float  # vertical speed into the ground
+    tilt_rad: float  # from level at the touchdown
+    position_ned: Vec3  # where it hit (m)
+
+
+Reading = ImuReading | MagReading | BaroReading | GpsReading | BatteryReading | EscReading | CrashReading
 
 
 # --------------------------------------------------------------------------- suite

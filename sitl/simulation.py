@@ -63,15 +63,18 @@ class Simulation:
         self.firmware: Firmware | None = None
         self._control_period_us = 0
         self._pending: list[Reading] = []
+        self._crashes_told = 0  # vehicle.crashes handed to the firmware so far
 
     def attach(self, firmware: Firmware, control_rate_hz: float = 250.0) -> None:
         """Let firmware fly: it is ticked every control period with the readings since the last,
-        ESC telemetry (each rotor's speed, for its motor failure detector) among them."""
+        ESC telemetry (each rotor's speed, for its motor failure detector) and the world's
+        crash reports (sensors.CrashReading) among them."""
         self._control_period_us = ticks_per(control_rate_hz, self.physics_dt_us, "control rate") * self.physics_dt_us
         self.firmware = firmware
         vehicle = self.vehicle
         self.sensors.attach_esc(lambda: vehicle.state.rotor_speeds)
         self._pending = []
+        self._crashes_told = len(vehicle.crashes)
 
     @property
     def t_us(self) -> int:
@@ -101,6 +104,10 @@ class Simulation:
                 battery = self.vehicle.battery
                 if battery is not None and t % BATTERY_PERIOD_US == 0:
                     self._pending.append(BatteryReading(t, battery.voltage_v, battery.current_a, battery.consumed_mah))
+                crashes = self.vehicle.crashes
+                if len(crashes) > self._crashes_told:  # a crash since the last tick (docs/battery.md §3)
+                    self._pending.extend(crashes[self._crashes_told :])
+                    self._crashes_told = len(crashes)
                 out = fw.tick(t, self._pending, self.truth)
                 self._pending = []
                 if out is not None:

@@ -31,10 +31,12 @@ from .environment import Environment
 from .ground import GROUND_DOWN_M, resolve_ground
 from .noise import RunRandom
 from .rotation import Quat, Vec3, euler_to_quat, quat_to_euler
+from .sensors import CrashReading
+from .sim_battery import SimBattery
 from .wind import WindModel
 
 WIND_UPDATE_US = 10_000  # wind, turbulence and air density refresh at 100 Hz
-CRASH_IMPACT_SPEED_M_S = 4.0  # a touchdown faster than this is a crash
+CRASH_IMPACT_SPEED_M_S = 4.0  # a touchdown faster than this is a crash (docs/battery.md §3)
 CRASH_TILT_COS = 0.5  # ... and so is one tilted more than 60 degrees
 
 
@@ -75,7 +77,9 @@ class Vehicle:
     the mapping; motor_failed has one flag per rotor).
 
     battery=None is an ideal supply; a BatteryConfig (or a Battery, e.g. part-charged) is
-    drained by the rotors' power and scales the motors' speed span (battery.py).
+    drained by the rotors' power and scales the motors' speed span (battery.py); a SimBattery
+    (sim_battery.py) drains by time armed and never touches the motors (docs/battery.md).
+    Every crash touchdown is kept in `crashes` (sensors.CrashReading), in order.
     """
 
     def __init__(
@@ -91,7 +95,7 @@ class Vehicle:
         rotor_speeds: Sequence[float] | None = None,
         seed: int = 0,
         random: RunRandom | None = None,
-        battery: BatteryConfig | Battery | None = None,
+        battery: BatteryConfig | Battery | SimBattery | None = None,
     ):
         self.airframe = airframe
         self.environment = environment if environment is not None else Environment()
@@ -139,6 +143,7 @@ class Vehicle:
         self._touchdowns = 0
         self._last_impact = 0.0
         self._crashed = False
+        self.crashes: list[CrashReading] = []
         # Supply: None is ideal (no sag, no drain); a battery is drained and sags at 100 Hz.
         self.battery = Battery(battery) if isinstance(battery, BatteryConfig) else battery
         self._power_coeff = rotor_power_coefficient(airframe, self.battery.config) if self.battery is not None else 0.0
@@ -222,6 +227,9 @@ class Vehicle:
             r22 = 1 - 2 * (x_new[7] ** 2 + x_new[8] ** 2)  # cos(tilt)
             if res.impact_speed_m_s > CRASH_IMPACT_SPEED_M_S or r22 < CRASH_TILT_COS:
                 self._crashed = True
+                tilt = math.acos(max(-1.0, min(1.0, r22)))
+                at = (x_new[0], x_new[1], GROUND_DOWN_M)
+                self.crashes.append(CrashReading(self.t_us + self._step_us, res.impact_speed_m_s, tilt, at))
         self._x = res.state
         self._on_ground, self._supported = True, res.supported
 

@@ -3,7 +3,8 @@ wind (steady, turbulence, gusts), the sensors, the battery, the seed and the spa
 
 `build_world(spec, index)` is the only place a Simulation is put together from options; the
 composition root gives it a WorldSpec, the built-in autopilot and the firmware bridges get
-the Simulation. Instance i spawns SPAWN_SPACING_M x i metres east of home (as PX4's
+the Simulation. The pack is PX4's simulated one (sim_battery.py) or the physical LiPo
+(battery.py), as spec.battery says: docs/battery.md. Instance i spawns SPAWN_SPACING_M x i metres east of home (as PX4's
 multi-vehicle SITL) with seed spec.seed + i, so instances differ but each is reproducible.
 """
 
@@ -17,10 +18,12 @@ from .battery import Battery, BatteryConfig
 from .environment import Environment
 from .geodesy import Home
 from .sensors import SensorConfig
+from .sim_battery import SimBattery
 from .simulation import Simulation
 from .wind import Gust, WindConfig
 
 SPAWN_SPACING_M = 3.0  # instance i spawns this far east of instance i - 1 (m)
+PACKS = ("sim", "real")  # WorldSpec.battery: PX4's simulated pack, or the physical LiPo
 
 
 @dataclass(frozen=True)
@@ -34,6 +37,11 @@ class WorldSpec:
     turbulence: str | float = "none"  # a named level or a 20 ft wind speed (sitl/wind.py)
     gusts: tuple[Gust, ...] = ()
     battery_remaining: float = 1.0  # the pack's state of charge at the start, (0, 1]
+    battery: str = "sim"  # one of PACKS (docs/battery.md): "sim" never drops the vehicle, "real" can
+
+    def __post_init__(self) -> None:
+        if self.battery not in PACKS:
+            raise ValueError(f"battery must be one of {', '.join(PACKS)}, got {self.battery!r}")
 
 
 def build_world(
@@ -46,14 +54,18 @@ def build_world(
     """The Simulation of instance `index`, at rest on the ground at its spawn point.
 
     battery: "airframe" for the airframe file's [battery] (what the built-in autopilot's BAT1_*
-    are derived from), a BatteryConfig, or None for an ideal supply; it starts at
+    are derived from) as the pack spec.battery says (a SimBattery, connected by whoever flies
+    it, or a real Battery); a BatteryConfig for a real pack of that kind (the firmware bridges:
+    their parameter files describe it); None for an ideal supply. It starts at
     spec.battery_remaining. Nothing is attached; calling it again gives the start state.
     """
     af = Airframe.load(spec.airframe)
     env = Environment(home=spec.home, wind=WindConfig(spec.wind_ned_m_s, spec.turbulence, tuple(spec.gusts)))
     config = af.battery if battery == "airframe" else battery
-    pack: BatteryConfig | Battery | None = config
-    if config is not None and spec.battery_remaining != 1.0:
+    pack: BatteryConfig | Battery | SimBattery | None = config
+    if config is not None and battery == "airframe" and spec.battery == "sim":
+        pack = SimBattery(config, soc=spec.battery_remaining)
+    elif config is not None and spec.battery_remaining != 1.0:
         pack = Battery(config, soc=spec.battery_remaining)
     return Simulation(
         af, env, sensors, seed=spec.seed + index, position_ned=(0.0, SPAWN_SPACING_M * index, 0.0), battery=pack

@@ -123,6 +123,13 @@ def build_parser() -> argparse.ArgumentParser:
         "at most; one as fast as possible)",
     )
     run.add_argument(
+        "--battery",
+        choices=["sim", "real"],
+        default=None,
+        help="the built-in autopilot's pack: sim (default), PX4's simulated pack, which never drains "
+        "below SIM_BAT_MIN_PCT; real, a LiPo that empties and then stops the motors (docs/battery.md)",
+    )
+    run.add_argument(
         "--firmware",
         choices=["builtin", "px4", "ardupilot"],
         default="builtin",
@@ -322,6 +329,10 @@ def run_options(args: argparse.Namespace) -> RunOptions:
             "--inject is for --firmware px4 or ardupilot; the built-in autopilot takes "
             "MAV_CMD_INJECT_FAILURE (e.g. MAVSDK's failure plugin)"
         )
+    if args.battery is not None and args.firmware != "builtin":
+        raise ValueError(
+            "--battery is for the built-in autopilot; PX4 and ArduPilot fly the pack of their parameter files"
+        )
     if args.firmware == "px4":
         if not 0 < args.px4_port < 65536 - args.instances:
             raise ValueError(f"--px4-port {args.px4_port} is out of range")
@@ -352,6 +363,7 @@ def run_options(args: argparse.Namespace) -> RunOptions:
         px4_port=args.px4_port,
         ardupilot_port=args.ardupilot_port,
         inject=tuple(args.inject),
+        battery=args.battery or "sim",
     )
 
 

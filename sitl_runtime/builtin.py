@@ -19,12 +19,14 @@ from collections.abc import Sequence
 from typing import Any, Literal
 
 from firmware_bridge.autopilot.autopilot import Autopilot
+from firmware_bridge.autopilot.battery_estimator import connect_sim_battery
 from firmware_bridge.inject_failure import FaultInjector
 from firmware_bridge.mavlink.link import UdpLink
 from firmware_bridge.mavlink.node import VehicleNode
 from sitl import SensorConfig, Simulation
 from sitl.battery import BatteryConfig
 from sitl.clock import Pacer
+from sitl.sim_battery import SimBattery
 from sitl.truth_csv import TruthCsv, log_paths
 from sitl.world import build_world
 
@@ -44,7 +46,9 @@ def build_flight(
     """The world of instance `index` with the built-in autopilot attached, nothing on the network.
 
     The pack is the airframe file's [battery] (the autopilot's BAT1_* are derived from it, so
-    what it estimates and what drains agree); `battery` None is an ideal supply (bench flight).
+    what it estimates and what drains agree), PX4's simulated pack driven by the autopilot's
+    SIM_BAT_* and arming state or the real LiPo, as opts.battery says (docs/battery.md);
+    `battery` None is an ideal supply (bench flight).
     """
     sensors = SensorConfig() if opts.noise else SensorConfig.noise_free()
     sim = build_world(opts.world_spec(), index, sensors=sensors, battery=battery)
@@ -60,6 +64,9 @@ def build_flight(
         defaults=scaled,
     )
     sim.attach(autopilot, CONTROL_RATE_HZ)
+    pack = sim.vehicle.battery
+    if isinstance(pack, SimBattery):
+        connect_sim_battery(pack, autopilot.params, lambda: autopilot.armed)
     return sim, autopilot
 
 

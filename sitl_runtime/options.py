@@ -49,6 +49,7 @@ class RunOptions:
     scale_timeouts: bool = False  # link-loss timeouts times the speed (clients on the wall clock: sitl run)
     gusts: tuple[Gust, ...] = ()  # sitl.wind.Gust discrete gusts on top of the steady wind
     battery_remaining: float = 1.0  # the pack's state of charge at the start, (0, 1] (a part-drained pack)
+    battery: str = "sim"  # the built-in autopilot's pack: "sim" (PX4's simulated) or "real" (docs/battery.md)
     firmware: str = "builtin"  # who flies: "builtin" (our autopilot), "px4" or "ardupilot" (real SITL firmware)
     px4_port: int = 4560  # --firmware px4: instance i listens for PX4 on TCP px4_port + i
     ardupilot_port: int = 9002  # --firmware ardupilot: instance i listens for ArduPilot on UDP ardupilot_port + 10 i
@@ -64,6 +65,7 @@ class RunOptions:
             turbulence=self.turbulence,
             gusts=tuple(self.gusts),
             battery_remaining=self.battery_remaining,
+            battery=self.battery,
         )
 
 

@@ -23,7 +23,7 @@ from typing import Any, TypeVar
 from sitl.airframe import Airframe
 from sitl.geodesy import Home, geodetic_to_ned, ned_to_geodetic
 from sitl.magnetic import MagneticField
-from sitl.sensors import BatteryReading, EscReading
+from sitl.sensors import BatteryReading, CrashReading, EscReading
 
 from ..airframe_params import px4_defaults
 from ..param_defs import load_definitions
@@ -33,7 +33,16 @@ from .battery_estimator import BatteryEstimator
 from .commander import Commander
 from .control.controller import MulticopterControl
 from .estimator import Estimator, TruthEstimator
-from .events import Event, HomeChanged, ItemReached, MissionCurrent, MissionFinished, MotorFailure, StatusText
+from .events import (
+    Crashed,
+    Event,
+    HomeChanged,
+    ItemReached,
+    MissionCurrent,
+    MissionFinished,
+    MotorFailure,
+    StatusText,
+)
 from .failure_detector import MotorCheckConfig, MotorFailureDetector
 from .geofence import Zone
 from .land_detector import IN_AIR, LANDING, ON_GROUND, TAKEOFF, LandDetector
@@ -131,6 +140,8 @@ class Autopilot:
                 last[kind] = r
                 if kind is BatteryReading:
                     c.battery.update(r)
+                elif kind is CrashReading:
+                    self._crashed(r)
             esc = last.get(EscReading)
             if esc is not None and esc is not self._esc_checked:
                 self._esc_checked = esc
@@ -549,6 +560,13 @@ class Autopilot:
         self._emit(HomeChanged())
         if announce:
             self._emit(StatusText(6, "Home position set"))
+
+    def _crashed(self, r: CrashReading) -> None:
+        """The world says the vehicle hit the ground as a crash: tell the operator (docs/battery.md §3)."""
+        what = f"hit the ground at {r.impact_speed_m_s:.1f} m/s, tilted {math.degrees(r.tilt_rad):.0f} deg"
+        log.error("crash at t=%.2f s: %s", r.t_us * 1e-6, what)  # the log line (StatusText's is info)
+        self.events.append(StatusText(0, f"Crash detected: {what}"))  # MAV_SEVERITY_EMERGENCY
+        self._emit(Crashed(r.impact_speed_m_s, r.tilt_rad))
 
     def _check_motors(self, esc: EscReading) -> None:
         """PX4's failure detector on one ESC reading, against the commands the motors had; a

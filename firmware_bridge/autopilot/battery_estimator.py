@@ -1,13 +1,56 @@
 """PX4's battery estimate (battery_status): charge remaining and the warning level, from the
-simulated battery's readings and the BAT1_* / BAT_*_THR parameters."""
+simulated battery's readings and the BAT1_* / BAT_*_THR parameters; and the SIM_BAT_*
+parameters of PX4's simulated pack, handed to sitl's SimBattery (docs/battery.md §1, §2)."""
 
 from __future__ import annotations
 
 from collections.abc import Callable
 from typing import Any
 
+from sitl.sim_battery import SimBattery, SimBatterySettings
+
+from ..params import ParamStore
 from .status import BatteryEstimate
 from .types import NAN
+
+# what SimBatterySettings is made of: PX4's parameters, read again whenever one changes
+SIM_BATTERY_PARAMS = (
+    "SIM_BAT_DRAIN",
+    "SIM_BAT_MIN_PCT",
+    "SIM_BAT_ENABLE",
+    "BAT1_N_CELLS",
+    "BAT1_V_EMPTY",
+    "BAT1_V_CHARGED",
+)
+
+
+def sim_battery_settings(param: Callable[[str], float]) -> SimBatterySettings:
+    """The simulated pack's settings from the parameters (BAT1_N_CELLS 0, unknown, reads as 4)."""
+    return SimBatterySettings(
+        drain_s=float(param("SIM_BAT_DRAIN")),
+        min_fraction=float(param("SIM_BAT_MIN_PCT")) / 100.0,
+        enabled=int(param("SIM_BAT_ENABLE")) != 0,
+        cells=int(param("BAT1_N_CELLS")) or 4,
+        v_empty_cell=float(param("BAT1_V_EMPTY")),
+        v_full_cell=float(param("BAT1_V_CHARGED")),
+    )
+
+
+def connect_sim_battery(pack: SimBattery, params: ParamStore, armed: Callable[[], bool]) -> Callable[[], None]:
+    """Drive `pack` as PX4's battery_simulator is driven: its settings from `params`, live (a
+    PARAM_SET applies at the pack's next update), and drained while armed() holds. Returns the
+    function that stops following the parameters."""
+
+    def param(name: str) -> float:
+        return float(params.get(name))
+
+    def changed(name: str, value: object) -> None:
+        pack.configure(sim_battery_settings(param))
+
+    pack.configure(sim_battery_settings(param))
+    pack.connect(armed)
+    return params.subscribe(changed, SIM_BATTERY_PARAMS)
+
 
 LEVELS = ("none", "low", "critical", "emergency")  # in order of severity
 
@@ -56,13 +99,17 @@ class BatteryEstimator:
 
     def _remaining(self, r: Any) -> float:
         """PX4's estimate: the cell voltage (load-compensated with BAT1_R_INTERNAL) gives the
-        charge at the first reading; after that, charge drawn over BAT1_CAPACITY when set."""
+        charge at the first reading; after that, charge drawn over BAT1_CAPACITY when set.
+        Without a current (NaN: PX4's simulated pack has no current sensor) the voltage alone,
+        at every reading (docs/battery.md §2)."""
         cells = int(self.param("BAT1_N_CELLS")) or 4
-        v_cell = (r.voltage_v + r.current_a * max(self.param("BAT1_R_INTERNAL"), 0.0)) / cells
+        no_current = r.current_a != r.current_a
+        load_v = 0.0 if no_current else r.current_a * max(self.param("BAT1_R_INTERNAL"), 0.0)
+        v_cell = (r.voltage_v + load_v) / cells
         empty, full = self.param("BAT1_V_EMPTY"), self.param("BAT1_V_CHARGED")
         by_voltage = max(0.0, min(1.0, (v_cell - empty) / (full - empty)))
         cap = self.param("BAT1_CAPACITY")
-        if cap <= 0:
+        if cap <= 0 or no_current:
             return float(by_voltage)
         if self._start is None:
             self._start = (by_voltage, r.consumed_mah)

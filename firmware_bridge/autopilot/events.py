@@ -2,7 +2,8 @@
 
 The autopilot queues these in `Autopilot.events` as they happen (in the order they happen);
 the MAVLink services turn them into messages (STATUSTEXT, HEARTBEAT, EXTENDED_SYS_STATE,
-MISSION_CURRENT, MISSION_ITEM_REACHED, HOME_POSITION), each dispatching on the event's class.
+MISSION_CURRENT, MISSION_ITEM_REACHED, HOME_POSITION), each dispatching on the event's class
+(one it has no handler for, it ignores).
 `kind` names the event in logs and in tests.
 """
 
@@ -84,6 +85,16 @@ class MotorFailure:
     motor: int
 
 
+@dataclass(frozen=True, slots=True)
+class Crashed:
+    """The world reported a crash (sitl.sensors.CrashReading): vertical impact speed (m/s) and
+    tilt from level (rad) at the touchdown (docs/battery.md §3)."""
+
+    kind: ClassVar[str] = "crash"
+    impact_speed_m_s: float
+    tilt_rad: float
+
+
 Event = (
     StatusText
     | ArmedChanged
@@ -95,4 +106,5 @@ Event = (
     | ItemReached
     | MissionFinished
     | MotorFailure
+    | Crashed
 )
