@@ -72,7 +72,8 @@ def _time_marks(result: ScenarioResult, data, axes) -> None:
     """Vertical lines at the failed expectations' times and at a crash, labelled on the top axes."""
     marks = [(c.at_s, c.expectation, FAIL) for c in result.checks if not c.passed and c.at_s is not None]
     if result.crashed:
-        marks.append((float(data["t_s"][-1]), "crash", "black"))
+        t = result.crash_t_s if result.crash_t_s is not None else float(data["t_s"][-1])
+        marks.append((t, "crash", "black"))
     for t, label, colour in marks:
         for ax in axes:
             ax.axvline(t, color=colour, ls="--", lw=1.2)

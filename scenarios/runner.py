@@ -64,6 +64,7 @@ __all__ = [
 ]
 
 TRACE_PERIOD_US = 100_000  # truth trace at 10 Hz
+CRASH_GRACE_US = 500_000  # a crash ends the flight this much later: the vehicle's report of it is in the record
 
 
 # ---------------------------------------------------------------------------- flying
@@ -107,10 +108,11 @@ def _fly(
         next_hb = 0
         next_trace = 0
         done = False
+        crash_end: int | None = None  # the flight ends here, CRASH_GRACE_US after a crash
 
         def act(t: int) -> bool:
             """One control tick of the client at t: read the replies, sample, act; False: the flight is over."""
-            nonlocal next_hb, next_trace, done
+            nonlocal next_hb, next_trace, done, crash_end
             gcs.receive(round(t * 1e-6, 6))  # what the vehicle answered at the last tick
             try:
                 while api_sink.recv(65535):
@@ -121,15 +123,19 @@ def _fly(
             if t >= next_trace:
                 _sample(result, veh, t)
                 next_trace += TRACE_PERIOD_US
-                if sim.vehicle.contact.crashed:
+                if sim.vehicle.contact.crashed and crash_end is None:
                     n, e, d = sim.vehicle.state.position_ned
                     result.crashed, result.crash_t_s = True, t * 1e-6
                     result.crash_detail = (
                         f"impact {sim.vehicle.contact.last_impact_speed_m_s:.1f} m/s at ({n:.1f}, {e:.1f}) m"
                     )
-                    if sc.expects_crash:  # the outcome the scenario asked for: the flight ends here
-                        return False
-                    raise StepFailed(f"the vehicle crashed at t={t * 1e-6:.2f} s ({result.crash_detail})")
+                    crash_end = t + CRASH_GRACE_US
+            if crash_end is not None:  # no more steps: what the vehicle says of the crash comes in meanwhile
+                if t < crash_end:
+                    return True
+                if sc.expects_crash:  # the outcome the scenario asked for: the flight ends here
+                    return False
+                raise StepFailed(f"the vehicle crashed at t={result.crash_t_s:.2f} s ({result.crash_detail})")
             if done:
                 return False
             if t >= limit_us:

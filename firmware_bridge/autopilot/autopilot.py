@@ -563,7 +563,7 @@ class Autopilot:
 
     def _crashed(self, r: CrashReading) -> None:
         """The world says the vehicle hit the ground as a crash: tell the operator (docs/battery.md §3)."""
-        what = f"hit the ground at {r.impact_speed_m_s:.1f} m/s, tilted {math.degrees(r.tilt_rad):.0f} deg"
+        what = f"impact {r.impact_speed_m_s:.1f} m/s, tilt {math.degrees(r.tilt_rad):.0f} deg"  # one STATUSTEXT
         log.error("crash at t=%.2f s: %s", r.t_us * 1e-6, what)  # the log line (StatusText's is info)
         self.events.append(StatusText(0, f"Crash detected: {what}"))  # MAV_SEVERITY_EMERGENCY
         self._emit(Crashed(r.impact_speed_m_s, r.tilt_rad))
