@@ -1,4 +1,5 @@
-"""A LiPo battery pack and the electrical power the rotors draw from it.
+"""A LiPo battery pack and the electrical power the rotors draw from it: the real pack
+(`--battery real`, docs/battery.md §4); the default is PX4's simulated one (sim_battery.py).
 
 Pack (SI, per pack unless a name says cell):
     OCV(soc) = cells (v_empty_cell + shape(soc) (v_full_cell - v_empty_cell))

@@ -339,7 +339,7 @@ def test_telemetry_matches_truth(sitl_factory):
     from sitl import Home
     from sitl.geodesy import ned_to_geodetic
 
-    s = sitl_factory.start()
+    s = sitl_factory.start(extra=("--battery", "real"))  # the LiPo: its current and sag under load
     d = sitl_factory.connect(s)
     t = d.telemetry
     assert d.info is not None  # created now: it measures the speed factor from then on

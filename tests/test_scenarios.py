@@ -286,6 +286,7 @@ action = "cut_link"
 [[steps]]
 action = "restore_link"
 [vehicle]
+battery = "real"
 battery_remaining = 0.4
 params = { SYS_FAILURE_EN = 1, GF_MAX_HOR_DIST = 40.0, GF_MAX_VER_DIST = 20.0 }
 [[expect]]
