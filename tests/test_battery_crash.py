@@ -86,7 +86,7 @@ def test_the_autopilot_learns_of_a_crash_only_from_the_world_report(caplog):
     sim = Simulation(af, Environment(), SensorConfig.noise_free(), position_ned=(0.0, 0.0, -20.0))
     ap = Autopilot(af, sim.environment.home, estimator="truth")
     sim.attach(ap)
-    with caplog.at_level(logging.ERROR, logger="firmware_bridge.autopilot.autopilot"):
+    with caplog.at_level(logging.ERROR):
         sim.advance(3.0)
     assert sim.vehicle.contact.crashed and len(sim.vehicle.crashes) == 1
     crashed = [e for e in ap.events if isinstance(e, Crashed)]

@@ -32,17 +32,9 @@ from .arming import Health
 from .battery_estimator import BatteryEstimator
 from .commander import Commander
 from .control.controller import MulticopterControl
+from .crash import crash_report
 from .estimator import Estimator, TruthEstimator
-from .events import (
-    Crashed,
-    Event,
-    HomeChanged,
-    ItemReached,
-    MissionCurrent,
-    MissionFinished,
-    MotorFailure,
-    StatusText,
-)
+from .events import Event, HomeChanged, ItemReached, MissionCurrent, MissionFinished, MotorFailure, StatusText
 from .failure_detector import MotorCheckConfig, MotorFailureDetector
 from .geofence import Zone
 from .land_detector import IN_AIR, LANDING, ON_GROUND, TAKEOFF, LandDetector
@@ -140,8 +132,8 @@ class Autopilot:
                 last[kind] = r
                 if kind is BatteryReading:
                     c.battery.update(r)
-                elif kind is CrashReading:
-                    self._crashed(r)
+                elif kind is CrashReading:  # the world's report (docs/battery.md §3)
+                    self.events.extend(crash_report(r))
             esc = last.get(EscReading)
             if esc is not None and esc is not self._esc_checked:
                 self._esc_checked = esc
@@ -560,13 +552,6 @@ class Autopilot:
         self._emit(HomeChanged())
         if announce:
             self._emit(StatusText(6, "Home position set"))
-
-    def _crashed(self, r: CrashReading) -> None:
-        """The world says the vehicle hit the ground as a crash: tell the operator (docs/battery.md §3)."""
-        what = f"impact {r.impact_speed_m_s:.1f} m/s, tilt {math.degrees(r.tilt_rad):.0f} deg"  # one STATUSTEXT
-        log.error("crash at t=%.2f s: %s", r.t_us * 1e-6, what)  # the log line (StatusText's is info)
-        self.events.append(StatusText(0, f"Crash detected: {what}"))  # MAV_SEVERITY_EMERGENCY
-        self._emit(Crashed(r.impact_speed_m_s, r.tilt_rad))
 
     def _check_motors(self, esc: EscReading) -> None:
         """PX4's failure detector on one ESC reading, against the commands the motors had; a
