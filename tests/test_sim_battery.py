@@ -244,3 +244,18 @@ value = 0.7
     assert max(charge.values()) == 1.0 and r.trace[-1][14] == 1.0  # full before arming and after disarming
     lifted = [c for t, c in charge.items() if c == pytest.approx(0.9)]
     assert lifted  # the PARAM_SET took effect (and BATTERY_STATUS said so: the wait_message steps)
+
+
+# ---- the command line ----
+def test_sitl_run_battery_option():
+    from sitl_cli.main import build_parser, run_options
+
+    def opts(*argv: str) -> RunOptions:
+        return run_options(build_parser().parse_args(["run", *argv]))
+
+    assert opts().battery == "sim" and opts("--battery", "real").battery == "real"
+    assert opts("--battery", "real").world_spec().battery == "real"
+    with pytest.raises(SystemExit):
+        opts("--battery", "lipo")
+    with pytest.raises(ValueError, match="--battery is for the built-in autopilot"):
+        opts("--firmware", "px4", "--battery", "real")
