@@ -20,6 +20,7 @@ from pathlib import Path
 from typing import Any, Literal
 
 from firmware_bridge.autopilot.autopilot import Autopilot
+from firmware_bridge.autopilot.battery_estimator import connect_sim_battery
 from firmware_bridge.inject_failure import FaultInjector
 from firmware_bridge.mavlink.link import PortInUse, UdpLink
 from firmware_bridge.mavlink.node import VehicleNode
@@ -28,6 +29,7 @@ from firmware_bridge.params import ParamStore
 from sitl import SensorConfig, Simulation
 from sitl.battery import BatteryConfig
 from sitl.clock import Pacer
+from sitl.sim_battery import SimBattery
 from sitl.truth_csv import TruthCsv, log_paths
 from sitl.world import build_world
 
@@ -50,8 +52,10 @@ def build_flight(
 ) -> tuple[Simulation, Autopilot]:
     """The world of instance `index` with the built-in autopilot attached, nothing on the network.
 
-    The pack is the airframe file's [battery] (the autopilot's BAT1_* are derived from it, so
-    what it estimates and what drains agree); `battery` None is an ideal supply (bench flight).
+    The pack (docs/battery.md): PX4's simulated one, driven by the autopilot's SIM_BAT_* and
+    arming state, or with opts.battery "real" the airframe file's [battery] LiPo (the autopilot's
+    BAT1_* are derived from it, so what it estimates and what drains agree); `battery` None is an
+    ideal supply (bench flight).
     `params`: the autopilot's parameter store (a reboot's; default a new one, from the state dir).
     """
     sensors = SensorConfig() if opts.noise else SensorConfig.noise_free()
@@ -71,6 +75,9 @@ def build_flight(
         defaults=scaled,
     )
     sim.attach(autopilot, CONTROL_RATE_HZ)
+    pack = sim.vehicle.battery
+    if isinstance(pack, SimBattery):
+        connect_sim_battery(pack, autopilot.params, lambda: autopilot.armed)
     return sim, autopilot
 
 

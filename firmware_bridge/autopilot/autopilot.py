@@ -23,7 +23,7 @@ from typing import Any, TypeVar
 from sitl.airframe import Airframe
 from sitl.geodesy import Home, geodetic_to_ned, ned_to_geodetic
 from sitl.magnetic import MagneticField
-from sitl.sensors import BatteryReading, EscReading
+from sitl.sensors import BatteryReading, CrashReading, EscReading
 
 from ..airframe_params import px4_defaults
 from ..param_defs import load_definitions
@@ -32,6 +32,7 @@ from .arming import Health
 from .battery_estimator import BatteryEstimator
 from .commander import Commander
 from .control.controller import MulticopterControl
+from .crash import crash_report
 from .estimator import Estimator, TruthEstimator
 from .events import Event, HomeChanged, ItemReached, MissionCurrent, MissionFinished, MotorFailure, StatusText
 from .failure_detector import MotorCheckConfig, MotorFailureDetector
@@ -131,6 +132,8 @@ class Autopilot:
                 last[kind] = r
                 if kind is BatteryReading:
                     c.battery.update(r)
+                elif kind is CrashReading:  # the world's report (docs/battery.md §3)
+                    self.events.extend(crash_report(r))
             esc = last.get(EscReading)
             if esc is not None and esc is not self._esc_checked:
                 self._esc_checked = esc
