@@ -14,6 +14,8 @@ $(STAMP): pyproject.toml
 	@test -x $(VENV)/bin/python || $(PYTHON) -m venv $(VENV) || python3 -m venv $(VENV)
 	$(VENV)/bin/python -m pip install --quiet --upgrade pip
 	$(VENV)/bin/python -m pip install --quiet -e '.[test]'
+	@# MAVProxy for tests/test_signing_mavproxy.py, without the GUI packages it declares (pyproject.toml)
+	$(VENV)/bin/python -m pip install --quiet --no-deps 'mavproxy>=1.8.75'
 	@touch $(STAMP)
 
 $(LINT_STAMP): $(STAMP)
