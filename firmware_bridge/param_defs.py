@@ -271,6 +271,14 @@ def parse_tsv(text: str, source: str = "<string>") -> tuple[ParamDef, ...]:
     return tuple(defs)
 
 
+# Altitudes PX4 leaves without a maximum, bounded by the simulator's envelope of 10 km above home
+# (autopilot/limits.py MAX_ABOVE_HOME_M, docs/limits.md §5): a PARAM_SET above it is refused as any
+# out-of-range value, so a Return or a default takeoff can never climb without end.
+SITL_MAXIMA: Mapping[str, Value] = MappingProxyType(
+    {"RTL_RETURN_ALT": 10_000.0, "RTL_DESCEND_ALT": 10_000.0, "MIS_TAKEOFF_ALT": 10_000.0}
+)
+
+
 def load_definitions(overrides: Mapping[str, Value] | None = None) -> tuple[ParamDef, ...]:
     """Every packaged definition, sorted by name (so indices are stable), with `overrides`
     replacing defaults (e.g. airframe_params.px4_defaults). An unknown or out-of-range override raises."""
@@ -281,6 +289,9 @@ def load_definitions(overrides: Mapping[str, Value] | None = None) -> tuple[Para
             if d.name in by_name:
                 raise ParamDefinitionError(f"{filename}: {d.name} is defined twice")
             by_name[d.name] = d
+    for name, hi in SITL_MAXIMA.items():
+        if by_name[name].max is None:
+            by_name[name] = replace(by_name[name], max=hi)
     for name, value in (overrides or {}).items():
         if name not in by_name:
             raise ParamDefinitionError(f"override of unknown parameter {name!r}")

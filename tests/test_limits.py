@@ -213,3 +213,17 @@ def test_orbit_speed_is_bounded_then_clamped_to_the_maximum():
     assert gcs.long(M.MAV_CMD_DO_ORBIT, 10.0, 150.0, 0, 0, NAN, NAN, NAN) == M.MAV_RESULT_DENIED
     assert gcs.long(M.MAV_CMD_DO_ORBIT, 10.0, 50.0, 0, 0, NAN, NAN, NAN) == M.MAV_RESULT_ACCEPTED
     assert f.ap._task.speed == pytest.approx(f.ap.param("MPC_XY_VEL_MAX"))
+
+
+def test_altitude_parameters_px4_leaves_unbounded_stop_at_the_envelope():
+    from firmware_bridge.param_defs import SITL_MAXIMA, SetStatus, load_definitions
+    from firmware_bridge.params import ParamStore
+
+    store = ParamStore(load_definitions())
+    for name in SITL_MAXIMA:
+        before = store.get(name)
+        refused = store.set(name, 1e9)
+        assert refused.status is SetStatus.ABOVE_MAX, name
+        assert store.get(name) == before, name  # a refusal changes nothing
+        assert store.set(name, L.MAX_ABOVE_HOME_M).status is SetStatus.OK, name
+        assert store.get(name) == L.MAX_ABOVE_HOME_M
