@@ -118,11 +118,16 @@ def _fuzz_direct(gen: HostileDatagrams, n: int) -> dict:
 
 
 def bench_fuzz(
-    datagrams: int = 1_000_000, seed: int = 1, speed: float | None = 1.0, flight_wall_s: float = 180.0
+    datagrams: int = 1_000_000,
+    seed: int = 1,
+    speed: float | None = 1.0,
+    flight_wall_s: float = 180.0,
+    child_config: dict | None = None,
 ) -> dict:
-    """A vehicle on the ground gets `datagrams` hostile datagrams, then flies (takeoff, land)."""
+    """A vehicle on the ground gets `datagrams` hostile datagrams, then flies (takeoff, land);
+    child_config: more of bench_abuse_child's configuration (tests: raise_in)."""
     gen = HostileDatagrams(seed)
-    child = spawn({"speed": speed, "seed": seed})
+    child = spawn({"speed": speed, "seed": seed, **(child_config or {})})
     pid = child.proc.pid
     try:
         api = ("127.0.0.1", child.ports[0][1])

@@ -111,6 +111,13 @@ def child_main(config: dict) -> None:
             # until the PX4-style simulated pack is the default (docs/abuse.md §3): no drain
             v.sim.vehicle.battery = None
         counters = Counters(v.node)
+        broken = config.get("raise_in")
+        if broken:  # tests/test_abuse.py: a handler that raises must show in the counts
+
+            def raising(msg: Any, peer: Any, t_us: int) -> None:
+                raise RuntimeError(f"a deliberately broken {broken} handler")
+
+            v.node.handlers.setdefault(broken, []).append(raising)
         _emit({"ports": {v.index: [link.local[1] for link in v.node.links]}})
         wall0 = time.monotonic()
 

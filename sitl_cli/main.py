@@ -154,8 +154,11 @@ def build_parser() -> argparse.ArgumentParser:
         "or ok; e.g. gps:off@30 motor2:off@20 (repeat the option for several)",
     )
     bench = sub.add_parser("bench", help="print performance figures")
-    bench.add_argument("what", choices=["physics", "flight", "link", "scenarios", "campaign"])
-    bench.add_argument("--seconds", type=float, default=20.0, help="simulated seconds (physics)")
+    bench.add_argument("what", choices=["physics", "flight", "link", "scenarios", "campaign", "abuse"])
+    bench.add_argument("abuse", nargs="?", choices=["fuzz", "flood", "soak"], help="abuse: which (docs/abuse.md)")
+    bench.add_argument(
+        "--seconds", type=float, default=None, help="physics: simulated seconds (20); abuse flood: wall seconds (60)"
+    )
     bench.add_argument(
         "--airframe",
         default="x500",
@@ -186,6 +189,9 @@ def build_parser() -> argparse.ArgumentParser:
         default="1,2",
         help="scenarios: job counts to fly the library with, comma-separated (default 1,2)",
     )
+    from .bench_abuse_cli import add_arguments as add_abuse_arguments
+
+    add_abuse_arguments(bench)
     from .airframe_cli import add_parser as add_airframe_parser
 
     add_airframe_parser(sub)
@@ -287,6 +293,10 @@ def main(argv: list[str] | None = None) -> int:
                 speed=args.speed,
                 airframe=args.airframe,
             )
+        elif args.command == "bench" and args.what == "abuse":
+            from .bench_abuse_cli import abuse_cli
+
+            return abuse_cli(args)
         elif args.command == "bench" and args.what == "scenarios":
             from .bench_scenarios import print_scenarios
 
@@ -298,7 +308,7 @@ def main(argv: list[str] | None = None) -> int:
         elif args.command == "bench":
             from .bench import print_flight, print_physics
 
-            print_physics(args.seconds, args.airframe) if args.what == "physics" else print_flight()
+            print_physics(args.seconds or 20.0, args.airframe) if args.what == "physics" else print_flight()
     except KeyboardInterrupt:
         return 130
     except (ValueError, OSError) as e:  # bad files, options and ports: a clear message, no traceback
