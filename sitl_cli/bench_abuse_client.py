@@ -186,8 +186,8 @@ class Client:
     def command(self, cmd: int, *params: float, timeout_s: float = 2.0, retries: int = 3) -> int | None:
         """COMMAND_LONG to the vehicle; its COMMAND_ACK result, or None (no answer)."""
         p = list(params) + [0.0] * (7 - len(params))
+        t0 = time.perf_counter()  # a late ACK of an earlier try counts too
         for attempt in range(retries):
-            t0 = time.perf_counter()
             self.send(self.mav.command_long_encode(1, 1, cmd, attempt, *p))
             end = time.monotonic() + timeout_s
             while time.monotonic() < end:

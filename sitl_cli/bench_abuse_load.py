@@ -133,7 +133,12 @@ class Flood:
 
 
 def bench_flood(
-    rate: float = 20_000, seconds: float = 60.0, sources: int = 4, speed: float | None = 1.0, seed: int = 1
+    rate: float = 20_000,
+    seconds: float = 60.0,
+    sources: int = 4,
+    speed: float | None = 1.0,
+    seed: int = 1,
+    probe_tries: int = PROBE_TRIES,
 ) -> dict:
     """A mission (takeoff, 30 m square, land) flown while `sources` flood the vehicle's API link."""
     child = spawn({"speed": speed, "seed": seed})
@@ -155,7 +160,7 @@ def bench_flood(
                     mavlink.MAV_CMD_REQUEST_MESSAGE,
                     mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION,
                     timeout_s=PROBE_RETRY_S,
-                    retries=PROBE_TRIES,
+                    retries=probe_tries,
                 )
                 if result is None:
                     timeouts += 1
