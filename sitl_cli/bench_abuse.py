@@ -158,7 +158,6 @@ def bench_fuzz(
         "rss_kb": (rss0, rss1, rss2),
         "flight_passed": passed,
         "flight_stage": stage,
-        "handler_failures": log.count("handler for ") + log.count(" dropped"),
         "log_tail": [line for line in log.splitlines() if "ERROR" in line or "Traceback" in line][:5],
     }
 

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import sys
 
 
 def add_arguments(bench: argparse.ArgumentParser) -> None:
@@ -46,6 +47,7 @@ def abuse_cli(args: argparse.Namespace) -> int:
             if args.hours <= 0 or args.sample_hours <= 0:
                 raise ValueError("--hours and --sample-hours must be positive")
             print_soak(args.hours, args.ideal_supply, args.sample_hours * 3600.0)
-    except AbuseFailed:
+    except AbuseFailed as e:
+        print(f"sitl bench abuse {args.abuse}: FAILED: {e}", file=sys.stderr)
         return 1
     return 0
