@@ -148,9 +148,9 @@ class Client:
                 self.pings[m.seq] = now
             elif kind == "MISSION_CURRENT":
                 s.mission_current = m.seq
-            elif kind == "MISSION_ITEM_REACHED":
+            elif kind == "MISSION_ITEM_REACHED":  # repeated with the next MISSION_CURRENTs: count changes
+                s.reached_count += m.seq != s.reached
                 s.reached = m.seq
-                s.reached_count += 1
             elif kind.startswith("MISSION_"):
                 self.mission_msgs.append(m)
             elif kind == "STATUSTEXT":

@@ -346,7 +346,8 @@ def print_soak(hours: float, ideal_supply: bool = False, sample_s: float = 3600.
     def report(s: dict) -> None:
         print(
             f"  {s['sim_h']:6.2f} h simulated, {s['wall_s']:7.1f} s wall ({s['sim_h'] * 3600 / s['wall_s']:.1f}x): "
-            f"RSS {s['rss_kb'] / 1024:.1f} MB, {s['laps_items']} mission items reached since the last sample, "
+            f"RSS {s['rss_kb'] / 1024:.1f} MB, {s['laps_items']} waypoints reached since the last sample "
+            f"({s['laps_items'] / len(SQUARE_NE_M):.0f} laps), "
             f"altitude {s['alt_m']:.1f} m",
             flush=True,
         )
