@@ -181,6 +181,7 @@ def print_fuzz(datagrams: int, seed: int, speed: float | None = 1.0, direct: boo
         f"{c.get('rx_count', 0):,}, rejected as bad data {c.get('rx_errors', 0):,}"
     )
     print(f"  COMMAND_ACK results: {_results(c.get('command_acks', {}), 'MAV_RESULT')}")
+    print(f"  ACCEPTED commands (with the flight after's): {_results(c.get('accepted', {}), 'MAV_CMD')}")
     print(f"  MISSION_ACK types: {_results(c.get('mission_acks', {}), 'MAV_MISSION_RESULT')}")
     print(f"  STATUSTEXT sent: {c.get('statustexts', 0):,}")
     errors = c.get("errors", -1)

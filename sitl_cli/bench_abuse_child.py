@@ -50,6 +50,7 @@ class Counters:
         self.by_port: Counter[int] = Counter()  # datagrams by the sender's port
         self.command_acks: Counter[int] = Counter()
         self.mission_acks: Counter[int] = Counter()
+        self.accepted: Counter[int] = Counter()  # ACCEPTED COMMAND_ACKs by command
         self.statustexts = 0
         datagram, flush = node.datagram, node.flush
 
@@ -64,6 +65,8 @@ class Counters:
                 kind = msg.get_type()
                 if kind == "COMMAND_ACK":
                     self.command_acks[int(msg.result)] += 1
+                    if msg.result == 0:
+                        self.accepted[int(msg.command)] += 1
                 elif kind == "MISSION_ACK":
                     self.mission_acks[int(msg.type)] += 1
                 elif kind == "STATUSTEXT":
@@ -81,6 +84,7 @@ class Counters:
             "rx_errors": self.node.rx_errors,
             "command_acks": dict(self.command_acks),
             "mission_acks": dict(self.mission_acks),
+            "accepted": dict(self.accepted),
             "statustexts": self.statustexts,
         }
 
