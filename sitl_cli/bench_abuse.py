@@ -137,7 +137,12 @@ def bench_fuzz(
                 raise AbuseFailed("fuzz: no heartbeat from the vehicle before the fuzz")
             time.sleep(1.0)
             rss0 = rss_kb(pid)
-            sent = _fuzz_udp(gen, datagrams, api, client)
+            try:
+                sent = _fuzz_udp(gen, datagrams, api, client)
+            except AbuseFailed as e:
+                code = child.proc.poll()
+                gone = "" if code is None else f"; the vehicle process exited with {code}"
+                raise AbuseFailed(f"{e}{gone}; its log ends:\n{child.log()[-2000:]}") from None
             rss1 = rss_kb(pid)
             alive = child.proc.poll() is None
             passed, stage = takeoff_land(client, 10.0, flight_wall_s) if alive else (False, "vehicle process gone")
