@@ -42,7 +42,7 @@ def abuse_cli(args: argparse.Namespace) -> int:
         elif args.abuse == "flood":
             if args.rate <= 0 or args.sources < 1:
                 raise ValueError("--rate must be positive and --sources at least 1")
-            print_flood(args.rate, 60.0 if args.seconds is None else args.seconds, args.sources)
+            print_flood(args.rate, 120.0 if args.seconds is None else args.seconds, args.sources)
         else:
             if args.hours <= 0 or args.sample_hours <= 0:
                 raise ValueError("--hours and --sample-hours must be positive")
