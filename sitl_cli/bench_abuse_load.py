@@ -152,7 +152,7 @@ def bench_flood(
         try:
             start_mission(client, loop=False)
             rss0 = rss_kb(pid)
-            t0 = time.monotonic()
+            t0, sim0_ms = time.monotonic(), client.seen.time_boot_ms
             flood.start()
             while time.monotonic() - t0 < seconds and client.seen.armed:
                 t1 = time.perf_counter()
@@ -171,6 +171,7 @@ def bench_flood(
                     not_accepted += result != mavlink.MAV_RESULT_ACCEPTED
                 time.sleep(max(0.0, PROBE_PERIOD_S - (time.perf_counter() - t1)))
             flood_s = time.monotonic() - t0
+            flood_sim_s = (client.seen.time_boot_ms - sim0_ms) * 1e-3
             flood.stop()
             rss1 = rss_kb(pid)
             landed = client.wait(lambda s: not s.armed, 300.0)
@@ -188,6 +189,7 @@ def bench_flood(
         "rate": rate,
         "sources": sources,
         "flood_s": flood_s,
+        "flood_sim_s": flood_sim_s,
         "sent": sum(flood.sent),
         "received": got,
         "probes": len(ms) + timeouts,
@@ -238,6 +240,11 @@ def print_flood(rate: float, seconds: float, sources: int, speed: float | None =
         f"    answered at the first try: p50 {r['first_p50_ms']:.2f} ms  p99 {r['first_p99_ms']:.2f} ms; "
         f"{r['acked']} of {r['probes']} acked, {r['retried']} needed a resend, {r['timeouts']} never acked, "
         f"{r['not_accepted']} not accepted"
+    )
+    want = "" if speed is None else f" (asked: {speed:g}x)"
+    print(
+        f"  simulated time meanwhile: {r['flood_sim_s']:.1f} s in {r['flood_s']:.1f} s wall = "
+        f"{r['flood_sim_s'] / r['flood_s']:.2f}x{want}"
     )
     rss0, rss1 = r["rss_kb"]
     print(f"  RSS {rss0 / 1024:.1f} MB before, {rss1 / 1024:.1f} MB after ({(rss1 - rss0) / 1024:+.1f} MB)")

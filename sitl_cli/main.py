@@ -157,7 +157,10 @@ def build_parser() -> argparse.ArgumentParser:
     bench.add_argument("what", choices=["physics", "flight", "link", "scenarios", "campaign", "abuse"])
     bench.add_argument("abuse", nargs="?", choices=["fuzz", "flood", "soak"], help="abuse: which (docs/abuse.md)")
     bench.add_argument(
-        "--seconds", type=float, default=None, help="physics: simulated seconds (20); abuse flood: wall seconds at most (120)"
+        "--seconds",
+        type=float,
+        default=None,
+        help="physics: simulated seconds (20); abuse flood: wall seconds at most (120)",
     )
     bench.add_argument(
         "--airframe",
