@@ -111,9 +111,6 @@ def child_main(config: dict) -> None:
         v = runner.vehicles[0]
         v.node.links[0].remote = gcs
         v.node.links[1].remote = None
-        if config.get("ideal_supply"):
-            # until the PX4-style simulated pack is the default (docs/abuse.md §3): no drain
-            v.sim.vehicle.battery = None
         counters = Counters(v.node)
         broken = config.get("raise_in")
         if broken:  # tests/test_abuse.py: a handler that raises must show in the counts

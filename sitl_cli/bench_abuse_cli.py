@@ -20,11 +20,6 @@ def add_arguments(bench: argparse.ArgumentParser) -> None:
     g.add_argument(
         "--sample-hours", type=float, default=1.0, help="abuse soak: simulated hours between RSS samples (1)"
     )
-    g.add_argument(
-        "--ideal-supply",
-        action="store_true",
-        help="abuse soak: no battery drain (until the simulated pack never empties by default)",
-    )
 
 
 def abuse_cli(args: argparse.Namespace) -> int:
@@ -46,7 +41,7 @@ def abuse_cli(args: argparse.Namespace) -> int:
         else:
             if args.hours <= 0 or args.sample_hours <= 0:
                 raise ValueError("--hours and --sample-hours must be positive")
-            print_soak(args.hours, args.ideal_supply, args.sample_hours * 3600.0)
+            print_soak(args.hours, args.sample_hours * 3600.0)
     except AbuseFailed as e:
         print(f"sitl bench abuse {args.abuse}: FAILED: {e}", file=sys.stderr)
         return 1

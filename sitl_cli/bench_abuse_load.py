@@ -276,14 +276,13 @@ def print_flood(rate: float, seconds: float, sources: int, speed: float | None =
 def bench_soak(
     hours: float = 24.0,
     sample_s: float = 3600.0,
-    ideal_supply: bool = False,
     seed: int = 1,
     report: Any = None,
     wall_limit_s: float | None = None,
 ) -> dict:
     """A looping mission at --speed max for `hours` of simulated time; RSS every sample_s simulated."""
     sink = udp_socket()  # the ground station link's remote: sent to, never read
-    child = spawn({"speed": None, "seed": seed, "gcs": list(sink.getsockname()), "ideal_supply": ideal_supply})
+    child = spawn({"speed": None, "seed": seed, "gcs": list(sink.getsockname())})
     pid = child.proc.pid
     samples: list[dict] = []
     stopped = ""
@@ -346,11 +345,11 @@ def bench_soak(
     }
 
 
-def print_soak(hours: float, ideal_supply: bool = False, sample_s: float = 3600.0) -> dict:
+def print_soak(hours: float, sample_s: float = 3600.0) -> dict:
     print(
         f"soak: a looping mission (takeoff, 30 m square, DO_JUMP back forever) at --speed max for {hours:g} "
         "simulated h; "
-        f"RSS every {sample_s / 3600:g} simulated h" + (" (ideal supply: no battery drain)" if ideal_supply else "")
+        f"RSS every {sample_s / 3600:g} simulated h (the default simulated pack: it never empties)"
     )
 
     def report(s: dict) -> None:
@@ -362,7 +361,7 @@ def print_soak(hours: float, ideal_supply: bool = False, sample_s: float = 3600.
             flush=True,
         )
 
-    r = bench_soak(hours, sample_s, ideal_supply, report=report)
+    r = bench_soak(hours, sample_s, report=report)
     problems = []
     if r["stopped"]:
         problems.append(r["stopped"])
