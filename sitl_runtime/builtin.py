@@ -37,6 +37,10 @@ from .options import CONTROL_PERIOD_US, CONTROL_RATE_HZ, RunOptions, speed_scale
 from .ports import BUILTIN_HINT
 
 log = logging.getLogger("sitl.run")
+# Datagrams one link hands its vehicle per pass of the loop (about 2 ms of decoding): under a
+# flood the rest wait in the kernel's buffer, and beyond it are dropped, so the control tick
+# keeps its time as PX4's controllers do under a busy receiver (docs/running.md §4).
+RECEIVE_BATCH = 32
 
 
 def bind_port(base: int, index: int) -> int:
@@ -281,7 +285,7 @@ class BuiltinPart:
         owner = self._owner
         for sock in readable:  # only the links with datagrams; answers go out at once
             v, link = owner[sock]
-            v.node.poll(v.sim.t_us, [link])
+            v.node.poll(v.sim.t_us, [link], RECEIVE_BATCH)
             v.node.flush()
 
     def _boot_or_stop(self) -> None:

@@ -65,10 +65,10 @@ class UdpLink:
     def fileno(self) -> int:
         return self.sock.fileno()
 
-    def receive(self) -> list[tuple[bytes, tuple[str, int]]]:
-        """Every datagram waiting now (never blocks)."""
-        out = []
-        while True:
+    def receive(self, limit: int | None = None) -> list[tuple[bytes, tuple[str, int]]]:
+        """Every datagram waiting now, or the first `limit` of them (never blocks)."""
+        out: list[tuple[bytes, tuple[str, int]]] = []
+        while limit is None or len(out) < limit:
             try:
                 data, addr = self.sock.recvfrom(MAX_DATAGRAM)
             except (BlockingIOError, InterruptedError):

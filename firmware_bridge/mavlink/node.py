@@ -82,10 +82,11 @@ class VehicleNode:
             return 0
 
     # ------------------------------------------------------------------ incoming
-    def poll(self, t_us: int, links: list[UdpLink] | None = None) -> None:
-        """Take in every datagram waiting on `links` (default: all of this node's)."""
+    def poll(self, t_us: int, links: list[UdpLink] | None = None, limit: int | None = None) -> None:
+        """Take in the datagrams waiting on `links` (default: all of this node's): every one, or
+        at most `limit` per link (the rest stay in the kernel's buffer for the next poll)."""
         for link in self.links if links is None else links:
-            for data, addr in link.receive():
+            for data, addr in link.receive(limit):
                 self._peer_link[addr] = link
                 self.datagram(data, addr, t_us, link)
 
