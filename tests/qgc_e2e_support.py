@@ -5,6 +5,8 @@ download as QGC does them (docs/qgc.md §11), on a `fake_qgc.Gcs`.
 
 from __future__ import annotations
 
+import math
+
 from pymavlink.dialects.v20 import common as mavlink
 
 from fake_qgc import Gcs, int32_as_float
@@ -65,3 +67,34 @@ def param_set(gcs: Gcs, name: str, value: float, ptype: int) -> object:
         except AssertionError:
             continue
     raise AssertionError(f"no PARAM_VALUE echo for {name}")
+
+
+def mission_upload(gcs: Gcs, items: list, mission_type: int) -> object:
+    """Upload (frame, command, p1, x, y, z) items; returns the MISSION_ACK (which may come early)."""
+    since = gcs.mark()
+    gcs.send(gcs.mav.mission_count_encode(gcs.V, 1, len(items), mission_type))
+    for seq, (frame, cmd, p1, x, y, z) in enumerate(items):
+        m = gcs.wait(lambda m: m.get_type() in ("MISSION_REQUEST_INT", "MISSION_ACK"), 1.5, since, f"request {seq}")
+        if m.get_type() == "MISSION_ACK":
+            return m
+        assert m.seq == seq and m.mission_type == mission_type
+        since = gcs.mark()
+        gcs.send(
+            gcs.mav.mission_item_int_encode(
+                gcs.V, 1, seq, frame, cmd, int(seq == 0), 1, p1, 0, 0, math.nan, x, y, z, mission_type
+            )
+        )
+    return gcs.wait(lambda m: m.get_type() == "MISSION_ACK", 1.5, since, "final MISSION_ACK")
+
+
+def mission_download(gcs: Gcs, mission_type: int) -> list:
+    since = gcs.mark()
+    gcs.send(gcs.mav.mission_request_list_encode(gcs.V, 1, mission_type))
+    n = gcs.wait(lambda m: m.get_type() == "MISSION_COUNT", 1.5, since).count
+    items = []
+    for seq in range(n):
+        since = gcs.mark()
+        gcs.send(gcs.mav.mission_request_int_encode(gcs.V, 1, seq, mission_type))
+        items.append(gcs.wait(lambda m, seq=seq: m.get_type() == "MISSION_ITEM_INT" and m.seq == seq, 0.5, since))
+    gcs.send(gcs.mav.mission_ack_encode(gcs.V, 1, 0, mission_type))
+    return [(i.command, i.x, i.y, round(i.z, 3)) for i in items]

@@ -12,7 +12,6 @@ import pytest
 from pymavlink.dialects.v20 import common as mavlink
 
 from fake_qgc import (
-    NAN,
     OTHER_SYSTEM,
     Gcs,
     connected_gcs,
@@ -23,6 +22,7 @@ from fake_qgc import (
     param_raw,
     running_vehicle,
 )
+from qgc_e2e_support import mission_download, mission_upload
 
 M = mavlink
 SILENCE_S = 1.5  # "no reply": nothing within this
@@ -33,37 +33,6 @@ vehicle = pytest.fixture(scope="module", name="vehicle")(running_vehicle)
 
 
 gcs = pytest.fixture(scope="module", name="gcs")(connected_gcs)
-
-
-def mission_upload(gcs: Gcs, items: list, mission_type: int) -> object:
-    """Upload (frame, command, p1, x, y, z) items; returns the MISSION_ACK (which may come early)."""
-    since = gcs.mark()
-    gcs.send(gcs.mav.mission_count_encode(gcs.V, 1, len(items), mission_type))
-    for seq, (frame, cmd, p1, x, y, z) in enumerate(items):
-        m = gcs.wait(lambda m: m.get_type() in ("MISSION_REQUEST_INT", "MISSION_ACK"), 1.5, since, f"request {seq}")
-        if m.get_type() == "MISSION_ACK":
-            return m
-        assert m.seq == seq and m.mission_type == mission_type
-        since = gcs.mark()
-        gcs.send(
-            gcs.mav.mission_item_int_encode(
-                gcs.V, 1, seq, frame, cmd, int(seq == 0), 1, p1, 0, 0, NAN, x, y, z, mission_type
-            )
-        )
-    return gcs.wait(lambda m: m.get_type() == "MISSION_ACK", 1.5, since, "final MISSION_ACK")
-
-
-def mission_download(gcs: Gcs, mission_type: int) -> list:
-    since = gcs.mark()
-    gcs.send(gcs.mav.mission_request_list_encode(gcs.V, 1, mission_type))
-    n = gcs.wait(lambda m: m.get_type() == "MISSION_COUNT", 1.5, since).count
-    items = []
-    for seq in range(n):
-        since = gcs.mark()
-        gcs.send(gcs.mav.mission_request_int_encode(gcs.V, 1, seq, mission_type))
-        items.append(gcs.wait(lambda m, seq=seq: m.get_type() == "MISSION_ITEM_INT" and m.seq == seq, 0.25, since))
-    gcs.send(gcs.mav.mission_ack_encode(gcs.V, 1, 0, mission_type))
-    return [(i.command, i.x, i.y, round(i.z, 3)) for i in items]
 
 
 def _plan(gcs: Gcs) -> tuple[list, list]:

@@ -20,6 +20,8 @@ import pytest
 from pymavlink.dialects.v20 import common as mavlink
 
 from fake_qgc import HOLD, OFFBOARD, TAKEOFF, Gcs, connected_gcs, distance_m, is_, offset_deg, running_vehicle
+from qgc_e2e_support import mission_download as download
+from qgc_e2e_support import mission_upload as upload
 from qgc_e2e_support import param_set
 
 M = mavlink
@@ -86,36 +88,6 @@ def assert_still(gcs: Gcs, p0: tuple[float, float, float], seconds: float = STIL
         d = distance_m(p0[0], p0[1], m.lat / 1e7, m.lon / 1e7)
         dz = abs(m.relative_alt / 1000.0 - p0[2])
         assert d < HORIZONTAL_TOLERANCE_M and dz < VERTICAL_TOLERANCE_M, f"moved {d:.2f} m, {dz:.2f} m up/down"
-
-
-def upload(gcs: Gcs, items: list, mission_type: int) -> object:
-    """Upload (frame, command, p1, x, y, z) items as QGC does; the final (or early) MISSION_ACK."""
-    since = gcs.mark()
-    gcs.send(gcs.mav.mission_count_encode(gcs.V, 1, len(items), mission_type))
-    for seq, (frame, cmd, p1, x, y, z) in enumerate(items):
-        m = gcs.wait(lambda m: m.get_type() in ("MISSION_REQUEST_INT", "MISSION_ACK"), 1.5, since, f"request {seq}")
-        if m.get_type() == "MISSION_ACK":
-            return m
-        since = gcs.mark()
-        gcs.send(
-            gcs.mav.mission_item_int_encode(
-                gcs.V, 1, seq, frame, cmd, int(seq == 0), 1, p1, 0, 0, NAN, x, y, z, mission_type
-            )
-        )
-    return gcs.wait(lambda m: m.get_type() == "MISSION_ACK", 1.5, since, "final MISSION_ACK")
-
-
-def download(gcs: Gcs, mission_type: int) -> list:
-    since = gcs.mark()
-    gcs.send(gcs.mav.mission_request_list_encode(gcs.V, 1, mission_type))
-    n = gcs.wait(lambda m: m.get_type() == "MISSION_COUNT", 1.5, since).count
-    items = []
-    for seq in range(n):
-        since = gcs.mark()
-        gcs.send(gcs.mav.mission_request_int_encode(gcs.V, 1, seq, mission_type))
-        items.append(gcs.wait(lambda m, seq=seq: m.get_type() == "MISSION_ITEM_INT" and m.seq == seq, 0.5, since))
-    gcs.send(gcs.mav.mission_ack_encode(gcs.V, 1, 0, mission_type))
-    return [(i.command, i.x, i.y, round(i.z, 3)) for i in items]
 
 
 def refused_upload(gcs: Gcs, items: list, mission_type: int, result: int, words: str) -> None:
