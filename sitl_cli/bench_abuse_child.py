@@ -11,16 +11,12 @@ from __future__ import annotations
 
 import json
 import logging
-import os
-import subprocess
 import sys
-import tempfile
-import threading
 import time
 from collections import Counter
-from pathlib import Path
 from typing import Any
 
+from . import bench_link_child
 from .bench_link_child import Child, _emit
 
 
@@ -144,37 +140,11 @@ def child_main(config: dict) -> None:
 
 def spawn(config: dict, start_timeout_s: float = 120.0) -> Child:
     """Start the vehicle process and wait for its ports (bench_link_child.Child to stop and read it)."""
-    fd, name = tempfile.mkstemp(prefix="sitl-bench-abuse-", suffix=".log")
-    with os.fdopen(fd, "w") as err:
-        proc = subprocess.Popen(
-            [sys.executable, "-m", "sitl_cli.bench_abuse_child", json.dumps(config)],
-            stdout=subprocess.PIPE,
-            stderr=err,
-            stdin=subprocess.DEVNULL,
-            text=True,
-        )
-    child = Child(proc, {}, Path(name))
-    timer = threading.Timer(start_timeout_s, proc.kill)  # a child that never comes up ends readline
-    timer.start()
-    assert proc.stdout is not None  # stdout=PIPE
-    try:
-        while not child.ports:
-            line = proc.stdout.readline()
-            if not line:
-                break
-            if line.startswith("{"):
-                child.ports.update({int(k): v for k, v in json.loads(line).get("ports", {}).items()})
-    finally:
-        timer.cancel()
-    if not child.ports:
-        log = child.log()
-        child.close()
-        raise RuntimeError(f"bench abuse: the vehicle process did not start:\n{log[-2000:]}")
-    return child
+    return bench_link_child.spawn(config, start_timeout_s, module="sitl_cli.bench_abuse_child")
 
 
 if __name__ == "__main__":
-    if len(sys.argv) != 2:
+    if len(sys.argv) != 3 or sys.argv[1] != "--child":
         print("usage: sitl bench abuse (this module is the benchmark's own child process)", file=sys.stderr)
         sys.exit(2)
-    child_main(json.loads(sys.argv[1]))
+    child_main(json.loads(sys.argv[2]))

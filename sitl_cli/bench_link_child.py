@@ -199,12 +199,14 @@ class Child:
             pass
 
 
-def spawn(config: dict, start_timeout_s: float = 120.0) -> Child:
-    """Start a child vehicle process and wait until all its vehicles' ports are bound."""
-    fd, name = tempfile.mkstemp(prefix="sitl-bench-link-", suffix=".log")
+def spawn(config: dict, start_timeout_s: float = 120.0, *, module: str = "sitl_cli.bench_link_child") -> Child:
+    """Start a child vehicle process (`python -m module --child CONFIG`) and wait until all its
+    vehicles' ports are bound (it prints them as a JSON line {"ports": {index: [ports]}})."""
+    what = module.rpartition(".")[2].removesuffix("_child").replace("_", " ")
+    fd, name = tempfile.mkstemp(prefix=f"sitl-{what.replace(' ', '-')}-", suffix=".log")
     with os.fdopen(fd, "w") as err:
         proc = subprocess.Popen(
-            [sys.executable, "-m", "sitl_cli.bench_link_child", "--child", json.dumps(config)],
+            [sys.executable, "-m", module, "--child", json.dumps(config)],
             stdout=subprocess.PIPE,
             stderr=err,
             stdin=subprocess.DEVNULL,
@@ -227,7 +229,7 @@ def spawn(config: dict, start_timeout_s: float = 120.0) -> Child:
     if len(child.ports) < want:
         log = child.log()
         child.close()
-        raise RuntimeError(f"bench link: the vehicle process did not start:\n{log[-2000:]}")
+        raise RuntimeError(f"{what}: the vehicle process did not start:\n{log[-2000:]}")
     return child
 
 
