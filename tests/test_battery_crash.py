@@ -15,32 +15,17 @@ from firmware_bridge.mavlink.context import NodeContext, new_encoder
 from firmware_bridge.mavlink.services.telemetry import TelemetryService
 from scenarios import loads_scenario
 from scenarios.runner import run_scenario
+from short_flights import takeoff_then
 from sitl import Airframe, Environment, SensorConfig, Simulation
 from sitl.vehicle import CRASH_IMPACT_SPEED_M_S
 
+
 # 8 % of the x500's 5000 mAh at hover: about 80 s; thresholds at PX4's lowest, so that the
 # autopilot (COM_LOW_BAT_ACT 0: warn only) keeps hovering until the pack cuts off
-EMPTY_PACK = """
-[metadata]
-name = "empty_pack"
-seed = 3
-time_limit_s = 300
-
-[vehicle]
-battery = "real"
-battery_remaining = 0.08
-params = {{ BAT_LOW_THR = 0.12, BAT_CRIT_THR = 0.05, BAT_EMERGEN_THR = 0.03 }}
-
-[[steps]]
-action = "wait_ready"
-
-[[steps]]
-action = "arm"
-
-[[steps]]
-action = "takeoff"
-alt_m = 15.0
-
+def empty_pack_scenario(expect: str = "") -> str:
+    return takeoff_then(
+        "empty_pack",
+        f"""
 [[steps]]
 action = "wait"
 s = 250
@@ -48,13 +33,23 @@ s = 250
 [[expect]]
 type = "statustext_seen"
 text = "Crash detected: impact"
-{expect}
-"""
+{expect}""",
+        seed=3,
+        alt_m=15.0,
+        reached_m=14.0,
+        time_limit_s=300,
+        tables="""
+[vehicle]
+battery = "real"
+battery_remaining = 0.08
+params = { BAT_LOW_THR = 0.12, BAT_CRIT_THR = 0.05, BAT_EMERGEN_THR = 0.03 }
+""",
+    )
 
 
 @pytest.fixture(scope="module")
 def empty_pack():
-    return run_scenario(loads_scenario(EMPTY_PACK.format(expect='[[expect]]\ntype = "crash_detected"\n')))
+    return run_scenario(loads_scenario(empty_pack_scenario('[[expect]]\ntype = "crash_detected"\n')))
 
 
 def test_an_emptied_real_pack_ends_in_a_reported_crash(empty_pack):
@@ -72,7 +67,7 @@ def test_an_emptied_real_pack_ends_in_a_reported_crash(empty_pack):
 
 
 def test_without_the_expectation_the_crash_fails_the_scenario():
-    r = run_scenario(loads_scenario(EMPTY_PACK.format(expect="")))
+    r = run_scenario(loads_scenario(empty_pack_scenario()))
     assert not r.passed and r.crashed and "crashed" in r.reason, r.failures
     assert [c.passed for c in r.checks] == [True]  # the STATUSTEXT came all the same
 
