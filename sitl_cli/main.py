@@ -237,7 +237,14 @@ def build_parser() -> argparse.ArgumentParser:
     scenario = sub.add_parser("scenario", help="regression flights from TOML files (scenarios/)")
     scenario_sub = scenario.add_subparsers(dest="scenario_command", required=True)
     scenario_run = scenario_sub.add_parser("run", help="fly scenario files and check their expectations")
-    scenario_run.add_argument("paths", nargs="+", metavar="PATH", help="scenario .toml files or folders of them")
+    scenario_run.add_argument(
+        "paths", nargs="*", metavar="PATH", help="scenario .toml files or folders of them (with --library: names)"
+    )
+    scenario_run.add_argument(
+        "--library",
+        action="store_true",
+        help="fly the shipped scenarios (`sitl scenario list`): all, or those named as the PATHs",
+    )
     scenario_run.add_argument(
         "--report",
         type=Path,
@@ -261,6 +268,7 @@ def build_parser() -> argparse.ArgumentParser:
         help="fly every scenario on this preset or airframe TOML file instead of its "
         "[vehicle] airframe; scenarios that declare it out of scope are skipped",
     )
+    scenario_sub.add_parser("list", help="the shipped scenario library: name, airframe, description, file")
     sweep = scenario_sub.add_parser("sweep", help="a campaign: one scenario over a grid of keys and seeds, on Dask")
     sweep.add_argument("file", type=Path, metavar="FILE", help="the scenario .toml file")
     sweep.add_argument(
@@ -319,13 +327,17 @@ def main(argv: list[str] | None = None) -> int:
             from .sweep_cli import sweep_cli
 
             return sweep_cli(args)
+        elif args.command == "scenario" and args.scenario_command == "list":
+            from .scenario_cli import list_cli
+
+            return list_cli()
         elif args.command == "scenario":
-            from .scenario_cli import run_cli
+            from .scenario_cli import library_paths, run_cli
 
             if args.jobs < 1:
                 raise ValueError("--jobs must be at least 1")
             return run_cli(
-                args.paths,
+                library_paths(args.paths) if args.library else args.paths,
                 args.report,
                 args.check_determinism,
                 jobs=args.jobs,

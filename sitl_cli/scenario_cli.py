@@ -1,5 +1,8 @@
 """`sitl scenario run PATH... [--airframe NAME|FILE] [--report DIR] [--check-determinism] [--jobs N] [--speed X]`.
 
+`sitl scenario run --library [NAME ...]` flies the shipped scenarios (all, or those named) and
+`sitl scenario list` lists them, from any cwd (scenarios/library.py, docs/install.md §3).
+
 Live progress while flying, one result line per scenario as it finishes, then a summary
 table in file order; exit 1 if any scenario fails (a step, a crash, an expectation, or
 determinism when asked), 2 if a file is refused. --jobs N flies N at once in worker
@@ -42,6 +45,43 @@ def _import_scenarios():
     from scenarios import runner, schema
 
     return schema, runner
+
+
+def library_paths(names: list[str]) -> list[str]:
+    """`--library [NAME ...]`: the shipped scenarios' files, all or those named (ScenarioError, a
+    ValueError, naming the known ones for an unknown name; `sitl` exits 2)."""
+    from scenarios.library import library_files
+
+    return [str(p) for p in library_files(names)]
+
+
+def list_cli(out=None) -> int:
+    """`sitl scenario list`: the shipped scenarios, one line each (name, airframe, rotors, the
+    first sentence of the description, the file), from any cwd (scenarios/library.py)."""
+    from scenarios.library import library_dir, library_entries
+
+    out = sys.stdout if out is None else out
+    entries = library_entries()
+    print(f"scenario library: {library_dir()} ({len(entries)} scenarios)", file=out)
+    width = max(len("name"), *(len(e.name) for e in entries))
+    aw = max(len("airframe"), *(len(e.airframe) for e in entries))
+    print(f"{'name':<{width}}  {'airframe':<{aw}}  rotors  {'description':<{_DESC_W}}  file", file=out)
+    for e in entries:
+        print(
+            f"{e.name:<{width}}  {e.airframe:<{aw}}  {e.rotors:>6}  {_one_line(e.description):<{_DESC_W}}  {e.path}",
+            file=out,
+        )
+    print("fly them: sitl scenario run --library [NAME ...]", file=out)
+    return 0
+
+
+_DESC_W = 60  # characters of description in `scenario list`
+
+
+def _one_line(text: str) -> str:
+    """The first sentence of a description, cut to _DESC_W characters."""
+    first = text.split(". ")[0].rstrip(".")
+    return first if len(first) <= _DESC_W else first[: _DESC_W - 3].rsplit(" ", 1)[0].rstrip(",;:") + "..."
 
 
 def expand(paths: list[str]) -> list[Path]:
@@ -142,7 +182,7 @@ def run_cli(
 
     files = expand(paths)
     if not files:
-        print("sitl: error: no scenario files given", file=sys.stderr)
+        print("sitl: error: no scenario files given (PATH ..., or --library for the shipped ones)", file=sys.stderr)
         return 2
     try:  # every file and airframe is checked before anything flies
         planned = plan([schema.load_scenario(f) for f in files], airframe)
