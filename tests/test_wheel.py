@@ -21,6 +21,7 @@ import shutil
 import subprocess
 import sys
 import zipfile
+from collections.abc import Iterator
 from dataclasses import dataclass
 from email.parser import Parser
 from pathlib import Path
@@ -88,7 +89,7 @@ def _ok(p: subprocess.CompletedProcess[str]) -> str:
 
 
 @pytest.fixture(scope="module")
-def installed(tmp_path_factory: pytest.TempPathFactory) -> Installed:
+def installed(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Installed]:
     tmp = tmp_path_factory.mktemp("wheel")
     src = tmp / "src"
     shutil.copytree(ROOT, src, ignore=_ignore)
@@ -105,7 +106,8 @@ def installed(tmp_path_factory: pytest.TempPathFactory) -> Installed:
     install_log = _ok(_run(pip, tmp, PIP_TIMEOUT_S))
     cwd = tmp / "elsewhere"
     cwd.mkdir()
-    return Installed(wheel, bin_, cwd, build_log, install_log)
+    yield Installed(wheel, bin_, cwd, build_log, install_log)
+    shutil.rmtree(tmp, ignore_errors=True)  # the venv is about 380 MB; pytest would keep three
 
 
 def _metadata(wheel: Path) -> tuple[list[str], dict[str, list[str]]]:
@@ -146,8 +148,11 @@ def test_wheel_metadata_and_data(installed: Installed) -> None:
 def test_sitl_runs_outside_checkout(installed: Installed) -> None:
     """The installed packages (not the checkout) serve `sitl --help`, `sitl airframe list` (the
     presets) and a 5 s `sitl run` on free ports."""
-    where = _ok(_run([str(installed.bin / "python"), "-c", "import sitl; print(sitl.__file__)"], installed.cwd, 60))
-    assert str(installed.bin.parent) in where and str(ROOT) not in where
+    show = "import sys, sitl; print(sitl.__file__, *sys.version_info[:2])"
+    where = _ok(_run([str(installed.bin / "python"), "-c", show], installed.cwd, 60)).split()
+    assert where[0].startswith(str(installed.bin.parent)), where  # not the checkout
+    assert where[0].endswith(f"/lib/python{where[1]}.{where[2]}/site-packages/sitl/__init__.py"), where
+    print(f"installed for Python {where[1]}.{where[2]}: {where[0]}")  # SITL_WHEEL_PYTHON's, for -s
     assert "scenario" in _ok(installed.sitl("--help"))
     listing = _ok(installed.sitl("airframe", "list"))
     for preset in ("x500", "seed_plus", "hex_x", "cf2"):
