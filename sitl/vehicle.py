@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any
 
 from .airframe import Airframe
@@ -33,7 +33,7 @@ from .noise import RunRandom
 from .rotation import Quat, Vec3, euler_to_quat, quat_to_euler
 from .sensors import CrashReading
 from .sim_battery import SimBattery
-from .wind import WindModel
+from .wind import WindConfig, WindModel
 
 WIND_UPDATE_US = 10_000  # wind, turbulence and air density refresh at 100 Hz
 CRASH_IMPACT_SPEED_M_S = 4.0  # a touchdown faster than this is a crash (docs/battery.md §3)
@@ -262,6 +262,14 @@ class Vehicle:
         if speed_min != self._speed_min or speed_span != self._speed_span:
             self._speed_min, self._speed_span = speed_min, speed_span
             self._cmd_in = None  # map the commands again for the new speed range
+
+    def set_wind(self, config: WindConfig) -> None:
+        """Blow `config` from now on (a test changing the weather mid-flight: sitl_pytest's
+        set_wind, docs/pytest_plugin.md §4): a new model on the run's seeded wind stream,
+        sampled at the next step. Never called in a flight that does not ask for it."""
+        self.environment = replace(self.environment, wind=config)
+        self._wind_model = WindModel(config, self._random.generator("wind"))
+        self._next_wind_us = self.t_us
 
     # ---- what the world sees ----
     @property

@@ -1,5 +1,5 @@
 """The folder tree is the architecture: the physics never speaks MAVLink, the layers import
-only downwards (sitl < firmware_bridge < sitl_runtime < scenarios < sitl_cli) and nothing but
+only downwards (sitl < firmware_bridge < sitl_runtime < scenarios < sitl_pytest < sitl_cli) and nothing but
 the command line imports the command line."""
 
 import ast
@@ -7,7 +7,14 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
 FORBIDDEN_IN_SITL = ("firmware_bridge", "sitl_cli", "pymavlink", "mavsdk", "scenarios")
-LAYERS = ("sitl", "firmware_bridge", "sitl_runtime", "scenarios", "sitl_cli")  # each may import those before it
+LAYERS = (
+    "sitl",
+    "firmware_bridge",
+    "sitl_runtime",
+    "scenarios",
+    "sitl_pytest",
+    "sitl_cli",
+)  # each may import those before it
 
 
 def _type_checking_only(node: ast.AST) -> bool:
@@ -114,3 +121,15 @@ def test_no_source_file_is_over_600_lines():
     assert len(files) > 100
     long = {f.relative_to(ROOT).as_posix(): n for f in files if (n := len(f.read_text().splitlines())) > MAX_LINES}
     assert not long, f"files over {MAX_LINES} lines: {long}"
+
+
+def test_nothing_imports_the_pytest_plugin():
+    """sitl_pytest is loaded by pytest (its pytest11 entry point), never by the product."""
+    bad = [
+        (f, m)
+        for pkg, imports in _package_imports(runtime_only=False).items()
+        if pkg != "sitl_pytest"
+        for f, m in imports
+        if m == "sitl_pytest"
+    ]
+    assert not bad, f"only pytest loads sitl_pytest: {bad}"

@@ -19,7 +19,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
-CODE_DIRS = ("sitl", "firmware_bridge", "scenarios", "sitl_runtime", "sitl_cli", "tests")
+CODE_DIRS = ("sitl", "firmware_bridge", "scenarios", "sitl_runtime", "sitl_pytest", "sitl_cli", "tests")
 
 _ID = r"(?:\d+(?:\.\d+)*|[A-Z](?:\.\d+)*)(?!\w)"
 _SEC = r"(?:§[ \t]*|sections?[ \t]+)?" + _ID

@@ -1,0 +1,334 @@
+"""The vehicle of one test: a built-in vehicle flown by sitl.loop.run_loop in a daemon thread of
+the test process, on free ports, until stop() (docs/pytest_plugin.md §1, §4, §5).
+
+Data flows one way. The test queues commands (set_wind, inject) that the loop applies at the
+next tick boundary, and after every tick the loop publishes a new frozen Truth record (and, ten
+times a second of simulated time, a Readiness one) by swapping one reference, so the test never
+reads half-updated state and never touches the simulation itself. No signal handlers: a thread
+cannot set them; stop() raises the loop's stop flag and joins it.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import socket
+import threading
+import time
+from collections import deque
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, replace
+from pathlib import Path
+from typing import Any
+
+from sitl import Home, Simulation
+from sitl.clock import Pacer
+from sitl.faults import parse_injection
+from sitl.geodesy import ned_to_geodetic
+from sitl.loop import run_loop
+from sitl.rotation import quat_to_euler
+from sitl.truth_csv import TruthCsv
+from sitl_runtime.builtin import BuiltinPart, BuiltinVehicle, build_vehicle
+from sitl_runtime.options import RunOptions
+
+from .settings import VehicleSettings
+
+log = logging.getLogger("sitl.pytest")
+HOST = "127.0.0.1"
+READINESS_EVERY_TICKS = 25  # the pre-arm state is looked at 10 times a second of simulated time
+STOP_TIMEOUT_S = 10.0  # how long stop() waits for the loop's thread
+Vec3 = tuple[float, float, float]
+
+
+@dataclass(frozen=True)
+class Truth:
+    """The true state at the last tick, as the simulator knows it (world NED from home on the
+    ground, body FRD, SI units; docs/pytest_plugin.md §4)."""
+
+    t_s: float  # simulated time since the vehicle started
+    position_ned_m: Vec3
+    velocity_ned_m_s: Vec3
+    quaternion: tuple[float, float, float, float]  # (w, x, y, z), body FRD -> NED
+    rate_frd_rad_s: Vec3
+    rotor_speeds_rad_s: tuple[float, ...]  # PX4's motor order
+    motors_failed: tuple[bool, ...]
+    on_ground: bool
+    armed: bool  # as the autopilot has it
+    wind_ned_m_s: Vec3  # the wind blowing at the vehicle now (steady + turbulence + gusts)
+    home: Home
+
+    @property
+    def euler_rad(self) -> Vec3:
+        """(roll, pitch, yaw), Z-Y-X, radians."""
+        return quat_to_euler(self.quaternion)
+
+    @property
+    def roll_rad(self) -> float:
+        return self.euler_rad[0]
+
+    @property
+    def pitch_rad(self) -> float:
+        return self.euler_rad[1]
+
+    @property
+    def yaw_rad(self) -> float:
+        return self.euler_rad[2]
+
+    @property
+    def altitude_above_home_m(self) -> float:
+        return -self.position_ned_m[2]
+
+    @property
+    def geodetic(self) -> Vec3:
+        """(lat_deg, lon_deg, alt_m AMSL) of the vehicle."""
+        return ned_to_geodetic(self.home, *self.position_ned_m)
+
+    @property
+    def lat_deg(self) -> float:
+        return self.geodetic[0]
+
+    @property
+    def lon_deg(self) -> float:
+        return self.geodetic[1]
+
+    @property
+    def alt_amsl_m(self) -> float:
+        return self.geodetic[2]
+
+
+@dataclass(frozen=True)
+class Readiness:
+    """Would the autopilot arm now (docs/pytest_plugin.md §5)? What is missing if not."""
+
+    t_s: float
+    missing: tuple[str, ...]
+
+    @property
+    def ready(self) -> bool:
+        return not self.missing
+
+
+def readiness(v: BuiltinVehicle) -> Readiness:
+    """What MAVSDK's is_armable and QGC's "Ready To Fly" reflect: home set, the estimate
+    aligned with a position fix, the commander's pre-arm checks passing."""
+    ap = v.autopilot
+    missing = []
+    est = ap.est
+    if est is None or not est.attitude_valid:
+        missing.append("attitude estimate not aligned")
+    if est is None or not (est.local_position_valid and est.global_position_valid):
+        missing.append("no position estimate (GPS fix)")
+    if not ap.home_set:
+        missing.append("home position not set")
+    failure = ap.commander_status().prearm_failure
+    if failure is not None and failure not in ("attitude estimate not ready",):
+        missing.append(f"pre-arm check: {failure}")
+    return Readiness(v.sim.t_us * 1e-6, tuple(missing))
+
+
+def truth_of(v: BuiltinVehicle) -> Truth:
+    sim = v.sim
+    s = sim.vehicle.state
+    return Truth(
+        t_s=s.t_us * 1e-6,
+        position_ned_m=s.position_ned,
+        velocity_ned_m_s=s.velocity_ned,
+        quaternion=s.quaternion,
+        rate_frd_rad_s=s.rate_frd,
+        rotor_speeds_rad_s=tuple(s.rotor_speeds),
+        motors_failed=tuple(sim.vehicle.motor_failed),
+        on_ground=s.on_ground,
+        armed=v.autopilot.armed,
+        wind_ned_m_s=sim.vehicle.wind_ned_m_s,
+        home=sim.environment.home,
+    )
+
+
+Command = Callable[[Simulation], None]
+
+
+class TestPart:
+    """BuiltinPart of one vehicle as a sitl.loop part, plus what a test asks for: commands queued
+    by the test applied at the tick boundary, a Truth published after every tick."""
+
+    __test__ = False  # not a pytest test class, whatever its name
+
+    def __init__(self, vehicle: BuiltinVehicle, pacer: Pacer):
+        self.vehicle = vehicle
+        self.inner = BuiltinPart([vehicle], pacer)
+        self.pacer = pacer
+        self.commands: deque[Command] = deque()  # appended by the test's thread, popped by the loop's
+        self.truth = truth_of(vehicle)
+        self.readiness = readiness(vehicle)
+        self._ticks = 0
+
+    @property
+    def sockets(self) -> Sequence[Any]:
+        return self.inner.sockets
+
+    @property
+    def finished(self) -> bool:
+        return self.inner.finished
+
+    def due_us(self) -> int:
+        return self.inner.due_us()
+
+    def take_in(self, readable: Sequence[Any]) -> None:
+        self.inner.take_in(readable)
+
+    def advance(self) -> None:
+        commands, sim = self.commands, self.vehicle.sim
+        for _ in range(len(commands)):  # those queued by now; one may queue itself for the next tick
+            commands.popleft()(sim)
+        self.inner.advance()
+        self.truth = truth_of(self.vehicle)
+        self._ticks += 1
+        if self._ticks % READINESS_EVERY_TICKS == 0:
+            self.readiness = readiness(self.vehicle)
+
+
+def free_udp_port() -> int:
+    """A UDP port on 127.0.0.1 that nothing has bound now (the kernel's pick)."""
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind((HOST, 0))
+        return int(s.getsockname()[1])
+
+
+class VehicleError(RuntimeError):
+    """The vehicle's loop stopped with an error, or it did not become ready in time."""
+
+
+class SitlVehicle:
+    """What the sitl_vehicle fixture yields (docs/pytest_plugin.md §1): one running vehicle with
+    the built-in autopilot, where its MAVLink goes, its logs, its true state and a few knobs."""
+
+    def __init__(self, opts: RunOptions, settings: VehicleSettings):
+        self.settings = settings
+        self.opts = opts
+        assert opts.log_dir is not None
+        self.log_dir: Path = opts.log_dir
+        self.gcs_address: tuple[str, int] = opts.gcs  # where it sends its ground-station link
+        self.api_address: tuple[str, int] = opts.api  # where it sends its API (MAVSDK) link
+        self.sysid = 1
+        self._vehicle = build_vehicle(opts, 0)
+        self._part = TestPart(self._vehicle, Pacer(opts.speed))
+        self._stop = threading.Event()
+        self._error: BaseException | None = None
+        self._closed = False
+        self._thread = threading.Thread(target=self._run, name=f"sitl-vehicle-{self.api_address[1]}", daemon=True)
+        self._thread.start()
+
+    @property
+    def mavsdk_url(self) -> str:
+        """For Mavsdk.add_any_connection (or mavsdk-grpc's System.connect): listen where the API link goes."""
+        return f"udpin://{self.api_address[0]}:{self.api_address[1]}"
+
+    @property
+    def tlog_path(self) -> Path | None:
+        return self._vehicle.tlog
+
+    @property
+    def truth_csv_path(self) -> Path | None:
+        truth: TruthCsv | None = self._vehicle.truth
+        return None if truth is None else truth.path
+
+    def _run(self) -> None:
+        try:
+            run_loop([self._part], self._stop.is_set)
+        except BaseException as e:  # handed to the test at its next call, or at teardown
+            self._error = e
+            log.exception("sitl vehicle: the loop stopped with an error")
+        finally:
+            self._vehicle.close()
+
+    def _check(self) -> None:
+        if self._error is not None:
+            raise VehicleError(f"the simulated vehicle stopped with an error: {self._error!r}") from self._error
+
+    @property
+    def truth(self) -> Truth:
+        """The true state at the last tick (a new frozen record after every tick)."""
+        self._check()
+        return self._part.truth
+
+    @property
+    def t_s(self) -> float:
+        """Simulated time (s) at the last tick, also after stop() or an error."""
+        return self._part.truth.t_s
+
+    @property
+    def readiness(self) -> Readiness:
+        self._check()
+        return self._part.readiness
+
+    def wait_ready(self, timeout_s: float = 60.0) -> None:
+        """Return once the autopilot would arm (readiness), else VehicleError after timeout_s of
+        wall-clock time saying what is missing."""
+        deadline = time.monotonic() + timeout_s
+        while True:
+            r = self.readiness
+            if r.ready:
+                return
+            if time.monotonic() > deadline or not self._thread.is_alive():
+                raise VehicleError(
+                    f"vehicle not ready to arm after {timeout_s:g} s (t = {r.t_s:.1f} s simulated): "
+                    + "; ".join(r.missing)
+                )
+            time.sleep(0.02)
+
+    def inject(self, failure: str) -> None:
+        """A failure in `sitl run --inject`'s words, WHAT:FAULT[@S] (sitl.faults.parse_injection):
+        gps:off, mag:stuck, motor2:off, gps:ok ...; at the next tick, or with @S at simulated
+        time S since start (at once if that has passed)."""
+        self._check()
+        injection = parse_injection(failure, self._vehicle.sim.vehicle.airframe.num_rotors)
+        pending = self._part.commands
+
+        def apply(sim: Simulation) -> None:
+            if sim.t_us >= injection.t_us:
+                injection.apply(sim)
+            else:
+                pending.append(apply)  # looked at again next tick
+
+        pending.append(apply)
+
+    def set_wind(self, north_m_s: float, east_m_s: float, down_m_s: float = 0.0) -> None:
+        """The steady wind (NED, m/s) from the next tick on; turbulence and gusts as configured."""
+        self._check()
+        ned = (float(north_m_s), float(east_m_s), float(down_m_s))
+        if not all(math.isfinite(x) for x in ned):
+            raise ValueError(f"set_wind{ned}: expected finite numbers (m/s, NED)")
+
+        def apply(sim: Simulation) -> None:
+            v = sim.vehicle
+            v.set_wind(replace(v.environment.wind, steady_ned_m_s=ned))
+
+        self._part.commands.append(apply)
+
+    def stop(self) -> None:
+        """Stop the loop, join its thread, close the sockets and logs (again: nothing)."""
+        if self._closed:
+            return
+        self._closed = True
+        self._stop.set()
+        self._thread.join(STOP_TIMEOUT_S)
+        if self._thread.is_alive():
+            log.error("sitl vehicle: the loop did not stop within %.0f s", STOP_TIMEOUT_S)
+
+    def check(self) -> None:
+        """Raise if the loop stopped with an error (the fixture calls it at teardown)."""
+        self._check()
+
+
+def launch(settings: VehicleSettings, log_dir: Path) -> SitlVehicle:
+    """Start the vehicle `settings` describe, logging into log_dir, on free ports: its links
+    bound to ephemeral ones, sending to two ports nothing has bound (the test's clients listen
+    there). The seam for another firmware (docs/pytest_plugin.md §7) is here: settings.firmware
+    picks what is started; only "builtin" is (settings.FIRMWARES)."""
+    gcs, api = (HOST, free_udp_port()), (HOST, free_udp_port())
+    while api[1] == gcs[1]:
+        api = (HOST, free_udp_port())
+    opts = settings.run_options(log_dir, gcs, api)
+    if settings.firmware != "builtin":
+        raise ValueError(f"firmware {settings.firmware!r}: the plugin starts only the built-in autopilot")
+    return SitlVehicle(opts, settings)
