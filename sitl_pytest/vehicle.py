@@ -121,7 +121,7 @@ def readiness(v: BuiltinVehicle) -> Readiness:
     if not ap.home_set:
         missing.append("home position not set")
     failure = ap.commander_status().prearm_failure
-    if failure is not None and failure not in ("attitude estimate not ready",):
+    if failure is not None and failure != "attitude estimate not ready":  # said above
         missing.append(f"pre-arm check: {failure}")
     return Readiness(v.sim.t_us * 1e-6, tuple(missing))
 
@@ -211,7 +211,11 @@ class SitlVehicle:
         self.api_address: tuple[str, int] = opts.api  # where it sends its API (MAVSDK) link
         self.sysid = 1
         self._vehicle = build_vehicle(opts, 0)
-        self._part = TestPart(self._vehicle, Pacer(opts.speed))
+        try:
+            self._part = TestPart(self._vehicle, Pacer(opts.speed))
+        except BaseException:
+            self._vehicle.close()
+            raise
         self._stop = threading.Event()
         self._error: BaseException | None = None
         self._closed = False
