@@ -14,15 +14,17 @@ import shutil
 from collections.abc import Generator, Iterator
 from dataclasses import replace
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import pytest
 
-from .artifacts import write_plot
 from .settings import MARKER_HELP, SettingsError, VehicleSettings, check_airframe, parse_speed, resolve
-from .vehicle import SitlVehicle, launch
+
+if TYPE_CHECKING:  # imported when a test first asks for a vehicle: pytest starts as fast without one
+    from .vehicle import SitlVehicle
 
 DEFAULTS = pytest.StashKey[VehicleSettings]()
-VEHICLE = pytest.StashKey[SitlVehicle]()
+VEHICLE = pytest.StashKey["SitlVehicle"]()
 FAILED = pytest.StashKey[bool]()
 
 
@@ -100,6 +102,8 @@ def sitl_vehicle(request: pytest.FixtureRequest, tmp_path_factory: pytest.TempPa
         settings = _settings(item)
     except SettingsError as e:
         pytest.fail(f"{item.nodeid}: {e}", pytrace=False)
+    from .vehicle import launch
+
     log_dir = _log_dir(item, tmp_path_factory)
     vehicle = launch(settings, log_dir)
     item.stash[VEHICLE] = vehicle
@@ -115,6 +119,8 @@ def sitl_vehicle(request: pytest.FixtureRequest, tmp_path_factory: pytest.TempPa
 
 def attach(vehicle: SitlVehicle, title: str) -> tuple[str, list[tuple[str, object]]]:
     """Stop the vehicle, draw its plot; the report section's text and the user properties."""
+    from .artifacts import write_plot
+
     vehicle.stop()
     paths: list[tuple[str, Path | None]] = [("tlog", vehicle.tlog_path), ("truth CSV", vehicle.truth_csv_path)]
     csv = vehicle.truth_csv_path

@@ -10,12 +10,13 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, replace
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-from sitl import Airframe, AirframeError, Home
-from sitl_runtime.options import RunOptions
+if TYPE_CHECKING:  # the simulator is imported when a vehicle is asked for: pytest starts as fast without one
+    from sitl import Home
+    from sitl_runtime.options import RunOptions
 
 FIRMWARES = ("builtin",)  # who can fly a test's vehicle (docs/pytest_plugin.md §7: adding px4 / ardupilot)
 REAL_FIRMWARES = ("px4", "ardupilot")  # `sitl run` flies these; the plugin does not (yet)
@@ -36,7 +37,7 @@ class VehicleSettings:
     wind_ned_m_s: tuple[float, float, float] = (0.0, 0.0, 0.0)
     seed: int = 0
     firmware: str = "builtin"
-    home: Home = field(default_factory=Home)
+    home: Home | None = None  # None: PX4's SITL home (sitl.Home's default)
     battery: float = 1.0  # the pack's state of charge at the start, (0, 1]
     estimator: str = "ekf"
     noise: bool = True
@@ -45,9 +46,12 @@ class VehicleSettings:
         """The RunOptions of one vehicle on ephemeral local ports sending to gcs and api, logging
         into log_dir; link-loss timeouts scaled at a speed other than 1 (the test's clients live on
         the wall clock, as `sitl run`'s do)."""
+        from sitl import Home
+        from sitl_runtime.options import RunOptions
+
         return RunOptions(
             airframe=self.airframe,
-            home=self.home,
+            home=Home() if self.home is None else self.home,
             seed=self.seed,
             wind_ned_m_s=self.wind_ned_m_s,
             speed=self.speed,
@@ -82,6 +86,8 @@ def check_airframe(value: object, what: str = "airframe") -> str:
     """A preset name or an airframe file that loads (the error is the loader's)."""
     if not isinstance(value, (str, Path)) or not str(value):
         raise SettingsError(f"{what}={value!r}: expected a preset name (x500, ...) or an airframe TOML file")
+    from sitl import Airframe, AirframeError
+
     try:
         Airframe.load(str(value))
     except (AirframeError, OSError, ValueError) as e:
@@ -121,6 +127,8 @@ def _home(v: object) -> Home:
     items = tuple(v) if isinstance(v, (tuple, list)) else ()
     if len(items) != 3 or not all(_number(x) for x in items):
         raise SettingsError(f"home={v!r}: expected (lat_deg, lon_deg, alt_m AMSL), 3 finite numbers")
+    from sitl import Home
+
     try:
         return Home(float(items[0]), float(items[1]), float(items[2]))
     except ValueError as e:
