@@ -2,14 +2,15 @@
 the repository, never collected here: its name does not start with test_).
 
 test_fails_on_purpose reads the truth, changes the wind and injects failures, checking each
-took effect, then fails; test_passes passes (its logs are kept with --sitl-keep-logs); the last
-two have markers the plugin refuses.
+took effect, then fails; test_passes hears the vehicle with pymavlink where gcs_address says
+and passes (its logs are kept with --sitl-keep-logs); the last two have markers the plugin refuses.
 """
 
 import dataclasses
 import time
 
 import pytest
+from pymavlink import mavutil
 
 
 def wait_for(pred, timeout_s=20.0):
@@ -41,7 +42,14 @@ def test_fails_on_purpose(sitl_vehicle):
 
 def test_passes(sitl_vehicle):
     assert sitl_vehicle.sysid == 1 and sitl_vehicle.mavsdk_url.startswith("udpin://127.0.0.1:")
-    assert sitl_vehicle.gcs_address[1] != sitl_vehicle.api_address[1]
+    host, port = sitl_vehicle.gcs_address
+    assert port != sitl_vehicle.api_address[1]
+    gcs = mavutil.mavlink_connection(f"udpin:{host}:{port}")  # a pymavlink ground station
+    try:
+        heartbeat = gcs.recv_match(type="HEARTBEAT", blocking=True, timeout=10)
+        assert heartbeat is not None and heartbeat.get_srcSystem() == sitl_vehicle.sysid
+    finally:
+        gcs.close()
     t0 = sitl_vehicle.truth.t_s
     wait_for(lambda: sitl_vehicle.truth.t_s > t0 + 1.0)
 
