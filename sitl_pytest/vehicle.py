@@ -324,15 +324,22 @@ class SitlVehicle:
         self._check()
 
 
+def launch_builtin(opts: RunOptions, settings: VehicleSettings) -> SitlVehicle:
+    return SitlVehicle(opts, settings)
+
+
+# settings.firmware -> how its vehicle starts (docs/pytest_plugin.md §7); the names are settings.FIRMWARES
+LAUNCHERS: dict[str, Callable[[RunOptions, VehicleSettings], SitlVehicle]] = {"builtin": launch_builtin}
+
+
 def launch(settings: VehicleSettings, log_dir: Path) -> SitlVehicle:
     """Start the vehicle `settings` describe, logging into log_dir, on free ports: its links
     bound to ephemeral ones, sending to two ports nothing has bound (the test's clients listen
-    there). The seam for another firmware (docs/pytest_plugin.md §7) is here: settings.firmware
-    picks what is started; only "builtin" is (settings.FIRMWARES)."""
+    there), by the launcher of its firmware."""
     gcs, api = (HOST, free_udp_port()), (HOST, free_udp_port())
     while api[1] == gcs[1]:
         api = (HOST, free_udp_port())
-    opts = settings.run_options(log_dir, gcs, api)
-    if settings.firmware != "builtin":
-        raise ValueError(f"firmware {settings.firmware!r}: the plugin starts only the built-in autopilot")
-    return SitlVehicle(opts, settings)
+    launcher = LAUNCHERS.get(settings.firmware)
+    if launcher is None:
+        raise ValueError(f"firmware {settings.firmware!r}: the plugin starts {', '.join(LAUNCHERS)}")
+    return launcher(settings.run_options(log_dir, gcs, api), settings)
