@@ -35,6 +35,7 @@ class ScenarioResult:
     crash_detail: str = ""  # e.g. 'impact 7.3 m/s at (12.0, 3.1) m'
     airframe: str = ""  # the airframe flown (name), "" if it was never loaded
     skipped: str = ""  # why it was not flown on this airframe (then passed is False and nothing flew)
+    seed: int | None = None  # the scenario's [metadata] seed (the flight's), None if not known
 
     @property
     def failures(self) -> list[str]:

@@ -212,7 +212,7 @@ def run_scenario(
     (paced on the wall clock); None: lockstep as fast as possible (the flight is the same).
     progress(sim_time_s, mode), if given, is called once per simulated second."""
     t0 = time.perf_counter()
-    result = ScenarioResult(scenario.name, scenario.source, passed=False)
+    result = ScenarioResult(scenario.name, scenario.source, passed=False, seed=scenario.metadata.seed)
     log_dir = Path(report_dir) / report_name(scenario.name) if report_dir is not None else None
     try:
         try:
@@ -251,7 +251,9 @@ def run_scenario(
 
 def skipped_result(scenario: Scenario, reason: str, airframe: str = "") -> ScenarioResult:
     """The result of a scenario that does not apply to the airframe: not flown, not failed."""
-    return ScenarioResult(scenario.name, scenario.source, passed=False, airframe=airframe, skipped=reason)
+    return ScenarioResult(
+        scenario.name, scenario.source, passed=False, airframe=airframe, skipped=reason, seed=scenario.metadata.seed
+    )
 
 
 def check_determinism(scenario: Scenario) -> tuple[bool, str]:

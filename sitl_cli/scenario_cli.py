@@ -4,8 +4,9 @@ Live progress while flying, one result line per scenario as it finishes, then a 
 table in file order; exit 1 if any scenario fails (a step, a crash, an expectation, or
 determinism when asked), 2 if a file is refused. --jobs N flies N at once in worker
 processes. With --report DIR: DIR/<name>/trace.csv (10 Hz truth), the vehicle's .tlog and
-50 Hz truth CSV, the plots (track, altitude, attitude, speed, setpoints .png), and
-DIR/junit.xml for the whole run (one testcase per scenario).
+50 Hz truth CSV, the plots (track, altitude, attitude, speed, setpoints .png),
+DIR/junit.xml for the whole run (one testcase per scenario), and DIR/index.html, one page
+that ties them together (docs/reports.md §1).
 
 --airframe flies every scenario on that airframe instead of its [vehicle] airframe. A
 scenario that declares the airframe out of scope ([metadata.not_for], by name or rotor
@@ -184,12 +185,26 @@ def run_cli(
         outcomes[i] = o
     results = [o.result for o in outcomes]
     det = {o.result.name: o.determinism for o in outcomes if o.determinism is not None}
-    _summary(results, det, check_determinism, time.perf_counter() - t0, out, [p.airframe for p in planned])
+    wall_s = time.perf_counter() - t0
+    _summary(results, det, check_determinism, wall_s, out, [p.airframe for p in planned])
     failed = sum(1 for r in results if _failed(r, det))
     if report is not None:
+        from scenarios.report_html import run_page, write_page
+
         report.mkdir(parents=True, exist_ok=True)
         write_junit(report / "junit.xml", results, det, planned[0].airframe if airframe is not None else None)
-        print(f"report: {report}", file=out)
+        page = run_page(
+            results,
+            report,
+            determinism=det,
+            check_determinism=check_determinism,
+            airframes=[p.airframe for p in planned],
+            notes={o.result.name: o.notes for o in outcomes if o.notes},
+            wall_s=wall_s,
+            title="Scenario report" if airframe is None else f"Scenario report on {planned[0].airframe}",
+        )
+        index = write_page(report / "index.html", page)
+        print(f"report: {report} (open {index})", file=out)
     return 1 if failed else 0
 
 

@@ -3,7 +3,8 @@
 
 Exit 0 when every flight flew (whatever its verdict: the pass rates are the result), 1 when
 some could not be flown (a rerun with the same report flies them), 2 when input is refused
-(nothing is submitted then).
+(nothing is submitted then). With --report DIR: DIR/rows.csv, DIR/campaign.json, the
+plots, and DIR/index.html tying them together (docs/reports.md §2).
 """
 
 from __future__ import annotations
@@ -77,10 +78,16 @@ def sweep_cli(args: Any, out: TextIO | None = None, err: TextIO | None = None) -
     )
     if args.report is not None and rows:
         from scenarios.campaign.plots import write_plots
+        from scenarios.campaign.report_html import campaign_page, kept_logs
         from scenarios.campaign.rows import read_rows
+        from scenarios.report_html import write_page
 
-        plots = write_plots(c, read_rows(args.report / "rows.csv"), args.report)
-        print(f"report: {args.report} (rows.csv, campaign.json, {len(plots)} plots)", file=out)
+        all_rows = read_rows(args.report / "rows.csv")
+        plots = write_plots(c, all_rows, args.report)
+        logs = kept_logs(args.report / "logs")
+        page = campaign_page(c, all_rows, args.report, plots=plots, not_flown=errors, logs=logs, wall_s=wall)
+        index = write_page(args.report / "index.html", page)
+        print(f"report: {args.report} (rows.csv, campaign.json, {len(plots)} plots; open {index})", file=out)
     return 1 if errors else 0
 
 
