@@ -57,7 +57,9 @@ def _log_links(files: Sequence[Path], report_dir: Path) -> str:
     for f in files:
         url = rel_url(f, report_dir)
         if url is not None:
-            links.append(link(url, Path(f).name))
+            name = Path(f).name
+            text = "tlog" if name.endswith(".tlog") else "truth CSV" if name.endswith("-truth.csv") else name
+            links.append(f'<a href="{esc(url)}" title="{esc(name)}">{esc(text)}</a>')
     return " ".join(links)
 
 
