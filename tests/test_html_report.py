@@ -300,7 +300,7 @@ def check_in_browser(context, report: Path, images: int) -> np.ndarray:
 
 
 @pytest.mark.timeout(120)
-def test_run_report_loads_cleanly_in_headless_chromium(run_report, browser):
+def test_run_report_loads_cleanly_in_headless_chromium(browser, run_report):
     _, _, report = run_report
     shot = check_in_browser(browser, report, images=2 * len(PLOTS))
     assert shot.shape[0] > 2000, "two scenarios' sections with their plots below the table"
@@ -310,7 +310,7 @@ def test_run_report_loads_cleanly_in_headless_chromium(run_report, browser):
 
 
 @pytest.mark.timeout(180)
-def test_sweep_report_loads_cleanly_in_headless_chromium(sweep_report, browser):
+def test_sweep_report_loads_cleanly_in_headless_chromium(browser, sweep_report):
     p, report = sweep_report
     assert p.returncode == 0, p.stderr
     check_in_browser(browser, report, images=2)
