@@ -42,4 +42,4 @@ bench: $(STAMP)
 	$(VENV)/bin/sitl bench physics
 
 clean:
-	rm -rf $(VENV) build *.egg-info .mypy_cache .ruff_cache
+	rm -rf $(VENV) build dist *.egg-info .mypy_cache .ruff_cache

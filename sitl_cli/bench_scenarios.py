@@ -1,7 +1,7 @@
 """`sitl bench scenarios`: wall time to fly the scenario library with 1 and 2 jobs.
 
-The library is the scenarios package's own *.toml (found from the package, so any cwd
-works). Printed: per scenario its simulated seconds and the simulated-to-wall ratio at
+The library is the scenarios package's own *.toml (scenarios.library: found from the
+package, so any cwd works). Printed: per scenario its simulated seconds and the simulated-to-wall ratio at
 each job count, then each job count's total wall time and the speed-up over the first.
 Figures only; nothing is asserted.
 """
@@ -16,9 +16,9 @@ from pathlib import Path
 
 
 def library() -> list[Path]:
-    import scenarios
+    from scenarios.library import library_files
 
-    return sorted(Path(scenarios.__file__).resolve().parent.glob("*.toml"))
+    return library_files()
 
 
 def bench_scenarios(files: Sequence[Path], jobs: Sequence[int] = (1, 2)) -> dict[int, dict]:
