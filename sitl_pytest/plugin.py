@@ -21,10 +21,10 @@ import pytest
 from .settings import MARKER_HELP, SettingsError, VehicleSettings, check_airframe, parse_speed, resolve
 
 if TYPE_CHECKING:  # imported when a test first asks for a vehicle: pytest starts as fast without one
-    from .vehicle import SitlVehicle
+    from .vehicle import Vehicle
 
 DEFAULTS = pytest.StashKey[VehicleSettings]()
-VEHICLE = pytest.StashKey["SitlVehicle"]()
+VEHICLE = pytest.StashKey["Vehicle"]()
 FAILED = pytest.StashKey[bool]()
 
 
@@ -49,6 +49,14 @@ def pytest_addoption(parser: pytest.Parser) -> None:
         metavar="DIR",
         help="write each test's logs into DIR/TEST (default: under pytest's basetemp)",
     )
+    builds = (("px4", "PX4's bin/px4", "SITL_PX4_BIN"), ("ardupilot", "arducopter", "SITL_ARDUPILOT_BIN"))
+    for name, what, env in builds:
+        group.addoption(
+            f"--sitl-{name}-bin",
+            default=None,
+            metavar="PATH",
+            help=f"{what} of the SITL build firmware='{name}' tests fly (default: ${env}; none: they are skipped)",
+        )
 
 
 def pytest_configure(config: pytest.Config) -> None:
@@ -61,6 +69,13 @@ def pytest_configure(config: pytest.Config) -> None:
         airframe = config.getoption("sitl_airframe")
         if airframe is not None:
             defaults = replace(defaults, airframe=check_airframe(airframe, "--sitl-airframe"))
+        for name in ("px4", "ardupilot"):
+            path = config.getoption(f"sitl_{name}_bin")
+            if path is not None:
+                if not Path(path).is_file():
+                    raise SettingsError(f"--sitl-{name}-bin={path!r}: no such file")
+                found = str(Path(path).resolve())
+                defaults = replace(defaults, px4_bin=found) if name == "px4" else replace(defaults, ardupilot_bin=found)
     except SettingsError as e:
         raise pytest.UsageError(str(e)) from None
     config.stash[DEFAULTS] = defaults
@@ -92,20 +107,36 @@ def _log_dir(item: pytest.Item, factory: pytest.TempPathFactory) -> Path:
     raise pytest.UsageError(f"--sitl-log-dir {root}: no free folder name for {item.nodeid}")
 
 
+def _start(item: pytest.Item, settings: VehicleSettings, factory: pytest.TempPathFactory) -> Vehicle:
+    """The test's vehicle; for real firmware (§7) skipped when no build is named, and a test
+    failure without a traceback when the one named is not there or its ports are taken."""
+    from .vehicle import launch
+
+    if settings.firmware == "builtin":
+        return launch(settings, _log_dir(item, factory))
+    from .firmware import FirmwareError, missing_build
+
+    try:
+        reason = missing_build(settings)
+        if reason is None:
+            return launch(settings, _log_dir(item, factory))
+    except FirmwareError as e:
+        pytest.fail(f"{item.nodeid}: {e}", pytrace=False)
+    pytest.skip(reason)
+
+
 @pytest.fixture
-def sitl_vehicle(request: pytest.FixtureRequest, tmp_path_factory: pytest.TempPathFactory) -> Iterator[SitlVehicle]:
-    """One simulated vehicle with the built-in autopilot for this test, on free ports, stopped
-    after it (docs/pytest_plugin.md §1)."""
+def sitl_vehicle(request: pytest.FixtureRequest, tmp_path_factory: pytest.TempPathFactory) -> Iterator[Vehicle]:
+    """One simulated vehicle for this test, with the built-in autopilot or real SITL firmware,
+    stopped after it (docs/pytest_plugin.md §1, §7); skipped for firmware with no build named."""
     item = request.node
     assert isinstance(item, pytest.Item)
     try:
         settings = _settings(item)
     except SettingsError as e:
         pytest.fail(f"{item.nodeid}: {e}", pytrace=False)
-    from .vehicle import launch
-
-    log_dir = _log_dir(item, tmp_path_factory)
-    vehicle = launch(settings, log_dir)
+    vehicle = _start(item, settings, tmp_path_factory)
+    log_dir = vehicle.log_dir
     item.stash[VEHICLE] = vehicle
     try:
         yield vehicle
@@ -117,12 +148,13 @@ def sitl_vehicle(request: pytest.FixtureRequest, tmp_path_factory: pytest.TempPa
         shutil.rmtree(log_dir, ignore_errors=True)
 
 
-def attach(vehicle: SitlVehicle, title: str) -> tuple[str, list[tuple[str, object]]]:
+def attach(vehicle: Vehicle, title: str) -> tuple[str, list[tuple[str, object]]]:
     """Stop the vehicle, draw its plot; the report section's text and the user properties."""
     from .artifacts import write_plot
 
     vehicle.stop()
     paths: list[tuple[str, Path | None]] = [("tlog", vehicle.tlog_path), ("truth CSV", vehicle.truth_csv_path)]
+    paths.append(("firmware", vehicle.firmware_log))  # real firmware's output (None: the built-in)
     csv = vehicle.truth_csv_path
     note = ""
     if csv is not None and csv.is_file():
@@ -133,9 +165,8 @@ def attach(vehicle: SitlVehicle, title: str) -> tuple[str, list[tuple[str, objec
     s = vehicle.settings
     speed = "as fast as possible" if s.speed is None else f"{s.speed:g}x real time"
     t_s = vehicle.t_s
-    lines = [
-        f"vehicle sysid {vehicle.sysid} ({s.airframe}, seed {s.seed}, {speed}) stopped at t = {t_s:.1f} s simulated"
-    ]
+    flown = s.airframe if s.firmware == "builtin" else f"{s.firmware}, {s.airframe}"
+    lines = [f"vehicle sysid {vehicle.sysid} ({flown}, seed {s.seed}, {speed}) stopped at t = {t_s:.1f} s simulated"]
     lines += [f"  {what + ':':<11}{path}" for what, path in paths if path is not None]
     props: list[tuple[str, object]] = [("sitl_log_dir", str(vehicle.log_dir))]
     props += [(f"sitl_{what.replace(' ', '_').lower()}", str(path)) for what, path in paths if path is not None]

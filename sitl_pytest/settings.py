@@ -18,8 +18,7 @@ if TYPE_CHECKING:  # the simulator is imported when a vehicle is asked for: pyte
     from sitl import Home
     from sitl_runtime.options import RunOptions
 
-FIRMWARES = ("builtin",)  # who can fly a test's vehicle (docs/pytest_plugin.md §7: adding px4 / ardupilot)
-REAL_FIRMWARES = ("px4", "ardupilot")  # `sitl run` flies these; the plugin does not (yet)
+FIRMWARES = ("builtin", "px4", "ardupilot")  # who can fly a test's vehicle (docs/pytest_plugin.md §7)
 ESTIMATORS = ("ekf", "truth")
 MAX_SPEED = 100.0  # the top of --speed's range, as `sitl run`
 
@@ -41,6 +40,8 @@ class VehicleSettings:
     battery: float = 1.0  # the pack's state of charge at the start, (0, 1]
     estimator: str = "ekf"
     noise: bool = True
+    px4_bin: str | None = None  # --sitl-px4-bin (else $SITL_PX4_BIN): PX4's bin/px4 for firmware="px4"
+    ardupilot_bin: str | None = None  # --sitl-ardupilot-bin (else $SITL_ARDUPILOT_BIN): arducopter
 
     def run_options(self, log_dir: Path, gcs: tuple[str, int], api: tuple[str, int]) -> RunOptions:
         """The RunOptions of one vehicle on ephemeral local ports sending to gcs and api, logging
@@ -115,12 +116,7 @@ def _seed(v: object) -> int:
 def _firmware(v: object) -> str:
     if v in FIRMWARES:
         return str(v)
-    if v in REAL_FIRMWARES:
-        raise SettingsError(
-            f"firmware={v!r}: the pytest plugin flies the built-in autopilot only (firmware='builtin'); "
-            f"for real {v} SITL use `sitl run --firmware {v}` (docs/pytest_plugin.md §7)"
-        )
-    raise SettingsError(f"firmware={v!r}: expected 'builtin'")
+    raise SettingsError(f"firmware={v!r}: expected one of {', '.join(map(repr, FIRMWARES))}")
 
 
 def _home(v: object) -> Home:
@@ -166,7 +162,7 @@ KEYWORDS: dict[str, tuple[str, Any]] = {
     "noise": ("noise", _noise),
 }
 MARKER_HELP = (
-    "sitl(airframe='x500', speed=1.0|'max', wind=(n, e, d), seed=0, firmware='builtin', "
+    "sitl(airframe='x500', speed=1.0|'max', wind=(n, e, d), seed=0, firmware='builtin'|'px4'|'ardupilot', "
     "home=(lat, lon, alt), battery=1.0, estimator='ekf', noise=True): the sitl_vehicle "
     "fixture's vehicle for this test (docs/pytest_plugin.md §2)"
 )

@@ -19,7 +19,7 @@ from collections import deque
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, replace
 from pathlib import Path
-from typing import Any
+from typing import Any, Protocol
 
 from sitl import Home, Simulation
 from sitl.clock import Pacer
@@ -127,7 +127,11 @@ def readiness(v: BuiltinVehicle) -> Readiness:
 
 
 def truth_of(v: BuiltinVehicle) -> Truth:
-    sim = v.sim
+    return truth_of_sim(v.sim, v.autopilot.armed)
+
+
+def truth_of_sim(sim: Simulation, armed: bool) -> Truth:
+    """The Truth of a simulation whichever autopilot flies it; `armed` is that autopilot's word."""
     s = sim.vehicle.state
     return Truth(
         t_s=s.t_us * 1e-6,
@@ -138,7 +142,7 @@ def truth_of(v: BuiltinVehicle) -> Truth:
         rotor_speeds_rad_s=tuple(s.rotor_speeds),
         motors_failed=tuple(sim.vehicle.motor_failed),
         on_ground=s.on_ground,
-        armed=v.autopilot.armed,
+        armed=armed,
         wind_ned_m_s=sim.vehicle.wind_ned_m_s,
         home=sim.environment.home,
     )
@@ -230,6 +234,11 @@ class SitlVehicle:
     @property
     def tlog_path(self) -> Path | None:
         return self._vehicle.tlog
+
+    @property
+    def firmware_log(self) -> Path | None:
+        """The firmware process's output: none, the built-in autopilot is no process."""
+        return None
 
     @property
     def truth_csv_path(self) -> Path | None:
@@ -324,15 +333,57 @@ class SitlVehicle:
         self._check()
 
 
-def launch_builtin(opts: RunOptions, settings: VehicleSettings) -> SitlVehicle:
+class Vehicle(Protocol):
+    """What the fixture yields, whoever flies it: SitlVehicle (built-in autopilot) or
+    firmware.FirmwareVehicle (real PX4 / ArduPilot SITL), docs/pytest_plugin.md §1, §7."""
+
+    settings: VehicleSettings
+    log_dir: Path
+    gcs_address: tuple[str, int]
+    api_address: tuple[str, int]
+    sysid: int
+
+    @property
+    def mavsdk_url(self) -> str: ...
+    @property
+    def tlog_path(self) -> Path | None: ...
+    @property
+    def truth_csv_path(self) -> Path | None: ...
+    @property
+    def firmware_log(self) -> Path | None: ...
+    @property
+    def truth(self) -> Truth: ...
+    @property
+    def t_s(self) -> float: ...
+    @property
+    def readiness(self) -> Readiness: ...
+    def wait_ready(self, timeout_s: float = 60.0) -> None: ...
+    def inject(self, failure: str) -> None: ...
+    def set_wind(self, north_m_s: float, east_m_s: float, down_m_s: float = 0.0) -> None: ...
+    def stop(self) -> None: ...
+    def check(self) -> None: ...
+
+
+def launch_builtin(opts: RunOptions, settings: VehicleSettings) -> Vehicle:
     return SitlVehicle(opts, settings)
 
 
+def launch_real(opts: RunOptions, settings: VehicleSettings) -> Vehicle:
+    """Real PX4 or ArduPilot SITL (imported only when a test asks for one)."""
+    from .firmware import launch_firmware
+
+    return launch_firmware(opts, settings)
+
+
 # settings.firmware -> how its vehicle starts (docs/pytest_plugin.md §7); the names are settings.FIRMWARES
-LAUNCHERS: dict[str, Callable[[RunOptions, VehicleSettings], SitlVehicle]] = {"builtin": launch_builtin}
+LAUNCHERS: dict[str, Callable[[RunOptions, VehicleSettings], Vehicle]] = {
+    "builtin": launch_builtin,
+    "px4": launch_real,
+    "ardupilot": launch_real,
+}
 
 
-def launch(settings: VehicleSettings, log_dir: Path) -> SitlVehicle:
+def launch(settings: VehicleSettings, log_dir: Path) -> Vehicle:
     """Start the vehicle `settings` describe, logging into log_dir, on free ports: its links
     bound to ephemeral ones, sending to two ports nothing has bound (the test's clients listen
     there), by the launcher of its firmware."""
