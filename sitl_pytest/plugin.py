@@ -121,8 +121,10 @@ def _start(item: pytest.Item, settings: VehicleSettings, factory: pytest.TempPat
         if reason is None:
             return launch(settings, _log_dir(item, factory))
     except FirmwareError as e:
-        pytest.fail(f"{item.nodeid}: {e}", pytrace=False)
-    pytest.skip(reason)
+        error = f"{item.nodeid}: {e}"
+    else:
+        pytest.skip(reason)
+    pytest.fail(error, pytrace=False)  # outside the except: no "during handling ..." chain
 
 
 @pytest.fixture
