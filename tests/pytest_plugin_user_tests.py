@@ -59,6 +59,6 @@ def test_bad_marker(sitl_vehicle):
     pass
 
 
-@pytest.mark.sitl(firmware="px4")
-def test_real_firmware(sitl_vehicle):
+@pytest.mark.sitl(firmware="betaflight")
+def test_unknown_firmware(sitl_vehicle):
     pass

@@ -144,7 +144,7 @@ def test_a_failing_test_reports_its_flight_and_bad_markers_are_refused(tmp_path)
     kept = [d for d in (user / "logs").iterdir() if d.name.endswith("test_passes")]
     assert len(kept) == 1 and sorted(p.suffix for p in kept[0].iterdir()) == [".csv", ".tlog"], kept
     assert "test_user.py::test_bad_marker: @pytest.mark.sitl: unknown keyword 'sped'" in out, out[-3000:]
-    assert "test_user.py::test_real_firmware: firmware='px4': the pytest plugin flies the built-in" in out
+    assert "test_user.py::test_unknown_firmware: firmware='betaflight': expected one of 'builtin', 'px4'" in out
 
 
 def test_a_bad_option_is_a_usage_error(tmp_path):

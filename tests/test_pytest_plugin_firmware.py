@@ -22,6 +22,7 @@ import time
 from pathlib import Path
 
 import pytest
+
 from test_pytest_plugin import ROOT, plugin_args, session_processes
 
 RUN_TIMEOUT_S = 300.0
