@@ -154,8 +154,15 @@ def check_ports(firmware: str, n: int) -> None:
 # --------------------------------------------------------------------------- the process
 
 
-def _pdeathsig() -> None:  # in the child, between fork and exec
-    ctypes.CDLL(None, use_errno=True).prctl(PR_SET_PDEATHSIG, signal.SIGKILL)
+def _pdeathsig() -> Callable[[], None]:
+    """What the child runs between fork and exec: prctl looked up here, in the parent, so that
+    the child loads nothing (another thread may have held the loader's lock at the fork)."""
+    prctl = ctypes.CDLL(None, use_errno=True).prctl
+
+    def in_child() -> None:
+        prctl(PR_SET_PDEATHSIG, signal.SIGKILL)
+
+    return in_child
 
 
 class FirmwareProcess:
@@ -174,7 +181,7 @@ class FirmwareProcess:
                 stdout=out,
                 stderr=subprocess.STDOUT,
                 process_group=0,
-                preexec_fn=_pdeathsig,
+                preexec_fn=_pdeathsig(),
             )
         log.info("sitl firmware: started %s (pid %d) in %s", argv[0], self.proc.pid, cwd)
 

@@ -15,7 +15,9 @@ from __future__ import annotations
 
 import os
 import re
+import shutil
 import signal
+import socket
 import subprocess
 import sys
 import time
@@ -178,6 +180,19 @@ def test_without_a_build_firmware_tests_are_skipped_and_a_missing_build_fails(tm
     assert rc == 1 and "2 skipped, 1 error" in out, out[-4000:]
     assert "firmware='px4' needs a PX4 SITL (build/px4_sitl_*/bin/px4) build: set SITL_PX4_BIN" in out, out[-3000:]
     assert re.search(r"test_ardupilot_takeoff: \$SITL_ARDUPILOT_BIN='.*no-such-arducopter': no executable", out)
+    assert not left, f"processes left behind: {left}"
+
+
+def test_a_firmware_port_in_use_fails_the_test_before_anything_starts(tmp_path):
+    """Instance 37 (as on xdist worker gw37), whose PX4 API link port 14580+37 a socket holds; the
+    "build" is /bin/true, never started: the ports are checked first."""
+    user = user_folder(tmp_path)
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as holder:
+        holder.bind(("127.0.0.1", 14580 + 37))
+        env = {"SITL_PX4_BIN": shutil.which("true") or "/bin/true", "PYTEST_XDIST_WORKER": "gw37"}
+        rc, out, left, _ = run_user_suite(user, env, "-q", "-k", "px4_takeoff and not wind")
+    assert rc == 1 and "1 error" in out, out[-4000:]
+    assert "px4 instance 37: ports in use: UDP 14617 (PX4's API link). Is a px4 SITL" in out, out[-3000:]
     assert not left, f"processes left behind: {left}"
 
 
