@@ -17,15 +17,11 @@ from __future__ import annotations
 import ctypes
 import errno
 import logging
-import math
 import os
 import re
 import signal
 import socket
 import subprocess
-import threading
-import time
-from collections import deque
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, replace
 from pathlib import Path
@@ -37,13 +33,23 @@ from firmware_bridge.px4.bridge import Px4Bridge
 from firmware_bridge.px4.params_file import params_file
 from sitl import Airframe, Simulation
 from sitl.clock import Pacer
-from sitl.faults import parse_injection
-from sitl.loop import run_loop
 from sitl_runtime.bridges import ardupilot_parts, px4_parts
 from sitl_runtime.options import AS_FAST_AS_POSSIBLE_FACTOR, RunOptions
 
 from .settings import VehicleSettings
-from .vehicle import HOST, READINESS_EVERY_TICKS, STOP_TIMEOUT_S, Command, Readiness, Truth, VehicleError, truth_of_sim
+from .vehicle import (
+    HOST,
+    STOP_TIMEOUT_S,
+    Exchange,
+    LoopThread,
+    Readiness,
+    Truth,
+    VehicleError,
+    inject_command,
+    truth_of_sim,
+    wait_ready,
+    wind_command,
+)
 
 log = logging.getLogger("sitl.pytest")
 
@@ -295,18 +301,16 @@ def ardupilot_state(i: Instance) -> tuple[bool, tuple[str, ...]]:
 
 
 class BridgeTestPart:
-    """A bridge as a sitl.loop part plus what a test asks for (vehicle.TestPart's twin): commands
-    applied between steps, a Truth after every step. The bridge may replace its Simulation (a
-    firmware restart): commands and truth always use the current one."""
+    """A bridge as a sitl.loop part plus what a test asks for (vehicle.TestPart's twin, with an
+    Exchange): commands applied between steps, a Truth after every step. The bridge may replace
+    its Simulation (a firmware restart): commands and truth always use the current one."""
 
     __test__ = False
 
     def __init__(self, bridge: Px4Bridge | Instance, state: Callable[[], tuple[bool, tuple[str, ...]]]):
         self.bridge = bridge
         self.state = state
-        self.commands: deque[Command] = deque()
-        self._ticks = 0
-        self._publish(force=True)
+        self.exchange = Exchange(*self._observe())
 
     @property
     def sim(self) -> Simulation:
@@ -331,25 +335,22 @@ class BridgeTestPart:
     def due_us(self) -> int | None:
         return self.bridge.due_us()
 
-    def _apply(self) -> None:
-        commands, sim = self.commands, self.sim
-        for _ in range(len(commands)):
-            commands.popleft()(sim)
-
-    def _publish(self, force: bool = False) -> None:
+    def _observe(self) -> tuple[Truth, Readiness]:
         armed, missing = self.state()
-        self.truth = truth_of_sim(self.sim, armed)
-        self._ticks += 1
-        if force or self._ticks % READINESS_EVERY_TICKS == 0:
-            self.readiness = Readiness(self.truth.t_s, missing)
+        truth = truth_of_sim(self.sim, armed)
+        return truth, Readiness(truth.t_s, missing)
+
+    def _publish(self) -> None:
+        truth, ready = self._observe()
+        self.exchange.publish(truth, lambda: ready)
 
     def take_in(self, readable: Sequence[Any]) -> None:  # ArduPilot's steps happen here
-        self._apply()
+        self.exchange.apply(self.sim)
         self.bridge.take_in(readable)
         self._publish()
 
     def advance(self) -> None:  # PX4's steps happen here
-        self._apply()
+        self.exchange.apply(self.sim)
         self.bridge.advance()
         self._publish()
 
@@ -382,7 +383,6 @@ class FirmwareVehicle:
             ap = ardupilot_parts(opts)[0][0]
             bridge, state = ap, lambda: ardupilot_state(ap)
         self.opts = opts
-        self._bridge = bridge
         try:
             self._part = BridgeTestPart(bridge, state)
             start = start_px4 if name == "px4" else start_ardupilot
@@ -390,11 +390,9 @@ class FirmwareVehicle:
         except BaseException:
             bridge.close()
             raise
-        self._stop = threading.Event()
-        self._error: BaseException | None = None
+        self._shared = self._part.exchange
         self._closed = False
-        self._thread = threading.Thread(target=self._run, name=f"sitl-{name}-{n}", daemon=True)
-        self._thread.start()
+        self._loop = LoopThread(self._part, bridge.close, f"sitl-{name}-{n}", f"sitl {name}")
 
     @property
     def mavsdk_url(self) -> str:
@@ -418,18 +416,9 @@ class FirmwareVehicle:
     def firmware_log(self) -> Path:
         return self._process.output
 
-    def _run(self) -> None:
-        try:
-            run_loop([self._part], self._stop.is_set)
-        except BaseException as e:
-            self._error = e
-            log.exception("sitl %s: the bridge's loop stopped with an error", self.settings.firmware)
-        finally:
-            self._bridge.close()
-
     def _check(self) -> None:
-        if self._error is not None:
-            raise VehicleError(f"the simulated vehicle stopped with an error: {self._error!r}") from self._error
+        """The loop's error, else the firmware's exit (before stop())."""
+        self._loop.check()
         code = self._process.exit_code()
         if code is not None and not self._closed:
             raise VehicleError(
@@ -439,45 +428,29 @@ class FirmwareVehicle:
     @property
     def truth(self) -> Truth:
         self._check()
-        return self._part.truth
+        return self._shared.truth
 
     @property
     def t_s(self) -> float:
-        return self._part.truth.t_s
+        return self._shared.truth.t_s
 
     @property
     def readiness(self) -> Readiness:
         """The firmware connected to the bridge and flying it in lockstep (docs/pytest_plugin.md §7);
         whether it would arm is the firmware's to say (MAVSDK's telemetry.health().is_armable)."""
         self._check()
-        return self._part.readiness
+        return self._shared.readiness
 
     def wait_ready(self, timeout_s: float = 60.0) -> None:
-        deadline = time.monotonic() + timeout_s
-        while True:
-            r = self.readiness
-            if r.ready:
-                return
-            if time.monotonic() > deadline or not self._thread.is_alive():
-                raise VehicleError(
-                    f"{self.settings.firmware} not flying the vehicle after {timeout_s:g} s: {'; '.join(r.missing)}"
-                )
-            time.sleep(0.02)
+        wait_ready(
+            lambda: self.readiness, self._loop.alive, timeout_s, f"{self.settings.firmware} not flying the vehicle"
+        )
 
     def inject(self, failure: str) -> None:
         """As SitlVehicle.inject, on our side's world: sensors reach PX4 as we feed them; ArduPilot
         makes its own sensors from our kinematics, so there only motor failures mean anything."""
         self._check()
-        injection = parse_injection(failure, self.sim_rotors)
-        pending = self._part.commands
-
-        def apply(sim: Simulation) -> None:
-            if sim.t_us >= injection.t_us:
-                injection.apply(sim)
-            else:
-                pending.append(apply)
-
-        pending.append(apply)
+        self._shared.commands.append(inject_command(failure, self.sim_rotors))
 
     @property
     def sim_rotors(self) -> int:
@@ -485,15 +458,7 @@ class FirmwareVehicle:
 
     def set_wind(self, north_m_s: float, east_m_s: float, down_m_s: float = 0.0) -> None:
         self._check()
-        ned = (float(north_m_s), float(east_m_s), float(down_m_s))
-        if not all(math.isfinite(x) for x in ned):
-            raise ValueError(f"set_wind{ned}: expected finite numbers (m/s, NED)")
-
-        def apply(sim: Simulation) -> None:
-            v = sim.vehicle
-            v.set_wind(replace(v.environment.wind, steady_ned_m_s=ned))
-
-        self._part.commands.append(apply)
+        self._shared.commands.append(wind_command(north_m_s, east_m_s, down_m_s))
 
     def stop(self) -> None:
         """Stop the firmware (its process group only), then the loop; close the sockets and logs."""
@@ -501,15 +466,11 @@ class FirmwareVehicle:
             return
         self._closed = True
         self._process.stop()
-        self._stop.set()
-        self._thread.join(STOP_TIMEOUT_S)
-        if self._thread.is_alive():
-            log.error("sitl %s: the loop did not stop within %.0f s", self.settings.firmware, STOP_TIMEOUT_S)
+        self._loop.stop()
 
     def check(self) -> None:
         """Raise if the loop stopped with an error (the fixture calls it at teardown)."""
-        if self._error is not None:
-            raise VehicleError(f"the simulated vehicle stopped with an error: {self._error!r}") from self._error
+        self._loop.check()
 
 
 def launch_firmware(opts: RunOptions, settings: VehicleSettings) -> FirmwareVehicle:

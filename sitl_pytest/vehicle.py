@@ -4,8 +4,8 @@ the test process, on free ports, until stop() (docs/pytest_plugin.md §1, §4, �
 Data flows one way. The test queues commands (set_wind, inject) that the loop applies at the
 next tick boundary, and after every tick the loop publishes a new frozen Truth record (and, ten
 times a second of simulated time, a Readiness one) by swapping one reference, so the test never
-reads half-updated state and never touches the simulation itself. No signal handlers: a thread
-cannot set them; stop() raises the loop's stop flag and joins it.
+reads half-updated state and never touches the simulation itself (Exchange). The pieces here
+(LoopThread, Exchange, inject_command, wind_command, wait_ready) serve firmware.py's vehicle too.
 """
 
 from __future__ import annotations
@@ -25,7 +25,7 @@ from sitl import Home, Simulation
 from sitl.clock import Pacer
 from sitl.faults import parse_injection
 from sitl.geodesy import ned_to_geodetic
-from sitl.loop import run_loop
+from sitl.loop import Part, run_loop
 from sitl.rotation import quat_to_euler
 from sitl.truth_csv import TruthCsv
 from sitl_runtime.builtin import BuiltinPart, BuiltinVehicle, build_vehicle
@@ -148,12 +148,65 @@ def truth_of_sim(sim: Simulation, armed: bool) -> Truth:
     )
 
 
-Command = Callable[[Simulation], None]
+Command = Callable[[Simulation], bool]  # run at a tick boundary: True once done, False to run again next tick
+
+
+def inject_command(failure: str, rotors: int) -> Command:
+    """inject(failure) as a command: `sitl run --inject`'s WHAT:FAULT[@S] (sitl.faults.parse_injection,
+    whose ValueError a bad one raises here), applied at the first tick at or after S."""
+    injection = parse_injection(failure, rotors)
+
+    def apply(sim: Simulation) -> bool:
+        if sim.t_us < injection.t_us:
+            return False  # looked at again next tick
+        injection.apply(sim)
+        return True
+
+    return apply
+
+
+def wind_command(north_m_s: float, east_m_s: float, down_m_s: float) -> Command:
+    """set_wind(...) as a command: the steady wind (NED, m/s); turbulence and gusts stay as configured."""
+    ned = (float(north_m_s), float(east_m_s), float(down_m_s))
+    if not all(math.isfinite(x) for x in ned):
+        raise ValueError(f"set_wind{ned}: expected finite numbers (m/s, NED)")
+
+    def apply(sim: Simulation) -> bool:
+        v = sim.vehicle
+        v.set_wind(replace(v.environment.wind, steady_ned_m_s=ned))
+        return True
+
+    return apply
+
+
+class Exchange:
+    """What a test's thread and its vehicle's loop share (docs/pytest_plugin.md §4, §5): commands
+    the test queues, run by the loop at the next tick boundary; the Truth the loop publishes after
+    every tick and the Readiness every READINESS_EVERY_TICKS, each by swapping one reference."""
+
+    def __init__(self, truth: Truth, readiness: Readiness):
+        self.commands: deque[Command] = deque()  # appended by the test's thread, popped by the loop's
+        self.truth = truth
+        self.readiness = readiness
+        self._ticks = 0
+
+    def apply(self, sim: Simulation) -> None:
+        commands = self.commands
+        for _ in range(len(commands)):  # those queued by now; one not done goes back for the next tick
+            command = commands.popleft()
+            if not command(sim):
+                commands.append(command)
+
+    def publish(self, truth: Truth, readiness: Callable[[], Readiness]) -> None:
+        self.truth = truth
+        self._ticks += 1
+        if self._ticks % READINESS_EVERY_TICKS == 0:
+            self.readiness = readiness()
 
 
 class TestPart:
-    """BuiltinPart of one vehicle as a sitl.loop part, plus what a test asks for: commands queued
-    by the test applied at the tick boundary, a Truth published after every tick."""
+    """BuiltinPart of one vehicle as a sitl.loop part, plus what a test asks for (its Exchange):
+    commands queued by the test applied at the tick boundary, a Truth published after every tick."""
 
     __test__ = False  # not a pytest test class, whatever its name
 
@@ -161,10 +214,7 @@ class TestPart:
         self.vehicle = vehicle
         self.inner = BuiltinPart([vehicle], pacer)
         self.pacer = pacer
-        self.commands: deque[Command] = deque()  # appended by the test's thread, popped by the loop's
-        self.truth = truth_of(vehicle)
-        self.readiness = readiness(vehicle)
-        self._ticks = 0
+        self.exchange = Exchange(truth_of(vehicle), readiness(vehicle))
 
     @property
     def sockets(self) -> Sequence[Any]:
@@ -181,14 +231,9 @@ class TestPart:
         self.inner.take_in(readable)
 
     def advance(self) -> None:
-        commands, sim = self.commands, self.vehicle.sim
-        for _ in range(len(commands)):  # those queued by now; one may queue itself for the next tick
-            commands.popleft()(sim)
+        self.exchange.apply(self.vehicle.sim)
         self.inner.advance()
-        self.truth = truth_of(self.vehicle)
-        self._ticks += 1
-        if self._ticks % READINESS_EVERY_TICKS == 0:
-            self.readiness = readiness(self.vehicle)
+        self.exchange.publish(truth_of(self.vehicle), lambda: readiness(self.vehicle))
 
 
 def free_udp_port() -> int:
@@ -200,6 +245,60 @@ def free_udp_port() -> int:
 
 class VehicleError(RuntimeError):
     """The vehicle's loop stopped with an error, or it did not become ready in time."""
+
+
+class LoopThread:
+    """One sitl.loop part flown by run_loop in a daemon thread until stop(); the error that ended
+    the loop is kept for check(), and close() runs when the loop ends, however it ends. No signal
+    handlers: a thread cannot set them; stop() raises the loop's stop flag and joins it."""
+
+    def __init__(self, part: Part, close: Callable[[], None], name: str, label: str):
+        self.part = part
+        self.label = label  # what the log calls the vehicle: "sitl vehicle", "sitl px4"
+        self.error: BaseException | None = None
+        self._close = close
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, name=name, daemon=True)
+        self._thread.start()
+
+    def _run(self) -> None:
+        try:
+            run_loop([self.part], self._stop.is_set)
+        except BaseException as e:  # handed to the test at its next call, or at teardown
+            self.error = e
+            log.exception("%s: the loop stopped with an error", self.label)
+        finally:
+            self._close()
+
+    def alive(self) -> bool:
+        return self._thread.is_alive()
+
+    def check(self) -> None:
+        """Raise VehicleError if the loop stopped with an error."""
+        if self.error is not None:
+            raise VehicleError(f"the simulated vehicle stopped with an error: {self.error!r}") from self.error
+
+    def stop(self) -> None:
+        """Raise the stop flag and join the thread, STOP_TIMEOUT_S at most (again: nothing)."""
+        if self._stop.is_set():
+            return
+        self._stop.set()
+        self._thread.join(STOP_TIMEOUT_S)
+        if self._thread.is_alive():
+            log.error("%s: the loop did not stop within %.0f s", self.label, STOP_TIMEOUT_S)
+
+
+def wait_ready(get_readiness: Callable[[], Readiness], alive: Callable[[], bool], timeout_s: float, what: str) -> None:
+    """Return once get_readiness() is ready, polled every 20 ms; else VehicleError "{what} after
+    timeout_s" saying what is missing, once timeout_s of wall-clock time passed or the loop died."""
+    deadline = time.monotonic() + timeout_s
+    while True:
+        r = get_readiness()
+        if r.ready:
+            return
+        if time.monotonic() > deadline or not alive():
+            raise VehicleError(f"{what} after {timeout_s:g} s (t = {r.t_s:.1f} s simulated): " + "; ".join(r.missing))
+        time.sleep(0.02)
 
 
 class SitlVehicle:
@@ -220,11 +319,8 @@ class SitlVehicle:
         except BaseException:
             self._vehicle.close()
             raise
-        self._stop = threading.Event()
-        self._error: BaseException | None = None
-        self._closed = False
-        self._thread = threading.Thread(target=self._run, name=f"sitl-vehicle-{self.api_address[1]}", daemon=True)
-        self._thread.start()
+        self._shared = self._part.exchange
+        self._loop = LoopThread(self._part, self._vehicle.close, f"sitl-vehicle-{self.api_address[1]}", "sitl vehicle")
 
     @property
     def mavsdk_url(self) -> str:
@@ -245,92 +341,46 @@ class SitlVehicle:
         truth: TruthCsv | None = self._vehicle.truth
         return None if truth is None else truth.path
 
-    def _run(self) -> None:
-        try:
-            run_loop([self._part], self._stop.is_set)
-        except BaseException as e:  # handed to the test at its next call, or at teardown
-            self._error = e
-            log.exception("sitl vehicle: the loop stopped with an error")
-        finally:
-            self._vehicle.close()
-
-    def _check(self) -> None:
-        if self._error is not None:
-            raise VehicleError(f"the simulated vehicle stopped with an error: {self._error!r}") from self._error
-
     @property
     def truth(self) -> Truth:
         """The true state at the last tick (a new frozen record after every tick)."""
-        self._check()
-        return self._part.truth
+        self._loop.check()
+        return self._shared.truth
 
     @property
     def t_s(self) -> float:
         """Simulated time (s) at the last tick, also after stop() or an error."""
-        return self._part.truth.t_s
+        return self._shared.truth.t_s
 
     @property
     def readiness(self) -> Readiness:
-        self._check()
-        return self._part.readiness
+        self._loop.check()
+        return self._shared.readiness
 
     def wait_ready(self, timeout_s: float = 60.0) -> None:
         """Return once the autopilot would arm (readiness), else VehicleError after timeout_s of
         wall-clock time saying what is missing."""
-        deadline = time.monotonic() + timeout_s
-        while True:
-            r = self.readiness
-            if r.ready:
-                return
-            if time.monotonic() > deadline or not self._thread.is_alive():
-                raise VehicleError(
-                    f"vehicle not ready to arm after {timeout_s:g} s (t = {r.t_s:.1f} s simulated): "
-                    + "; ".join(r.missing)
-                )
-            time.sleep(0.02)
+        wait_ready(lambda: self.readiness, self._loop.alive, timeout_s, "vehicle not ready to arm")
 
     def inject(self, failure: str) -> None:
         """A failure in `sitl run --inject`'s words, WHAT:FAULT[@S] (sitl.faults.parse_injection):
         gps:off, mag:stuck, motor2:off, gps:ok ...; at the next tick, or with @S at simulated
         time S since start (at once if that has passed)."""
-        self._check()
-        injection = parse_injection(failure, self._vehicle.sim.vehicle.airframe.num_rotors)
-        pending = self._part.commands
-
-        def apply(sim: Simulation) -> None:
-            if sim.t_us >= injection.t_us:
-                injection.apply(sim)
-            else:
-                pending.append(apply)  # looked at again next tick
-
-        pending.append(apply)
+        self._loop.check()
+        self._shared.commands.append(inject_command(failure, self._vehicle.sim.vehicle.airframe.num_rotors))
 
     def set_wind(self, north_m_s: float, east_m_s: float, down_m_s: float = 0.0) -> None:
         """The steady wind (NED, m/s) from the next tick on; turbulence and gusts as configured."""
-        self._check()
-        ned = (float(north_m_s), float(east_m_s), float(down_m_s))
-        if not all(math.isfinite(x) for x in ned):
-            raise ValueError(f"set_wind{ned}: expected finite numbers (m/s, NED)")
-
-        def apply(sim: Simulation) -> None:
-            v = sim.vehicle
-            v.set_wind(replace(v.environment.wind, steady_ned_m_s=ned))
-
-        self._part.commands.append(apply)
+        self._loop.check()
+        self._shared.commands.append(wind_command(north_m_s, east_m_s, down_m_s))
 
     def stop(self) -> None:
         """Stop the loop, join its thread, close the sockets and logs (again: nothing)."""
-        if self._closed:
-            return
-        self._closed = True
-        self._stop.set()
-        self._thread.join(STOP_TIMEOUT_S)
-        if self._thread.is_alive():
-            log.error("sitl vehicle: the loop did not stop within %.0f s", STOP_TIMEOUT_S)
+        self._loop.stop()
 
     def check(self) -> None:
         """Raise if the loop stopped with an error (the fixture calls it at teardown)."""
-        self._check()
+        self._loop.check()
 
 
 class Vehicle(Protocol):
