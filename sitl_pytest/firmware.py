@@ -42,6 +42,7 @@ from .vehicle import (
     STOP_TIMEOUT_S,
     Exchange,
     LoopThread,
+    PublishedState,
     Readiness,
     Truth,
     VehicleError,
@@ -355,7 +356,7 @@ class BridgeTestPart:
         self._publish()
 
 
-class FirmwareVehicle:
+class FirmwareVehicle(PublishedState):
     """What the sitl_vehicle fixture yields for firmware="px4" / "ardupilot": the Vehicle of
     vehicle.py (docs/pytest_plugin.md §1, §7), the firmware's MAVLink on its own ports."""
 
@@ -424,22 +425,6 @@ class FirmwareVehicle:
             raise VehicleError(
                 f"{self.settings.firmware} exited with code {code} ({self._process.output}):\n{self._process.tail()}"
             )
-
-    @property
-    def truth(self) -> Truth:
-        self._check()
-        return self._shared.truth
-
-    @property
-    def t_s(self) -> float:
-        return self._shared.truth.t_s
-
-    @property
-    def readiness(self) -> Readiness:
-        """The firmware connected to the bridge and flying it in lockstep (docs/pytest_plugin.md §7);
-        whether it would arm is the firmware's to say (MAVSDK's telemetry.health().is_armable)."""
-        self._check()
-        return self._shared.readiness
 
     def wait_ready(self, timeout_s: float = 60.0) -> None:
         wait_ready(

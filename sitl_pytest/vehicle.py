@@ -301,7 +301,37 @@ def wait_ready(get_readiness: Callable[[], Readiness], alive: Callable[[], bool]
         time.sleep(0.02)
 
 
-class SitlVehicle:
+class PublishedState:
+    """truth, t_s and readiness of a vehicle: what its loop last published into its Exchange
+    (`_shared`), each read after the vehicle's `_check()`, which raises VehicleError once the
+    vehicle failed. Both vehicle kinds mix it in (one level; nothing else is inherited)."""
+
+    _shared: Exchange
+
+    def _check(self) -> None:
+        raise NotImplementedError
+
+    @property
+    def truth(self) -> Truth:
+        """The true state at the last tick (a new frozen record after every tick)."""
+        self._check()
+        return self._shared.truth
+
+    @property
+    def t_s(self) -> float:
+        """Simulated time (s) at the last tick, also after stop() or an error."""
+        return self._shared.truth.t_s
+
+    @property
+    def readiness(self) -> Readiness:
+        """Built-in autopilot: would it arm now (docs/pytest_plugin.md §5). Real firmware: it is
+        connected to the bridge and flies it in lockstep (§7); whether it would arm is the
+        firmware's to say (MAVSDK's telemetry.health().is_armable)."""
+        self._check()
+        return self._shared.readiness
+
+
+class SitlVehicle(PublishedState):
     """What the sitl_vehicle fixture yields (docs/pytest_plugin.md §1): one running vehicle with
     the built-in autopilot, where its MAVLink goes, its logs, its true state and a few knobs."""
 
@@ -341,21 +371,8 @@ class SitlVehicle:
         truth: TruthCsv | None = self._vehicle.truth
         return None if truth is None else truth.path
 
-    @property
-    def truth(self) -> Truth:
-        """The true state at the last tick (a new frozen record after every tick)."""
+    def _check(self) -> None:
         self._loop.check()
-        return self._shared.truth
-
-    @property
-    def t_s(self) -> float:
-        """Simulated time (s) at the last tick, also after stop() or an error."""
-        return self._shared.truth.t_s
-
-    @property
-    def readiness(self) -> Readiness:
-        self._loop.check()
-        return self._shared.readiness
 
     def wait_ready(self, timeout_s: float = 60.0) -> None:
         """Return once the autopilot would arm (readiness), else VehicleError after timeout_s of
