@@ -16,16 +16,15 @@ from __future__ import annotations
 import os
 import re
 import shutil
-import signal
 import socket
-import subprocess
-import sys
-import time
 from pathlib import Path
 
 import pytest
 
-from test_pytest_plugin import ROOT, plugin_args, session_processes
+from pytest_plugin_support import run_user_suite
+
+pytest.importorskip("xdist")
+pytest.importorskip("mavsdk")
 
 RUN_TIMEOUT_S = 300.0
 BIN_VARS = ("SITL_PX4_BIN", "SITL_ARDUPILOT_BIN", "SITL_ARDUPILOT_DEFAULTS")
@@ -121,43 +120,12 @@ def test_ardupilot_takeoff(sitl_vehicle):
 '''
 
 
-def run_user_suite(folder: Path, env_over: dict[str, str], *args: str) -> tuple[int, str, list[str], float]:
-    """pytest in folder as a user runs it, with env_over for the firmware variables (any other
-    SITL_* unset); exit code, output, its session's processes 2 s after it ended, wall time."""
-    env = {k: v for k, v in os.environ.items() if not k.startswith(("PYTEST_", "COV_")) and k not in BIN_VARS}
-    env.update(env_over)
-    env["PYTHONPATH"] = os.pathsep.join([str(ROOT), *filter(None, [os.environ.get("PYTHONPATH")])])
-    cmd = [sys.executable, "-m", "pytest", *plugin_args(), "-p", "no:cacheprovider", "-rs"]
-    cmd += ["--basetemp", str(folder / "basetemp"), "--timeout", "240", *args]
-    t0 = time.monotonic()
-    proc = subprocess.Popen(
-        cmd,
-        cwd=folder,
-        env=env,
-        stdin=subprocess.DEVNULL,
-        stdout=subprocess.PIPE,
-        stderr=subprocess.STDOUT,
-        text=True,
-        start_new_session=True,
+def run_firmware_suite(folder: Path, env_over: dict[str, str], *args: str) -> tuple[int, str, list[str], float]:
+    """The user's pytest with env_over for the firmware variables (any other of BIN_VARS unset),
+    skip reasons shown; exit code, output, its session's processes left, wall time."""
+    return run_user_suite(
+        folder, "-rs", *args, env_over=env_over, unset=BIN_VARS, pytest_timeout_s=240.0, run_timeout_s=RUN_TIMEOUT_S
     )
-    try:
-        out, _ = proc.communicate(timeout=RUN_TIMEOUT_S)
-    except subprocess.TimeoutExpired:
-        os.killpg(proc.pid, signal.SIGKILL)  # the group of the session we started
-        out, _ = proc.communicate()
-        pytest.fail(f"the user's pytest did not finish within {RUN_TIMEOUT_S:g} s:\n{out[-4000:]}")
-    wall_s = time.monotonic() - t0
-    deadline = time.monotonic() + 2.0
-    left = session_processes(proc.pid)
-    while left and time.monotonic() < deadline:
-        time.sleep(0.1)
-        left = session_processes(proc.pid)
-    for line in left:  # the firmware's own process groups are in the session too
-        try:
-            os.killpg(int(line.split()[0]), signal.SIGKILL)
-        except (ProcessLookupError, PermissionError):
-            pass
-    return proc.returncode, out, left, wall_s
 
 
 def user_folder(tmp_path: Path) -> Path:
@@ -176,7 +144,7 @@ def build(var: str) -> str:
 
 def test_without_a_build_firmware_tests_are_skipped_and_a_missing_build_fails(tmp_path):
     user = user_folder(tmp_path)
-    rc, out, left, _ = run_user_suite(user, {"SITL_ARDUPILOT_BIN": str(tmp_path / "no-such-arducopter")}, "-q")
+    rc, out, left, _ = run_firmware_suite(user, {"SITL_ARDUPILOT_BIN": str(tmp_path / "no-such-arducopter")}, "-q")
     assert rc == 1 and "2 skipped, 1 error" in out, out[-4000:]
     assert "firmware='px4' needs a PX4 SITL (build/px4_sitl_*/bin/px4) build: set SITL_PX4_BIN" in out, out[-3000:]
     assert re.search(r"test_ardupilot_takeoff: \$SITL_ARDUPILOT_BIN='.*no-such-arducopter': no executable", out)
@@ -190,7 +158,7 @@ def test_a_firmware_port_in_use_fails_the_test_before_anything_starts(tmp_path):
     with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as holder:
         holder.bind(("127.0.0.1", 14580 + 37))
         env = {"SITL_PX4_BIN": shutil.which("true") or "/bin/true", "PYTEST_XDIST_WORKER": "gw37"}
-        rc, out, left, _ = run_user_suite(user, env, "-q", "-k", "px4_takeoff and not wind")
+        rc, out, left, _ = run_firmware_suite(user, env, "-q", "-k", "px4_takeoff and not wind")
     assert rc == 1 and "1 error" in out, out[-4000:]
     assert "px4 instance 37: ports in use: UDP 14617 (PX4's API link). Is a px4 SITL" in out, out[-3000:]
     assert not left, f"processes left behind: {left}"
@@ -199,7 +167,7 @@ def test_a_firmware_port_in_use_fails_the_test_before_anything_starts(tmp_path):
 def test_px4_flies_two_mavsdk_takeoffs_under_xdist(tmp_path):
     px4 = build("SITL_PX4_BIN")
     user = user_folder(tmp_path)
-    rc, out, left, wall_s = run_user_suite(user, {"SITL_PX4_BIN": px4}, "-n", "2", "-v", "-k", "px4")
+    rc, out, left, wall_s = run_firmware_suite(user, {"SITL_PX4_BIN": px4}, "-n", "2", "-v", "-k", "px4")
     print(f"two PX4 takeoffs under -n 2: {wall_s:.1f} s wall")
     assert rc == 0 and "2 passed" in out, out[-6000:]
     workers = set(re.findall(r"^\[(gw\d)\] .*PASSED test_firmware.py::test_px4", out, re.MULTILINE))
@@ -214,7 +182,7 @@ def test_ardupilot_flies_a_mavsdk_takeoff(tmp_path):
     if os.environ.get("SITL_ARDUPILOT_DEFAULTS"):
         env["SITL_ARDUPILOT_DEFAULTS"] = os.environ["SITL_ARDUPILOT_DEFAULTS"]
     user = user_folder(tmp_path)
-    rc, out, left, wall_s = run_user_suite(user, env, "-q", "-k", "ardupilot")
+    rc, out, left, wall_s = run_firmware_suite(user, env, "-q", "-k", "ardupilot")
     print(f"ArduCopter takeoff: {wall_s:.1f} s wall")
     assert rc == 0 and "1 passed" in out, out[-6000:]
     assert not left, f"processes left behind: {left}"
