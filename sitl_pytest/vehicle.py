@@ -307,6 +307,12 @@ class PublishedState:
     vehicle failed. Both vehicle kinds mix it in (one level; nothing else is inherited)."""
 
     _shared: Exchange
+    settings: VehicleSettings
+    sysid: int
+
+    @property
+    def mavsdk_url(self) -> str:
+        raise NotImplementedError
 
     def _check(self) -> None:
         raise NotImplementedError
@@ -329,6 +335,11 @@ class PublishedState:
         firmware's to say (MAVSDK's telemetry.health().is_armable)."""
         self._check()
         return self._shared.readiness
+
+    def __repr__(self) -> str:  # what pytest prints for the fixture's argument in a failure
+        return (
+            f"<{type(self).__name__} {self.settings.firmware} sysid {self.sysid} {self.mavsdk_url} t={self.t_s:.2f} s>"
+        )
 
 
 class SitlVehicle(PublishedState):
