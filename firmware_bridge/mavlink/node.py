@@ -26,8 +26,10 @@ from ..autopilot.api import AutopilotApi
 from .context import FaultInjector, NodeContext, Peer, Service, new_encoder
 from .link import UdpLink
 from .services.commands import CommandService
+from .services.ftp import FtpService
 from .services.mission import MissionService
 from .services.params import ParamService
+from .services.shell import ShellService
 from .services.telemetry import TelemetryService
 from .signing import SIGN_CFG_PARAM, Signing, SigningDecoder
 from .tlog import Tlog
@@ -59,6 +61,8 @@ class VehicleNode:
         self.telemetry = TelemetryService(self.ctx)
         self.commands = CommandService(self.ctx, telemetry=self.telemetry)
         self.services: list[Service] = [self.telemetry, self.commands, ParamService(self.ctx), MissionService(self.ctx)]
+        self.ftp = FtpService(self.ctx, root=state_dir)  # the vehicle's tree (docs/ftp_shell.md §1)
+        self.services += [self.ftp, ShellService(self.ctx)]
         self.handlers: dict[str, list[Callable[[Any, Peer, int], None]]] = {}
         for service in self.services:
             for name, handler in service.handlers.items():
@@ -214,6 +218,7 @@ class VehicleNode:
 
     def close(self) -> None:
         self.signing.close()
+        self.ftp.close()
         if self._tlog is not None:
             self._tlog.close()
             self._tlog = None
