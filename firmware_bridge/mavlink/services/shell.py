@@ -38,7 +38,6 @@ class ShellService:
         self._line = bytearray()
         self._out = bytearray()
         self._peer: Peer | None = None
-        self._to = (0, 0)
         self._started = False
         self._job: Job | None = None
         self._job_next_us = 0
@@ -48,10 +47,9 @@ class ShellService:
     def handle(self, msg: Any, peer: Peer, t_us: int) -> None:
         if msg.device != DEV_SHELL or msg.flags & mavlink.SERIAL_CONTROL_FLAG_REPLY:
             return
-        target = getattr(msg, "target_system", 0)
-        if target not in (0, self.ctx.sysid):
+        if getattr(msg, "target_system", 0) not in (0, self.ctx.sysid):  # a dialect with the extension
             return
-        self._peer, self._to = peer, (msg.get_srcSystem(), msg.get_srcComponent())
+        self._peer = peer
         self._t_us = t_us
         if not self._started:
             self._started = True
@@ -128,9 +126,7 @@ class ShellService:
                 0,
                 len(chunk),
                 list(chunk.ljust(CHUNK, b"\0")),
-                self._to[0],
-                self._to[1],
-            )
+            )  # this dialect's SERIAL_CONTROL has no target fields: sent to the peer's address only
             self.ctx.send(msg, to=self._peer)
 
     def on_event(self, event: Event, t_us: int) -> None:
