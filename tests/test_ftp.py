@@ -11,7 +11,7 @@ from pymavlink.dialects.v20 import common as mavlink
 from firmware_bridge.autopilot.autopilot import Autopilot
 from firmware_bridge.mavlink.context import NodeContext, new_encoder
 from firmware_bridge.mavlink.ftp_paths import FtpError
-from firmware_bridge.mavlink.services.ftp import BURST_PER_TICK, MAX_DATA, FtpService, Op, crc32_px4
+from firmware_bridge.mavlink.services.ftp import BURST_PER_TICK, MAX_DATA, SESSION_IDLE_US, FtpService, Op, crc32_px4
 from sitl.airframe import Airframe
 from sitl.geodesy import Home
 
@@ -176,6 +176,10 @@ def test_write_create_remove_rename(client, tree):
     assert client.nak(Op.REMOVE_FILE, b"/missions/b.plan") is FtpError.FILE_NOT_FOUND
     client.ok(Op.REMOVE_DIR, b"/missions")
     assert not (tree / "missions").exists()
+    client.ok(Op.OPEN_RO, b"/parameters.tsv")
+    client.svc.tick(SESSION_IDLE_US + 1)  # the client went away without TerminateSession
+    assert client.svc.session is None
+    client.ok(Op.OPEN_RO, b"/parameters.tsv")
 
 
 def snapshot(path):

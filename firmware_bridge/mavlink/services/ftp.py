@@ -32,6 +32,7 @@ MAX_DATA = 239  # FILE_TRANSFER_PROTOCOL payload (251) - header (12)
 BURST_PER_TICK = 4  # burst packets per 4 ms control tick: ~240 kB/s, leaves the link to telemetry
 MAX_FILE_BYTES = 64 * 1024 * 1024  # a write or truncate may not make a file larger
 Reply = tuple[int | None, bytes, int]  # (ACK/NAK, data, offset); None: no reply now (a burst)
+SESSION_IDLE_US = 10_000_000  # a session nobody used for 10 s of simulated time is closed
 SESSION = 0  # PX4 hands out session 0, one at a time
 
 
@@ -72,6 +73,7 @@ class Session:
     burst_offset: int | None = None  # a burst read under way: next offset
     burst_seq: int = 0
     burst_to: tuple[int, int] = (0, 0)
+    used_us: int = 0  # simulated time of the last request on it
 
 
 class FtpService:
@@ -82,6 +84,7 @@ class FtpService:
         self._root = root
         self._tmp: str | None = None
         self.session: Session | None = None
+        self._t_us = 0
         self._src: tuple[int, int] = (0, 0)  # sysid, compid of the request being handled
         self._last: tuple[Peer, int, int, Any] | None = None  # (peer, req seq, opcode, reply)
         self.handlers: dict[str, Callable[[Any, Peer, int], None]] = {"FILE_TRANSFER_PROTOCOL": self.handle}
@@ -117,6 +120,9 @@ class FtpService:
         if msg.target_system not in (0, self.ctx.sysid) or msg.target_component not in (0, self.ctx.compid):
             return
         req = Request.decode(bytes(msg.payload))
+        self._t_us = t_us
+        if self.session is not None and req.session == SESSION:
+            self.session.used_us = t_us
         to = (msg.get_srcSystem(), msg.get_srcComponent())
         last = self._last
         if last is not None and last[:3] == (peer, req.seq, req.opcode) and req.opcode != Op.BURST_READ:
@@ -134,7 +140,8 @@ class FtpService:
                 try:
                     code, data, offset = op(req, peer)
                 except Refused as e:
-                    log.warning("FTP opcode %d from %s refused: %s", req.opcode, peer, e.reason)
+                    level = logging.WARNING if e.error is FtpError.FILE_PROTECTED else logging.INFO
+                    log.log(level, "FTP opcode %d from %s refused: %s", req.opcode, peer, e.reason)
                     (code, data), offset = _nak(e.error, e.errno_code), req.offset
                 except OSError as e:
                     log.info("FTP opcode %d from %s failed: %s", req.opcode, peer, e)
@@ -155,8 +162,14 @@ class FtpService:
 
     def tick(self, t_us: int) -> None:
         s = self.session
-        if s is None or s.burst_offset is None:
+        if s is None:
             return
+        if s.burst_offset is None:
+            if t_us - s.used_us > SESSION_IDLE_US:  # a client gone without TerminateSession
+                log.info("FTP session idle for %.0f s: closed", (t_us - s.used_us) / 1e6)
+                self._close_session()
+            return
+        s.used_us = t_us
         for _ in range(BURST_PER_TICK):
             offset = s.burst_offset
             chunk = os.pread(s.fd, MAX_DATA, offset)
@@ -204,7 +217,7 @@ class FtpService:
         if not stat.S_ISREG(st.st_mode):
             os.close(fd)
             raise Refused(FtpError.FAIL, f"{resolved.display}: not a regular file")
-        self.session = Session(fd, writable, peer)
+        self.session = Session(fd, writable, peer, used_us=self._t_us)
         log.info("FTP session opened on %s (%s)", resolved.display, "write" if writable else "read")
         return Op.ACK, struct.pack("<I", st.st_size), 0
 
