@@ -198,6 +198,7 @@ HOSTILE_READS = [
     (b"x" * 150, FtpError.FAIL_ERRNO),  # a name over the limit
     (b"/".join([b"d"] * 110), FtpError.FAIL_ERRNO),  # a path over the limit
     (b"\xff\xfe", FtpError.FAIL),  # not UTF-8
+    (b"/signing_key", FtpError.FILE_PROTECTED),  # the MAVLink signing secret is never served
 ]
 
 
@@ -207,6 +208,7 @@ def test_hostile_paths_refused_and_nothing_changes(client, tree):
     (tree / "secret_link").symlink_to(outside / "secret")
     (tree / "out_dir").symlink_to(outside)
     (tree / "inner_link").symlink_to(tree / "log")  # a symlink inside the tree is followed
+    (tree / "signing_key").write_text("secret key")
     before, before_out = snapshot(tree), snapshot(outside)
     for path, code in HOSTILE_READS:
         for op in (Op.OPEN_RO, Op.CRC32):
@@ -215,7 +217,8 @@ def test_hostile_paths_refused_and_nothing_changes(client, tree):
     assert client.nak(Op.LIST, b"out_dir") is FtpError.FILE_PROTECTED
     assert client.nak(Op.LIST, b"../outside") is FtpError.FILE_PROTECTED
     assert listing(client, b"inner_link") == ["Dsess001"]
-    assert "Fsecret_link" not in " ".join(listing(client, b"/"))  # symlinks are not listed, as PX4
+    top = listing(client, b"/")
+    assert not [e for e in top if "link" in e or "signing_key" in e]  # symlinks are not listed (PX4), nor the key
     writes = [
         (Op.CREATE, b"../outside/new"),
         (Op.CREATE, b"out_dir/new"),
@@ -234,6 +237,10 @@ def test_hostile_paths_refused_and_nothing_changes(client, tree):
         (Op.REMOVE_DIR, b"/"),
         (Op.REMOVE_DIR, b"/fs/microsd"),
         (Op.REMOVE_DIR, b"."),
+        (Op.REMOVE_FILE, b"signing_key"),
+        (Op.CREATE, b"/fs/microsd/signing_key"),
+        (Op.RENAME, b"parameters.tsv\0signing_key"),
+        (Op.RENAME, b"signing_key\0k"),
     ]
     for op, path in writes:
         assert client.nak(op, path) is FtpError.FILE_PROTECTED, (op, path)

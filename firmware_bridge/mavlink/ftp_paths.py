@@ -16,6 +16,8 @@ from dataclasses import dataclass
 from enum import IntEnum
 from pathlib import Path
 
+from .signing import KEY_FILE_NAME
+
 
 class FtpError(IntEnum):
     """The FTP error codes in a NAK's first data byte (PX4's mavlink_ftp.h, the MAVLink spec)."""
@@ -36,6 +38,8 @@ class FtpError(IntEnum):
 MAX_PATH_BYTES = 200  # a path fits one FTP data field (239 bytes) with room to spare
 MAX_NAME_BYTES = 128  # one component: far below NAME_MAX; our tree has short names only
 PX4_PREFIXES = ("fs/microsd",)  # NuttX's SD card mount point: the root of PX4's log and param tree
+# the MAVLink signing secret (docs/signing.md §5) and its temporary files: never read, written or listed
+PROTECTED_PREFIXES = (KEY_FILE_NAME, f".{KEY_FILE_NAME}.")
 
 
 @dataclass(frozen=True)
@@ -83,7 +87,14 @@ def components(raw: bytes) -> list[str]:
             raise Refused(FtpError.FAIL_ERRNO, f"name longer than {MAX_NAME_BYTES} bytes", errno.ENAMETOOLONG)
         if any(ord(c) < 32 for c in p):
             raise Refused(FtpError.FAIL, "control character in the path")
+        if is_protected(p):
+            raise Refused(FtpError.FILE_PROTECTED, f"{p}: the signing key is not served")
     return parts
+
+
+def is_protected(name: str) -> bool:
+    """A name FTP never touches nor lists, wherever it is."""
+    return name == KEY_FILE_NAME or name.startswith(PROTECTED_PREFIXES[1])
 
 
 def _inside(real: str, root_real: str) -> bool:

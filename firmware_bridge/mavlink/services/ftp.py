@@ -23,7 +23,7 @@ from pathlib import Path
 from typing import Any
 
 from ..context import NodeContext, Peer
-from ..ftp_paths import FtpError, Refused, Resolved, resolve
+from ..ftp_paths import FtpError, Refused, Resolved, is_protected, resolve
 
 log = logging.getLogger(__name__)
 
@@ -241,6 +241,8 @@ class FtpService:
             raise Refused(FtpError.FILE_NOT_FOUND, f"{resolved.display}: no such directory") from None
         entries: list[bytes] = []
         for name in names:
+            if is_protected(name):
+                continue
             try:
                 st = os.lstat(resolved.path / name)
             except OSError:
