@@ -246,3 +246,32 @@ def test_hostile_paths_refused_and_nothing_changes(client, tree):
         assert client.nak(op, path) is FtpError.FILE_PROTECTED, (op, path)
     assert snapshot(tree) == before and snapshot(outside) == before_out
     assert client.svc.session is None
+
+
+def test_random_requests_never_raise_nor_touch_outside(client, tree):
+    """Seeded random requests (every opcode, hostile and plain paths, random sizes, offsets and
+    sessions): the service answers each one or stays silent, and nothing outside the tree changes."""
+    import random
+
+    outside = tree.parent / "outside"
+    (tree / "out_dir").symlink_to(outside)
+    before_out = snapshot(outside)
+    rng = random.Random(7)
+    paths = [p for p, _ in HOSTILE_READS] + [b"/", b"log", b"new", b"log/x", b"out_dir/y", b"a\0b", b""]
+    for _ in range(1500):
+        opcode = rng.choice([*range(0, 18), 128, 129, 255])
+        data = rng.choice(paths)
+        if opcode == Op.RENAME:
+            data = rng.choice(paths) + b"\0" + rng.choice(paths)
+        if rng.random() < 0.1:
+            data = bytes(rng.randrange(256) for _ in range(rng.randrange(240)))
+        replies = client.send(
+            opcode,
+            data[:MAX_DATA],
+            offset=rng.choice([0, 1, 239, 2**31, 2**32 - 1]),
+            session=rng.choice([0, 0, 1, 255]),
+        )
+        assert len(replies) <= 1
+        client.svc.tick(0)
+        client.replies()
+    assert snapshot(outside) == before_out

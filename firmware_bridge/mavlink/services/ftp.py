@@ -172,9 +172,15 @@ class FtpService:
         s.used_us = t_us
         for _ in range(BURST_PER_TICK):
             offset = s.burst_offset
-            chunk = os.pread(s.fd, MAX_DATA, offset)
-            size = os.fstat(s.fd).st_size
             req = Request(s.burst_seq, SESSION, Op.BURST_READ, 0, offset, b"")
+            try:
+                chunk = os.pread(s.fd, MAX_DATA, offset)
+                size = os.fstat(s.fd).st_size
+            except OSError as e:  # the file went bad under us: end the burst with the error
+                log.info("FTP burst read failed: %s", e)
+                self.ctx.send(self._reply(req, s.burst_to, *_nak_os(e), offset, 1), to=s.peer)
+                s.burst_offset = None
+                return
             if not chunk:
                 self.ctx.send(self._reply(req, s.burst_to, Op.NAK, bytes([FtpError.EOF]), offset, 1), to=s.peer)
                 s.burst_offset = None
@@ -206,6 +212,12 @@ class FtpService:
         if self.session is None or req.session != SESSION:
             raise Refused(FtpError.INVALID_SESSION, f"no session {req.session}")
         return self.session
+
+    def _readable(self, req: Request) -> Session:
+        s = self._session(req)
+        if s.writable:
+            raise Refused(FtpError.FAIL, "session is write-only")
+        return s
 
     def _open(self, req: Request, peer: Peer, resolved: Resolved, flags: int, writable: bool) -> Reply:
         if self.session is not None:
@@ -264,7 +276,7 @@ class FtpService:
         return self._open(req, peer, resolve(self.root, req.data), os.O_RDONLY, False)
 
     def _read(self, req: Request, peer: Peer) -> Reply:
-        s = self._session(req)
+        s = self._readable(req)
         n = min(req.size or MAX_DATA, MAX_DATA)
         chunk = os.pread(s.fd, n, req.offset)
         if not chunk:
@@ -272,7 +284,7 @@ class FtpService:
         return Op.ACK, chunk, req.offset
 
     def _burst_read(self, req: Request, peer: Peer) -> Reply:
-        s = self._session(req)
+        s = self._readable(req)
         if req.offset >= os.fstat(s.fd).st_size:
             return (*_nak(FtpError.EOF), req.offset)
         msg_src = self._src
