@@ -80,3 +80,20 @@ def test_commands_as_px4_prints_them(console):
     assert "autopilot" in console.type("top\n") and "listener" in console.type("help\n")
     assert "line too long" in console.type("x" * (MAX_LINE + 5) + "\n")
     assert console.type("ver all\n", device=0) == ""  # other serial devices: not ours
+
+
+def test_random_lines_never_break_a_command(console, caplog):
+    """Seeded random lines of the commands' own words and junk bytes: every one is answered with
+    a prompt, no command raises (the service would print "command failed" and log it)."""
+    import random
+
+    rng = random.Random(11)
+    words = "param set show get commander arm disarm -f mode auto:rtl takeoff land listener -n 999 0 -3"
+    words += " vehicle_status battery_status sensor_combined ver all help top dmesg MPC_XY_VEL_MAX NAV_RCL_ACT"
+    words += " 1e400 nan inf -1 0x10 * ? ''"
+    vocab = words.split() + ["\x00", "\x7f", "\x08", "\t", "\xff", "é"]
+    for _ in range(150):
+        line = " ".join(rng.choice(vocab) for _ in range(rng.randrange(1, 5)))
+        out = console.type(line + "\n")
+        assert out.endswith("nsh> ") and "command failed" not in out, (line, out)
+    assert not [r for r in caplog.records if r.levelname == "ERROR"]
