@@ -63,8 +63,9 @@ def test_fence_zones_come_from_the_mission_fence_shapes():
 def test_one_mode_table_decodes_names_and_custom_modes():
     assert Mode.decode(4, 3) is Mode.AUTO_LOITER and Mode.decode(4, 0) is Mode.AUTO_MISSION
     assert Mode.decode(3, 1) is Mode.POSCTL  # outside AUTO the sub mode is ignored, as PX4
-    with pytest.raises(UnsupportedMode, match="Follow me"):
-        Mode.decode(4, 8)
+    assert Mode.decode(4, 8) is Mode.AUTO_FOLLOW_TARGET
+    with pytest.raises(UnsupportedMode, match="Precision land"):
+        Mode.decode(4, 9)
     with pytest.raises(UnknownMode):
         Mode.decode(42, 0)
     assert Mode.from_name("HOLD") is Mode.from_name("AUTO_LOITER") is Mode.from_name("Hold") is Mode.AUTO_LOITER

@@ -207,7 +207,7 @@ def test_do_set_mode_and_set_mode_message():
     assert gcs.long(mavlink.MAV_CMD_DO_SET_MODE, 129, 4, 3) == 0  # Hold, armed bit in p1 ignored
     f.run(0.1)
     assert f.ap.mode is Mode.AUTO_LOITER
-    assert gcs.long(mavlink.MAV_CMD_DO_SET_MODE, 1, 4, 8) == mavlink.MAV_RESULT_UNSUPPORTED  # Follow me
+    assert gcs.long(mavlink.MAV_CMD_DO_SET_MODE, 1, 4, 9) == mavlink.MAV_RESULT_UNSUPPORTED  # Precision land
     assert gcs.long(mavlink.MAV_CMD_DO_SET_MODE, 1, 4, 1) == mavlink.MAV_RESULT_DENIED  # Ready
     assert gcs.long(mavlink.MAV_CMD_DO_SET_MODE, 1, 6, 0) == mavlink.MAV_RESULT_DENIED  # no setpoints
     # QGC: SET_MODE with the heartbeat's base_mode (armed) | 1; PX4 answers COMMAND_ACK(176)

@@ -15,6 +15,7 @@ from typing import TYPE_CHECKING, Protocol, TypeVar
 from sitl.geodesy import Home
 
 from .events import Event
+from .follow_target import TargetFix
 from .manual import Sticks
 from .modes import Mode
 from .status import ActuatorOutputs, BatteryEstimate, CommanderStatus, HomeStatus, Result, VehicleStatus
@@ -117,3 +118,6 @@ class AutopilotApi(Protocol):
     def offboard_setpoint(self, sp: Setpoint) -> None: ...
 
     def gcs_heartbeat(self) -> None: ...
+
+    def follow_target(self, fix: TargetFix) -> None:
+        """A FOLLOW_TARGET report for Follow Me (follow_target.py)."""

@@ -36,6 +36,7 @@ from .crash import crash_report
 from .estimator import Estimator, TruthEstimator
 from .events import Event, HomeChanged, ItemReached, MissionCurrent, MissionFinished, MotorFailure, StatusText
 from .failure_detector import MotorCheckConfig, MotorFailureDetector
+from .follow_target import FollowInbox, FollowTask, TargetFix
 from .geofence import Zone
 from .land_detector import IN_AIR, LANDING, ON_GROUND, TAKEOFF, LandDetector
 from .manual import ManualModes, Sticks
@@ -115,6 +116,7 @@ class Autopilot:
         self._landed = True
         self._setpoint: Setpoint = TrajectorySetpoint()
         self._motor_test: tuple[int, float, int] | None = None  # (motor index, command, until_us)
+        self.follow_inbox = FollowInbox()  # the latest FOLLOW_TARGET fix (docs/follow_me.md)
         self._load_missions()
 
     # ------------------------------------------------------------------ firmware interface
@@ -310,6 +312,9 @@ class Autopilot:
     def gcs_heartbeat(self) -> None:
         self.commander.gcs_heartbeat()
 
+    def follow_target(self, fix: TargetFix) -> None:
+        self.follow_inbox.put(fix, self.t_us)
+
     def motor_test(self, motor: int, command: float, duration_s: float) -> Result:
         """DO_MOTOR_TEST: spin one motor (0-based, of num_motors) on the ground while disarmed."""
         if self.commander.armed:
@@ -346,6 +351,8 @@ class Autopilot:
             self._task = RtlTask(self.nav, est) if not landed else None
         elif mode is Mode.AUTO_MISSION:
             self._task = MissionTask(self.nav, est, self.store.lists[MISSION], self.mission_current, landed)
+        elif mode is Mode.AUTO_FOLLOW_TARGET:
+            self._task = FollowTask(self.nav, est, self.follow_inbox, lambda: self.t_us) if not landed else None
         elif mode.is_manual:
             self.manual.reset(est)
         c.set_mode_now(mode)

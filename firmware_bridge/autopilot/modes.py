@@ -21,6 +21,7 @@ class Mode(Enum):
     AUTO_MISSION = (4, 4)
     AUTO_RTL = (4, 5)
     AUTO_LAND = (4, 6)
+    AUTO_FOLLOW_TARGET = (4, 8)  # Follow Me (follow_target.py, docs/follow_me.md)
     ACRO = (5, 0)
     OFFBOARD = (6, 0)
     STABILIZED = (7, 0)
@@ -121,6 +122,7 @@ POSITION_MODES = frozenset(
         Mode.AUTO_RTL,
         Mode.AUTO_LAND,
         Mode.AUTO_READY,
+        Mode.AUTO_FOLLOW_TARGET,
     }
 )
 LABELS = {
@@ -134,6 +136,7 @@ LABELS = {
     Mode.AUTO_MISSION: "Mission",
     Mode.AUTO_RTL: "Return",
     Mode.AUTO_LAND: "Land",
+    Mode.AUTO_FOLLOW_TARGET: "Follow Me",
     Mode.ACRO: "Acro",
     Mode.OFFBOARD: "Offboard",
     Mode.STABILIZED: "Stabilized",
@@ -150,6 +153,7 @@ SHORT_NAMES = {
     Mode.AUTO_MISSION: "MISSION",
     Mode.AUTO_RTL: "RTL",
     Mode.AUTO_LAND: "LAND",
+    Mode.AUTO_FOLLOW_TARGET: "FOLLOW_ME",
     Mode.ACRO: "ACRO",
     Mode.OFFBOARD: "OFFBOARD",
     Mode.STABILIZED: "STABILIZED",
@@ -167,11 +171,10 @@ _BY_MAIN = {m.main: m for m in Mode if m.main != AUTO_MAIN and m.sub == 0}
 # modes PX4 has that this autopilot does not fly (px4_custom_mode.h): UNSUPPORTED rather than DENIED
 PX4_UNSUPPORTED_AUTO_SUB = {
     7: "Return to groundstation",
-    8: "Follow me",
     9: "Precision land",
     10: "VTOL takeoff",
     **{11 + i: f"External {i + 1}" for i in range(8)},
 }
 PX4_UNSUPPORTED_MAIN = {8: "Rattitude", 9: "Simple", 10: "Termination"}
 # every custom_mode a PX4 vehicle may report in its heartbeat (QGroundControl's PX4 mode list)
-PX4_CUSTOM_MODES = frozenset({m.custom_mode for m in Mode} | {(AUTO_MAIN << 16) | (sub << 24) for sub in (7, 8, 9)})
+PX4_CUSTOM_MODES = frozenset({m.custom_mode for m in Mode} | {(AUTO_MAIN << 16) | (sub << 24) for sub in (7, 9)})

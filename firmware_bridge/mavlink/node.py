@@ -26,6 +26,7 @@ from ..autopilot.api import AutopilotApi
 from .context import FaultInjector, NodeContext, Peer, Service, new_encoder
 from .link import UdpLink
 from .services.commands import CommandService
+from .services.follow_target import FollowTargetService
 from .services.mission import MissionService
 from .services.params import ParamService
 from .services.telemetry import TelemetryService
@@ -59,6 +60,7 @@ class VehicleNode:
         self.telemetry = TelemetryService(self.ctx)
         self.commands = CommandService(self.ctx, telemetry=self.telemetry)
         self.services: list[Service] = [self.telemetry, self.commands, ParamService(self.ctx), MissionService(self.ctx)]
+        self.services.append(FollowTargetService(self.ctx))
         self.handlers: dict[str, list[Callable[[Any, Peer, int], None]]] = {}
         for service in self.services:
             for name, handler in service.handlers.items():
