@@ -24,6 +24,7 @@ POS_FUSION_MIN_S = 0.5  # fuse a position at most this often (GCS repeat the sam
 VEL_FUSION_MIN_S = 0.1
 ACCEL_LIMIT_M_S2 = 20.0  # a sane bound on the estimated target acceleration (2 g)
 MOVING_SPEED_M_S = 0.1  # slower than this the target's course is kept, not recomputed
+COURSE_FILTER_S = 3.0  # low-pass of the velocity the course is taken from (a stop's overshoot must not flip it)
 YAW_MIN_DIST_M = 1.0  # closer than this to the target the yaw is held
 MIN_SAFETY_ALT_M = 1.0  # never closer to home's altitude than this (3D tracking of a low target)
 TRACK_GAIN_1_S = 0.8  # how fast the setpoint closes the gap to the follow point
@@ -164,6 +165,7 @@ class FollowTask(Task):
         self.now_us = now_us  # the autopilot's clock (the fixes' t_us are on it)
         self.target = TargetEstimate()
         self.course = NAN  # the target's course (rad), once known
+        self.course_vel = (0.0, 0.0)  # the target's NE velocity, low-passed (m/s)
         self.bearing = NAN  # the follow bearing flown now (rad from north, target to vehicle)
         self.sp_pos: Vec3 = est.position_ned
         self.sp_vel: tuple[float, float, float] = (0.0, 0.0, 0.0)
@@ -191,8 +193,11 @@ class FollowTask(Task):
         vn, ve = tgt.velocity[0], tgt.velocity[1]
         dist = max(p("FLW_TGT_DST"), 1.0)
         angle = wrap_pi(p("FLW_TGT_FA") * DEG)
-        if math.hypot(vn, ve) > MOVING_SPEED_M_S:
-            self.course = math.atan2(ve, vn)
+        k = min(dt / COURSE_FILTER_S, 1.0)
+        cn, ce = self.course_vel
+        self.course_vel = cn, ce = cn + (vn - cn) * k, ce + (ve - ce) * k
+        if math.hypot(cn, ce) > MOVING_SPEED_M_S:
+            self.course = math.atan2(ce, cn)
         if self.bearing != self.bearing:  # first fix: stay on the side the vehicle is on
             self.bearing = math.atan2(pos[1] - tgt.position[1], pos[0] - tgt.position[0])
             if self.course != self.course:

@@ -17,7 +17,7 @@ FAMILIES = (
     "flight",  # hold, rtl, land, set_mode
     "params",  # set_param
     "waits",  # wait, wait_until
-    "streams",  # offboard_*, manual_*
+    "streams",  # offboard_*, manual_*, follow_*
     "faults",
 )  # inject_failure, cut_link, restore_link
 # ... then every other module of the package, by name

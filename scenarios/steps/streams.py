@@ -1,5 +1,5 @@
-"""Stream steps: offboard setpoints and sticks, sent every STREAM_PERIOD_US of simulated time
-by the client (Client.stream_step / pump), and the steps that stop them."""
+"""Stream steps: offboard setpoints, sticks and a Follow Me target (FOLLOW_TARGET), sent every
+STREAM_PERIOD_US of simulated time by the client (Client.stream_step / pump), and the steps that stop them."""
 
 from __future__ import annotations
 
@@ -9,6 +9,7 @@ from typing import Any, ClassVar
 
 from pymavlink.dialects.v20 import common as mavlink
 
+from sitl.geodesy import ned_to_geodetic
 from sitl.rotation import euler_to_quat
 
 from ..keys import REQ, Keys, in_range
@@ -287,3 +288,92 @@ class ManualStop(StepKind):
         client.streams.pop("manual", None)
         return
         yield
+
+
+FOLLOW_PATHS = ("line", "circle")
+FOLLOW_CAPS = 3  # FOLLOW_TARGET est_capabilities: position and velocity
+
+
+def follow_target_path(
+    t_s: float, path: str, start_ne: tuple[float, float], speed_m_s: float, heading_rad: float, radius_m: float
+) -> tuple[float, float, float, float]:
+    """(north, east, vn, ve) of a moving target t_s after the start: a straight line from start_ne
+    along heading_rad, or a circle of radius_m around start_ne flown clockwise from above, starting
+    at bearing heading_rad from the centre; both at speed_m_s (metres, m/s, NED)."""
+    if path == "circle":
+        w = speed_m_s / radius_m
+        a = heading_rad + w * t_s
+        n, e = start_ne[0] + radius_m * math.cos(a), start_ne[1] + radius_m * math.sin(a)
+        return n, e, -speed_m_s * math.sin(a), speed_m_s * math.cos(a)
+    vn, ve = speed_m_s * math.cos(heading_rad), speed_m_s * math.sin(heading_rad)
+    return start_ne[0] + vn * t_s, start_ne[1] + ve * t_s, vn, ve
+
+
+@register
+class FollowTarget(StepKind):
+    action = "follow_target"
+    keys: ClassVar[Keys] = {
+        "north_m": ("number", REQ),
+        "east_m": ("number", REQ),
+        "alt_m": ("number", 0.0),
+        "path": ("text", "line"),
+        "speed_m_s": ("number", 0.0),
+        "heading_deg": ("number", 0.0),
+        "radius_m": ("number", None),
+        "duration_s": ("number", REQ),
+        "start": ("bool", True),
+        "keep": ("bool", False),
+    }
+    doc_keys = (
+        '`north_m`, `east_m` (required: the start, or the centre of a circle), `alt_m` (0, above home), `path` ("line" '
+        "or \"circle\"), `speed_m_s` (0), `heading_deg` (0: the line's course, or the circle's start bearing), "
+        "`radius_m` (circle only, required there), `duration_s` (required), `start` (true), `keep` (false)"
+    )
+    doc = (
+        "FOLLOW_TARGET (position and velocity, as MAVSDK's `follow_me.set_target_location`) of a target moving "
+        "along the path; with `start`, DO_SET_MODE Follow Me (4/8) after the first 0.5 s (`follow_me.start()`)"
+    )
+
+    def check(self, t, a, base):
+        if not a["duration_s"] > 0:
+            raise t.fail("duration_s", f"expected a duration > 0 s, got {a['duration_s']!r}")
+        if a["path"] not in FOLLOW_PATHS:
+            raise t.fail("path", f"unknown path {a['path']!r}; expected one of {', '.join(FOLLOW_PATHS)}")
+        in_range(t, "speed_m_s", a["speed_m_s"], 0.0, 30.0, "a target speed in 0..30 m/s")
+        if a["path"] == "circle":
+            if a["radius_m"] is None:
+                t.raw("radius_m")  # raises 'missing key'
+            if not a["radius_m"] > 0:
+                raise t.fail("radius_m", f"expected a radius > 0 m, got {a['radius_m']!r}")
+        elif a["radius_m"] is not None:
+            raise t.fail("radius_m", 'only with path = "circle"')
+        return a
+
+    def run(self, client, step) -> Ticks:
+        mav, home = client.gcs.mav, client.home
+        start = (step.get("north_m"), step.get("east_m"))
+        path, speed = step.get("path"), step.get("speed_m_s")
+        heading, radius = math.radians(step.get("heading_deg")), step.get("radius_m") or 1.0
+        alt = home.alt_m + step.get("alt_m")
+        nan3, nan4 = [math.nan] * 3, [1.0, math.nan, math.nan, math.nan]
+
+        def build(t_us: int, t_s: float) -> Any:
+            n, e, vn, ve = follow_target_path(t_s, path, start, speed, heading, radius)
+            lat, lon, _ = ned_to_geodetic(home, n, e, 0.0)
+            return mav.follow_target_encode(
+                t_us // 1000, FOLLOW_CAPS, round(lat * 1e7), round(lon * 1e7), alt, [vn, ve, 0.0], nan3, nan4, nan3,
+                nan3, 0
+            )  # fmt: skip
+
+        yield from client.stream_step("follow", build, step, "FOLLOW_ME" if step.get("start") else None)
+
+
+@register
+class FollowStop(StepKind):
+    action = "follow_stop"
+    doc = "MAVSDK's `follow_me.stop()`: the FOLLOW_TARGET stream stops, then DO_SET_MODE Hold"
+    needs = (("follow_target",), "no target stream was started")
+
+    def run(self, client, step) -> Ticks:
+        client.streams.pop("follow", None)
+        yield from client.set_mode("HOLD")
