@@ -3,12 +3,15 @@ checks, the mode and parameters, and one lockstep flight behind a moving target.
 
 from __future__ import annotations
 
+import logging
 import math
 
 import pytest
 from pymavlink.dialects.v20 import common as mavlink
 
 from autopilot_harness import fly, takeoff
+from command_bench import GCS, on_wire
+from firmware_bridge.autopilot.autopilot import Autopilot
 from firmware_bridge.autopilot.follow_target import (
     ALT_2D,
     ALT_3D,
@@ -22,8 +25,11 @@ from firmware_bridge.autopilot.follow_target import (
     step_bearing,
 )
 from firmware_bridge.autopilot.modes import Mode
-from firmware_bridge.mavlink.services.follow_target import target_fix
+from firmware_bridge.mavlink.context import NodeContext, new_encoder
+from firmware_bridge.mavlink.services.follow_target import FollowTargetService, target_fix
 from firmware_bridge.param_defs import load_definitions
+from sitl.airframe import Airframe
+from sitl.geodesy import Home
 
 NAN3 = [math.nan] * 3
 
@@ -123,3 +129,30 @@ def test_flies_behind_a_moving_target_nose_on_it_and_holds_when_it_is_lost():
     p = f.truth.position_ned
     f.run(3.0)
     assert f.ap.mode is Mode.AUTO_FOLLOW_TARGET and math.dist(f.truth.position_ned, p) < 0.3
+
+
+def test_service_drops_bad_follow_target_logs_and_never_raises(caplog):
+    ctx = NodeContext(new_encoder(1), Autopilot(Airframe.load("x500"), Home()))
+    svc = FollowTargetService(ctx)
+    gcs = new_encoder(255, 190)
+    handler = svc.handlers["FOLLOW_TARGET"]
+    nan3, q = [math.nan] * 3, [1.0, math.nan, math.nan, math.nan]
+    bad = [
+        (0, 473977420, 85455940, 500.0),  # no position bit
+        (1, 2**31 - 1, 85455940, 500.0),  # latitude 214 deg
+        (1, 473977420, -(2**31), 500.0),  # longitude -214 deg
+        (1, 473977420, 85455940, math.inf),
+        (1, 473977420, 85455940, math.nan),
+    ]
+    with caplog.at_level(logging.WARNING):
+        for caps, lat, lon, alt in bad:
+            msg = gcs.follow_target_encode(0, caps, lat, lon, alt, nan3, nan3, q, nan3, nan3, 0)
+            handler(on_wire(msg, gcs), GCS, 0)
+        handler(object(), GCS, 0)  # not even a message
+        handler(on_wire(gcs.heartbeat_encode(6, 8, 0, 0, 4), gcs), GCS, 0)
+    assert ctx.autopilot.follow_inbox.latest is None and svc.dropped == len(bad) + 2 and not ctx.outbox
+    assert "FOLLOW_TARGET" in caplog.text and "out of range" in caplog.text
+    good = gcs.follow_target_encode(0, 1, 473977420, 85455940, 500.0, [0.0, 1.0, math.inf], nan3, q, nan3, nan3, 0)
+    handler(on_wire(good, gcs), GCS, 0)
+    fix = ctx.autopilot.follow_inbox.latest
+    assert fix is not None and fix.alt_amsl_m == 500.0 and all(math.isnan(v) for v in fix.velocity_ned)
