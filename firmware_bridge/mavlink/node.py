@@ -26,6 +26,7 @@ from ..autopilot.api import AutopilotApi
 from .context import FaultInjector, NodeContext, Peer, Service, new_encoder
 from .link import UdpLink
 from .services.commands import CommandService
+from .services.follow_target import FollowTargetService
 from .services.ftp import FtpService
 from .services.mission import MissionService
 from .services.params import ParamService
@@ -62,7 +63,7 @@ class VehicleNode:
         self.commands = CommandService(self.ctx, telemetry=self.telemetry)
         self.services: list[Service] = [self.telemetry, self.commands, ParamService(self.ctx), MissionService(self.ctx)]
         self.ftp = FtpService(self.ctx, root=state_dir)  # the vehicle's tree (docs/ftp_shell.md §1)
-        self.services += [self.ftp, ShellService(self.ctx)]
+        self.services += [self.ftp, ShellService(self.ctx), FollowTargetService(self.ctx)]
         self.handlers: dict[str, list[Callable[[Any, Peer, int], None]]] = {}
         for service in self.services:
             for name, handler in service.handlers.items():
