@@ -111,6 +111,9 @@ class AutopilotApi(Protocol):
 
     def terminate(self) -> Result: ...
 
+    def calibrate(self, sensor: str) -> Result:
+        """Start a sensor calibration (gyro, accel, mag, level, baro) or "cancel" one (docs/calibration.md)."""
+
     # ---- inputs (no answer)
     def manual_control(self, sticks: Sticks) -> None: ...
 

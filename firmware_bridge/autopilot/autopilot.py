@@ -30,6 +30,7 @@ from ..param_defs import load_definitions
 from ..params import ParamStore
 from .arming import Health
 from .battery_estimator import BatteryEstimator
+from .calibration import Calibration
 from .commander import Commander
 from .control.controller import MulticopterControl
 from .crash import crash_report
@@ -94,6 +95,7 @@ class Autopilot:
             self.estimator = Estimator(self.origin, magnetic or MagneticField())
         else:
             raise ValueError(f"estimator must be 'ekf' or 'truth', got {estimator!r}")
+        self.calibration = Calibration(params, self._emit, magnetic)  # docs/calibration.md
         self.control = MulticopterControl(airframe, params)
         self.motor_check = MotorFailureDetector(self.num_motors, airframe.speed_min_rad_s, airframe.speed_max_rad_s)
         self._esc_checked: object = None  # the EscReading last checked
@@ -123,6 +125,7 @@ class Autopilot:
         self._last_tick_us = self.t_us = t_us
         c = self.commander
         c.t_us = t_us
+        readings = self.calibration.tick(t_us, readings, c.est)  # CAL_* applied (docs/calibration.md §4)
         est = self.estimator.update(t_us, readings, truth)
         c.est = est
         if readings:
@@ -163,7 +166,14 @@ class Autopilot:
 
     # ------------------------------------------------------------------ commands
     def arm(self, force: bool = False) -> Result:
+        if self.calibration.busy:
+            return self.commander.deny("Arming denied: calibration in progress")
         return self.commander.arm(force)
+
+    def calibrate(self, sensor: str) -> Result:
+        """PREFLIGHT_CALIBRATION of one sensor (calibration.KINDS), or "cancel"."""
+        cal = self.calibration
+        return cal.cancel() if sensor == "cancel" else cal.start(sensor, self.commander.armed)
 
     def disarm(self, force: bool = False) -> Result:
         return self.commander.disarm(force)

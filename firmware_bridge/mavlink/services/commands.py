@@ -144,6 +144,7 @@ class CommandService:
             c.MAV_CMD_INJECT_FAILURE: self._inject_failure,
             c.MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN: self._reboot_shutdown,
             c.MAV_CMD_RUN_PREARM_CHECKS: self._run_prearm_checks,
+            c.MAV_CMD_PREFLIGHT_CALIBRATION: self._calibration,
             c.MAV_CMD_REQUEST_MESSAGE: self._request_message,
             c.MAV_CMD_SET_MESSAGE_INTERVAL: self._set_message_interval,
             c.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES: self._legacy_request(MSG_AUTOPILOT_VERSION),
@@ -399,6 +400,20 @@ class CommandService:
         self._after_ack = self.on_reboot if action == 1 else self.on_shutdown
         logger.warning("%s requested", "reboot" if action == 1 else "shutdown")
         return ACCEPTED, ""
+
+    def _calibration(self, cmd: Command) -> tuple[int, str]:
+        """PREFLIGHT_CALIBRATION, decoded in PX4 commander's order: p1 1 gyro, p2 1 mag, p3 1
+        baro, p5 1 accel / 2 level; all zero cancels; RC, trim, quick accel, airspeed, ESC and
+        temperature: UNSUPPORTED (docs/calibration.md §1)."""
+        p = [integer(cmd.p(i), f"param{i}", -1000, 1000, default=0) for i in range(1, 8)]
+        wanted = {(1, 1): "gyro", (2, 1): "mag", (3, 1): "baro", (5, 1): "accel", (5, 2): "level"}
+        for i, v in enumerate(p, start=1):
+            if v != 0:
+                sensor = wanted.get((i, v))
+                if sensor is None:
+                    raise Refuse(UNSUPPORTED, f"calibration param{i}={v} not supported")
+                return answer(self.ap.calibrate(sensor))
+        return answer(self.ap.calibrate("cancel"))
 
     def _run_prearm_checks(self, cmd: Command) -> tuple[int, str]:
         """The checks run continuously; ACCEPTED as PX4 (QGC sends it)."""
