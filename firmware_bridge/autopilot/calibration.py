@@ -230,7 +230,7 @@ class Calibration:
         pitch = math.degrees(math.atan2(fx, math.hypot(fy, fz)))
         if abs(roll) > MAX_LEVEL_DEG or abs(pitch) > MAX_LEVEL_DEG:
             raise _Failed("level: vehicle tilted too much")
-        self._save(LEVEL, {BOARD_OFF[0]: -roll, BOARD_OFF[1]: -pitch})
+        self._save(LEVEL, {BOARD_OFF[0]: roll, BOARD_OFF[1]: pitch})
 
     def _baro(self) -> Job:
         """Ground pressure against the GPS altitude (PX4 >= 1.14 calibrates the baro offset
