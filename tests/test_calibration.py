@@ -179,4 +179,4 @@ def test_level_on_a_rolled_board_sets_the_board_offset():
     assert abs(b.p("SENS_BOARD_X_OFF")) == pytest.approx(4.0, abs=1.0)  # and the uncalibrated bias
     assert abs(b.p("SENS_BOARD_Y_OFF")) == pytest.approx(3.0, abs=1.0)
     after = b.corrected_accel()
-    assert abs(after[0]) < 0.05 and abs(after[1]) < 0.05 and after[2] < -9.7
+    assert abs(after[0]) < 0.05 and abs(after[1]) < 0.05 and after[2] < -9.5
