@@ -86,7 +86,11 @@ def test_gyro_then_accel_then_level_write_px4_parameters_and_speak_its_protocol(
         assert accel[i + 1] == accel[i]  # PX4 sends it twice
         assert accel[i + 2] == f"[cal] Hold still, measuring {side} side"
         assert f"[cal] {side} side done, rotate to a different side" in accel[i:]
-    assert "[cal] progress <102>" in accel and accel[-1] == "[cal] calibration done: accel"
+    assert (
+        "[cal] progress <85>" in accel
+        and "[cal] progress <100>" in accel
+        and accel[-1] == "[cal] calibration done: accel"
+    )
     # the board is rolled 3 degrees: what the six sides cannot tell from an offset lands in
     # the y/z offsets; the x offset and the scales are the sensor's own
     assert b.p("CAL_ACC0_XOFF") == pytest.approx(ACC_BIAS[0], abs=0.01)

@@ -173,7 +173,8 @@ class Calibration:
             mean = _mean_std(samples[:ACCEL_SAMPLES])[0]
             refs[side] = mean
             self._text(f"[cal] {side} side result: [{mean[0]:.3f} {mean[1]:.3f} {mean[2]:.3f}]")
-            self._text(f"[cal] progress <{17 * len(refs)}>")
+            # PX4 sends 17 per side (102 after six); MAVSDK drops a value above 100, so cap it
+            self._text(f"[cal] progress <{min(100, 17 * len(refs))}>")
 
         yield from self._sides(measure)
         offsets, scales = accel_fit(refs)
