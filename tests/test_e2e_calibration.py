@@ -1,5 +1,5 @@
-"""End to end: MAVSDK's calibration plugin calibrates the gyro, the accelerometer (six sides)
-and the level horizon of a real `sitl run` subprocess over UDP, as it does PX4 SITL, and the
+"""End to end: MAVSDK's calibration plugin calibrates the gyro, the accelerometer (six sides),
+the magnetometer and the level horizon of a real `sitl run` subprocess over UDP, as it does PX4 SITL, and the
 results are CAL_* / SENS_BOARD_* parameters a pymavlink client reads back (docs/calibration.md).
 """
 
@@ -58,7 +58,7 @@ def read_params(port: int, names: tuple[str, ...], timeout_s: float = 10.0) -> d
 
 
 @pytest.mark.timeout(180)
-def test_mavsdk_calibrates_gyro_accel_and_level(tmp_path: Path):
+def test_mavsdk_calibrates_gyro_accel_mag_and_level(tmp_path: Path):
     gcs, api = free_udp_ports(2)
     s = Sitl(api_port=api, gcs_port=gcs, log_dir=tmp_path / "log", state_dir=tmp_path / "state", speed=SPEED).start()
     d = None
@@ -78,6 +78,9 @@ def test_mavsdk_calibrates_gyro_accel_and_level(tmp_path: Path):
             assert f"Hold still, measuring {side} side" in texts
         assert max(p for _, p, _ in accel if p is not None) >= 1.0
 
+        mag = calibrate(cal.calibrate_magnetometer_async, 60)
+        assert mag[-1][0] == "SUCCESS", mag[-3:]
+
         level = calibrate(cal.calibrate_level_horizon_async, 30)
         assert level[-1][0] == "SUCCESS", level[-3:]
         cal.destroy()
@@ -87,14 +90,14 @@ def test_mavsdk_calibrates_gyro_accel_and_level(tmp_path: Path):
             "CAL_GYRO0_ID",
             "CAL_ACC0_XSCALE",
             "CAL_ACC0_ZOFF",
-            "CAL_ACC0_ID",
+            "CAL_MAG0_ID",
             "SENS_BOARD_X_OFF",
         )
         values = read_params(gcs, names)
         assert set(values) == set(names)
         assert 0 < abs(values["CAL_GYRO0_XOFF"]) < 0.01  # the simulated gyro's small bias
         assert values["CAL_ACC0_XSCALE"] == pytest.approx(1.0, abs=0.01) and values["CAL_ACC0_ZOFF"] != 0.0
-        assert abs(values["SENS_BOARD_X_OFF"]) < 1.0
+        assert abs(values["SENS_BOARD_X_OFF"]) < 1.0 and values["CAL_MAG0_ID"] != 0
         assert any("CAL_ACC0_XSCALE" in p.read_text() for p in (tmp_path / "state").rglob("parameters.tsv"))
     finally:
         if d is not None:

@@ -393,9 +393,14 @@ def accel_fit(refs: dict[str, Vec3]) -> tuple[Vec3, Vec3]:
 
 
 def sphere_centre(points: Sequence[Vec3]) -> Vec3 | None:
-    """Least-squares sphere centre: |p|^2 = 2 c.p + d, solved by its normal equations."""
+    """Least-squares sphere centre: |p|^2 = 2 c.p + d, solved by its normal equations (on the
+    points scaled to about unit size: a field in tesla would make them ill-conditioned)."""
+    k = max((math.sqrt(x * x + y * y + z * z) for x, y, z in points), default=0.0)
+    if not k > 0.0:
+        return None
     n = [[0.0] * 5 for _ in range(4)]
-    for x, y, z in points:
+    for px, py, pz in points:
+        x, y, z = px / k, py / k, pz / k
         row = (2 * x, 2 * y, 2 * z, 1.0)
         rhs = x * x + y * y + z * z
         for i in range(4):
@@ -403,7 +408,7 @@ def sphere_centre(points: Sequence[Vec3]) -> Vec3 | None:
                 n[i][j] += row[i] * row[j]
             n[i][4] += row[i] * rhs
     sol = _solve(n)
-    return None if sol is None else (sol[0], sol[1], sol[2])
+    return None if sol is None else (sol[0] * k, sol[1] * k, sol[2] * k)
 
 
 def _mean_std(samples: Sequence[Vec3]) -> tuple[Vec3, Vec3]:
