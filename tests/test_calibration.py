@@ -7,13 +7,16 @@ import math
 import random
 
 import pytest
+from pymavlink.dialects.v20 import common as mavlink
 
 from autopilot_harness import fly
+from command_bench import new_bench
 from firmware_bridge.autopilot.calibration import SIDES, Calibration, accel_fit, classify, sphere_centre
 from firmware_bridge.autopilot.calibration_apply import IDENTITY, Correction
 from firmware_bridge.autopilot.status import Ack
 from firmware_bridge.param_defs import load_definitions
 from firmware_bridge.params import ParamStore
+from sitl.airframe import Airframe
 from sitl.magnetic import MagneticField, field_ned_tesla
 from sitl.sensors import BaroReading, GpsReading, ImuReading, MagReading
 
@@ -184,3 +187,20 @@ def test_level_on_a_rolled_board_sets_the_board_offset():
     assert abs(b.p("SENS_BOARD_Y_OFF")) == pytest.approx(3.0, abs=1.0)
     after = b.corrected_accel()
     assert abs(after[0]) < 0.05 and abs(after[1]) < 0.05 and after[2] < -9.5
+
+
+def test_the_command_over_mavlink_decodes_px4s_parameters_and_answers_once():
+
+    _, ctx, gcs = new_bench(Airframe.load("x500"))
+    ap = ctx.autopilot
+    cal = mavlink.MAV_CMD_PREFLIGHT_CALIBRATION
+    assert gcs.long(cal, 0, 0, 0, 1, 0, 0, 0) == mavlink.MAV_RESULT_UNSUPPORTED  # RC
+    assert gcs.long(cal, 0, 0, 0, 0, 4, 0, 0) == mavlink.MAV_RESULT_UNSUPPORTED  # quick accel
+    assert not ap.calibration.busy
+    assert gcs.long(cal, 0, 0, 0, 0, 2, 0, 0) == mavlink.MAV_RESULT_ACCEPTED and ap.calibration.kind == "level"
+    assert gcs.long(cal, 1, 0, 0, 0, 0, 0, 0) == mavlink.MAV_RESULT_TEMPORARILY_REJECTED  # busy
+    assert gcs.long(cal, 0, 0, 0, 0, 0, 0, 0) == mavlink.MAV_RESULT_ACCEPTED and not ap.calibration.busy  # cancel
+    texts = [e.text for e in ap.events if e.kind == "statustext"]
+    assert "[cal] calibration started: 2 level" in texts and texts[-1] == "[cal] calibration cancelled"
+    assert gcs.long(cal, 0, 0, 0, 0, 1, float("nan"), float("nan")) == mavlink.MAV_RESULT_ACCEPTED
+    assert ap.calibration.kind == "accel"
