@@ -4,7 +4,8 @@ that flies the vehicles of one process on one clock.
 A vehicle is its world (sitl.world.build_world), the Autopilot attached at CONTROL_RATE_HZ,
 a VehicleNode on two UDP links (ground station and API, ports as PX4 SITL: from
 gcs_bind_port + i to gcs, from api_bind_port + i to api + i), MAV_CMD_INJECT_FAILURE onto
-the world (firmware_bridge.inject_failure) and, with a log_dir, a tlog and a truth CSV.
+the world (firmware_bridge.inject_failure) and, with a log_dir, a tlog and a truth CSV; with a
+state dir or a log_dir, a ULog file per flight served over the log protocol (docs/ulog.md §3).
 
 Per control tick (BuiltinPart.advance): physics steps one control period (the autopilot
 ticks inside, the truth CSV takes a row at 50 Hz), then the node sends its telemetry and
@@ -26,6 +27,7 @@ from firmware_bridge.mavlink.link import PortInUse, UdpLink
 from firmware_bridge.mavlink.node import VehicleNode
 from firmware_bridge.mavlink.signing import SIGN_CFG_PARAM, key_from_passphrase, read_passphrase
 from firmware_bridge.params import ParamStore
+from firmware_bridge.ulog.logger import FlightLogger
 from sitl import SensorConfig, Simulation
 from sitl.battery import BatteryConfig
 from sitl.clock import Pacer
@@ -85,6 +87,16 @@ def build_flight(
     return sim, autopilot
 
 
+def ulog_root(opts: RunOptions, index: int, state_dir: Path | None) -> Path | None:
+    """Where vehicle `index` writes its .ulg flight logs (docs/ulog.md §3): STATE_DIR/log as PX4,
+    else LOG_DIR/ulog-vehicleN; None (no flight logs) without either."""
+    if state_dir is not None:
+        return state_dir / "log"
+    if opts.log_dir is not None:
+        return opts.log_dir / f"ulog-vehicle{index + 1}"
+    return None
+
+
 def _kept_params(old: ParamStore) -> ParamStore:
     """A new store with old's definitions and values (a reboot without a state dir keeps them in memory)."""
     store = ParamStore(old.definitions)
@@ -124,6 +136,7 @@ class BuiltinVehicle:
                 opts.log_dir.mkdir(parents=True, exist_ok=True)
                 self.tlog, truth = log_paths(opts.log_dir, index)
                 self.truth = TruthCsv(truth, self.sim.vehicle.airframe.num_rotors)
+            self.ulog: FlightLogger | None = None
             self.node = self._new_node()
         except BaseException:
             for link in self.links:
@@ -131,6 +144,11 @@ class BuiltinVehicle:
             raise
 
     def _new_node(self) -> VehicleNode:
+        root = ulog_root(self.opts, self.index, self.autopilot.state_dir)
+        if self.ulog is not None:
+            self.ulog.stop()
+        self.ulog = FlightLogger(root, self.autopilot) if root is not None else None
+        ulog = self.ulog
         node = VehicleNode(
             self.autopilot,
             self.links,
@@ -139,6 +157,8 @@ class BuiltinVehicle:
             tlog=self.tlog,
             signing_key=self.signing_key,
             state_dir=self.autopilot.state_dir,
+            log_root=root,
+            log_writing=(lambda: ulog.path) if ulog is not None else None,
         )
         node.commands.on_reboot = self.request_reboot
         node.commands.on_shutdown = self.request_shutdown
@@ -185,6 +205,8 @@ class BuiltinVehicle:
 
     def close(self) -> None:
         self.node.close()
+        if self.ulog is not None:
+            self.ulog.stop()
         if self.truth is not None:
             self.truth.close()
 
@@ -321,6 +343,8 @@ class BuiltinPart:
             else:
                 for _ in range(steps):
                     sim.step()
+            if v.ulog is not None:
+                v.ulog.tick(sim.t_us)
             node.tick(sim.t_us)
 
     def close(self) -> None:

@@ -26,6 +26,7 @@ from ..autopilot.api import AutopilotApi
 from .context import FaultInjector, NodeContext, Peer, Service, new_encoder
 from .link import UdpLink
 from .services.commands import CommandService
+from .services.log_files import LogFilesService
 from .services.mission import MissionService
 from .services.params import ParamService
 from .services.telemetry import TelemetryService
@@ -47,9 +48,12 @@ class VehicleNode:
         tlog: Path | None = None,
         signing_key: bytes | None = None,
         state_dir: Path | None = None,
+        log_root: Path | None = None,
+        log_writing: Callable[[], Path | None] | None = None,
     ):
         """signing_key: the 32-byte key (--signing-key-file); state_dir: where a key set by
-        SETUP_SIGNING is kept (docs/signing.md §5)."""
+        SETUP_SIGNING is kept (docs/signing.md §5); log_root: the flight logs served over the log
+        protocol, log_writing: the one being written (docs/ulog.md §4)."""
         self.links = links
         self.ctx = NodeContext(new_encoder(sysid), autopilot, sysid=sysid, faults=faults)
         self.signing = Signing(
@@ -58,7 +62,14 @@ class VehicleNode:
         self.ctx.mav.signing = self.signing.state
         self.telemetry = TelemetryService(self.ctx)
         self.commands = CommandService(self.ctx, telemetry=self.telemetry)
-        self.services: list[Service] = [self.telemetry, self.commands, ParamService(self.ctx), MissionService(self.ctx)]
+        self.log_files = LogFilesService(self.ctx, log_root, log_writing)
+        self.services: list[Service] = [
+            self.telemetry,
+            self.commands,
+            ParamService(self.ctx),
+            MissionService(self.ctx),
+            self.log_files,
+        ]
         self.handlers: dict[str, list[Callable[[Any, Peer, int], None]]] = {}
         for service in self.services:
             for name, handler in service.handlers.items():
@@ -214,6 +225,7 @@ class VehicleNode:
 
     def close(self) -> None:
         self.signing.close()
+        self.log_files.close()
         if self._tlog is not None:
             self._tlog.close()
             self._tlog = None
