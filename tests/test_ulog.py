@@ -58,8 +58,7 @@ class Gcs:
             except TimeoutError:
                 continue
             self.vehicle = addr
-            for msg in self.mav.parse_buffer(data) or []:
-                yield msg
+            yield from self.mav.parse_buffer(data) or []
 
     def wait(self, kind: str, timeout_s: float, cond=lambda m: True):
         for m in self.messages(timeout_s):
@@ -113,10 +112,10 @@ def qgc_download(gcs: Gcs, log_id: int, size: int, drop_every: int = 7) -> bytes
                     continue
                 seen += 1
                 b = (m.ofs - chunk_ofs) // BIN
-                if not (first_pass and seen % drop_every == 0):  # else lost on the link
-                    if b in bins:
-                        data[m.ofs : m.ofs + m.count] = bytes(m.data[: m.count])
-                        bins.discard(b)
+                lost = first_pass and seen % drop_every == 0  # on the link
+                if not lost and b in bins:
+                    data[m.ofs : m.ofs + m.count] = bytes(m.data[: m.count])
+                    bins.discard(b)
                 if b >= asked_last:
                     break
             first_pass = False
@@ -124,7 +123,9 @@ def qgc_download(gcs: Gcs, log_id: int, size: int, drop_every: int = 7) -> bytes
                 first = last = min(bins)
                 while last + 1 in bins:
                     last += 1
-                gcs.send(gcs.mav.log_request_data_encode(1, 1, log_id, chunk_ofs + first * BIN, (last - first + 1) * BIN))
+                gcs.send(
+                    gcs.mav.log_request_data_encode(1, 1, log_id, chunk_ofs + first * BIN, (last - first + 1) * BIN)
+                )
                 asked_last = last
                 rounds += 1
                 assert rounds < 200, "the download does not progress"

@@ -82,8 +82,7 @@ VEHICLE_GLOBAL_POSITION = _topic(
 )
 VEHICLE_STATUS = _topic(
     "vehicle_status",
-    "uint8_t arming_state; uint8_t nav_state; uint8_t vehicle_type; bool failsafe;"
-    "uint8_t system_type",
+    "uint8_t arming_state; uint8_t nav_state; uint8_t vehicle_type; bool failsafe;uint8_t system_type",
 )
 SENSOR_COMBINED = _topic("sensor_combined", "float[3] gyro_rad; float[3] accelerometer_m_s2")
 ACTUATOR_OUTPUTS_TOPIC = _topic("actuator_outputs", f"uint32_t noutputs; float[{ACTUATOR_OUTPUTS}] output")
