@@ -60,6 +60,7 @@ class FlightLogger:
         self._writer: UlogWriter | None = None
         self._ids: list[int] = []
         self._due = [0] * len(LOGGED)
+        self._next_due = 0  # the earliest of _due: most ticks have no row due
 
     def tick(self, t_us: int) -> None:
         armed = self.ap.armed
@@ -97,6 +98,7 @@ class FlightLogger:
             w.param(name, int(value) if is_int else float(value), is_int)
         self._ids = [w.add_logged_msg(logged.topic) for logged in LOGGED]
         self._due = [0] * len(LOGGED)
+        self._next_due = 0
         log.info("flight log %s started", path)
 
     def _write_due(self, t_us: int) -> None:
@@ -105,6 +107,8 @@ class FlightLogger:
         for event in self.ap.events:  # the node drains them after this tick: each is seen once
             if isinstance(event, StatusText):
                 w.logging(event.severity, t_us, event.text)
+        if t_us < self._next_due:
+            return
         due = self._due
         ap = self.ap
         for i, logged in enumerate(LOGGED):
@@ -115,6 +119,7 @@ class FlightLogger:
             row = logged.build(ap, t_us)
             if row is not None:
                 w.data(self._ids[i], logged.topic, row)
+        self._next_due = min(due)
 
     def stop(self) -> None:
         """Close the file being written (a disarm, a reboot or the end of the run)."""
