@@ -124,7 +124,9 @@ def build_parser() -> argparse.ArgumentParser:
         help="local UDP ports vehicle 1 sends from (vehicle i: +i-1); default 18570,14580 as PX4 SITL; "
         "0: any free ports (a port in use is an error)",
     )
-    run.add_argument("--log", type=Path, default=None, metavar="DIR", help="write a .tlog and a truth CSV")
+    run.add_argument(
+        "--log", type=Path, default=None, metavar="DIR", help="write a .tlog, a truth CSV and .ulg flight logs"
+    )
     run.add_argument(
         "--state-dir",
         type=Path,
@@ -419,6 +421,7 @@ def run_options(args: argparse.Namespace) -> RunOptions:
         api_bind_port=args.bind_ports[1],
         log_dir=args.log,
         state_dir=args.state_dir,
+        ulog_dir=args.log,  # sitl run --log also keeps the flights' .ulg (docs/ulog.md §3)
         estimator=args.estimator,
         noise=not args.no_noise,
         duration_s=args.duration,

@@ -5,7 +5,7 @@ A vehicle is its world (sitl.world.build_world), the Autopilot attached at CONTR
 a VehicleNode on two UDP links (ground station and API, ports as PX4 SITL: from
 gcs_bind_port + i to gcs, from api_bind_port + i to api + i), MAV_CMD_INJECT_FAILURE onto
 the world (firmware_bridge.inject_failure) and, with a log_dir, a tlog and a truth CSV; with a
-state dir or a log_dir, a ULog file per flight served over the log protocol (docs/ulog.md §3).
+state dir or a ulog_dir, a ULog file per flight served over the log protocol (docs/ulog.md §3).
 
 Per control tick (BuiltinPart.advance): physics steps one control period (the autopilot
 ticks inside, the truth CSV takes a row at 50 Hz), then the node sends its telemetry and
@@ -89,11 +89,11 @@ def build_flight(
 
 def ulog_root(opts: RunOptions, index: int, state_dir: Path | None) -> Path | None:
     """Where vehicle `index` writes its .ulg flight logs (docs/ulog.md §3): STATE_DIR/log as PX4,
-    else LOG_DIR/ulog-vehicleN; None (no flight logs) without either."""
+    else ULOG_DIR/ulog-vehicleN (`sitl run --log`); None (no flight logs) without either."""
     if state_dir is not None:
         return state_dir / "log"
-    if opts.log_dir is not None:
-        return opts.log_dir / f"ulog-vehicle{index + 1}"
+    if opts.ulog_dir is not None:
+        return opts.ulog_dir / f"ulog-vehicle{index + 1}"
     return None
 
 

@@ -42,6 +42,7 @@ class RunOptions:
     api_bind_port: int = 14580  # 0: an ephemeral port for every instance
     log_dir: Path | None = None
     state_dir: Path | None = None
+    ulog_dir: Path | None = None  # .ulg flight logs without a state dir: ulog_dir/ulog-vehicleN (docs/ulog.md §3)
     estimator: str = "ekf"
     noise: bool = True
     duration_s: float | None = None  # stop after this much simulated time
