@@ -62,14 +62,9 @@ class VehicleNode:
         self.ctx.mav.signing = self.signing.state
         self.telemetry = TelemetryService(self.ctx)
         self.commands = CommandService(self.ctx, telemetry=self.telemetry)
-        self.log_files = LogFilesService(self.ctx, log_root, log_writing)
-        self.services: list[Service] = [
-            self.telemetry,
-            self.commands,
-            ParamService(self.ctx),
-            MissionService(self.ctx),
-            self.log_files,
-        ]
+        self.services: list[Service] = [self.telemetry, self.commands, ParamService(self.ctx), MissionService(self.ctx)]
+        self.log_files = LogFilesService(self.ctx, log_root, log_writing)  # docs/ulog.md §4
+        self.services.append(self.log_files)
         self.handlers: dict[str, list[Callable[[Any, Peer, int], None]]] = {}
         for service in self.services:
             for name, handler in service.handlers.items():
