@@ -28,6 +28,7 @@ from .link import UdpLink
 from .services.commands import CommandService
 from .services.follow_target import FollowTargetService
 from .services.ftp import FtpService
+from .services.log_files import LogFilesService
 from .services.mission import MissionService
 from .services.params import ParamService
 from .services.shell import ShellService
@@ -50,9 +51,12 @@ class VehicleNode:
         tlog: Path | None = None,
         signing_key: bytes | None = None,
         state_dir: Path | None = None,
+        log_root: Path | None = None,
+        log_writing: Callable[[], Path | None] | None = None,
     ):
         """signing_key: the 32-byte key (--signing-key-file); state_dir: where a key set by
-        SETUP_SIGNING is kept (docs/signing.md §5)."""
+        SETUP_SIGNING is kept (docs/signing.md §5); log_root: the flight logs served over the log
+        protocol, log_writing: the one being written (docs/ulog.md §4)."""
         self.links = links
         self.ctx = NodeContext(new_encoder(sysid), autopilot, sysid=sysid, faults=faults)
         self.signing = Signing(
@@ -64,6 +68,8 @@ class VehicleNode:
         self.services: list[Service] = [self.telemetry, self.commands, ParamService(self.ctx), MissionService(self.ctx)]
         self.ftp = FtpService(self.ctx, root=state_dir)  # the vehicle's tree (docs/ftp_shell.md §1)
         self.services += [self.ftp, ShellService(self.ctx), FollowTargetService(self.ctx)]
+        self.log_files = LogFilesService(self.ctx, log_root, log_writing)  # docs/ulog.md §4
+        self.services.append(self.log_files)
         self.handlers: dict[str, list[Callable[[Any, Peer, int], None]]] = {}
         for service in self.services:
             for name, handler in service.handlers.items():
@@ -220,6 +226,7 @@ class VehicleNode:
     def close(self) -> None:
         self.signing.close()
         self.ftp.close()
+        self.log_files.close()
         if self._tlog is not None:
             self._tlog.close()
             self._tlog = None
