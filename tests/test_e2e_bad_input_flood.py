@@ -12,7 +12,7 @@ vehicle echoes) follows every FUZZ_BATCH datagrams and at most FUZZ_WINDOW of th
 unanswered, so the vehicle's socket buffer does not overflow and every datagram is parsed.
 
 Random-valued messages for this vehicle leave out what legitimately changes it for good
-(DO_SET_HOME, parameter values it would accept, ...) and send arming, mission start,
+(DO_SET_HOME, parameter values it would accept, a signing key, ...) and send arming, mission start,
 termination, reboot, motor test and message-interval commands only with values that must be
 refused; the checks after the flood rely on that: still disarmed, not terminated, every
 parameter and the home position unchanged.
@@ -186,6 +186,8 @@ def random_message(rng: random.Random, cls, target_system: int):
                 values["param_id"] = b"X" + real[1:]
         elif values["param_id"].split(b"\0")[0] in PARAM_TYPES:
             values["param_id"] = b"\x01"
+    if name == "SETUP_SIGNING" and for_us:  # a key it took would outlive the flood: only timestamps it must refuse
+        values["initial_timestamp"] = rng.choice((1 << 48, 2**64 - 1))
     if name == "PARAM_SET" and values["param_id"].split(b"\0")[0] == b"_HASH_CHECK":
         values["param_id"] = b"_HASH_CHECX"
     return cls(*[values[f] for f in cls.fieldnames])

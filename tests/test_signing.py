@@ -221,6 +221,20 @@ def test_a_signed_all_zero_key_disables_signing(bench):
     assert acks(stranger, 400) == [mavlink.MAV_RESULT_ACCEPTED]
 
 
+def test_a_setup_signing_whose_timestamp_does_not_fit_48_bits_is_ignored(tmp_path):
+    b = Bench(tmp_path)  # no key yet: any SETUP_SIGNING would be taken, but not this one
+    try:
+        setup_signing(Client(b.addr), KEY, timestamp=1 << 48)  # the signature has 48 bits for it
+        b.pump(5)
+        assert not b.node.signing.enabled and b.node.signing.counters().setup_refused == 1
+        gcs = Client(b.addr)  # and the vehicle still answers unsigned, packing every message
+        gcs.arm()
+        b.pump(10)
+        assert acks(gcs, 400) == [mavlink.MAV_RESULT_ACCEPTED]
+    finally:
+        b.close()
+
+
 def test_a_key_set_by_setup_signing_is_stored_0600_and_reloads_after_restart(tmp_path):
     state = tmp_path / "state"
     b = Bench(tmp_path, state_dir=state)

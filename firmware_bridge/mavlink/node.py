@@ -16,6 +16,7 @@ packed as MAVLink 1 (messages with ids above 255 skipped) until it sends a MAVLi
 from __future__ import annotations
 
 import logging
+import time
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
@@ -37,6 +38,7 @@ from .signing import SIGN_CFG_PARAM, Signing, SigningDecoder
 from .tlog import Tlog
 
 log = logging.getLogger(__name__)
+PACK_LOG_EVERY_S = 5.0  # a message that cannot be packed is logged at most this often (wall clock): it recurs each tick
 MAX_TRACKED_PEERS = 1024  # peers whose MAVLink version is remembered, before the silent ones are forgotten
 
 
@@ -78,6 +80,8 @@ class VehicleNode:
         self._decoders = {id(link): self._decoder() for link in links}
         self._peer_link: dict[Peer, UdpLink] = {}
         self._tlog = Tlog(tlog) if tlog is not None else None
+        self.pack_errors = 0  # messages that could not be packed (never sent)
+        self._pack_logged_at = -PACK_LOG_EVERY_S
         self._v2_peers: set[Peer] = set()  # peers that sent a MAVLink 2 frame: v2 for good
         self._v1_peers: set[Peer] = set()  # peers heard only in MAVLink 1 so far
         self.rx_count = 0
@@ -177,8 +181,12 @@ class VehicleNode:
         for msg, to in outbox:
             try:
                 frame = msg.pack(ctx.mav)
-            except Exception:
-                log.exception("could not pack %s", msg.get_type())
+            except Exception:  # a bug of ours; logged with its traceback at most every PACK_LOG_EVERY_S
+                self.pack_errors += 1
+                now = time.monotonic()
+                if now - self._pack_logged_at >= PACK_LOG_EVERY_S:
+                    self._pack_logged_at = now
+                    log.exception("could not pack %s (%d messages unsent so far)", msg.get_type(), self.pack_errors)
                 continue
             self._log(frame)
             if self._v1_peers:  # someone speaks MAVLink 1: per peer (else pack once for all)

@@ -33,6 +33,7 @@ log = logging.getLogger(__name__)
 
 MAVLINK_EPOCH_UNIX_S = 1420070400  # 2015-01-01 00:00:00 UTC
 TICKS_PER_S = 100_000  # one timestamp tick is 10 us
+MAX_TIMESTAMP = (1 << 48) - 1  # the signature carries 48 bits of it: a larger one could never be sent
 KEY_LENGTH = 32
 ALLOWED_UNSIGNED = frozenset({mavlink.MAVLINK_MSG_ID_HEARTBEAT, mavlink.MAVLINK_MSG_ID_RADIO_STATUS})  # PX4's
 SIGN_CFG_PARAM = "MAV_SIGN_CFG"  # 0 disabled, 1 enabled except on USB, 2 always (no USB in SITL: 1 == 2)
@@ -86,7 +87,7 @@ class SigningCounters:
     rejected_bad_signature: int = 0  # signed with another key (or corrupted) and not allowed: dropped
     rejected_replay: int = 0  # a timestamp not newer than the stream's last one, or over a minute old: dropped
     setup_accepted: int = 0  # SETUP_SIGNING that set or cleared the key
-    setup_refused: int = 0  # SETUP_SIGNING not signed with the current key: ignored
+    setup_refused: int = 0  # SETUP_SIGNING not signed with the current key, or its timestamp past 48 bits: ignored
 
 
 class KeyFile:
@@ -298,6 +299,10 @@ class Signing:
             return
         key = bytes(int(b) & 0xFF for b in msg.secret_key).ljust(KEY_LENGTH, b"\0")[:KEY_LENGTH]
         timestamp = int(msg.initial_timestamp)
+        if not 0 <= timestamp <= MAX_TIMESTAMP:  # a 48-bit field on the wire: nothing could be signed after it
+            self._counts["setup_refused"] += 1
+            log.warning("signing: SETUP_SIGNING from %s ignored: initial timestamp %d is not 48-bit", peer, timestamp)
+            return
         self._counts["setup_accepted"] += 1
         if timestamp == 0 and not any(key):
             self._set(None, 0, persist=True)
