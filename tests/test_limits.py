@@ -150,6 +150,10 @@ def test_fence_and_rally_lists_get_the_envelope_only():
     assert codes(polygon, 1) == [(2, M.MAV_MISSION_INVALID_PARAM6_Y)]
     circle = [item(0, 5003, 0, 0, 0.0, frame=0, mission_type=1, param1=1e9)]
     assert codes(circle, 1) == [(0, M.MAV_MISSION_INVALID_PARAM1)]
+    far = [item(0, 5003, 0, 9_000_000, 0.0, frame=0, mission_type=1, param1=10.0)]
+    assert codes(far, 1) == [(0, M.MAV_MISSION_INVALID_PARAM6_Y)]
+    empty = [item(0, 5003, 0, 9_000_000, 0.0, frame=0, mission_type=1, param1=0.0)]  # MAVSDK's "no circle"
+    assert codes(empty, 1) == []  # holds no point, wherever it is
     assert codes([item(0, 5000, 0, 0, 1e9, mission_type=1)], 1) == [(0, M.MAV_MISSION_INVALID_PARAM7)]
     rally = [item(0, 5100, 300, 0, 20.0, mission_type=2), item(1, 5100, 0, 0, 1e9, mission_type=2)]
     assert codes(rally, 2, env=fenced) == [(1, M.MAV_MISSION_INVALID_PARAM7)]

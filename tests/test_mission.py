@@ -8,6 +8,7 @@ from pathlib import Path
 import pytest
 from pymavlink.dialects.v20 import common as m
 
+from firmware_bridge.autopilot.geofence import breach
 from firmware_bridge.autopilot.mission import (
     FENCE,
     MISSION,
@@ -27,6 +28,8 @@ from firmware_bridge.autopilot.mission import (
     to_plan,
     validate_mission,
 )
+from firmware_bridge.autopilot.mission_fence import fence_zones
+from sitl.geodesy import Home
 
 DATA = Path(__file__).parent / "data"
 NAN = math.nan
@@ -263,7 +266,7 @@ def vertex(lat, lon, n, command=m.MAV_CMD_NAV_FENCE_POLYGON_VERTEX_INCLUSION):
             2,
         ),  # type changes
         ([vertex(47.39, 8.54, 4), vertex(47.40, 8.54, 4), vertex(47.40, 8.55, 4)], 2),  # incomplete at the end
-        ([at(0, m.MAV_CMD_NAV_FENCE_CIRCLE_INCLUSION, frame=m.MAV_FRAME_GLOBAL, param1=0.0)], 0),
+        ([at(0, m.MAV_CMD_NAV_FENCE_CIRCLE_INCLUSION, frame=m.MAV_FRAME_GLOBAL, param1=math.nan)], 0),
         ([at(0, m.MAV_CMD_NAV_FENCE_CIRCLE_EXCLUSION, frame=m.MAV_FRAME_GLOBAL, param1=-5.0)], 0),
     ],
 )
@@ -273,6 +276,28 @@ def test_malformed_fences_are_refused(fence, bad_seq):
     assert problems and problems[0].seq == bad_seq and problems[0].result == m.MAV_MISSION_INVALID_PARAM1
     with pytest.raises(MissionError):
         fence_shapes(items)
+
+
+def test_a_zero_radius_fence_circle_is_taken_as_px4_takes_it_and_holds_no_point():
+    """MAVSDK's geofence example uploads Circle(Point(0, 0), 0, INCLUSION) beside its polygon."""
+    square = ((47.399, 8.543), (47.399, 8.548), (47.396, 8.548), (47.396, 8.543))
+    fence = renumber(
+        [
+            *(
+                at(0, m.MAV_CMD_NAV_FENCE_POLYGON_VERTEX_INCLUSION, lat, lon, 0.0, frame=m.MAV_FRAME_GLOBAL, param1=4)
+                for lat, lon in square
+            ),
+            at(0, m.MAV_CMD_NAV_FENCE_CIRCLE_INCLUSION, 0.0, 0.0, frame=m.MAV_FRAME_GLOBAL, param1=0.0),
+        ],
+        FENCE,
+    )
+    assert validate_mission(fence, FENCE) == []
+    shapes = fence_shapes(fence)
+    assert isinstance(shapes[1], FenceCircle) and shapes[1].radius_m == 0.0
+    zones = fence_zones(fence, Home(47.3975, 8.5455, 488.0))
+    home = (0.0, 0.0, 0.0)
+    assert breach((0.0, 0.0, -10.0), home, 0.0, 0.0, zones) is None  # inside the polygon: the empty circle adds nothing
+    assert breach((500.0, 0.0, -10.0), home, 0.0, 0.0, zones) == "outside the inclusion fence"
 
 
 def test_fence_vertex_outside_the_globe_is_refused():
@@ -419,7 +444,7 @@ def item(doc, i):
             None,
         ),
         (
-            lambda d: d["geoFence"]["circles"][0]["circle"].update(radius=0),
+            lambda d: d["geoFence"]["circles"][0]["circle"].update(radius=-1),
             "geoFence.circles[0].circle",
             m.MAV_MISSION_INVALID_PARAM1,
         ),

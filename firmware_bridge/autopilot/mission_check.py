@@ -246,6 +246,8 @@ def _item_limit_problem(it: MissionItem, mission_type: int, env: Envelope, origi
         if c in FENCE_CIRCLES and not it.param1 <= MAX_FROM_HOME_M:
             why = f"fence circle radius {it.param1:.6g} m beyond the simulator's {MAX_FROM_HOME_M:.0f} m"
             return MissionProblem(s, INVALID_PARAM1, why)
+        if c in FENCE_CIRCLES and it.param1 == 0:  # a circle that holds no point: where it is does not matter
+            return None
         horizontal, has_alt, fence = True, c not in FENCE_POLYGONS | FENCE_CIRCLES, False
     else:
         horizontal, has_alt, fence = True, True, False

@@ -79,9 +79,11 @@ def scan_fence(items: Sequence[MissionItem]) -> tuple[list[FenceShape], list[Mis
                 poly = []
         elif c in FENCE_CIRCLES:
             r = it.param1
-            if not (math.isfinite(r) and r > 0):
+            # 0 is taken as PX4 takes it (mavlink_mission.cpp stores param1 unchecked): a circle that
+            # holds no point. MAVSDK's geofence example uploads one beside its polygon.
+            if not (math.isfinite(r) and r >= 0):
                 problems.append(
-                    MissionProblem(it.seq, INVALID_PARAM1, f"a fence circle needs a radius > 0 m, got {r:g}")
+                    MissionProblem(it.seq, INVALID_PARAM1, f"a fence circle needs a radius >= 0 m, got {r:g}")
                 )
                 continue
             shapes.append(FenceCircle(c == FENCE_CIRCLE_INCLUSION, (it.lat_deg, it.lon_deg), r, it.seq))
