@@ -158,6 +158,24 @@ SHORT_NAMES = {
     Mode.OFFBOARD: "OFFBOARD",
     Mode.STABILIZED: "STABILIZED",
 }
+# PX4's vehicle_status.nav_state of each mode (msg/VehicleStatus.msg NAVIGATION_STATE_*): what the
+# ULog's vehicle_status and the shell's `listener vehicle_status` show (Ready is PX4's Hold, 4)
+NAV_STATE = {
+    Mode.MANUAL: 0,
+    Mode.ALTCTL: 1,
+    Mode.POSCTL: 2,
+    Mode.AUTO_MISSION: 3,
+    Mode.AUTO_LOITER: 4,
+    Mode.AUTO_RTL: 5,
+    Mode.ACRO: 10,
+    Mode.OFFBOARD: 14,
+    Mode.STABILIZED: 15,
+    Mode.AUTO_TAKEOFF: 17,
+    Mode.AUTO_LAND: 18,
+    Mode.AUTO_FOLLOW_TARGET: 19,
+    Mode.ORBIT: 21,
+    Mode.AUTO_READY: 4,
+}
 BY_NAME: dict[str, Mode] = {
     **{m.label: m for m in Mode},
     **{m.name: m for m in Mode},

@@ -18,7 +18,7 @@ from sitl.geodesy import ned_to_geodetic
 from sitl.sensors import GpsReading, ImuReading
 
 from ..autopilot.api import AutopilotApi
-from ..autopilot.modes import Mode
+from ..autopilot.modes import NAV_STATE
 from ..autopilot.types import NAN, Setpoint, TrajectorySetpoint
 from ..mavlink.services.telemetry_messages import PWM_DISARMED_US, PWM_MAX_US, PWM_MIN_US
 from .writer import Topic
@@ -47,22 +47,6 @@ def _topic(name: str, spec: str) -> Topic:
     return Topic(name, tuple(fields))
 
 
-# PX4 vehicle_status.nav_state of our modes (msg/VehicleStatus.msg NAVIGATION_STATE_*)
-NAV_STATE = {
-    Mode.MANUAL: 0,
-    Mode.ALTCTL: 1,
-    Mode.POSCTL: 2,
-    Mode.AUTO_MISSION: 3,
-    Mode.AUTO_LOITER: 4,
-    Mode.AUTO_RTL: 5,
-    Mode.ACRO: 10,
-    Mode.OFFBOARD: 14,
-    Mode.STABILIZED: 15,
-    Mode.AUTO_TAKEOFF: 17,
-    Mode.AUTO_LAND: 18,
-    Mode.ORBIT: 21,
-    Mode.AUTO_READY: 4,
-}
 ARMING_STATE_DISARMED, ARMING_STATE_ARMED = 1, 2
 VEHICLE_TYPE_ROTARY_WING = 1
 MAV_TYPE_QUADROTOR, MAV_TYPE_HEXAROTOR, MAV_TYPE_OCTOROTOR = 2, 13, 14

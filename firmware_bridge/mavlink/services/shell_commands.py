@@ -17,7 +17,7 @@ from dataclasses import dataclass
 from sitl.sensors import ImuReading
 
 from ...autopilot.api import AutopilotApi
-from ...autopilot.modes import Mode
+from ...autopilot.modes import NAV_STATE, Mode
 from ...param_defs import ParamType
 from .telemetry_messages import FLIGHT_SW_VERSION, PRODUCT_ID, UID_BASE, VENDOR_ID
 
@@ -40,22 +40,6 @@ COMMANDER_MODES = {
     "acro": Mode.ACRO,
     "offboard": Mode.OFFBOARD,
     "stabilized": Mode.STABILIZED,
-}
-# vehicle_status.nav_state numbers (PX4 vehicle_status.msg)
-NAV_STATE = {
-    Mode.MANUAL: 0,
-    Mode.ALTCTL: 1,
-    Mode.POSCTL: 2,
-    Mode.AUTO_MISSION: 3,
-    Mode.AUTO_LOITER: 4,
-    Mode.AUTO_RTL: 5,
-    Mode.ACRO: 10,
-    Mode.OFFBOARD: 14,
-    Mode.STABILIZED: 15,
-    Mode.AUTO_TAKEOFF: 17,
-    Mode.AUTO_LAND: 18,
-    Mode.ORBIT: 21,
-    Mode.AUTO_READY: 4,
 }
 
 
