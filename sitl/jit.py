@@ -1,0 +1,106 @@
+"""The compiled hot path's one switch (docs/speed.md §1).
+
+`jit(signature)` compiles a pure numeric function with numba: nopython mode, no fastmath, so the
+machine code does IEEE double arithmetic in the order it is written and the compiled and the
+uncompiled function give the same numbers (docs/speed.md §2). The signature is given, so the
+function is compiled (or loaded from the cache) when its module is imported, never in the middle
+of a flight. The machine code is cached on disk (NUMBA_CACHE_DIR, else ~/.cache/sitl/numba): only a
+machine's first start compiles, and `compile_seconds()` says how long that took in this process.
+
+SITL_JIT=0 in the environment leaves every such function plain Python: the same code, uncompiled,
+for a debugger or a print (and slower).
+"""
+
+from __future__ import annotations
+
+import functools
+import os
+import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any, TypeVar
+
+F = TypeVar("F", bound=Callable[..., Any])
+
+ENABLED = os.environ.get("SITL_JIT", "1").strip().lower() not in ("0", "off", "false", "no")
+
+
+def cache_dir() -> Path:
+    """Where compiled code is kept: NUMBA_CACHE_DIR, else $XDG_CACHE_HOME (or ~/.cache)/sitl/numba."""
+    given = os.environ.get("NUMBA_CACHE_DIR")
+    if given:
+        return Path(given)
+    base = os.environ.get("XDG_CACHE_HOME") or str(Path.home() / ".cache")
+    return Path(base) / "sitl" / "numba"
+
+
+class _CompileTimer:
+    """Wall seconds numba spent compiling in this process (a cache load is not a compile)."""
+
+    def __init__(self) -> None:
+        self.seconds = 0.0
+        self.functions = 0
+        self._depth = 0
+        self._t0 = 0.0
+
+    def on_start(self, _event: Any) -> None:
+        if self._depth == 0:
+            self._t0 = time.perf_counter()
+        self._depth += 1
+
+    def on_end(self, _event: Any) -> None:
+        self._depth -= 1
+        if self._depth == 0:
+            self.seconds += time.perf_counter() - self._t0
+            self.functions += 1
+
+
+_timer = _CompileTimer()  # one per process, as numba's own dispatcher registry is
+
+
+@functools.cache
+def _load_numba() -> Any:
+    """numba, imported once with the cache directory set and the compile timer listening."""
+    os.environ.setdefault("NUMBA_CACHE_DIR", str(cache_dir()))  # read by numba at its import
+    import numba
+    from numba.core import event
+
+    class _Listener(event.Listener):
+        def on_start(self, e: Any) -> None:
+            _timer.on_start(e)
+
+        def on_end(self, e: Any) -> None:
+            _timer.on_end(e)
+
+    event.register("numba:compile", _Listener())  # type: ignore[no-untyped-call]
+    return numba
+
+
+def jit(signature: str) -> Callable[[F], F]:
+    """Compile the decorated function for `signature` (numba's type string), cached on disk; with
+    SITL_JIT=0 return it unchanged. The function must be numeric code numba's nopython mode takes."""
+
+    def wrap(fn: F) -> F:
+        if not ENABLED:
+            return fn
+        numba = _load_numba()
+        compiled: F = numba.njit(signature, cache=True, nogil=True)(fn)
+        return compiled
+
+    return wrap
+
+
+def compile_seconds() -> float:
+    """Seconds this process spent compiling (0.0 when everything came from the cache)."""
+    return _timer.seconds
+
+
+def compile_report() -> str | None:
+    """One line for a start that compiled (None when nothing was compiled): printed once by the
+    composition root, so a user sees why the first start on a machine was slow."""
+    if _timer.seconds <= 0.0:
+        return None
+    return (
+        f"compiled the hot path in {_timer.seconds:.1f} s ({_timer.functions} functions; cached in "
+        f"{os.environ.get('NUMBA_CACHE_DIR', cache_dir())}, later starts load it)"
+    )
