@@ -119,7 +119,7 @@ class Simulation:
         """Run the attached firmware and the physics for duration_s of simulated time."""
         vehicle, sensors = self.vehicle, self.sensors
         end = vehicle.t_us + round(duration_s * 1e6)
-        step, physics_step = self.step, vehicle.step
+        step, physics_steps = self.step, vehicle.step_many
         dt_us = self.physics_dt_us
         while vehicle.t_us < end:
             t = vehicle.t_us
@@ -128,10 +128,9 @@ class Simulation:
                 step()
                 continue
             # The ticks before the next sensor sample, control tick or the end read no sensor
-            # and run no control: step() would only step the physics, so do just that.
+            # and run no control: step() would only step the physics, so do just that, in one
+            # compiled call per stretch between wind updates (Vehicle.step_many).
             quiet_until = min(sensors.next_due_us, end)
             if period:
                 quiet_until = min(quiet_until, -(-t // period) * period)
-            dt_s, commands = self.physics_dt_s, tuple(self.commands)
-            for _ in range(-(-(quiet_until - t) // dt_us)):
-                physics_step(dt_s, commands)
+            physics_steps(self.physics_dt_s, self.commands, -(-(quiet_until - t) // dt_us))

@@ -10,8 +10,10 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass, replace
-from typing import Any
 
+import numpy as np
+
+from . import physics_kernel as pk
 from .airframe import Airframe
 from .atmosphere import isa
 from .battery import Battery, BatteryConfig, rotor_power_coefficient
@@ -22,13 +24,12 @@ from .dynamics import (
     Floats,
     Inputs,
     make_derivative,
-    make_dynamics,
     motor_decay,
     ned_to_frd,
     normalize_quaternion,
 )
 from .environment import Environment
-from .ground import GROUND_DOWN_M, resolve_ground
+from .ground import GROUND_DOWN_M
 from .noise import RunRandom
 from .rotation import Quat, Vec3, euler_to_quat, quat_to_euler
 from .sensors import CrashReading
@@ -111,25 +112,30 @@ class Vehicle:
             raise ValueError(f"rotor_speeds must lie in [0, {airframe.speed_max_rad_s}] rad/s")
         if position_ned[2] > GROUND_DOWN_M:
             raise ValueError(f"position_ned down = {position_ned[2]} m is below the ground (down <= 0)")
-        self._x = normalize_quaternion(tuple(float(v) for v in values))
-        dyn = make_dynamics(airframe, self.environment.gravity_m_s2)
-        self._step_state = dyn.step
-        self._wrench_cache: list[Any] = [None, None, None]  # the last step's end-of-step wrench (Dynamics.step)
-        self._f = make_derivative(airframe, self.environment.gravity_m_s2, dyn)
-        self._ideal_motors = airframe.time_constant_up_s == 0 or airframe.time_constant_down_s == 0
+        x0 = normalize_quaternion(tuple(float(v) for v in values))
+        # The packed state lives in float64 arrays the compiled kernel advances in place
+        # (physics_kernel.py, docs/speed.md §3); packed_state hands out a tuple of it.
+        self._xa = np.array(x0, dtype=np.float64)
+        self._xp = self._xa.copy()  # the state before the last step
+        self._x: Floats | None = x0  # the tuple of _xa, made when asked for (None: stale)
+        self._stepped = False
+        self._par = pk.pack_params(airframe, self.environment.gravity_m_s2, self.environment.ground_friction)
+        self._inp = np.zeros(pk.N_INPUTS, dtype=np.float64)
+        self._cmd_arr = np.zeros(n, dtype=np.float64)
+        self._st = np.zeros(pk.N_STATUS, dtype=np.float64)
+        self._wk = np.zeros(pk.work_size(n), dtype=np.float64)
+        self._f = make_derivative(airframe, self.environment.gravity_m_s2)
         self._random = random if random is not None else RunRandom(seed)
         self._wind_model = WindModel(self.environment.wind, self._random.generator("wind"))
         self.t_us = 0
         self._next_wind_us = 0
         self._wind_ned: Vec3 = tuple(self.environment.wind.steady_ned_m_s)  # type: ignore[assignment]
         self._density_ratio = 1.0
-        self._inputs = Inputs(self._wind_ned)
+        self._inp_wind: Vec3 | None = None  # the wind and density last written into the inputs
+        self._inp_rho = math.nan
         # the commands last mapped to speed targets, and what the mapping depended on
         self._cmd_in: tuple[float, ...] | None = None
         self._cmd_failed: list[bool] = []
-        self._cmd: tuple[float, ...] = ()
-        self._x_prev: Floats | None = None
-        self._dt_prev_s = 0.0
         self._decay: dict[int, Decay] = {}  # motor lag factors per step length
         self._step_arg_s = math.nan  # the last dt_s given to step(), and what it converts to
         self._step_us = 0
@@ -138,8 +144,11 @@ class Vehicle:
         self.motor_failed = [False] * n
         self.force_ext_frd_n: Vec3 = (0.0, 0.0, 0.0)
         self.moment_ext_frd_nm: Vec3 = (0.0, 0.0, 0.0)
-        self._on_ground = self._x[2] >= GROUND_DOWN_M
-        self._supported = self._on_ground and self._x[5] >= 0
+        self._force_in: Vec3 | None = None  # the external wrench last written into the inputs
+        self._moment_in: Vec3 | None = None
+        on_ground = x0[2] >= GROUND_DOWN_M
+        self._st[pk.S_ON_GROUND] = on_ground
+        self._st[pk.S_SUPPORTED] = on_ground and x0[5] >= 0
         self._touchdowns = 0
         self._last_impact = 0.0
         self._crashed = False
@@ -154,29 +163,31 @@ class Vehicle:
     # ---- stepping ----
     def step(self, dt_s: float, commands: Sequence[float]) -> None:
         """Advance dt_s seconds holding the normalized motor commands (NaN = stopped)."""
+        self.step_many(dt_s, commands, 1)
+
+    def step_many(self, dt_s: float, commands: Sequence[float], count: int) -> None:
+        """Advance count steps of dt_s seconds holding the commands: as many step() calls, in
+        one compiled call per stretch between wind updates (physics_kernel.advance)."""
         if dt_s != self._step_arg_s:  # the step length rarely changes: convert it once
             self._set_step_length(dt_s)
-        dt_us, dt = self._step_us, self._step_s
-        if self.t_us >= self._next_wind_us:
-            self._update_air()
+        dt_us = self._step_us
         commands = tuple(commands)
-        if commands != self._cmd_in or self.motor_failed != self._cmd_failed:
-            self._map_commands(commands)  # commands are held for several steps: map them once
-        cmd = self._cmd
-        x = self._x
-        if self._ideal_motors:
-            x = x[:13] + cmd
-        inp = self._inputs  # wind and air density change in _update_air, which renews the inputs
-        if inp.force_ext_frd_n is not self.force_ext_frd_n or inp.moment_ext_frd_nm is not self.moment_ext_frd_nm:
-            inp = self._renew_inputs()
-        x_new = self._step_state(x, cmd, inp, dt, self._step_decay, self._wrench_cache)  # Dynamics.step
-        self._x_prev, self._dt_prev_s = x, dt
-        if x_new[2] >= GROUND_DOWN_M:
-            self._contact(x, x_new, dt)
-        else:
-            self._x = x_new
-            self._on_ground = self._supported = False
-        self.t_us += dt_us
+        xa, xp, cmd, inp, par, st, wk = self._xa, self._xp, self._cmd_arr, self._inp, self._par, self._st, self._wk
+        while count > 0:
+            if self.t_us >= self._next_wind_us:
+                self._update_air()
+            if commands != self._cmd_in or self.motor_failed != self._cmd_failed:
+                self._map_commands(commands)  # commands are held for several steps: map them once
+            if self._force_in is not self.force_ext_frd_n or self._moment_in is not self.moment_ext_frd_nm:
+                self._renew_inputs()
+            steps = min(count, -(-(self._next_wind_us - self.t_us) // dt_us))
+            done = pk.advance(xa, xp, cmd, inp, par, st, wk, steps)
+            self._x = None
+            self._stepped = True
+            self.t_us += done * dt_us
+            count -= done
+            if st[pk.S_TOUCHDOWN] != 0.0:
+                self._touchdown()
 
     def _set_step_length(self, dt_s: float) -> None:
         """Whole microseconds of a step of dt_s, its length in seconds and its motor lag factors."""
@@ -187,10 +198,20 @@ class Vehicle:
         if decay is None:
             decay = self._decay[dt_us] = motor_decay(self.airframe, dt_us * 1e-6)
         self._step_arg_s, self._step_us, self._step_s, self._step_decay = dt_s, dt_us, dt_us * 1e-6, decay
+        self._renew_inputs()
 
-    def _renew_inputs(self) -> Inputs:
-        self._inputs = inp = Inputs(self._wind_ned, self.force_ext_frd_n, self.moment_ext_frd_nm, self._density_ratio)
-        return inp
+    def _renew_inputs(self) -> None:
+        """Write the inputs held over a step into the kernel's array (its S_FIXED is cleared:
+        the idle fast path holds only while nothing changes)."""
+        inp = self._inp
+        self._force_in, self._moment_in = self.force_ext_frd_n, self.moment_ext_frd_nm
+        inp[pk.I_WIND : pk.I_WIND + 3] = self._wind_ned
+        inp[pk.I_FORCE : pk.I_FORCE + 3] = self.force_ext_frd_n
+        inp[pk.I_MOMENT : pk.I_MOMENT + 3] = self.moment_ext_frd_nm
+        inp[pk.I_RHO] = self._density_ratio
+        inp[pk.I_DT] = self._step_s
+        inp[pk.I_DECAY : pk.I_DECAY + 4] = self._step_decay
+        self._st[pk.S_FIXED] = 0.0
 
     def _map_commands(self, commands: tuple[float, ...]) -> None:
         """Rotor speed targets (rad/s) for normalized commands; a NaN or failed motor stops.
@@ -216,32 +237,31 @@ class Vehicle:
                 cmd.append(0.0)
             else:
                 cmd.append(wmin + (0.0 if u < 0.0 else 1.0 if u > 1.0 else u) * span)
-        self._cmd = tuple(cmd)
+        self._cmd_arr[:] = cmd
+        self._st[pk.S_FIXED] = 0.0
 
-    def _contact(self, x_prev: Floats, x_new: Floats, dt: float) -> None:
-        env = self.environment
-        res = resolve_ground(x_prev, x_new, dt, env.ground_friction, env.gravity_m_s2)
-        if not self._on_ground:  # touchdown
-            self._touchdowns += 1
-            self._last_impact = res.impact_speed_m_s
-            r22 = 1 - 2 * (x_new[7] ** 2 + x_new[8] ** 2)  # cos(tilt)
-            if res.impact_speed_m_s > CRASH_IMPACT_SPEED_M_S or r22 < CRASH_TILT_COS:
-                self._crashed = True
-                tilt = math.acos(max(-1.0, min(1.0, r22)))
-                at = (x_new[0], x_new[1], GROUND_DOWN_M)
-                self.crashes.append(CrashReading(self.t_us + self._step_us, res.impact_speed_m_s, tilt, at))
-        self._x = res.state
-        self._on_ground, self._supported = True, res.supported
+    def _touchdown(self) -> None:
+        """Book the touchdown the kernel stopped at (its contact is applied): a crash if too fast
+        or too tilted (docs/battery.md §3), judged on the attitude the free step reached."""
+        st = self._st
+        self._touchdowns += 1
+        impact = self._last_impact = float(st[pk.S_IMPACT])
+        north, east, qx, qy = st[pk.S_TOUCH_AT : pk.S_TOUCH_AT + 4].tolist()
+        r22 = 1 - 2 * (qx**2 + qy**2)  # cos(tilt)
+        if impact > CRASH_IMPACT_SPEED_M_S or r22 < CRASH_TILT_COS:
+            self._crashed = True
+            tilt = math.acos(max(-1.0, min(1.0, r22)))
+            self.crashes.append(CrashReading(self.t_us, impact, tilt, (north, east, GROUND_DOWN_M)))
 
     def _update_air(self) -> None:
-        x = self._x
+        x = self.packed_state
         w0 = self._wind_ned
         airspeed = math.sqrt((x[3] - w0[0]) ** 2 + (x[4] - w0[1]) ** 2 + (x[5] - w0[2]) ** 2)
         self._wind_ned = self._wind_model.sample(self.t_us * 1e-6, WIND_UPDATE_US * 1e-6, -x[2], airspeed)
         self._density_ratio = isa(self.environment.home.alt_m - x[2])[2] / SEA_LEVEL_DENSITY_KG_M3
         self._next_wind_us = self.t_us + WIND_UPDATE_US
-        inp = self._inputs
-        if inp.wind_ned_m_s is not self._wind_ned or inp.density_ratio != self._density_ratio:
+        if self._inp_wind is not self._wind_ned or self._inp_rho != self._density_ratio:
+            self._inp_wind, self._inp_rho = self._wind_ned, self._density_ratio
             self._renew_inputs()
         if self.battery is not None:
             self._update_battery()
@@ -251,7 +271,7 @@ class Vehicle:
         b, af = self.battery, self.airframe
         assert b is not None, "called only with a battery"
         cubes = 0.0
-        for w in self._x[N_RIGID:]:  # left to right, as the 4-rotor sum was written out before
+        for w in self.packed_state[N_RIGID:]:  # left to right, as the 4-rotor sum was written out before
             cubes += w * w * w
         power_w = self._power_coeff * cubes
         b.draw((self.t_us - self._battery_t_us) * 1e-6, power_w)
@@ -274,18 +294,22 @@ class Vehicle:
     # ---- what the world sees ----
     @property
     def state(self) -> VehicleState:
-        x = self._x
+        x = self.packed_state
         # slices of the packed state have the fields' lengths (dynamics.py's layout)
-        return VehicleState(self.t_us, x[0:3], x[3:6], x[6:10], x[10:13], x[13:], self._on_ground)  # type: ignore[arg-type]
+        return VehicleState(self.t_us, x[0:3], x[3:6], x[6:10], x[10:13], x[13:], bool(self._st[pk.S_ON_GROUND]))  # type: ignore[arg-type]
 
     @property
     def packed_state(self) -> Floats:
         """The (13 + num_rotors)-float packed state (layout in dynamics.py), for tests and logging."""
-        return self._x
+        x = self._x
+        if x is None:
+            x = self._x = tuple(self._xa.tolist())
+        return x
 
     @property
     def contact(self) -> Contact:
-        return Contact(self._on_ground, self._touchdowns, self._last_impact, self._crashed)
+        st = self._st
+        return Contact(bool(st[pk.S_ON_GROUND]), self._touchdowns, self._last_impact, self._crashed)
 
     @property
     def wind_ned_m_s(self) -> Vec3:
@@ -298,19 +322,20 @@ class Vehicle:
         over dt, what a band-limited IMU integrates) minus gravity; resting on the ground
         the ground carries the weight, so it is -g along NED down.
         """
-        x = self._x
+        x = self.packed_state
         g = self.environment.gravity_m_s2
         q = x[6:10]
-        if self._supported:
+        if self._st[pk.S_SUPPORTED] != 0.0:
             return ned_to_frd(q, (0.0, 0.0, -g))
-        x0 = self._x_prev
-        if x0 is None:  # before the first step: the dynamics at the current state
-            d = self._f(x[:13], x[13:], self._inputs)
+        if not self._stepped:  # before the first step: the dynamics at the current state
+            inp = Inputs(self._wind_ned, self.force_ext_frd_n, self.moment_ext_frd_nm, self._density_ratio)
+            d = self._f(x[:13], x[13:], inp)
             return ned_to_frd(q, (d[3], d[4], d[5] - g))
-        k = 1.0 / self._dt_prev_s
+        x0 = self._xp.tolist()
+        k = 1.0 / self._step_s
         return ned_to_frd(q, ((x[3] - x0[3]) * k, (x[4] - x0[4]) * k, (x[5] - x0[5]) * k - g))
 
     def thrust_n(self) -> float:
         """Total rotor thrust (N) at the current rotor speeds."""
         kf = self.airframe.thrust_coefficient_n_s2_rad2
-        return kf * sum(w * w for w in self._x[N_RIGID:])
+        return kf * sum(w * w for w in self.packed_state[N_RIGID:])

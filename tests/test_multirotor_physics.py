@@ -9,7 +9,6 @@ import math
 import numpy as np
 import pytest
 
-import sitl.dynamics as dynamics
 from sitl import rotation as rot
 from sitl.airframe import Airframe
 from sitl.battery import Battery, BatteryConfig, rotor_power_w
@@ -193,26 +192,30 @@ def test_tilted_hexa_hovers_in_place():
     assert max(map(abs, s.rate_frd)) < 1e-9
 
 
-def x500_flight(x500):
+def x500_flight(x500, batched=False):
     env = Environment(wind=WindConfig((4.0, -2.0, 0.0), "moderate", (Gust(0.5, 1.0, (3.0, 0.0, 0.0)),)))
     v = Vehicle(
         x500, env, position_ned=(0, 0, -20), rotor_speeds=[x500.hover_speed_rad_s] * 4, seed=5, battery=x500.battery
     )
     h, trace = x500.hover_command, []
-    for k in range(2000):
-        if k % 4 == 0:  # a 250 Hz controller: the motors lag behind every new command
-            u = [h + 0.03 * math.sin(k * 0.01), h - 0.02 * math.sin(k * 0.013), h + 0.01, h - 0.015]
-        v.step(0.001, u)
+    for k in range(0, 2000, 4):  # a 250 Hz controller: the motors lag behind every new command
+        u = [h + 0.03 * math.sin(k * 0.01), h - 0.02 * math.sin(k * 0.013), h + 0.01, h - 0.015]
+        if batched:
+            v.step_many(0.001, u, 4)
+        else:
+            for _ in range(4):
+                v.step(0.001, u)
         trace.append(v.packed_state)
     return np.array(trace)
 
 
-def test_general_n_rotor_code_flies_the_x500_bit_for_bit_as_the_unrolled_quad(x500, monkeypatch):
-    unrolled = x500_flight(x500)
-    monkeypatch.setattr(dynamics, "FAST_QUAD", False)
-    general = x500_flight(x500)
-    assert np.array_equal(unrolled, general)
-    assert np.abs(unrolled[-1, :3] - unrolled[0, :3]).max() > 0.5  # it did move
+def test_steps_batched_in_one_kernel_call_fly_bit_for_bit_as_single_steps(x500):
+    """Vehicle.step_many (Simulation.advance's quiet ticks, one compiled call per stretch between
+    wind updates) is the same flight as step() per tick."""
+    single = x500_flight(x500)
+    batched = x500_flight(x500, batched=True)
+    assert np.array_equal(single, batched)
+    assert np.abs(single[-1, :3] - single[0, :3]).max() > 0.5  # it did move
 
 
 def test_motor_count_follows_the_airframe():

@@ -1,0 +1,379 @@
+"""The compiled rigid body, motors and ground of one vehicle: k physics steps per call.
+
+The equations are sitl/dynamics.py's (its docstring names the seed equations each follows and
+where it departs); ground contact is sitl/ground.py's. Here they are written once, as loops over
+the n rotors on float64 arrays, and compiled with sitl.jit (docs/speed.md §3): a call advances the
+packed state by up to k steps with the commands and inputs held, so Python pays one call per
+batch of quiet ticks rather than one per step. Every sum runs left to right in the order the
+unrolled Python it replaced did, so a flight is bit-identical to that code's; SITL_JIT=0 runs these
+same functions uncompiled (docs/speed.md §2).
+
+Arrays (all float64, owned by sitl.vehicle.Vehicle):
+    x       the packed state, 13 + n (dynamics.py's layout); advanced in place
+    xp      the state before the last step (the accelerometer's velocity difference)
+    cmd     n rotor speed targets (rad/s)
+    inp     the inputs held over a step, I_* below (wind, external wrench, density, dt, decay)
+    par     the airframe's constants, P_* below (pack_params)
+    st      status, S_* below: contact flags, the last touchdown, the idle fixed point
+    wk      scratch, work_size(n) floats
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import numpy.typing as npt
+
+from .airframe import Airframe
+from .jit import jit
+
+# inputs held over a step (inp)
+I_WIND, I_FORCE, I_MOMENT, I_RHO, I_DT, I_DECAY = 0, 3, 6, 9, 10, 11  # decay: up_half, up_full, down_half, down_full
+N_INPUTS = 15
+# airframe constants (par)
+P_INV_M, P_G, P_I, P_J, P_CL, P_CQ = 0, 1, 2, 11, 20, 23  # 1/m, g, inertia and its inverse (row-major), drag
+P_KF, P_KRD, P_HAS_DRAG, P_DIAGONAL, P_UPRIGHT, P_IDEAL, P_FRICTION = 26, 27, 28, 29, 30, 31, 32
+P_MOMENTS = 33  # then 3 per rotor: (tx, ty, tz) per w^2; then 3 per rotor (fx, fy, fz) per w^2
+# status (st)
+S_ON_GROUND, S_SUPPORTED, S_FIXED, S_TOUCHDOWN, S_IMPACT = 0, 1, 2, 3, 4
+S_TOUCH_AT = 5  # the free step's state at a touchdown, before the contact: north, east, qx, qy
+N_STATUS = 9
+
+Arr = npt.NDArray[np.float64]
+SETTLE_TIME_S = 0.05  # time constant of a tilted vehicle settling onto its gear (ground.py)
+SETTLED_RAD = 1e-4  # below this tilt it is level
+DBL_MIN = 2.2250738585072014e-308
+
+
+def pack_params(af: Airframe, gravity_m_s2: float, friction: float) -> Arr:
+    """The airframe's constants as the kernel's `par` array."""
+    n = af.num_rotors
+    i, j = af.inertia_kg_m2, af.inertia_inverse
+    has_drag = any(af.drag_linear_n_s_m) or any(af.drag_quadratic_n_s2_m2) or af.rotor_drag_n_s_m_rad > 0
+    # A diagonal inertia skips the off-diagonal products: they are exact zeros, and adding a
+    # zero changes no sum (bar the sign of a sum that is itself zero).
+    off = (i[0][1], i[0][2], i[1][0], i[1][2], i[2][0], i[2][1], j[0][1], j[0][2], j[1][0], j[1][2], j[2][0], j[2][1])
+    ideal = af.time_constant_up_s == 0 or af.time_constant_down_s == 0
+    head = [1.0 / af.mass_kg, gravity_m_s2, *(v for row in i for v in row), *(v for row in j for v in row)]
+    head += [*af.drag_linear_n_s_m, *af.drag_quadratic_n_s2_m2]
+    head += [af.thrust_coefficient_n_s2_rad2, af.rotor_drag_n_s_m_rad, float(has_drag), float(not any(off))]
+    head += [float(af.upright), float(ideal), float(friction)]
+    assert len(head) == P_MOMENTS
+    moments = [af.moment_matrix[r][c] for c in range(n) for r in range(3)]
+    forces = [af.force_matrix[r][c] for c in range(n) for r in range(3)]
+    return np.array(head + moments + forces, dtype=np.float64)
+
+
+def work_size(num_rotors: int) -> int:
+    """Scratch floats the kernel needs: 3 wrenches, 4 RK4 stages, the mid-step rotor speeds, a state."""
+    return 3 * 7 + 4 * 13 + num_rotors + 13 + num_rotors
+
+
+@jit("void(float64[:], float64[:], float64[:], float64[:])")
+def wrench(w: Arr, inp: Arr, par: Arr, out: Arr) -> None:
+    """out = (fx, fy, fz N, tx, ty, tz N m, rd N s/m) FRD: the rotors' force and moment at speeds w
+    plus the external ones, and rd = k_rd sum(w_i) for rotor drag (dynamics.py's F_rotor and
+    tau = M w^2 + tau_ext, M = Airframe.moment_matrix; a tilted frame adds F = force_matrix w^2)."""
+    n = w.shape[0]
+    s = w[0] * w[0]
+    s_sum = s
+    w_sum = w[0]
+    m = P_MOMENTS
+    tx = par[m] * s
+    ty = par[m + 1] * s
+    tz = par[m + 2] * s
+    f = P_MOMENTS + 3 * n
+    gx = par[f] * s
+    gy = par[f + 1] * s
+    gz = par[f + 2] * s
+    for i in range(1, n):  # summed left to right from rotor 0, as the unrolled quadrotor summed
+        s = w[i] * w[i]
+        s_sum += s
+        w_sum += w[i]
+        tx += par[m + 3 * i] * s
+        ty += par[m + 3 * i + 1] * s
+        tz += par[m + 3 * i + 2] * s
+        gx += par[f + 3 * i] * s
+        gy += par[f + 3 * i + 1] * s
+        gz += par[f + 3 * i + 2] * s
+    if par[P_UPRIGHT] != 0.0:  # F_rotor = (0, 0, -k_f sum w_i^2), along body -Z (001 eq 37)
+        out[0] = inp[I_FORCE]
+        out[1] = inp[I_FORCE + 1]
+        out[2] = inp[I_FORCE + 2] - par[P_KF] * s_sum
+    else:  # tilted rotors: F_rotor = F w^2 (not in the seeds)
+        out[0] = inp[I_FORCE] + gx
+        out[1] = inp[I_FORCE + 1] + gy
+        out[2] = inp[I_FORCE + 2] + gz
+    out[3] = tx + inp[I_MOMENT]
+    out[4] = ty + inp[I_MOMENT + 1]
+    out[5] = tz + inp[I_MOMENT + 2]
+    out[6] = par[P_KRD] * w_sum
+
+
+@jit("void(float64[:], float64[:], float64[:], float64[:], float64[:], float64, boolean, float64[:])")
+def body(x: Arr, wr: Arr, inp: Arr, par: Arr, k: Arr, h: float, staged: bool, out: Arr) -> None:
+    """out = the 13 rigid-body derivatives (dynamics.py's layout) at the state x + h k (when staged:
+    the RK4 stage point, formed here to save a pass) under the wrench wr."""
+    vn, ve, vd = x[3], x[4], x[5]
+    qw, qx, qy, qz = x[6], x[7], x[8], x[9]
+    p, q, r = x[10], x[11], x[12]
+    if staged:
+        vn, ve, vd = vn + h * k[3], ve + h * k[4], vd + h * k[5]
+        qw, qx, qy, qz = qw + h * k[6], qx + h * k[7], qy + h * k[8], qz + h * k[9]
+        p, q, r = p + h * k[10], q + h * k[11], r + h * k[12]
+    fx, fy, fz, tx, ty, tz, rd = wr[0], wr[1], wr[2], wr[3], wr[4], wr[5], wr[6]
+    # rotation matrix FRD -> NED
+    xx, yy, zz = qx * qx, qy * qy, qz * qz
+    xy, xz, yz = qx * qy, qx * qz, qy * qz
+    wx, wy, wz = qw * qx, qw * qy, qw * qz
+    r00, r01, r02 = 1.0 - 2.0 * (yy + zz), 2.0 * (xy - wz), 2.0 * (xz + wy)
+    r10, r11, r12 = 2.0 * (xy + wz), 1.0 - 2.0 * (xx + zz), 2.0 * (yz - wx)
+    r20, r21, r22 = 2.0 * (xz - wy), 2.0 * (yz + wx), 1.0 - 2.0 * (xx + yy)
+    if par[P_HAS_DRAG] != 0.0:
+        # drag on the air-relative velocity, per FRD axis: -(c1 v + rho/rho0 c2 |v| v), plus rotor
+        # drag -k_rd sum(w_i) v on body x/y (dynamics.py's docstring; not in the seeds)
+        an, ae, ad = vn - inp[I_WIND], ve - inp[I_WIND + 1], vd - inp[I_WIND + 2]
+        bu = r00 * an + r10 * ae + r20 * ad  # air velocity in FRD = R^T v_air
+        bv = r01 * an + r11 * ae + r21 * ad
+        bw = r02 * an + r12 * ae + r22 * ad
+        rho = inp[I_RHO]
+        fx -= (par[P_CL] + rd) * bu + rho * par[P_CQ] * abs(bu) * bu
+        fy -= (par[P_CL + 1] + rd) * bv + rho * par[P_CQ + 1] * abs(bv) * bv
+        fz -= par[P_CL + 2] * bw + rho * par[P_CQ + 2] * abs(bw) * bw
+    # I dw/dt = tau - w x (I w) (000 eq 6b / 11d, full 3x3 inertia; the cross product is
+    # computed, so 001 eqs 43/45's slips do not arise): I w, then tau - w x (I w), then I^-1 (...)
+    i, j = P_I, P_J
+    if par[P_DIAGONAL] != 0.0:
+        hx, hy, hz = par[i] * p, par[i + 4] * q, par[i + 8] * r
+    else:
+        hx = par[i] * p + par[i + 1] * q + par[i + 2] * r
+        hy = par[i + 3] * p + par[i + 4] * q + par[i + 5] * r
+        hz = par[i + 6] * p + par[i + 7] * q + par[i + 8] * r
+    ex = tx - (q * hz - r * hy)
+    ey = ty - (r * hx - p * hz)
+    ez = tz - (p * hy - q * hx)
+    if par[P_DIAGONAL] != 0.0:
+        dp, dq, dr = par[j] * ex, par[j + 4] * ey, par[j + 8] * ez
+    else:
+        dp = par[j] * ex + par[j + 1] * ey + par[j + 2] * ez
+        dq = par[j + 3] * ex + par[j + 4] * ey + par[j + 5] * ez
+        dr = par[j + 6] * ex + par[j + 7] * ey + par[j + 8] * ez
+    inv_m = par[P_INV_M]
+    out[0] = vn
+    out[1] = ve
+    out[2] = vd
+    # m dv/dt = m g e_down + R (F_rotor + F_drag + F_ext) (001 eq 37, thrust along -Z)
+    out[3] = (r00 * fx + r01 * fy + r02 * fz) * inv_m
+    out[4] = (r10 * fx + r11 * fy + r12 * fz) * inv_m
+    out[5] = (r20 * fx + r21 * fy + r22 * fz) * inv_m + par[P_G]
+    # dq/dt = 1/2 q (x) (0, p, q, r): body rates (001 section 4.2.2 calls them Euler rates, a slip)
+    out[6] = 0.5 * (-qx * p - qy * q - qz * r)
+    out[7] = 0.5 * (qw * p + qy * r - qz * q)
+    out[8] = 0.5 * (qw * q - qx * r + qz * p)
+    out[9] = 0.5 * (qw * r + qx * q - qy * p)
+    out[10] = dp
+    out[11] = dq
+    out[12] = dr
+
+
+@jit("UniTuple(float64, 2)(float64, float64)")
+def _two_product(a: float, b: float) -> tuple[float, float]:
+    """(a b rounded, its exact error): Dekker's product with Veltkamp's split."""
+    p = a * b
+    t = a * 134217729.0
+    ah = t - (t - a)
+    al = a - ah
+    t = b * 134217729.0
+    bh = t - (t - b)
+    bl = b - bh
+    return p, ((ah * bh - p) + ah * bl + al * bh) + al * bl
+
+
+@jit("float64(float64, float64)")
+def hypot(a: float, b: float) -> float:
+    """CPython's math.hypot(a, b) (Modules/mathmodule.c vector_norm: exact scaled squares, a
+    compensated sum, one differential correction), so the compiled ground friction rounds as the
+    Python did; the C library's hypot, which numba would call, differs in the last bit at times.
+    The exact products use Dekker's split, which gives the same error terms as CPython's fma.
+    Measured equal to Python 3.11's math.hypot on 1.5 million normal pairs from 1e-300 to 1e300;
+    subnormal speeds (below 1e-307 m/s) may differ in the last bit, and always meet static friction."""
+    fa, fb = abs(a), abs(b)
+    if math.isinf(fa) or math.isinf(fb):
+        return math.inf
+    if math.isnan(fa) or math.isnan(fb):
+        return math.nan
+    big = fa if fa > fb else fb
+    if big == 0.0:
+        return big
+    outer = 1.0
+    _, max_e = math.frexp(big)
+    if max_e < -1023:  # ldexp(1.0, -max_e) would overflow: lift the subnormals to normals
+        fa, fb, big, outer = fa / DBL_MIN, fb / DBL_MIN, big / DBL_MIN, DBL_MIN
+        _, max_e = math.frexp(big)
+    scale = math.ldexp(1.0, -max_e)
+    csum, frac1, frac2 = 1.0, 0.0, 0.0
+    for v in (fa * scale, fb * scale):
+        hi, lo = _two_product(v, v)
+        t = csum + hi
+        frac2 += (csum - t) + hi
+        csum = t
+        frac1 += lo
+    h = math.sqrt(csum - 1.0 + (frac1 + frac2))
+    hi, lo = _two_product(-h, h)
+    t = csum + hi
+    frac2 += (csum - t) + hi
+    csum = t
+    frac1 += lo
+    e = csum - 1.0 + (frac1 + frac2)
+    h += e / (2.0 * h)
+    return outer * (h / scale)
+
+
+@jit("void(float64[:], float64)")
+def _settle(x: Arr, dt_s: float) -> None:
+    """ground.py's _settle on x's quaternion and body rates: rotate toward level on the gear
+    keeping the heading, with the body rates of that rotation (a gyro sees it settle)."""
+    qw, qx, qy, qz = x[6], x[7], x[8], x[9]
+    if qx == 0.0 and qy == 0.0:
+        x[10], x[11], x[12] = 0.0, 0.0, 0.0
+        return
+    n = math.sqrt(qw * qw + qz * qz)
+    lw, lx, ly, lz = (qw / n, 0.0, 0.0, qz / n) if n > 1e-9 else (1.0, 0.0, 0.0, 0.0)
+    # err = conj(q) * level (rotation.quat_multiply, every term kept), so level = q * err
+    aw, ax, ay, az = qw, -qx, -qy, -qz
+    ew = aw * lw - ax * lx - ay * ly - az * lz
+    ex = aw * lx + ax * lw + ay * lz - az * ly
+    ey = aw * ly - ax * lz + ay * lw + az * lx
+    ez = aw * lz + ax * ly - ay * lx + az * lw
+    if ew < 0.0:
+        ew, ex, ey, ez = -ew, -ex, -ey, -ez
+    s = math.sqrt(ex * ex + ey * ey + ez * ez)
+    angle = 2.0 * math.atan2(s, ew)
+    if angle < SETTLED_RAD:
+        x[6], x[7], x[8], x[9] = lw, lx, ly, lz
+        x[10], x[11], x[12] = 0.0, 0.0, 0.0
+        return
+    turn = angle * min(1.0, dt_s / SETTLE_TIME_S)
+    ux, uy, uz = ex / s, ey / s, ez / s
+    h = math.sin(0.5 * turn)
+    bw, bx, by, bz = math.cos(0.5 * turn), ux * h, uy * h, uz * h
+    cw = qw * bw - qx * bx - qy * by - qz * bz  # q * (cos, axis sin): rotation.quat_multiply
+    cx = qw * bx + qx * bw + qy * bz - qz * by
+    cy = qw * by - qx * bz + qy * bw + qz * bx
+    cz = qw * bz + qx * by - qy * bx + qz * bw
+    m = math.sqrt(cw * cw + cx * cx + cy * cy + cz * cz)  # rotation.quat_normalize
+    x[6], x[7], x[8], x[9] = cw / m, cx / m, cy / m, cz / m
+    w = turn / dt_s
+    x[10], x[11], x[12] = ux * w, uy * w, uz * w
+
+
+@jit("void(float64[:], float64[:], float64[:], float64[:], float64[:])")
+def contact(xp: Arr, x: Arr, inp: Arr, par: Arr, st: Arr) -> None:
+    """ground.py's resolve_ground on x in place (x came from xp by a free step and is at or below
+    the ground, down >= 0): lift-off, or an inelastic touchdown with Coulomb friction and the
+    settling onto the gear. Sets S_SUPPORTED and S_IMPACT (the vertical speed absorbed)."""
+    vn, ve, vd = x[3], x[4], x[5]
+    st[S_IMPACT] = vd if vd > 0.0 else 0.0
+    if vd < 0.0:  # lifting off out of the ground plane: free apart from the height
+        x[2] = 0.0
+        st[S_SUPPORTED] = 0.0
+        return
+    pn, pe = x[0], x[1]
+    speed = hypot(vn, ve)
+    slowdown = par[P_FRICTION] * par[P_G] * inp[I_DT]
+    if speed <= slowdown:  # static friction holds it where it stood
+        pn, pe, vn, ve = xp[0], xp[1], 0.0, 0.0
+    else:
+        k = (speed - slowdown) / speed
+        vn, ve = vn * k, ve * k
+    x[0], x[1], x[2], x[3], x[4], x[5] = pn, pe, 0.0, vn, ve, 0.0
+    _settle(x, inp[I_DT])
+    st[S_SUPPORTED] = 1.0
+
+
+@jit("void(float64[:], float64[:], float64[:], float64[:], float64[:], float64[:])")
+def rk4_step(x: Arr, cmd: Arr, inp: Arr, par: Arr, wk: Arr, out: Arr) -> None:
+    """out = x advanced by one step of inp[I_DT] seconds (dynamics.py's step): the rotor speeds
+    follow their first-order lag exactly, dw_i/dt = (w_cmd_i - w_i) / tau_up|down, whose solution
+    w_cmd + (w - w_cmd) exp(-h/tau) holds while w_cmd - w keeps its sign; the 13 rigid-body states
+    take one classical RK4 step fed the exact rotor speeds at t, t + dt/2 and t + dt (the two
+    mid stages share one wrench), and the quaternion is renormalised."""
+    n = cmd.shape[0]
+    dt = inp[I_DT]
+    uh, uf, dh, df = inp[I_DECAY], inp[I_DECAY + 1], inp[I_DECAY + 2], inp[I_DECAY + 3]
+    wa = x[13:]
+    wm = wk[73 : 73 + n]
+    wb = out[13:]
+    for i in range(n):  # each motor lags with its up or its down time constant
+        t, v = cmd[i], wa[i]
+        if t > v:
+            wm[i] = t + (v - t) * uh
+            wb[i] = t + (v - t) * uf
+        else:
+            wm[i] = t + (v - t) * dh
+            wb[i] = t + (v - t) * df
+    wr_a, wr_m, wr_b = wk[0:7], wk[7:14], wk[14:21]
+    k1, k2, k3, k4 = wk[21:34], wk[34:47], wk[47:60], wk[60:73]
+    wrench(wa, inp, par, wr_a)
+    wrench(wm, inp, par, wr_m)
+    wrench(wb, inp, par, wr_b)
+    h2 = 0.5 * dt
+    body(x, wr_a, inp, par, k1, 0.0, False, k1)
+    body(x, wr_m, inp, par, k1, h2, True, k2)
+    body(x, wr_m, inp, par, k2, h2, True, k3)
+    body(x, wr_b, inp, par, k3, dt, True, k4)
+    h6 = dt / 6.0
+    for i in range(13):
+        out[i] = x[i] + h6 * (k1[i] + 2.0 * (k2[i] + k3[i]) + k4[i])
+    qw, qx, qy, qz = out[6], out[7], out[8], out[9]
+    nq = 1.0 / math.sqrt(qw * qw + qx * qx + qy * qy + qz * qz)  # renormalise the quaternion
+    out[6], out[7], out[8], out[9] = qw * nq, qx * nq, qy * nq, qz * nq
+
+
+@jit("int64(float64[:], float64[:], float64[:], float64[:], float64[:], float64[:], float64[:], int64)")
+def advance(x: Arr, xp: Arr, cmd: Arr, inp: Arr, par: Arr, st: Arr, wk: Arr, k: int) -> int:
+    """Advance x by up to k steps with cmd and inp held; returns the steps taken (k, or fewer when
+    a step touched down: the caller books the touchdown, S_TOUCHDOWN, and calls again).
+
+    Each step: ideal motors jump to their targets; RK4 (rk4_step); at or below the ground, the
+    contact (ground.py). Idle fast path: a step that left the state bit for bit as it was (a
+    vehicle resting on the ground, motors stopped) sets S_FIXED, and while the caller leaves the
+    inputs and commands alone (it clears S_FIXED when it changes them) every further step would
+    do the same, so they are skipped: exact, not an approximation."""
+    n = cmd.shape[0]
+    st[S_TOUCHDOWN] = 0.0
+    if st[S_FIXED] != 0.0:
+        return k
+    x_new = wk[73 + n : 73 + 2 * n + 13]
+    for step in range(k):
+        if par[P_IDEAL] != 0.0:
+            for i in range(n):
+                x[13 + i] = cmd[i]
+        for i in range(13 + n):
+            xp[i] = x[i]
+        rk4_step(x, cmd, inp, par, wk, x_new)
+        for i in range(13 + n):
+            x[i] = x_new[i]
+        if x[2] >= 0.0:  # at or below the ground (down >= 0)
+            was_on_ground = st[S_ON_GROUND] != 0.0
+            contact(xp, x, inp, par, st)
+            st[S_ON_GROUND] = 1.0
+            if not was_on_ground:  # touchdown: the caller counts it and judges a crash
+                st[S_TOUCHDOWN] = 1.0
+                st[S_TOUCH_AT], st[S_TOUCH_AT + 1] = x_new[0], x_new[1]
+                st[S_TOUCH_AT + 2], st[S_TOUCH_AT + 3] = x_new[7], x_new[8]
+                return step + 1
+        else:
+            st[S_ON_GROUND] = 0.0
+            st[S_SUPPORTED] = 0.0
+        same = True
+        for i in range(13 + n):
+            a, b = x[i], xp[i]
+            if a != b or math.copysign(1.0, a) != math.copysign(1.0, b):
+                same = False
+                break
+        if same:
+            st[S_FIXED] = 1.0
+            return k
+    return k
