@@ -8,14 +8,15 @@ batch of quiet ticks rather than one per step. Every sum runs left to right in t
 unrolled Python it replaced did, so a flight is bit-identical to that code's; SITL_JIT=0 runs these
 same functions uncompiled (docs/speed.md §2).
 
-Arrays (all float64, owned by sitl.vehicle.Vehicle):
+One float64 buffer per vehicle (owned by sitl.vehicle.Vehicle, which keeps views of its parts;
+one array is one argument to unbox per call), in the order of layout(n):
     x       the packed state, 13 + n (dynamics.py's layout); advanced in place
     xp      the state before the last step (the accelerometer's velocity difference)
     cmd     n rotor speed targets (rad/s)
     inp     the inputs held over a step, I_* below (wind, external wrench, density, dt, decay)
-    par     the airframe's constants, P_* below (pack_params)
     st      status, S_* below: contact flags, the last touchdown, the idle fixed point
-    wk      scratch, work_size(n) floats
+    wk      scratch
+    par     the airframe's constants, P_* below (pack_params)
 """
 
 from __future__ import annotations
@@ -63,11 +64,6 @@ def pack_params(af: Airframe, gravity_m_s2: float, friction: float) -> Arr:
     moments = [af.moment_matrix[r][c] for c in range(n) for r in range(3)]
     forces = [af.force_matrix[r][c] for c in range(n) for r in range(3)]
     return np.array(head + moments + forces, dtype=np.float64)
-
-
-def work_size(num_rotors: int) -> int:
-    """Scratch floats the kernel needs: 3 wrenches, 4 RK4 stages, the mid-step rotor speeds, a state."""
-    return 3 * 7 + 4 * 13 + num_rotors + 13 + num_rotors
 
 
 @jit("void(float64[:], float64[:], float64[:], float64[:])")
@@ -177,19 +173,6 @@ def body(x: Arr, wr: Arr, inp: Arr, par: Arr, k: Arr, h: float, staged: bool, ou
     out[12] = dr
 
 
-@jit("UniTuple(float64, 2)(float64, float64)")
-def _two_product(a: float, b: float) -> tuple[float, float]:
-    """(a b rounded, its exact error): Dekker's product with Veltkamp's split."""
-    p = a * b
-    t = a * 134217729.0
-    ah = t - (t - a)
-    al = a - ah
-    t = b * 134217729.0
-    bh = t - (t - b)
-    bl = b - bh
-    return p, ((ah * bh - p) + ah * bl + al * bh) + al * bl
-
-
 @jit("float64(float64, float64)")
 def hypot(a: float, b: float) -> float:
     """CPython's math.hypot(a, b) (Modules/mathmodule.c vector_norm: exact scaled squares, a
@@ -212,28 +195,56 @@ def hypot(a: float, b: float) -> float:
         fa, fb, big, outer = fa / DBL_MIN, fb / DBL_MIN, big / DBL_MIN, DBL_MIN
         _, max_e = math.frexp(big)
     scale = math.ldexp(1.0, -max_e)
-    csum, frac1, frac2 = 1.0, 0.0, 0.0
-    for v in (fa * scale, fb * scale):
-        hi, lo = _two_product(v, v)
-        t = csum + hi
-        frac2 += (csum - t) + hi
+    csum, frac1, frac2, h = 1.0, 0.0, 0.0, 0.0
+    for i in range(3):  # the two scaled squares, then -h h for the correction
+        if i < 2:
+            u = (fa if i == 0 else fb) * scale
+            v = u
+        else:
+            h = math.sqrt(csum - 1.0 + (frac1 + frac2))
+            u, v = -h, h
+        p = u * v  # Dekker's exact product with Veltkamp's split: p + lo == u v exactly
+        t = u * 134217729.0
+        uh = t - (t - u)
+        ul = u - uh
+        t = v * 134217729.0
+        vh = t - (t - v)
+        vl = v - vh
+        lo = ((uh * vh - p) + uh * vl + ul * vh) + ul * vl
+        t = csum + p  # compensated sum
+        frac2 += (csum - t) + p
         csum = t
         frac1 += lo
-    h = math.sqrt(csum - 1.0 + (frac1 + frac2))
-    hi, lo = _two_product(-h, h)
-    t = csum + hi
-    frac2 += (csum - t) + hi
-    csum = t
-    frac1 += lo
     e = csum - 1.0 + (frac1 + frac2)
     h += e / (2.0 * h)
     return outer * (h / scale)
 
 
-@jit("void(float64[:], float64)")
-def _settle(x: Arr, dt_s: float) -> None:
-    """ground.py's _settle on x's quaternion and body rates: rotate toward level on the gear
-    keeping the heading, with the body rates of that rotation (a gyro sees it settle)."""
+@jit("void(float64[:], float64[:], float64[:], float64[:], float64[:])")
+def contact(xp: Arr, x: Arr, inp: Arr, par: Arr, st: Arr) -> None:
+    """ground.py's resolve_ground on x in place (x came from xp by a free step and is at or below
+    the ground, down >= 0): lift-off, or an inelastic touchdown with Coulomb friction and the
+    settling onto the gear. Sets S_SUPPORTED and S_IMPACT (the vertical speed absorbed)."""
+    vn, ve, vd = x[3], x[4], x[5]
+    st[S_IMPACT] = vd if vd > 0.0 else 0.0
+    if vd < 0.0:  # lifting off out of the ground plane: free apart from the height
+        x[2] = 0.0
+        st[S_SUPPORTED] = 0.0
+        return
+    pn, pe = x[0], x[1]
+    speed = hypot(vn, ve)
+    slowdown = par[P_FRICTION] * par[P_G] * inp[I_DT]
+    if speed <= slowdown:  # static friction holds it where it stood
+        pn, pe, vn, ve = xp[0], xp[1], 0.0, 0.0
+    else:
+        k = (speed - slowdown) / speed
+        vn, ve = vn * k, ve * k
+    x[0], x[1], x[2], x[3], x[4], x[5] = pn, pe, 0.0, vn, ve, 0.0
+    st[S_SUPPORTED] = 1.0
+    # ground.py's settling: rotate the attitude toward level on the gear keeping the heading, with
+    # the body rates of that rotation (a gyro sees it settle, an estimator follows it); the tilt
+    # decays with SETTLE_TIME_S rather than vanishing in one step.
+    dt_s = inp[I_DT]
     qw, qx, qy, qz = x[6], x[7], x[8], x[9]
     if qx == 0.0 and qy == 0.0:
         x[10], x[11], x[12] = 0.0, 0.0, 0.0
@@ -268,91 +279,81 @@ def _settle(x: Arr, dt_s: float) -> None:
     x[10], x[11], x[12] = ux * w, uy * w, uz * w
 
 
-@jit("void(float64[:], float64[:], float64[:], float64[:], float64[:])")
-def contact(xp: Arr, x: Arr, inp: Arr, par: Arr, st: Arr) -> None:
-    """ground.py's resolve_ground on x in place (x came from xp by a free step and is at or below
-    the ground, down >= 0): lift-off, or an inelastic touchdown with Coulomb friction and the
-    settling onto the gear. Sets S_SUPPORTED and S_IMPACT (the vertical speed absorbed)."""
-    vn, ve, vd = x[3], x[4], x[5]
-    st[S_IMPACT] = vd if vd > 0.0 else 0.0
-    if vd < 0.0:  # lifting off out of the ground plane: free apart from the height
-        x[2] = 0.0
-        st[S_SUPPORTED] = 0.0
-        return
-    pn, pe = x[0], x[1]
-    speed = hypot(vn, ve)
-    slowdown = par[P_FRICTION] * par[P_G] * inp[I_DT]
-    if speed <= slowdown:  # static friction holds it where it stood
-        pn, pe, vn, ve = xp[0], xp[1], 0.0, 0.0
-    else:
-        k = (speed - slowdown) / speed
-        vn, ve = vn * k, ve * k
-    x[0], x[1], x[2], x[3], x[4], x[5] = pn, pe, 0.0, vn, ve, 0.0
-    _settle(x, inp[I_DT])
-    st[S_SUPPORTED] = 1.0
+def layout(num_rotors: int) -> tuple[int, int, int, int, int, int, int]:
+    """Offsets in the one buffer an n-rotor vehicle's kernel works on, of x, xp, cmd, inp, st, wk
+    and par (par runs to the end; advance computes the same offsets)."""
+    n = num_rotors
+    x0 = 0
+    xp0 = x0 + 13 + n
+    cmd0 = xp0 + 13 + n
+    inp0 = cmd0 + n
+    st0 = inp0 + N_INPUTS
+    wk0 = st0 + N_STATUS
+    par0 = wk0 + 86 + 2 * n  # wk: 3 wrenches, 4 RK4 stages, the mid-step speeds, a state
+    return x0, xp0, cmd0, inp0, st0, wk0, par0
 
 
-@jit("void(float64[:], float64[:], float64[:], float64[:], float64[:], float64[:])")
-def rk4_step(x: Arr, cmd: Arr, inp: Arr, par: Arr, wk: Arr, out: Arr) -> None:
-    """out = x advanced by one step of inp[I_DT] seconds (dynamics.py's step): the rotor speeds
-    follow their first-order lag exactly, dw_i/dt = (w_cmd_i - w_i) / tau_up|down, whose solution
-    w_cmd + (w - w_cmd) exp(-h/tau) holds while w_cmd - w keeps its sign; the 13 rigid-body states
-    take one classical RK4 step fed the exact rotor speeds at t, t + dt/2 and t + dt (the two
-    mid stages share one wrench), and the quaternion is renormalised."""
-    n = cmd.shape[0]
-    dt = inp[I_DT]
-    uh, uf, dh, df = inp[I_DECAY], inp[I_DECAY + 1], inp[I_DECAY + 2], inp[I_DECAY + 3]
-    wa = x[13:]
-    wm = wk[73 : 73 + n]
-    wb = out[13:]
-    for i in range(n):  # each motor lags with its up or its down time constant
-        t, v = cmd[i], wa[i]
-        if t > v:
-            wm[i] = t + (v - t) * uh
-            wb[i] = t + (v - t) * uf
-        else:
-            wm[i] = t + (v - t) * dh
-            wb[i] = t + (v - t) * df
-    wr_a, wr_m, wr_b = wk[0:7], wk[7:14], wk[14:21]
-    k1, k2, k3, k4 = wk[21:34], wk[34:47], wk[47:60], wk[60:73]
-    wrench(wa, inp, par, wr_a)
-    wrench(wm, inp, par, wr_m)
-    wrench(wb, inp, par, wr_b)
-    h2 = 0.5 * dt
-    body(x, wr_a, inp, par, k1, 0.0, False, k1)
-    body(x, wr_m, inp, par, k1, h2, True, k2)
-    body(x, wr_m, inp, par, k2, h2, True, k3)
-    body(x, wr_b, inp, par, k3, dt, True, k4)
-    h6 = dt / 6.0
-    for i in range(13):
-        out[i] = x[i] + h6 * (k1[i] + 2.0 * (k2[i] + k3[i]) + k4[i])
-    qw, qx, qy, qz = out[6], out[7], out[8], out[9]
-    nq = 1.0 / math.sqrt(qw * qw + qx * qx + qy * qy + qz * qz)  # renormalise the quaternion
-    out[6], out[7], out[8], out[9] = qw * nq, qx * nq, qy * nq, qz * nq
+@jit("int64(float64[:], int64, int64)")
+def advance(buf: Arr, n: int, k: int) -> int:
+    """Advance the state of an n-rotor vehicle, held in buf (layout(n)), by up to k steps with the
+    commands and inputs held; returns the steps taken (k, or fewer when a step touched down: the
+    caller books the touchdown, S_TOUCHDOWN, and calls again).
 
+    Each step: ideal motors jump to their targets; the rotor speeds follow their first-order lag
+    exactly, dw_i/dt = (w_cmd_i - w_i) / tau_up|down, whose solution w_cmd + (w - w_cmd) exp(-h/tau)
+    holds while w_cmd - w keeps its sign; the 13 rigid-body states take one classical RK4 step
+    fed the exact rotor speeds at t, t + dt/2 and t + dt (the two mid stages share one wrench);
+    the quaternion is renormalised; at or below the ground, the contact (ground.py).
 
-@jit("int64(float64[:], float64[:], float64[:], float64[:], float64[:], float64[:], float64[:], int64)")
-def advance(x: Arr, xp: Arr, cmd: Arr, inp: Arr, par: Arr, st: Arr, wk: Arr, k: int) -> int:
-    """Advance x by up to k steps with cmd and inp held; returns the steps taken (k, or fewer when
-    a step touched down: the caller books the touchdown, S_TOUCHDOWN, and calls again).
-
-    Each step: ideal motors jump to their targets; RK4 (rk4_step); at or below the ground, the
-    contact (ground.py). Idle fast path: a step that left the state bit for bit as it was (a
-    vehicle resting on the ground, motors stopped) sets S_FIXED, and while the caller leaves the
-    inputs and commands alone (it clears S_FIXED when it changes them) every further step would
-    do the same, so they are skipped: exact, not an approximation."""
-    n = cmd.shape[0]
+    Idle fast path: a step that left the state bit for bit as it was (a vehicle resting on the
+    ground, motors stopped) sets S_FIXED, and while the caller leaves the inputs and commands
+    alone (it clears S_FIXED when it changes them) every further step would do the same, so
+    they are skipped: exact, not an approximation."""
+    xp0 = 13 + n  # layout(n), written out
+    cmd0 = xp0 + 13 + n
+    inp0 = cmd0 + n
+    st0 = inp0 + N_INPUTS
+    wk0 = st0 + N_STATUS
+    par0 = wk0 + 86 + 2 * n
+    x, xp, cmd = buf[0:xp0], buf[xp0:cmd0], buf[cmd0:inp0]
+    inp, st, wk, par = buf[inp0:st0], buf[st0:wk0], buf[wk0:par0], buf[par0:]
     st[S_TOUCHDOWN] = 0.0
     if st[S_FIXED] != 0.0:
         return k
-    x_new = wk[73 + n : 73 + 2 * n + 13]
+    wr_a, wr_m, wr_b = wk[0:7], wk[7:14], wk[14:21]
+    k1, k2, k3, k4 = wk[21:34], wk[34:47], wk[47:60], wk[60:73]
+    wm = wk[73 : 73 + n]
+    x_new = wk[73 + n : 86 + 2 * n]
+    wa, wb = x[13:], x_new[13:]
+    dt = inp[I_DT]
+    h2, h6 = 0.5 * dt, dt / 6.0
+    uh, uf, dh, df = inp[I_DECAY], inp[I_DECAY + 1], inp[I_DECAY + 2], inp[I_DECAY + 3]
     for step in range(k):
         if par[P_IDEAL] != 0.0:
             for i in range(n):
                 x[13 + i] = cmd[i]
         for i in range(13 + n):
             xp[i] = x[i]
-        rk4_step(x, cmd, inp, par, wk, x_new)
+        for i in range(n):  # each motor lags with its up or its down time constant
+            t, v = cmd[i], wa[i]
+            if t > v:
+                wm[i] = t + (v - t) * uh
+                wb[i] = t + (v - t) * uf
+            else:
+                wm[i] = t + (v - t) * dh
+                wb[i] = t + (v - t) * df
+        wrench(wa, inp, par, wr_a)
+        wrench(wm, inp, par, wr_m)
+        wrench(wb, inp, par, wr_b)
+        body(x, wr_a, inp, par, k1, 0.0, False, k1)
+        body(x, wr_m, inp, par, k1, h2, True, k2)
+        body(x, wr_m, inp, par, k2, h2, True, k3)
+        body(x, wr_b, inp, par, k3, dt, True, k4)
+        for i in range(13):
+            x_new[i] = x[i] + h6 * (k1[i] + 2.0 * (k2[i] + k3[i]) + k4[i])
+        qw, qx, qy, qz = x_new[6], x_new[7], x_new[8], x_new[9]
+        nq = 1.0 / math.sqrt(qw * qw + qx * qx + qy * qy + qz * qz)  # renormalise the quaternion
+        x_new[6], x_new[7], x_new[8], x_new[9] = qw * nq, qx * nq, qy * nq, qz * nq
         for i in range(13 + n):
             x[i] = x_new[i]
         if x[2] >= 0.0:  # at or below the ground (down >= 0)

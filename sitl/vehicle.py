@@ -115,15 +115,15 @@ class Vehicle:
         x0 = normalize_quaternion(tuple(float(v) for v in values))
         # The packed state lives in float64 arrays the compiled kernel advances in place
         # (physics_kernel.py, docs/speed.md §3); packed_state hands out a tuple of it.
-        self._xa = np.array(x0, dtype=np.float64)
-        self._xp = self._xa.copy()  # the state before the last step
+        par = pk.pack_params(airframe, self.environment.gravity_m_s2, self.environment.ground_friction)
+        x_at, xp_at, cmd_at, inp_at, st_at, wk_at, par_at = pk.layout(n)
+        self._buf = buf = np.zeros(par_at + len(par), dtype=np.float64)
+        buf[par_at:] = par
+        self._xa, self._xp = buf[x_at:xp_at], buf[xp_at:cmd_at]  # views: the state, and before the last step
+        self._cmd_arr, self._inp, self._st = buf[cmd_at:inp_at], buf[inp_at:st_at], buf[st_at:wk_at]
+        self._xa[:] = x0
         self._x: Floats | None = x0  # the tuple of _xa, made when asked for (None: stale)
         self._stepped = False
-        self._par = pk.pack_params(airframe, self.environment.gravity_m_s2, self.environment.ground_friction)
-        self._inp = np.zeros(pk.N_INPUTS, dtype=np.float64)
-        self._cmd_arr = np.zeros(n, dtype=np.float64)
-        self._st = np.zeros(pk.N_STATUS, dtype=np.float64)
-        self._wk = np.zeros(pk.work_size(n), dtype=np.float64)
         self._f = make_derivative(airframe, self.environment.gravity_m_s2)
         self._random = random if random is not None else RunRandom(seed)
         self._wind_model = WindModel(self.environment.wind, self._random.generator("wind"))
@@ -172,7 +172,7 @@ class Vehicle:
             self._set_step_length(dt_s)
         dt_us = self._step_us
         commands = tuple(commands)
-        xa, xp, cmd, inp, par, st, wk = self._xa, self._xp, self._cmd_arr, self._inp, self._par, self._st, self._wk
+        buf, n, st = self._buf, self.num_rotors, self._st
         while count > 0:
             if self.t_us >= self._next_wind_us:
                 self._update_air()
@@ -181,7 +181,7 @@ class Vehicle:
             if self._force_in is not self.force_ext_frd_n or self._moment_in is not self.moment_ext_frd_nm:
                 self._renew_inputs()
             steps = min(count, -(-(self._next_wind_us - self.t_us) // dt_us))
-            done = pk.advance(xa, xp, cmd, inp, par, st, wk, steps)
+            done = pk.advance(buf, n, steps)
             self._x = None
             self._stepped = True
             self.t_us += done * dt_us
