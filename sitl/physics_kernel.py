@@ -66,7 +66,7 @@ def pack_params(af: Airframe, gravity_m_s2: float, friction: float) -> Arr:
     return np.array(head + moments + forces, dtype=np.float64)
 
 
-@jit("void(float64[:], float64[:], float64[:], float64[:])")
+@jit("void(float64[::1], float64[::1], float64[::1], float64[::1])")
 def wrench(w: Arr, inp: Arr, par: Arr, out: Arr) -> None:
     """out = (fx, fy, fz N, tx, ty, tz N m, rd N s/m) FRD: the rotors' force and moment at speeds w
     plus the external ones, and rd = k_rd sum(w_i) for rotor drag (dynamics.py's F_rotor and
@@ -107,7 +107,7 @@ def wrench(w: Arr, inp: Arr, par: Arr, out: Arr) -> None:
     out[6] = par[P_KRD] * w_sum
 
 
-@jit("void(float64[:], float64[:], float64[:], float64[:], float64[:], float64, boolean, float64[:])")
+@jit("void(float64[::1], float64[::1], float64[::1], float64[::1], float64[::1], float64, boolean, float64[::1])")
 def body(x: Arr, wr: Arr, inp: Arr, par: Arr, k: Arr, h: float, staged: bool, out: Arr) -> None:
     """out = the 13 rigid-body derivatives (dynamics.py's layout) at the state x + h k (when staged:
     the RK4 stage point, formed here to save a pass) under the wrench wr."""
@@ -220,7 +220,7 @@ def hypot(a: float, b: float) -> float:
     return outer * (h / scale)
 
 
-@jit("void(float64[:], float64[:], float64[:], float64[:], float64[:])")
+@jit("void(float64[::1], float64[::1], float64[::1], float64[::1], float64[::1])")
 def contact(xp: Arr, x: Arr, inp: Arr, par: Arr, st: Arr) -> None:
     """ground.py's resolve_ground on x in place (x came from xp by a free step and is at or below
     the ground, down >= 0): lift-off, or an inelastic touchdown with Coulomb friction and the
@@ -293,7 +293,7 @@ def layout(num_rotors: int) -> tuple[int, int, int, int, int, int, int]:
     return x0, xp0, cmd0, inp0, st0, wk0, par0
 
 
-@jit("int64(float64[:], int64, int64)")
+@jit("int64(float64[::1], int64, int64)")
 def advance(buf: Arr, n: int, k: int) -> int:
     """Advance the state of an n-rotor vehicle, held in buf (layout(n)), by up to k steps with the
     commands and inputs held; returns the steps taken (k, or fewer when a step touched down: the

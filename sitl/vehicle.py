@@ -163,31 +163,48 @@ class Vehicle:
     # ---- stepping ----
     def step(self, dt_s: float, commands: Sequence[float]) -> None:
         """Advance dt_s seconds holding the normalized motor commands (NaN = stopped)."""
-        self.step_many(dt_s, commands, 1)
-
-    def step_many(self, dt_s: float, commands: Sequence[float], count: int) -> None:
-        """Advance count steps of dt_s seconds holding the commands: as many step() calls, in
-        one compiled call per stretch between wind updates (physics_kernel.advance)."""
         if dt_s != self._step_arg_s:  # the step length rarely changes: convert it once
             self._set_step_length(dt_s)
-        dt_us = self._step_us
-        commands = tuple(commands)
-        buf, n, st = self._buf, self.num_rotors, self._st
-        while count > 0:
-            if self.t_us >= self._next_wind_us:
-                self._update_air()
-            if commands != self._cmd_in or self.motor_failed != self._cmd_failed:
-                self._map_commands(commands)  # commands are held for several steps: map them once
-            if self._force_in is not self.force_ext_frd_n or self._moment_in is not self.moment_ext_frd_nm:
-                self._renew_inputs()
-            steps = min(count, -(-(self._next_wind_us - self.t_us) // dt_us))
-            done = pk.advance(buf, n, steps)
+        self._hold(tuple(commands))
+        st = self._st
+        if st[pk.S_FIXED] == 0.0:  # else resting, nothing changed: the step would change nothing
+            pk.advance(self._buf, self.num_rotors, 1)
             self._x = None
             self._stepped = True
-            self.t_us += done * dt_us
-            count -= done
+            if st[pk.S_TOUCHDOWN] != 0.0:
+                self.t_us += self._step_us
+                self._touchdown()
+                return
+        self.t_us += self._step_us
+
+    def step_many(self, dt_s: float, commands: Sequence[float], count: int) -> None:
+        """Advance count steps of dt_s seconds holding the commands: the same as count step()
+        calls, in one compiled call per stretch between wind updates (physics_kernel.advance)."""
+        if dt_s != self._step_arg_s:
+            self._set_step_length(dt_s)
+        dt_us, held = self._step_us, tuple(commands)
+        buf, n, st = self._buf, self.num_rotors, self._st
+        while count > 0:
+            self._hold(held)
+            steps = min(count, -(-(self._next_wind_us - self.t_us) // dt_us))
+            if st[pk.S_FIXED] == 0.0:
+                steps = pk.advance(buf, n, steps)
+                self._x = None
+                self._stepped = True
+            self.t_us += steps * dt_us
+            count -= steps
             if st[pk.S_TOUCHDOWN] != 0.0:
                 self._touchdown()
+
+    def _hold(self, commands: tuple[float, ...]) -> None:
+        """Bring what the next steps hold up to date: the air (at 100 Hz), the speed targets of
+        the commands, the external wrench (each written into the kernel's buffer when it changes)."""
+        if self.t_us >= self._next_wind_us:
+            self._update_air()
+        if commands != self._cmd_in or self.motor_failed != self._cmd_failed:
+            self._map_commands(commands)  # commands are held for several steps: map them once
+        if self._force_in is not self.force_ext_frd_n or self._moment_in is not self.moment_ext_frd_nm:
+            self._renew_inputs()
 
     def _set_step_length(self, dt_s: float) -> None:
         """Whole microseconds of a step of dt_s, its length in seconds and its motor lag factors."""
