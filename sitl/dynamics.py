@@ -50,7 +50,6 @@ from typing import NamedTuple, Protocol
 
 import numpy as np
 
-from . import physics_kernel
 from .airframe import Airframe
 
 N_RIGID = 13  # rigid-body floats ahead of the rotor speeds in the packed state
@@ -82,6 +81,8 @@ def make_derivative(af: Airframe, gravity_m_s2: float) -> DerivativeFn:
     """Return f(x, w, inputs, k=None, h=0.0) -> dx/dt of the 13 rigid-body states at rotor speeds w,
     at the state x + h k when k is given: physics_kernel's wrench and body (the compiled ones
     the vehicle steps with), on tuples. Ground friction plays no part in it."""
+    from . import physics_kernel  # here, not at the top: sensors import this module, numba need not come with it
+
     par = physics_kernel.pack_params(af, gravity_m_s2, 0.0)
     wr = np.zeros(7)
     zero = np.zeros(13)

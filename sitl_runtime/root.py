@@ -23,7 +23,7 @@ import signal
 import sys
 from collections.abc import Callable, Sequence
 
-from sitl import Airframe
+from sitl import Airframe, jit
 from sitl.clock import Pacer
 from sitl.loop import run_loop
 
@@ -107,8 +107,18 @@ def run_external_firmware(opts: RunOptions) -> None:
     run_parts(*(px4_parts(opts) if opts.firmware == "px4" else ardupilot_parts(opts)))
 
 
+def tell_compile() -> None:
+    """Say once, on stderr, that this start compiled the hot path and how long it took (a
+    machine's first start; later ones load the cache: docs/speed.md §1)."""
+    report = jit.compile_report()
+    if report is not None:
+        sys.stderr.write(report + "\n")
+        sys.stderr.flush()
+
+
 def run(opts: RunOptions, setup: Setup | None = None) -> None:
     """Run every vehicle of opts with its firmware until stopped or opts.duration_s."""
+    tell_compile()  # the physics was compiled (or loaded) when builtin imported it
     if opts.firmware in ("px4", "ardupilot"):
         run_external_firmware(opts)
         return
