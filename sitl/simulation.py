@@ -94,7 +94,13 @@ class Simulation:
         """
         if commands is not None:
             self.commands = list(commands)
-        t = self.vehicle.t_us
+        readings = self._sample_and_control(self.vehicle.t_us)
+        self.vehicle.step(self.physics_dt_s, self.commands)
+        return readings
+
+    def _sample_and_control(self, t: int) -> list[Reading]:
+        """What a tick at t does before its physics: the sensors due sample the state at t and,
+        on a control tick, the firmware gets the readings since the last and sets the commands."""
         readings = self.sensors.sample(t, self.truth) if t >= self.sensors.next_due_us else []
         fw = self.firmware
         if fw is not None:
@@ -112,25 +118,23 @@ class Simulation:
                 self._pending = []
                 if out is not None:
                     self.commands = list(out)
-        self.vehicle.step(self.physics_dt_s, self.commands)
         return readings
 
     def advance(self, duration_s: float) -> None:
-        """Run the attached firmware and the physics for duration_s of simulated time."""
+        """Run the attached firmware and the physics for duration_s of simulated time: the same
+        ticks as as many step() calls, with the physics from one sensor sample or control tick to
+        the next in one compiled call (Vehicle.step_many)."""
         vehicle, sensors = self.vehicle, self.sensors
         end = vehicle.t_us + round(duration_s * 1e6)
-        step, physics_steps = self.step, vehicle.step_many
-        dt_us = self.physics_dt_us
+        physics_steps, dt_us = vehicle.step_many, self.physics_dt_us
         while vehicle.t_us < end:
             t = vehicle.t_us
             period = self._control_period_us if self.firmware is not None else 0
             if t >= sensors.next_due_us or (period and t % period == 0):
-                step()
-                continue
-            # The ticks before the next sensor sample, control tick or the end read no sensor
-            # and run no control: step() would only step the physics, so do just that, in one
-            # compiled call per stretch between wind updates (Vehicle.step_many).
-            quiet_until = min(sensors.next_due_us, end)
+                self._sample_and_control(t)
+            # The ticks after t up to the next sensor sample, control tick or the end read no
+            # sensor and run no control: their physics joins t's in one call.
+            until = min(sensors.next_due_us, end)
             if period:
-                quiet_until = min(quiet_until, -(-t // period) * period)
-            physics_steps(self.physics_dt_s, self.commands, -(-(quiet_until - t) // dt_us))
+                until = min(until, (t // period + 1) * period)
+            physics_steps(self.physics_dt_s, self.commands, max(1, -(-(until - t) // dt_us)))
