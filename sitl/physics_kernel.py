@@ -30,6 +30,7 @@ from .airframe import Airframe
 from .jit import jit
 
 # inputs held over a step (inp)
+# in this order: Vehicle._renew_inputs writes them so
 I_WIND, I_FORCE, I_MOMENT, I_RHO, I_DT, I_DECAY = 0, 3, 6, 9, 10, 11  # decay: up_half, up_full, down_half, down_full
 N_INPUTS = 15
 # airframe constants (par)

@@ -218,17 +218,19 @@ class Vehicle:
         self._renew_inputs()
 
     def _renew_inputs(self) -> None:
-        """Write the inputs held over a step into the kernel's array (its S_FIXED is cleared:
-        the idle fast path holds only while nothing changes)."""
-        inp = self._inp
+        """Write the inputs held over a step into the kernel's buffer. Only a change, bit for bit,
+        clears its S_FIXED (the idle fast path holds while nothing changes: a steady wind sampled
+        again is no change)."""
         self._force_in, self._moment_in = self.force_ext_frd_n, self.moment_ext_frd_nm
-        inp[pk.I_WIND : pk.I_WIND + 3] = self._wind_ned
-        inp[pk.I_FORCE : pk.I_FORCE + 3] = self.force_ext_frd_n
-        inp[pk.I_MOMENT : pk.I_MOMENT + 3] = self.moment_ext_frd_nm
-        inp[pk.I_RHO] = self._density_ratio
-        inp[pk.I_DT] = self._step_s
-        inp[pk.I_DECAY : pk.I_DECAY + 4] = self._step_decay
-        self._st[pk.S_FIXED] = 0.0
+        held = np.array(
+            (*self._wind_ned, *self.force_ext_frd_n, *self.moment_ext_frd_nm, self._density_ratio, self._step_s)
+            + self._step_decay,
+            dtype=np.float64,
+        )
+        inp = self._inp
+        if held.tobytes() != inp.tobytes():
+            inp[:] = held
+            self._st[pk.S_FIXED] = 0.0
 
     def _map_commands(self, commands: tuple[float, ...]) -> None:
         """Rotor speed targets (rad/s) for normalized commands; a NaN or failed motor stops.
@@ -261,6 +263,7 @@ class Vehicle:
         """Book the touchdown the kernel stopped at (its contact is applied): a crash if too fast
         or too tilted (docs/battery.md §3), judged on the attitude the free step reached."""
         st = self._st
+        st[pk.S_TOUCHDOWN] = 0.0  # booked
         self._touchdowns += 1
         impact = self._last_impact = float(st[pk.S_IMPACT])
         north, east, qx, qy = st[pk.S_TOUCH_AT : pk.S_TOUCH_AT + 4].tolist()

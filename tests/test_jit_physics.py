@@ -18,6 +18,7 @@ from sitl.airframe import Airframe
 from sitl.environment import Environment
 from sitl.sensors import SensorConfig
 from sitl.simulation import Simulation
+from sitl.vehicle import Vehicle
 from sitl.wind import Gust, WindConfig
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -60,3 +61,21 @@ def test_compiled_and_uncompiled_fly_the_same_and_a_seed_repeats_bit_for_bit() -
     uncompiled = np.array(json.loads(out.stdout))
     assert uncompiled.shape == compiled.shape
     assert np.abs(uncompiled - compiled).max() <= 1e-9
+
+
+def test_a_resting_vehicle_skips_its_steps_and_flies_on_as_if_it_had_taken_them() -> None:
+    """The idle fast path (physics_kernel.advance's S_FIXED) is exact: resting in turbulence, then
+    a take-off, bit for bit as a vehicle made to take every step."""
+    af = Airframe.load("x500")
+    env = Environment(wind=WindConfig((2.0, 1.0, 0.0), "light"))
+    fast, full = (Vehicle(af, env, euler=(0.0, 0.0, 0.4), seed=3) for _ in range(2))
+    skipped = 0
+    for k in range(400):
+        u = [math.nan] * 4 if k < 300 else [af.hover_command * 1.3] * 4
+        skipped += fast._st[physics_kernel.S_FIXED] != 0.0
+        full._st[physics_kernel.S_FIXED] = 0.0  # no fast path: every step computed
+        fast.step(0.001, u)
+        full.step(0.001, u)
+        assert fast.packed_state == full.packed_state and fast.specific_force_frd() == full.specific_force_frd()
+    assert skipped > 200  # it rested on the fast path (one step in ten computed: the wind changes)
+    assert fast.packed_state[2] < -0.01  # and took off
