@@ -29,6 +29,9 @@ import numpy.typing as npt
 from .airframe import Airframe
 from .jit import jit
 
+# One assignment per line, not `a, b = c, d`, in the compiled functions: numba's front end types a
+# tuple built and unpacked at every such line, which nearly doubled their compile time.
+
 # inputs held over a step (inp)
 # in this order: Vehicle._renew_inputs writes them so
 I_WIND, I_FORCE, I_MOMENT, I_RHO, I_DT, I_DECAY = 0, 3, 6, 9, 10, 11  # decay: up_half, up_full, down_half, down_full
@@ -112,25 +115,59 @@ def wrench(w: Arr, inp: Arr, par: Arr, out: Arr) -> None:
 def body(x: Arr, wr: Arr, inp: Arr, par: Arr, k: Arr, h: float, staged: bool, out: Arr) -> None:
     """out = the 13 rigid-body derivatives (dynamics.py's layout) at the state x + h k (when staged:
     the RK4 stage point, formed here to save a pass) under the wrench wr."""
-    vn, ve, vd = x[3], x[4], x[5]
-    qw, qx, qy, qz = x[6], x[7], x[8], x[9]
-    p, q, r = x[10], x[11], x[12]
+    vn = x[3]
+    ve = x[4]
+    vd = x[5]
+    qw = x[6]
+    qx = x[7]
+    qy = x[8]
+    qz = x[9]
+    p = x[10]
+    q = x[11]
+    r = x[12]
     if staged:
-        vn, ve, vd = vn + h * k[3], ve + h * k[4], vd + h * k[5]
-        qw, qx, qy, qz = qw + h * k[6], qx + h * k[7], qy + h * k[8], qz + h * k[9]
-        p, q, r = p + h * k[10], q + h * k[11], r + h * k[12]
-    fx, fy, fz, tx, ty, tz, rd = wr[0], wr[1], wr[2], wr[3], wr[4], wr[5], wr[6]
+        vn = vn + h * k[3]
+        ve = ve + h * k[4]
+        vd = vd + h * k[5]
+        qw = qw + h * k[6]
+        qx = qx + h * k[7]
+        qy = qy + h * k[8]
+        qz = qz + h * k[9]
+        p = p + h * k[10]
+        q = q + h * k[11]
+        r = r + h * k[12]
+    fx = wr[0]
+    fy = wr[1]
+    fz = wr[2]
+    tx = wr[3]
+    ty = wr[4]
+    tz = wr[5]
+    rd = wr[6]
     # rotation matrix FRD -> NED
-    xx, yy, zz = qx * qx, qy * qy, qz * qz
-    xy, xz, yz = qx * qy, qx * qz, qy * qz
-    wx, wy, wz = qw * qx, qw * qy, qw * qz
-    r00, r01, r02 = 1.0 - 2.0 * (yy + zz), 2.0 * (xy - wz), 2.0 * (xz + wy)
-    r10, r11, r12 = 2.0 * (xy + wz), 1.0 - 2.0 * (xx + zz), 2.0 * (yz - wx)
-    r20, r21, r22 = 2.0 * (xz - wy), 2.0 * (yz + wx), 1.0 - 2.0 * (xx + yy)
+    xx = qx * qx
+    yy = qy * qy
+    zz = qz * qz
+    xy = qx * qy
+    xz = qx * qz
+    yz = qy * qz
+    wx = qw * qx
+    wy = qw * qy
+    wz = qw * qz
+    r00 = 1.0 - 2.0 * (yy + zz)
+    r01 = 2.0 * (xy - wz)
+    r02 = 2.0 * (xz + wy)
+    r10 = 2.0 * (xy + wz)
+    r11 = 1.0 - 2.0 * (xx + zz)
+    r12 = 2.0 * (yz - wx)
+    r20 = 2.0 * (xz - wy)
+    r21 = 2.0 * (yz + wx)
+    r22 = 1.0 - 2.0 * (xx + yy)
     if par[P_HAS_DRAG] != 0.0:
         # drag on the air-relative velocity, per FRD axis: -(c1 v + rho/rho0 c2 |v| v), plus rotor
         # drag -k_rd sum(w_i) v on body x/y (dynamics.py's docstring; not in the seeds)
-        an, ae, ad = vn - inp[I_WIND], ve - inp[I_WIND + 1], vd - inp[I_WIND + 2]
+        an = vn - inp[I_WIND]
+        ae = ve - inp[I_WIND + 1]
+        ad = vd - inp[I_WIND + 2]
         bu = r00 * an + r10 * ae + r20 * ad  # air velocity in FRD = R^T v_air
         bv = r01 * an + r11 * ae + r21 * ad
         bw = r02 * an + r12 * ae + r22 * ad
@@ -140,9 +177,12 @@ def body(x: Arr, wr: Arr, inp: Arr, par: Arr, k: Arr, h: float, staged: bool, ou
         fz -= par[P_CL + 2] * bw + rho * par[P_CQ + 2] * abs(bw) * bw
     # I dw/dt = tau - w x (I w) (000 eq 6b / 11d, full 3x3 inertia; the cross product is
     # computed, so 001 eqs 43/45's slips do not arise): I w, then tau - w x (I w), then I^-1 (...)
-    i, j = P_I, P_J
+    i = P_I
+    j = P_J
     if par[P_DIAGONAL] != 0.0:
-        hx, hy, hz = par[i] * p, par[i + 4] * q, par[i + 8] * r
+        hx = par[i] * p
+        hy = par[i + 4] * q
+        hz = par[i + 8] * r
     else:
         hx = par[i] * p + par[i + 1] * q + par[i + 2] * r
         hy = par[i + 3] * p + par[i + 4] * q + par[i + 5] * r
@@ -151,7 +191,9 @@ def body(x: Arr, wr: Arr, inp: Arr, par: Arr, k: Arr, h: float, staged: bool, ou
     ey = ty - (r * hx - p * hz)
     ez = tz - (p * hy - q * hx)
     if par[P_DIAGONAL] != 0.0:
-        dp, dq, dr = par[j] * ex, par[j + 4] * ey, par[j + 8] * ez
+        dp = par[j] * ex
+        dq = par[j + 4] * ey
+        dr = par[j + 8] * ez
     else:
         dp = par[j] * ex + par[j + 1] * ey + par[j + 2] * ez
         dq = par[j + 3] * ex + par[j + 4] * ey + par[j + 5] * ez
@@ -182,7 +224,8 @@ def hypot(a: float, b: float) -> float:
     The exact products use Dekker's split, which gives the same error terms as CPython's fma.
     Measured equal to Python 3.11's math.hypot on 1.5 million normal pairs from 1e-300 to 1e300;
     subnormal speeds (below 1e-307 m/s) may differ in the last bit, and always meet static friction."""
-    fa, fb = abs(a), abs(b)
+    fa = abs(a)
+    fb = abs(b)
     if math.isinf(fa) or math.isinf(fb):
         return math.inf
     if math.isnan(fa) or math.isnan(fb):
@@ -193,17 +236,24 @@ def hypot(a: float, b: float) -> float:
     outer = 1.0
     _, max_e = math.frexp(big)
     if max_e < -1023:  # ldexp(1.0, -max_e) would overflow: lift the subnormals to normals
-        fa, fb, big, outer = fa / DBL_MIN, fb / DBL_MIN, big / DBL_MIN, DBL_MIN
+        fa = fa / DBL_MIN
+        fb = fb / DBL_MIN
+        big = big / DBL_MIN
+        outer = DBL_MIN
         _, max_e = math.frexp(big)
     scale = math.ldexp(1.0, -max_e)
-    csum, frac1, frac2, h = 1.0, 0.0, 0.0, 0.0
+    csum = 1.0
+    frac1 = 0.0
+    frac2 = 0.0
+    h = 0.0
     for i in range(3):  # the two scaled squares, then -h h for the correction
         if i < 2:
             u = (fa if i == 0 else fb) * scale
             v = u
         else:
             h = math.sqrt(csum - 1.0 + (frac1 + frac2))
-            u, v = -h, h
+            u = -h
+            v = h
         p = u * v  # Dekker's exact product with Veltkamp's split: p + lo == u v exactly
         t = u * 134217729.0
         uh = t - (t - u)
@@ -226,58 +276,103 @@ def contact(xp: Arr, x: Arr, inp: Arr, par: Arr, st: Arr) -> None:
     """ground.py's resolve_ground on x in place (x came from xp by a free step and is at or below
     the ground, down >= 0): lift-off, or an inelastic touchdown with Coulomb friction and the
     settling onto the gear. Sets S_SUPPORTED and S_IMPACT (the vertical speed absorbed)."""
-    vn, ve, vd = x[3], x[4], x[5]
+    vn = x[3]
+    ve = x[4]
+    vd = x[5]
     st[S_IMPACT] = vd if vd > 0.0 else 0.0
     if vd < 0.0:  # lifting off out of the ground plane: free apart from the height
         x[2] = 0.0
         st[S_SUPPORTED] = 0.0
         return
-    pn, pe = x[0], x[1]
+    pn = x[0]
+    pe = x[1]
     speed = hypot(vn, ve)
     slowdown = par[P_FRICTION] * par[P_G] * inp[I_DT]
     if speed <= slowdown:  # static friction holds it where it stood
-        pn, pe, vn, ve = xp[0], xp[1], 0.0, 0.0
+        pn = xp[0]
+        pe = xp[1]
+        vn = 0.0
+        ve = 0.0
     else:
         k = (speed - slowdown) / speed
-        vn, ve = vn * k, ve * k
-    x[0], x[1], x[2], x[3], x[4], x[5] = pn, pe, 0.0, vn, ve, 0.0
+        vn = vn * k
+        ve = ve * k
+    x[0] = pn
+    x[1] = pe
+    x[2] = 0.0
+    x[3] = vn
+    x[4] = ve
+    x[5] = 0.0
     st[S_SUPPORTED] = 1.0
     # ground.py's settling: rotate the attitude toward level on the gear keeping the heading, with
     # the body rates of that rotation (a gyro sees it settle, an estimator follows it); the tilt
     # decays with SETTLE_TIME_S rather than vanishing in one step.
     dt_s = inp[I_DT]
-    qw, qx, qy, qz = x[6], x[7], x[8], x[9]
+    qw = x[6]
+    qx = x[7]
+    qy = x[8]
+    qz = x[9]
     if qx == 0.0 and qy == 0.0:
-        x[10], x[11], x[12] = 0.0, 0.0, 0.0
+        x[10] = 0.0
+        x[11] = 0.0
+        x[12] = 0.0
         return
     n = math.sqrt(qw * qw + qz * qz)
-    lw, lx, ly, lz = (qw / n, 0.0, 0.0, qz / n) if n > 1e-9 else (1.0, 0.0, 0.0, 0.0)
+    lx = 0.0
+    ly = 0.0
+    if n > 1e-9:
+        lw = qw / n
+        lz = qz / n
+    else:
+        lw = 1.0
+        lz = 0.0
     # err = conj(q) * level (rotation.quat_multiply, every term kept), so level = q * err
-    aw, ax, ay, az = qw, -qx, -qy, -qz
+    aw = qw
+    ax = -qx
+    ay = -qy
+    az = -qz
     ew = aw * lw - ax * lx - ay * ly - az * lz
     ex = aw * lx + ax * lw + ay * lz - az * ly
     ey = aw * ly - ax * lz + ay * lw + az * lx
     ez = aw * lz + ax * ly - ay * lx + az * lw
     if ew < 0.0:
-        ew, ex, ey, ez = -ew, -ex, -ey, -ez
+        ew = -ew
+        ex = -ex
+        ey = -ey
+        ez = -ez
     s = math.sqrt(ex * ex + ey * ey + ez * ez)
     angle = 2.0 * math.atan2(s, ew)
     if angle < SETTLED_RAD:
-        x[6], x[7], x[8], x[9] = lw, lx, ly, lz
-        x[10], x[11], x[12] = 0.0, 0.0, 0.0
+        x[6] = lw
+        x[7] = lx
+        x[8] = ly
+        x[9] = lz
+        x[10] = 0.0
+        x[11] = 0.0
+        x[12] = 0.0
         return
     turn = angle * min(1.0, dt_s / SETTLE_TIME_S)
-    ux, uy, uz = ex / s, ey / s, ez / s
+    ux = ex / s
+    uy = ey / s
+    uz = ez / s
     h = math.sin(0.5 * turn)
-    bw, bx, by, bz = math.cos(0.5 * turn), ux * h, uy * h, uz * h
+    bw = math.cos(0.5 * turn)
+    bx = ux * h
+    by = uy * h
+    bz = uz * h
     cw = qw * bw - qx * bx - qy * by - qz * bz  # q * (cos, axis sin): rotation.quat_multiply
     cx = qw * bx + qx * bw + qy * bz - qz * by
     cy = qw * by - qx * bz + qy * bw + qz * bx
     cz = qw * bz + qx * by - qy * bx + qz * bw
     m = math.sqrt(cw * cw + cx * cx + cy * cy + cz * cz)  # rotation.quat_normalize
-    x[6], x[7], x[8], x[9] = cw / m, cx / m, cy / m, cz / m
+    x[6] = cw / m
+    x[7] = cx / m
+    x[8] = cy / m
+    x[9] = cz / m
     w = turn / dt_s
-    x[10], x[11], x[12] = ux * w, uy * w, uz * w
+    x[10] = ux * w
+    x[11] = uy * w
+    x[12] = uz * w
 
 
 def layout(num_rotors: int) -> tuple[int, int, int, int, int, int, int]:
@@ -316,19 +411,34 @@ def advance(buf: Arr, n: int, k: int) -> int:
     st0 = inp0 + N_INPUTS
     wk0 = st0 + N_STATUS
     par0 = wk0 + 86 + 2 * n
-    x, xp, cmd = buf[0:xp0], buf[xp0:cmd0], buf[cmd0:inp0]
-    inp, st, wk, par = buf[inp0:st0], buf[st0:wk0], buf[wk0:par0], buf[par0:]
+    x = buf[0:xp0]
+    xp = buf[xp0:cmd0]
+    cmd = buf[cmd0:inp0]
+    inp = buf[inp0:st0]
+    st = buf[st0:wk0]
+    wk = buf[wk0:par0]
+    par = buf[par0:]
     st[S_TOUCHDOWN] = 0.0
     if st[S_FIXED] != 0.0:
         return k
-    wr_a, wr_m, wr_b = wk[0:7], wk[7:14], wk[14:21]
-    k1, k2, k3, k4 = wk[21:34], wk[34:47], wk[47:60], wk[60:73]
+    wr_a = wk[0:7]
+    wr_m = wk[7:14]
+    wr_b = wk[14:21]
+    k1 = wk[21:34]
+    k2 = wk[34:47]
+    k3 = wk[47:60]
+    k4 = wk[60:73]
     wm = wk[73 : 73 + n]
     x_new = wk[73 + n : 86 + 2 * n]
-    wa, wb = x[13:], x_new[13:]
+    wa = x[13:]
+    wb = x_new[13:]
     dt = inp[I_DT]
-    h2, h6 = 0.5 * dt, dt / 6.0
-    uh, uf, dh, df = inp[I_DECAY], inp[I_DECAY + 1], inp[I_DECAY + 2], inp[I_DECAY + 3]
+    h2 = 0.5 * dt
+    h6 = dt / 6.0
+    uh = inp[I_DECAY]
+    uf = inp[I_DECAY + 1]
+    dh = inp[I_DECAY + 2]
+    df = inp[I_DECAY + 3]
     for step in range(k):
         if par[P_IDEAL] != 0.0:
             for i in range(n):
@@ -336,7 +446,8 @@ def advance(buf: Arr, n: int, k: int) -> int:
         for i in range(13 + n):
             xp[i] = x[i]
         for i in range(n):  # each motor lags with its up or its down time constant
-            t, v = cmd[i], wa[i]
+            t = cmd[i]
+            v = wa[i]
             if t > v:
                 wm[i] = t + (v - t) * uh
                 wb[i] = t + (v - t) * uf
@@ -352,9 +463,15 @@ def advance(buf: Arr, n: int, k: int) -> int:
         body(x, wr_b, inp, par, k3, dt, True, k4)
         for i in range(13):
             x_new[i] = x[i] + h6 * (k1[i] + 2.0 * (k2[i] + k3[i]) + k4[i])
-        qw, qx, qy, qz = x_new[6], x_new[7], x_new[8], x_new[9]
+        qw = x_new[6]
+        qx = x_new[7]
+        qy = x_new[8]
+        qz = x_new[9]
         nq = 1.0 / math.sqrt(qw * qw + qx * qx + qy * qy + qz * qz)  # renormalise the quaternion
-        x_new[6], x_new[7], x_new[8], x_new[9] = qw * nq, qx * nq, qy * nq, qz * nq
+        x_new[6] = qw * nq
+        x_new[7] = qx * nq
+        x_new[8] = qy * nq
+        x_new[9] = qz * nq
         for i in range(13 + n):
             x[i] = x_new[i]
         if x[2] >= 0.0:  # at or below the ground (down >= 0)
@@ -363,15 +480,18 @@ def advance(buf: Arr, n: int, k: int) -> int:
             st[S_ON_GROUND] = 1.0
             if not was_on_ground:  # touchdown: the caller counts it and judges a crash
                 st[S_TOUCHDOWN] = 1.0
-                st[S_TOUCH_AT], st[S_TOUCH_AT + 1] = x_new[0], x_new[1]
-                st[S_TOUCH_AT + 2], st[S_TOUCH_AT + 3] = x_new[7], x_new[8]
+                st[S_TOUCH_AT] = x_new[0]
+                st[S_TOUCH_AT + 1] = x_new[1]
+                st[S_TOUCH_AT + 2] = x_new[7]
+                st[S_TOUCH_AT + 3] = x_new[8]
                 return step + 1
         else:
             st[S_ON_GROUND] = 0.0
             st[S_SUPPORTED] = 0.0
         same = True
         for i in range(13 + n):
-            a, b = x[i], xp[i]
+            a = x[i]
+            b = xp[i]
             if a != b or math.copysign(1.0, a) != math.copysign(1.0, b):
                 same = False
                 break
