@@ -100,4 +100,5 @@ def print_flight() -> None:
         f"  {r['sim_s']:.1f} s simulated in {r['wall_s']:.2f} s wall = {r['rtf']:.1f}x real time"
         f"  ({'landed and disarmed' if r['landed'] else 'DID NOT FINISH'}, {r['distance_home_m']:.2f} m from home)"
     )
-    print(f"  target >= 30x real time: {'met' if r['rtf'] >= 30 else 'NOT met'}")
+    target = 100  # issue 16 (docs/speed.md §8)
+    print(f"  target >= {target}x real time: {'met' if r['rtf'] >= target else 'NOT met'}")

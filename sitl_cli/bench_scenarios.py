@@ -14,6 +14,8 @@ import time
 from collections.abc import Sequence
 from pathlib import Path
 
+TARGET_JOBS2_RTF = 80  # issue 16: the library with --jobs 2 (docs/speed.md §8)
+
 
 def library() -> list[Path]:
     from scenarios.library import library_files
@@ -63,6 +65,10 @@ def print_scenarios(jobs: Sequence[int] = (1, 2), files: Sequence[Path] | None =
             f"  jobs {n}: {sim_total:.1f} s simulated in {wall:.2f} s wall = {sim_total / wall:.1f}x real time"
             + (f", speed-up {base / wall:.2f}x over jobs {jobs[0]}" if n != jobs[0] else "")
         )
+    if 2 in runs:
+        rtf = sim_total / runs[2]["wall_s"]
+        verdict = "met" if rtf >= TARGET_JOBS2_RTF else "NOT met"
+        print(f"  target >= {TARGET_JOBS2_RTF}x real time with jobs 2: {verdict}")
 
 
 def _ratio(r) -> float:
