@@ -32,7 +32,7 @@ from sitl import SensorConfig, Simulation
 from sitl.battery import BatteryConfig
 from sitl.clock import Pacer
 from sitl.sim_battery import SimBattery
-from sitl.truth_csv import TruthCsv, log_paths
+from sitl.truth_csv import TRUTH_CSV_PERIOD_US, TruthCsv, log_paths
 from sitl.world import build_world
 
 from .options import CONTROL_PERIOD_US, CONTROL_RATE_HZ, RunOptions, speed_scaled_timeouts
@@ -272,7 +272,8 @@ class BuiltinPart:
         self.pacer = pacer
         self.end_us = end_us  # stop once simulated time reaches this (us); None: until stopped
         self.poll_each_tick = poll_each_tick
-        self._steps = CONTROL_PERIOD_US // self.vehicles[0].sim.physics_dt_us
+        assert TRUTH_CSV_PERIOD_US % CONTROL_PERIOD_US == 0, "truth rows fall on control ticks"
+        self._period_s = CONTROL_PERIOD_US * 1e-6
         self._live = list(self.vehicles)
         self._clock = self._live[0]  # the vehicle whose sim tells the run's time
         self._sockets: tuple[Any, ...] = ()
@@ -325,7 +326,7 @@ class BuiltinPart:
         self._listen()
 
     def advance(self) -> None:
-        steps = self._steps
+        period_s = self._period_s
         for v in self._live:
             if v.pending is not None:
                 self._boot_or_stop()
@@ -335,14 +336,11 @@ class BuiltinPart:
             if self.poll_each_tick:
                 node.poll(sim.t_us)
                 node.flush()
-            truth = v.truth
-            if truth is not None:
-                for _ in range(steps):
-                    sim.step()
-                    truth.write(sim)
-            else:
-                for _ in range(steps):
-                    sim.step()
+            # one call for the period, so the physics between control ticks runs as one batch; the
+            # truth CSV's 50 Hz grid lies on control-period boundaries, so its row is due only here
+            sim.advance(period_s)
+            if v.truth is not None:
+                v.truth.write(sim)
             if v.ulog is not None:
                 v.ulog.tick(sim.t_us)
             node.tick(sim.t_us)
