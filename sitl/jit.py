@@ -65,6 +65,10 @@ def _load_numba() -> Any:
     import numba
     from numba.core import event
 
+    config: Any = numba.config
+    if not config.CACHE_DIR:  # numba was imported first, NUMBA_CACHE_DIR unset then: say it now
+        config.CACHE_DIR = os.environ["NUMBA_CACHE_DIR"]  # read as each function is decorated
+
     class _Listener(event.Listener):
         def on_start(self, e: Any) -> None:
             _timer.on_start(e)
