@@ -107,9 +107,11 @@ PHYSICS_TARGET_RATIO = 5.0
 def print_physics(seconds: float, airframe: str = "x500") -> None:
     r = bench_physics(seconds, airframe)
     full, minimal = r["full_steps_per_s"], r["minimal_rk4_steps_per_s"]
+    from sitl import jit
+
     print(
         f"physics 1 kHz, {airframe} ({r['rotors']:.0f} rotors), wind 5 m/s + moderate turbulence + gust, drag, "
-        "IMU/mag/baro/GPS with noise:"
+        "IMU/mag/baro/GPS with noise" + (":" if jit.ENABLED else " (UNCOMPILED: SITL_JIT=0):")
     )
     print(
         f"  {full:,.0f} steps/s  = {full / 1000:.1f}x real time  ({1e6 / full:.2f} us/step, {seconds:g} s simulated "
