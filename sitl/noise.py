@@ -10,6 +10,7 @@ gives two generators that produce the same sequence from the start.
 from __future__ import annotations
 
 import zlib
+from typing import Any
 
 import numpy as np
 
@@ -75,6 +76,18 @@ class NormalStream:
             return [self() for _ in range(n)]
         self._i = i + n
         return self._buf[i : i + n]
+
+    def block(self, n: int) -> np.ndarray[Any, np.dtype[np.float64]]:
+        """The next n draws as a float64 array (the same values as n calls, in order): the
+        generator fills arrays contiguously, so drawing in big blocks changes no value."""
+        i = self._i
+        left = self._buf[i:]
+        if len(left) >= n:
+            self._i = i + n
+            return np.array(left[:n], dtype=np.float64)
+        self._buf, self._i = [], 0
+        fresh = self._gen.standard_normal(n - len(left))
+        return np.concatenate((np.array(left, dtype=np.float64), fresh)) if left else fresh
 
     def vec3(self) -> tuple[float, float, float]:
         """Three draws (the next three values of the same sequence)."""

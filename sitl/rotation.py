@@ -10,6 +10,7 @@ Angles are radians. Plain float tuples keep these cheap on the hot path.
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 
 Vec3 = tuple[float, float, float]
 Quat = tuple[float, float, float, float]
@@ -197,3 +198,15 @@ def mat_mul(a: Mat3, b: Mat3) -> Mat3:
 
 def transpose(m: Mat3) -> Mat3:
     return ((m[0][0], m[1][0], m[2][0]), (m[0][1], m[1][1], m[2][1]), (m[0][2], m[1][2], m[2][2]))
+
+
+def ned_to_frd(q: Sequence[float], v: Sequence[float]) -> Vec3:
+    """An NED vector in body FRD, R(q)^T v: quat_rotate_inverse's value, written out (no
+    matrix built) for the sensors' per-sample use (docs/speed.md §5)."""
+    w, x, y, z = q
+    vn, ve, vd = v
+    return (
+        (1.0 - 2.0 * (y * y + z * z)) * vn + 2.0 * (x * y + w * z) * ve + 2.0 * (x * z - w * y) * vd,
+        2.0 * (x * y - w * z) * vn + (1.0 - 2.0 * (x * x + z * z)) * ve + 2.0 * (y * z + w * x) * vd,
+        2.0 * (x * z + w * y) * vn + 2.0 * (y * z - w * x) * ve + (1.0 - 2.0 * (x * x + y * y)) * vd,
+    )

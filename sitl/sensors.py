@@ -38,12 +38,21 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field, fields, replace
 from typing import Any, TypeVar
 
-from .atmosphere import KELVIN_AT_0_C, isa, isa_temperature_k, pressure_altitude_m
-from .dynamics import ned_to_frd
+from .atmosphere import (
+    KELVIN_AT_0_C,
+    LAPSE_RATE_K_M,
+    MAX_ALT_M,
+    MIN_ALT_M,
+    SEA_LEVEL_TEMPERATURE_K,
+    isa,
+    isa_temperature_k,
+    pressure_altitude_m,
+)
 from .geodesy import Home, ned_to_geodetic
 from .magnetic import MagneticField, field_ned_tesla
 from .noise import RunRandom
-from .rotation import Quat, Vec3
+from .rotation import Quat, Vec3, ned_to_frd
+from .sensor_errors import bias_and_white
 
 log = logging.getLogger(__name__)
 
@@ -299,6 +308,8 @@ def _latency_us(latency_s: float, physics_dt_us: int) -> int:
 
 
 _NEVER_US = 1 << 62
+_ORIGIN: Vec3 = (0.0, 0.0, 0.0)  # stands in for a truth no sensor reads at this tick
+_NO_STATE = (0.0,) * 13  # a packed state no sensor reads (only a GPS delivery or ESC is due)
 
 
 class SensorSuite:
@@ -306,7 +317,8 @@ class SensorSuite:
 
     Every physics step the caller does ``if t_us >= suite.next_due_us:
     readings = suite.sample(t_us, truth_fn)``; sample() calls truth_fn() at most once,
-    and only when some sensor measures at t_us.
+    and only when some sensor measures at t_us. sample_state() is the same without a
+    Truth record, for a caller that holds the packed state (docs/speed.md §5).
     """
 
     def __init__(
@@ -319,6 +331,7 @@ class SensorSuite:
         self.magnetic = magnetic
         self.physics_dt_us = physics_dt_us
         self._field_ned = field_ned_tesla(magnetic)
+        self._home_alt_m = home.alt_m
 
         self._imu_period = _period_us("imu", config.imu.rate_hz, physics_dt_us)
         self._mag_period = _period_us("mag", config.mag.rate_hz, physics_dt_us)
@@ -330,32 +343,36 @@ class SensorSuite:
         self._esc_period = _period_us("esc", config.esc.rate_hz, physics_dt_us)
         self._esc_next = _NEVER_US  # no ESC telemetry until a source is attached
         self._esc_source: Callable[[], Sequence[float]] | None = None
-
-        self._imu_n = rng.normal_stream("imu")
-        self._mag_n = rng.normal_stream("mag")
-        self._baro_n = rng.normal_stream("baro")
-        self._gps_n = rng.normal_stream("gps")
+        # due times of everything but the IMU, and of the sensors that read the truth
+        self._slow_next = self._measure_slow_next = 0
+        self._measure_next = 0
 
         imu, mag, baro, gps = config.imu, config.mag, config.baro, config.gps
-        self._accel_rw = imu.accel_bias_rw_m_s2_sqrt_s * math.sqrt(self._imu_period * 1e-6)
-        self._gyro_rw = imu.gyro_bias_rw_rad_s_sqrt_s * math.sqrt(self._imu_period * 1e-6)
-        self._mag_rw = mag.bias_rw_tesla_sqrt_s * math.sqrt(self._mag_period * 1e-6)
-        self._baro_rw = baro.bias_rw_pa_sqrt_s * math.sqrt(self._baro_period * 1e-6)
+        accel_rw = imu.accel_bias_rw_m_s2_sqrt_s * math.sqrt(self._imu_period * 1e-6)
+        gyro_rw = imu.gyro_bias_rw_rad_s_sqrt_s * math.sqrt(self._imu_period * 1e-6)
+        mag_rw = mag.bias_rw_tesla_sqrt_s * math.sqrt(self._mag_period * 1e-6)
+        baro_rw = baro.bias_rw_pa_sqrt_s * math.sqrt(self._baro_period * 1e-6)
+        # per sample: the white noise of accel and gyro, then their bias random walks (12 draws);
+        # the magnetometer's white noise, then its walk (6); the barometer's noise, then its walk (2)
+        sa, sg, sm = imu.accel_noise_m_s2, imu.gyro_noise_rad_s, mag.noise_tesla
+        self._imu_err = bias_and_white(
+            rng.normal_stream("imu"), (sa, sa, sa, sg, sg, sg), (accel_rw,) * 3 + (gyro_rw,) * 3
+        )
+        self._mag_err = bias_and_white(rng.normal_stream("mag"), (sm, sm, sm), (mag_rw,) * 3)
+        self._baro_err = bias_and_white(rng.normal_stream("baro"), (baro.noise_pa,), (baro_rw,))
+        self._gps_n = rng.normal_stream("gps")
+
         a = math.exp(-self._gps_period * 1e-6 / gps.bias_time_constant_s)
         self._gps_a = a
         self._gps_kh = gps.horizontal_bias_m * math.sqrt(1.0 - a * a)
         self._gps_kv = gps.vertical_bias_m * math.sqrt(1.0 - a * a)
-
-        self._accel_bias: Vec3 = (0.0, 0.0, 0.0)
-        self._gyro_bias: Vec3 = (0.0, 0.0, 0.0)
-        self._mag_bias: Vec3 = (0.0, 0.0, 0.0)
-        self._baro_bias = 0.0
         g = self._gps_n
         self._gps_bias: Vec3 = (gps.horizontal_bias_m * g(), gps.horizontal_bias_m * g(), gps.vertical_bias_m * g())
         # (deliver_us, measured_us, lat, lon, alt, velocity)
         self._gps_pending: deque[tuple[int, int, float, float, float, Vec3]] = deque()
 
         self._fault: dict[str, str | None] = dict.fromkeys(_CHANNELS)
+        self._imu_faulty = False  # accel or gyro has a fault (the IMU's fast path checks only this)
         self._last_accel: Vec3 | None = None
         self._last_gyro: Vec3 | None = None
         self._last_mag: Vec3 | None = None
@@ -372,7 +389,7 @@ class SensorSuite:
             self._esc_next = _NEVER_US
         elif self._esc_next == _NEVER_US:
             self._esc_next = 0  # sample() puts it on its grid
-            self.next_due_us = 0
+            self.next_due_us = self._slow_next = 0
 
     # ---------------------------------------------------------------- faults
 
@@ -388,6 +405,7 @@ class SensorSuite:
             raise ValueError(f"unknown fault {fault!r}; expected one of {FAULTS}")
         for ch in ("accel", "gyro") if sensor == "imu" else (sensor,):
             self._fault[ch] = fault
+        self._imu_faulty = self._fault["accel"] is not None or self._fault["gyro"] is not None
         log.info("sensor fault: %s -> %s", sensor, fault)
 
     @property
@@ -406,32 +424,63 @@ class SensorSuite:
         """
         if t_us < self.next_due_us:
             return []
+        if t_us < self._measure_next:  # only a GPS delivery or ESC telemetry: no truth needed
+            return self._due(t_us, _NO_STATE, _ORIGIN)
+        tr = truth_fn()
+        x = (*tr.position_ned, *tr.velocity_ned, *tr.quaternion, *tr.rate_frd)
+        return self._due(t_us, x, tr.specific_force_frd)
+
+    def sample_state(self, t_us: int, state: Sequence[float], specific_force_fn: Callable[[], Vec3]) -> list[Reading]:
+        """sample() from the packed state (position m NED, velocity m/s NED, quaternion FRD -> NED,
+        rate rad/s FRD: entries 0..12 of dynamics.py's layout) and the specific force (m/s^2 FRD,
+        called only when the IMU is due), with no Truth record built (docs/speed.md §5): the same
+        readings as sample() of the same truth."""
+        if t_us < self.next_due_us:
+            return []
+        x = state if type(state) is tuple else tuple(map(float, state))  # Python floats in the readings
+        if t_us < self._imu_next:
+            return self._due(t_us, x, _ORIGIN)
+        sf = specific_force_fn()
+        return self._due(t_us, x, sf if type(sf) is tuple else tuple(map(float, sf)))
+
+    def _due(self, t_us: int, x: Sequence[float], sf: Sequence[float]) -> list[Reading]:
+        """The readings of every sensor due at t_us, from the packed truth x and the specific force."""
         out: list[Reading] = []
-        truth: Truth | None = None
         if t_us >= self._imu_next:
-            truth = truth_fn()
-            r: Reading | None = self._sample_imu(t_us, truth)
-            if r is not None:
-                out.append(r)
-            self._imu_next = self._advance(t_us, self._imu_next, self._imu_period, "imu")
+            # truth + bias + white noise; the biases have taken their walk step (sensor_errors.py)
+            bax, bay, baz, bgx, bgy, bgz, wax, way, waz, wgx, wgy, wgz = next(self._imu_err)
+            fx, fy, fz = sf
+            accel: Vec3 | None = (fx + bax + wax, fy + bay + way, fz + baz + waz)
+            gyro: Vec3 | None = (x[10] + bgx + wgx, x[11] + bgy + wgy, x[12] + bgz + wgz)
+            if self._imu_faulty:
+                accel, gyro = self._imu_faults(accel, gyro)  # type: ignore[arg-type]
+            else:
+                self._last_accel, self._last_gyro = accel, gyro
+            if accel is not None or gyro is not None:
+                alt_m = self._home_alt_m - x[2]
+                if not MIN_ALT_M <= alt_m <= MAX_ALT_M:
+                    isa_temperature_k(alt_m)  # raises: outside the atmosphere model
+                temperature_c = SEA_LEVEL_TEMPERATURE_K - LAPSE_RATE_K_M * alt_m - KELVIN_AT_0_C  # isa_temperature_k
+                out.append(ImuReading(t_us, accel, gyro, temperature_c))
+            nxt = self._imu_next + self._imu_period
+            self._imu_next = nxt if nxt > t_us else self._advance(t_us, self._imu_next, self._imu_period, "imu")
+        if t_us >= self._slow_next:
+            self._due_slow(t_us, x, out)
+        imu_next, slow, measure = self._imu_next, self._slow_next, self._measure_slow_next
+        self.next_due_us = imu_next if imu_next < slow else slow
+        self._measure_next = imu_next if imu_next < measure else measure
+        return out
+
+    def _due_slow(self, t_us: int, x: Sequence[float], out: list[Reading]) -> None:
+        """Magnetometer, barometer, GPS (measure and deliver) and ESC telemetry, when due."""
         if t_us >= self._mag_next:
-            if truth is None:
-                truth = truth_fn()
-            r = self._sample_mag(t_us, truth)
-            if r is not None:
-                out.append(r)
+            self._sample_mag(t_us, x[6:10], out)
             self._mag_next = self._advance(t_us, self._mag_next, self._mag_period, "mag")
         if t_us >= self._baro_next:
-            if truth is None:
-                truth = truth_fn()
-            r = self._sample_baro(t_us, truth)
-            if r is not None:
-                out.append(r)
+            self._sample_baro(t_us, x[2], out)
             self._baro_next = self._advance(t_us, self._baro_next, self._baro_period, "baro")
         if t_us >= self._gps_next:
-            if truth is None:
-                truth = truth_fn()
-            self._measure_gps(t_us, truth)
+            self._measure_gps(t_us, x)
             self._gps_next = self._advance(t_us, self._gps_next, self._gps_period, "gps")
         pending = self._gps_pending
         if pending and pending[0][0] <= t_us:
@@ -439,17 +488,11 @@ class SensorSuite:
         if t_us >= self._esc_next:
             source = self._esc_source
             if source is not None:
-                out.append(EscReading(t_us, tuple(max(0.0, float(w)) for w in source())))
+                out.append(EscReading(t_us, tuple([max(0.0, float(w)) for w in source()])))
                 self._esc_next = self._advance(t_us, self._esc_next, self._esc_period, "esc")
-        self.next_due_us = min(
-            self._imu_next,
-            self._mag_next,
-            self._baro_next,
-            self._gps_next,
-            pending[0][0] if pending else _NEVER_US,
-            self._esc_next,
-        )
-        return out
+        measure = min(self._mag_next, self._baro_next, self._gps_next)
+        self._measure_slow_next = measure
+        self._slow_next = min(measure, pending[0][0] if pending else _NEVER_US, self._esc_next)
 
     @staticmethod
     def _advance(t_us: int, due_us: int, period_us: int, name: str) -> int:
@@ -459,53 +502,34 @@ class SensorSuite:
             nxt = (t_us // period_us + 1) * period_us
         return nxt
 
-    def _sample_imu(self, t_us: int, truth: Truth) -> ImuReading | None:
-        cfg = self.config.imu
-        fx, fy, fz = truth.specific_force_frd
-        wx, wy, wz = truth.rate_frd
-        bax, bay, baz = self._accel_bias
-        bgx, bgy, bgz = self._gyro_bias
-        sa = cfg.accel_noise_m_s2
-        sg = cfg.gyro_noise_rad_s
-        # white noise of accel and gyro, then the bias random walks: 12 draws in that order
-        nax, nay, naz, ngx, ngy, ngz, nbax, nbay, nbaz, nbgx, nbgy, nbgz = self._imu_n.take(12)
-        accel: Vec3 | None = (fx + bax + sa * nax, fy + bay + sa * nay, fz + baz + sa * naz)
-        gyro: Vec3 | None = (wx + bgx + sg * ngx, wy + bgy + sg * ngy, wz + bgz + sg * ngz)
-        ka, kg = self._accel_rw, self._gyro_rw
-        self._accel_bias = (bax + ka * nbax, bay + ka * nbay, baz + ka * nbaz)
-        self._gyro_bias = (bgx + kg * nbgx, bgy + kg * nbgy, bgz + kg * nbgz)
-
+    def _imu_faults(self, accel: Vec3, gyro: Vec3) -> tuple[Vec3 | None, Vec3 | None]:
+        """accel and gyro as their faults make them: None when "off", the last healthy value when "stuck"."""
         fault = self._fault
         fa, fg = fault["accel"], fault["gyro"]
+        out_a: Vec3 | None = accel
+        out_g: Vec3 | None = gyro
         if fa is None:
             self._last_accel = accel
         elif fa == "stuck":
             if self._last_accel is None:
                 self._last_accel = accel
-            accel = self._last_accel
+            out_a = self._last_accel
         else:
-            accel = None
+            out_a = None
         if fg is None:
             self._last_gyro = gyro
         elif fg == "stuck":
             if self._last_gyro is None:
                 self._last_gyro = gyro
-            gyro = self._last_gyro
+            out_g = self._last_gyro
         else:
-            gyro = None
-        if accel is None and gyro is None:
-            return None
-        temperature_c = isa_temperature_k(self.home.alt_m - truth.position_ned[2]) - KELVIN_AT_0_C
-        return ImuReading(t_us, accel, gyro, temperature_c)
+            out_g = None
+        return out_a, out_g
 
-    def _sample_mag(self, t_us: int, truth: Truth) -> MagReading | None:
-        s = self.config.mag.noise_tesla
-        f0, f1, f2 = ned_to_frd(truth.quaternion, self._field_ned)
-        b0, b1, b2 = self._mag_bias
-        nw0, nw1, nw2, nb0, nb1, nb2 = self._mag_n.take(6)  # white noise, then the bias walk
-        value = (f0 + b0 + s * nw0, f1 + b1 + s * nw1, f2 + b2 + s * nw2)
-        k = self._mag_rw
-        self._mag_bias = (b0 + k * nb0, b1 + k * nb1, b2 + k * nb2)
+    def _sample_mag(self, t_us: int, q: Sequence[float], out: list[Reading]) -> None:
+        b0, b1, b2, w0, w1, w2 = next(self._mag_err)  # bias, then white noise (sensor_errors.py)
+        f0, f1, f2 = ned_to_frd(q, self._field_ned)
+        value = (f0 + b0 + w0, f1 + b1 + w1, f2 + b2 + w2)
         fault = self._fault["mag"]
         if fault is None:
             self._last_mag = value
@@ -514,15 +538,13 @@ class SensorSuite:
                 self._last_mag = value
             value = self._last_mag
         else:
-            return None
-        return MagReading(t_us, value)
+            return
+        out.append(MagReading(t_us, value))
 
-    def _sample_baro(self, t_us: int, truth: Truth) -> BaroReading | None:
-        cfg = self.config.baro
-        n = self._baro_n
-        p, temp_k, _ = isa(self.home.alt_m - truth.position_ned[2])
-        p_meas = p + self._baro_bias + cfg.drift_pa_s * (t_us * 1e-6) + cfg.noise_pa * n()
-        self._baro_bias += self._baro_rw * n()
+    def _sample_baro(self, t_us: int, down_m: float, out: list[Reading]) -> None:
+        bias, white = next(self._baro_err)  # bias, then white noise (sensor_errors.py)
+        p, temp_k, _ = isa(self._home_alt_m - down_m)
+        p_meas = p + bias + self.config.baro.drift_pa_s * (t_us * 1e-6) + white
         fault = self._fault["baro"]
         if fault is None:
             value = (p_meas, temp_k - KELVIN_AT_0_C, pressure_altitude_m(p_meas))
@@ -532,23 +554,20 @@ class SensorSuite:
                 self._last_baro = (p_meas, temp_k - KELVIN_AT_0_C, pressure_altitude_m(p_meas))
             value = self._last_baro
         else:
-            return None
-        return BaroReading(t_us, *value)
+            return
+        out.append(BaroReading(t_us, *value))
 
-    def _measure_gps(self, t_us: int, truth: Truth) -> None:
+    def _measure_gps(self, t_us: int, x: Sequence[float]) -> None:
         cfg = self.config.gps
-        n = self._gps_n
-        pos = truth.position_ned
-        vel = truth.velocity_ned
+        # position noise, velocity noise, then the slow error's Gauss-Markov step: 9 draws
+        n0, n1, n2, n3, n4, n5, n6, n7, n8 = self._gps_n.take(9)
         b = self._gps_bias
         sh, sv = cfg.horizontal_noise_m, cfg.vertical_noise_m
-        lat, lon, alt = ned_to_geodetic(
-            self.home, pos[0] + b[0] + sh * n(), pos[1] + b[1] + sh * n(), pos[2] + b[2] + sv * n()
-        )
+        lat, lon, alt = ned_to_geodetic(self.home, x[0] + b[0] + sh * n0, x[1] + b[1] + sh * n1, x[2] + b[2] + sv * n2)
         svh, svv = cfg.velocity_horizontal_noise_m_s, cfg.velocity_vertical_noise_m_s
-        v = (vel[0] + svh * n(), vel[1] + svh * n(), vel[2] + svv * n())
+        v = (x[3] + svh * n3, x[4] + svh * n4, x[5] + svv * n5)
         a, kh, kv = self._gps_a, self._gps_kh, self._gps_kv
-        self._gps_bias = (a * b[0] + kh * n(), a * b[1] + kh * n(), a * b[2] + kv * n())
+        self._gps_bias = (a * b[0] + kh * n6, a * b[1] + kh * n7, a * b[2] + kv * n8)
         self._gps_pending.append((t_us + self._gps_latency, t_us, lat, lon, alt, v))
 
     def _deliver_gps(self, t_us: int, out: list[Reading]) -> None:
