@@ -51,6 +51,15 @@ from .atmosphere import (
 from .geodesy import Home, ned_to_geodetic
 from .magnetic import MagneticField, field_ned_tesla
 from .noise import RunRandom
+from .readings import BaroReading as BaroReading
+from .readings import BatteryReading as BatteryReading
+from .readings import CrashReading as CrashReading
+from .readings import EscReading as EscReading
+from .readings import GpsReading as GpsReading
+from .readings import ImuReading as ImuReading
+from .readings import MagReading as MagReading
+from .readings import Reading as Reading
+from .readings import baro_reading, imu_reading, mag_reading
 from .rotation import Quat, Vec3, ned_to_frd
 from .sensor_errors import bias_and_white
 
@@ -209,82 +218,6 @@ class SensorConfig:
         return SensorConfig(zero(self.imu), zero(self.mag), zero(self.baro), zero(self.gps), self.esc)
 
 
-# --------------------------------------------------------------------------- readings
-
-
-@dataclass(frozen=True, slots=True)
-class ImuReading:
-    """One IMU sample. A channel whose fault is "off" is None (the other still reports)."""
-
-    t_us: int
-    accel_frd_m_s2: Vec3 | None
-    gyro_frd_rad_s: Vec3 | None
-    temperature_c: float
-
-
-@dataclass(frozen=True, slots=True)
-class MagReading:
-    t_us: int
-    field_frd_tesla: Vec3
-
-
-@dataclass(frozen=True, slots=True)
-class BaroReading:
-    t_us: int
-    pressure_pa: float
-    temperature_c: float
-    pressure_alt_m: float  # ISA altitude AMSL of pressure_pa
-
-
-@dataclass(frozen=True, slots=True)
-class GpsReading:
-    """A GPS fix; t_us is when it is delivered, measured_t_us when the truth was sampled."""
-
-    t_us: int
-    lat_deg: float
-    lon_deg: float
-    alt_m: float  # AMSL
-    velocity_ned_m_s: Vec3
-    fix_type: int
-    satellites: int
-    eph_m: float
-    epv_m: float
-    measured_t_us: int
-
-
-@dataclass(frozen=True, slots=True)
-class BatteryReading:
-    """The power module: pack voltage (V), current (A) and charge drawn so far (mAh)."""
-
-    t_us: int
-    voltage_v: float
-    current_a: float
-    consumed_mah: float
-
-
-@dataclass(frozen=True, slots=True)
-class EscReading:
-    """ESC telemetry: each rotor's measured speed (rad/s, >= 0), in the motor order."""
-
-    t_us: int
-    rotor_speeds_rad_s: tuple[float, ...]
-
-
-@dataclass(frozen=True, slots=True)
-class CrashReading:
-    """The world's report of a crash: a touchdown faster than CRASH_IMPACT_SPEED_M_S or tilted
-    past CRASH_TILT_COS (vehicle.py). No real sensor: it is how the firmware learns that the
-    vehicle hit the ground, to tell its operator (docs/battery.md §3)."""
-
-    t_us: int  # the touchdown
-    impact_speed_m_s: float  # vertical speed into the ground
-    tilt_rad: float  # from level at the touchdown
-    position_ned: Vec3  # where it hit (m)
-
-
-Reading = ImuReading | MagReading | BaroReading | GpsReading | BatteryReading | EscReading | CrashReading
-
-
 # --------------------------------------------------------------------------- suite
 
 
@@ -308,6 +241,14 @@ def _latency_us(latency_s: float, physics_dt_us: int) -> int:
 
 
 _NEVER_US = 1 << 62
+
+
+def _floats(values: Sequence[float]) -> Sequence[float]:
+    """values as Python floats (a numpy array's would put numpy scalars in the readings)."""
+    tolist = getattr(values, "tolist", None)
+    return tolist() if tolist is not None else tuple(map(float, values))
+
+
 _ORIGIN: Vec3 = (0.0, 0.0, 0.0)  # stands in for a truth no sensor reads at this tick
 _NO_STATE = (0.0,) * 13  # a packed state no sensor reads (only a GPS delivery or ESC is due)
 
@@ -361,6 +302,7 @@ class SensorSuite:
         self._mag_err = bias_and_white(rng.normal_stream("mag"), (sm, sm, sm), (mag_rw,) * 3)
         self._baro_err = bias_and_white(rng.normal_stream("baro"), (baro.noise_pa,), (baro_rw,))
         self._gps_n = rng.normal_stream("gps")
+        self._baro_drift_pa_s = baro.drift_pa_s
 
         a = math.exp(-self._gps_period * 1e-6 / gps.bias_time_constant_s)
         self._gps_a = a
@@ -437,11 +379,11 @@ class SensorSuite:
         readings as sample() of the same truth."""
         if t_us < self.next_due_us:
             return []
-        x = state if type(state) is tuple else tuple(map(float, state))  # Python floats in the readings
+        x = state if type(state) is tuple else _floats(state)
         if t_us < self._imu_next:
             return self._due(t_us, x, _ORIGIN)
         sf = specific_force_fn()
-        return self._due(t_us, x, sf if type(sf) is tuple else tuple(map(float, sf)))
+        return self._due(t_us, x, sf if type(sf) is tuple else _floats(sf))
 
     def _due(self, t_us: int, x: Sequence[float], sf: Sequence[float]) -> list[Reading]:
         """The readings of every sensor due at t_us, from the packed truth x and the specific force."""
@@ -461,7 +403,7 @@ class SensorSuite:
                 if not MIN_ALT_M <= alt_m <= MAX_ALT_M:
                     isa_temperature_k(alt_m)  # raises: outside the atmosphere model
                 temperature_c = SEA_LEVEL_TEMPERATURE_K - LAPSE_RATE_K_M * alt_m - KELVIN_AT_0_C  # isa_temperature_k
-                out.append(ImuReading(t_us, accel, gyro, temperature_c))
+                out.append(imu_reading(t_us, accel, gyro, temperature_c))
             nxt = self._imu_next + self._imu_period
             self._imu_next = nxt if nxt > t_us else self._advance(t_us, self._imu_next, self._imu_period, "imu")
         if t_us >= self._slow_next:
@@ -475,13 +417,16 @@ class SensorSuite:
         """Magnetometer, barometer, GPS (measure and deliver) and ESC telemetry, when due."""
         if t_us >= self._mag_next:
             self._sample_mag(t_us, x[6:10], out)
-            self._mag_next = self._advance(t_us, self._mag_next, self._mag_period, "mag")
+            nxt = self._mag_next + self._mag_period
+            self._mag_next = nxt if nxt > t_us else self._advance(t_us, self._mag_next, self._mag_period, "mag")
         if t_us >= self._baro_next:
             self._sample_baro(t_us, x[2], out)
-            self._baro_next = self._advance(t_us, self._baro_next, self._baro_period, "baro")
+            nxt = self._baro_next + self._baro_period
+            self._baro_next = nxt if nxt > t_us else self._advance(t_us, self._baro_next, self._baro_period, "baro")
         if t_us >= self._gps_next:
             self._measure_gps(t_us, x)
-            self._gps_next = self._advance(t_us, self._gps_next, self._gps_period, "gps")
+            nxt = self._gps_next + self._gps_period
+            self._gps_next = nxt if nxt > t_us else self._advance(t_us, self._gps_next, self._gps_period, "gps")
         pending = self._gps_pending
         if pending and pending[0][0] <= t_us:
             self._deliver_gps(t_us, out)
@@ -539,12 +484,12 @@ class SensorSuite:
             value = self._last_mag
         else:
             return
-        out.append(MagReading(t_us, value))
+        out.append(mag_reading(t_us, value))
 
     def _sample_baro(self, t_us: int, down_m: float, out: list[Reading]) -> None:
         bias, white = next(self._baro_err)  # bias, then white noise (sensor_errors.py)
         p, temp_k, _ = isa(self._home_alt_m - down_m)
-        p_meas = p + bias + self.config.baro.drift_pa_s * (t_us * 1e-6) + white
+        p_meas = p + bias + self._baro_drift_pa_s * (t_us * 1e-6) + white
         fault = self._fault["baro"]
         if fault is None:
             value = (p_meas, temp_k - KELVIN_AT_0_C, pressure_altitude_m(p_meas))
@@ -555,7 +500,7 @@ class SensorSuite:
             value = self._last_baro
         else:
             return
-        out.append(BaroReading(t_us, *value))
+        out.append(baro_reading(t_us, *value))
 
     def _measure_gps(self, t_us: int, x: Sequence[float]) -> None:
         cfg = self.config.gps

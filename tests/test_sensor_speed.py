@@ -1,0 +1,85 @@
+"""The sensors' fast paths (docs/speed.md §5) give exactly the values of the plain per-sample code."""
+
+import dataclasses
+import math
+
+import numpy as np
+import pytest
+
+from sitl.geodesy import Home
+from sitl.magnetic import MagneticField
+from sitl.noise import BLOCK_SIZE, RunRandom
+from sitl.readings import baro_reading, imu_reading, mag_reading
+from sitl.rotation import euler_to_quat, ned_to_frd, quat_rotate_inverse
+from sitl.sensor_errors import bias_and_white
+from sitl.sensors import BaroReading, ImuReading, MagReading, SensorConfig, SensorSuite, Truth
+
+
+def test_block_continues_the_stream():
+    r = RunRandom(5).normal_stream("imu")
+    ref = [r() for _ in range(3 * BLOCK_SIZE)]
+    s = RunRandom(5).normal_stream("imu")
+    got = [s() for _ in range(10)]
+    got += s.block(BLOCK_SIZE).tolist()  # across the buffer's end
+    got += s.take(7)
+    got += s.block(5).tolist()  # inside a fresh block
+    got += [s() for _ in range(3 * BLOCK_SIZE - len(got))]
+    assert got == ref
+
+
+@pytest.mark.parametrize("walk", [(1e-3, 2e-3), (0.0, 0.0)])  # zero walk: signed zeros kept too
+def test_bias_and_white_is_the_per_sample_walk(walk):
+    white = (0.5, 0.25, 0.125)
+    ref_stream = RunRandom(9).normal_stream("mag")
+    bias = [0.0, 0.0]
+    expected = []
+    for _ in range(50):  # the per-sample code: white draws, then the walk's, bias updated after use
+        w = [s * ref_stream() for s in white]
+        expected.append(repr(bias + w))
+        bias = [b + k * ref_stream() for b, k in zip(bias, walk)]
+    rows = bias_and_white(RunRandom(9).normal_stream("mag"), white, walk, block=7)  # several refills
+    assert [repr(next(rows)) for _ in range(50)] == expected
+
+
+def test_fast_constructors_build_the_records():
+    a = imu_reading(4000, (1.0, 2.0, 3.0), None, 15.0)
+    assert type(a) is ImuReading and a == ImuReading(4000, (1.0, 2.0, 3.0), None, 15.0)
+    assert baro_reading(1, 2.0, 3.0, 4.0) == BaroReading(1, 2.0, 3.0, 4.0)
+    assert mag_reading(1, (1e-6, 0.0, 2e-6)) == MagReading(1, (1e-6, 0.0, 2e-6))
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        a.t_us = 0  # type: ignore[misc]
+
+
+def test_ned_to_frd_is_quat_rotate_inverse():
+    rng = np.random.default_rng(3)
+    for _ in range(200):
+        q = euler_to_quat(*(rng.uniform(-math.pi, math.pi, 3)))
+        v = tuple(rng.normal(size=3))
+        assert ned_to_frd(q, v) == quat_rotate_inverse(q, v)
+
+
+def test_sample_state_gives_the_readings_of_sample():
+    """Three suites of one seed on a tumbling, climbing truth: sample(Truth), sample_state(tuple)
+    and sample_state(numpy array) give the same readings, bit for bit, all of Python floats."""
+    suites = [SensorSuite(SensorConfig(), Home(), MagneticField(), RunRandom(4), 1000) for _ in range(3)]
+    got: list[list[str]] = [[], [], []]
+    for t in range(0, 3_000_000, 1000):
+        s = t * 1e-6
+        x = (s, -s, -5.0 - s, 1.0, -1.0, -1.0, *euler_to_quat(0.3 * s, -0.2 * s, 2.0 * s), 0.3, -0.2, 2.0)
+        sf = (0.1 * s, 0.0, -9.8)
+        truth = Truth(t, x[0:3], x[3:6], x[6:10], x[10:13], sf)  # type: ignore[arg-type]
+        if t == 1_500_000:
+            for suite in suites:
+                suite.set_fault("gyro", "stuck")
+        for i, suite in enumerate(suites):
+            if t < suite.next_due_us:
+                continue
+            if i == 0:
+                out = suite.sample(t, lambda truth=truth: truth)
+            elif i == 1:
+                out = suite.sample_state(t, x, lambda sf=sf: sf)
+            else:  # rotor speeds follow the rigid state, as in dynamics.py's layout
+                out = suite.sample_state(t, np.array([*x, 500.0, 500.0, 500.0, 500.0]), lambda sf=sf: np.array(sf))
+            got[i] += [repr(r) for r in out]
+    assert len(got[0]) > 1000 and "np.float64" not in "".join(got[2])
+    assert got[1] == got[0] and got[2] == got[0]
