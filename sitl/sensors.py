@@ -9,6 +9,9 @@ delivered latency_s later. Each sensor draws from one NormalStream named after i
 ("imu", "mag", "baro", "gps") in a fixed order, so its noise depends only on the seed
 and its sample index: faults do not change the noise that follows them.
 
+The records (ImuReading, MagReading, ...) are defined in readings.py and importable from here;
+how a sample is kept cheap without changing a value is in docs/speed.md §5.
+
 ESC telemetry (EscReading, 50 Hz by default) reports each rotor's speed in rad/s, as a real
 ESC's RPM telemetry does (PX4's esc_status), from a source the owner of the vehicle attaches
 (SensorSuite.attach_esc; Simulation.attach does it for the firmware it attaches); it is noise-free and draws
