@@ -14,7 +14,7 @@ from __future__ import annotations
 import logging
 import select
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from typing import Any
 
 log = logging.getLogger(__name__)
@@ -41,9 +41,13 @@ class Pacer:
         assert self.speed is not None, "deadline() of an unpaced clock"
         return self._origin_wall + (sim_t_us - self._origin_sim_us) * 1e-6 / self.speed
 
-    def wait_until(self, sim_t_us: int, sockets: Sequence[Any] = ()) -> list[Any]:
+    def wait_until(
+        self, sim_t_us: int, sockets: Sequence[Any] = (), poll: Callable[[float], list[Any]] | None = None
+    ) -> list[Any]:
         """Block until sim_t_us is due, returning early with the sockets that are readable.
 
+        `poll(timeout_s)`, if given, waits instead of a select() on `sockets` and returns the
+        readable ones (sitl.loop's selector: its cost does not grow with the number of sockets).
         Returns an empty list (false) once the tick is due. With no speed limit it never waits.
         """
         if self.speed is None:
@@ -62,7 +66,11 @@ class Pacer:
                         self.warned = True
                     self._origin_wall, self._origin_sim_us = now, sim_t_us  # fall behind, do not burst
                 return []
-            if sockets:
+            if poll is not None:
+                readable = poll(wait)
+                if readable:
+                    return readable
+            elif sockets:
                 readable, _, _ = select.select(sockets, [], [], wait)
                 if readable:
                     return readable

@@ -24,13 +24,14 @@ Nothing here speaks a protocol: sockets are only file objects to select on.
 
 from __future__ import annotations
 
-import select
+import selectors
+import time
 from collections.abc import Callable, Sequence
 from typing import Any, Protocol
 
 from .clock import Pacer
 
-IDLE_POLL_S = 0.05  # no part is due: how long one select waits before the stop flag is looked at again
+IDLE_POLL_S = 0.05  # no part is due: how long one wait lasts before the stop flag is looked at again
 
 
 class Part(Protocol):
@@ -74,10 +75,48 @@ def _next(parts: Sequence[Part]) -> tuple[Part, int] | None:
     return best
 
 
+class _Poller:
+    """Every part's sockets in one OS selector (epoll on Linux), registered once each time the set
+    changes: a wait then costs the same for 2 sockets or 400, where select() over 400 sockets takes
+    about 170 us per call on a 2-core VM, twice per tick (docs/speed.md §6)."""
+
+    def __init__(self) -> None:
+        self._selector: selectors.BaseSelector | None = None
+
+    def update(self, sockets: Sequence[Any]) -> None:
+        """A new set: a new selector (closed sockets and reused descriptors need no bookkeeping)."""
+        self.close()
+        if sockets:
+            self._selector = selectors.DefaultSelector()
+            for s in sockets:
+                self._selector.register(s, selectors.EVENT_READ)
+
+    def poll(self, timeout_s: float) -> list[Any]:
+        """The readable sockets, waiting at most timeout_s (0: just look)."""
+        if self._selector is None:
+            if timeout_s > 0:
+                time.sleep(timeout_s)
+            return []
+        return [key.fileobj for key, _ in self._selector.select(timeout_s)]
+
+    def close(self) -> None:
+        if self._selector is not None:
+            self._selector.close()
+            self._selector = None
+
+
 def run_loop(
     parts: Sequence[Part], should_stop: Callable[[], bool] = lambda: False, idle_poll_s: float = IDLE_POLL_S
 ) -> None:
     """Drive `parts` until should_stop() or every part is finished (see the module docstring)."""
+    poller = _Poller()
+    try:
+        _drive(parts, should_stop, idle_poll_s, poller)
+    finally:
+        poller.close()
+
+
+def _drive(parts: Sequence[Part], should_stop: Callable[[], bool], idle_poll_s: float, poller: _Poller) -> None:
     owner: dict[Any, Part] = {}
     known: list[Sequence[Any]] = []
     sockets: list[Any] = []
@@ -96,21 +135,22 @@ def run_loop(
             known = current
             owner = {s: p for p, socks in zip(parts, current) for s in socks}
             sockets = list(owner)
+            poller.update(sockets)
         if all(p.finished for p in parts):
             return
         chosen = _next(parts)
         if chosen is None:  # every part waits for input
-            readable = select.select(sockets, [], [], idle_poll_s)[0]
+            readable = poller.poll(idle_poll_s)
             if readable:
                 dispatch(readable)
             continue
         first, t = chosen
-        readable = first.pacer.wait_until(t, sockets)
+        readable = first.pacer.wait_until(t, poll=poller.poll)
         if readable:  # input before t is due: it may change what is due first
             dispatch(readable)
             continue
         if sockets:
-            readable = select.select(sockets, [], [], 0)[0]  # what came during the last pass
+            readable = poller.poll(0)  # what came during the last pass
             if readable:
                 dispatch(readable)
         clock = first.pacer

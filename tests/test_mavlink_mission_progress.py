@@ -122,7 +122,8 @@ def test_mission_current_state_follows_mode_and_events(bench):
     reached = [m for m, _ in out if m.get_type() == "MISSION_ITEM_REACHED"]
     assert [m.seq for m in reached] == [0]
     assert [m.seq for m, _ in out if m.get_type() == "MISSION_CURRENT"] == [1]
-    ap.mode = Mode.AUTO_LOITER  # paused in Hold
+    ap.mode = Mode.AUTO_LOITER  # paused in Hold (the commander says so with an event)
+    svc.on_event(ModeChanged(ap.mode), bench.t_us)
     bench.tick(0.01)
     (m,) = bench.sent("MISSION_CURRENT")
     assert (m.seq, m.mission_state, m.mission_mode) == (1, M.MISSION_STATE_PAUSED, 2)

@@ -14,6 +14,7 @@ import errno
 import logging
 import socket
 import time
+from collections.abc import Sequence
 
 log = logging.getLogger(__name__)
 PEER_TIMEOUT_S = 10.0  # as MAVSDK's remote expiry
@@ -100,9 +101,14 @@ class UdpLink:
 
     def send(self, data: bytes, to: tuple[str, int] | None = None) -> None:
         """To one peer, or to every peer of this link."""
-        for addr in [to] if to is not None else self.peers():
+        self.send_to(data, (to,) if to is not None else self.peers())
+
+    def send_to(self, data: bytes, peers: Sequence[tuple[str, int]]) -> None:
+        """To each of `peers` (a list from peers(), taken once for many datagrams)."""
+        sendto = self.sock.sendto
+        for addr in peers:
             try:
-                self.sock.sendto(data, addr)
+                sendto(data, addr)
             except (BlockingIOError, ConnectionRefusedError):
                 pass  # nobody listening yet, or a full buffer: UDP may drop
             except OSError as e:

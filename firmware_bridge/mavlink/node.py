@@ -77,6 +77,8 @@ class VehicleNode:
             for name, handler in service.handlers.items():
                 self.handlers.setdefault(name, []).append(handler)
         self.handlers.setdefault("SETUP_SIGNING", []).append(self.signing.on_setup_signing)
+        # the services whose tick does something (a service with `periodic = False` is left out)
+        self._tickers = [s for s in self.services if getattr(s, "periodic", True)]
         self._decoders = {id(link): self._decoder() for link in links}
         self._peer_link: dict[Peer, UdpLink] = {}
         self._tlog = Tlog(tlog) if tlog is not None else None
@@ -168,16 +170,27 @@ class VehicleNode:
                     service.on_event(event, t_us)
                 except Exception:
                     log.exception("event %s failed in %s", event, type(service).__name__)
-        for service in self.services:
+        for service in self._tickers:
             try:
                 service.tick(t_us)
             except Exception:
                 log.exception("%s.tick failed", type(service).__name__)
-        self.flush()
+        if self.ctx.outbox:
+            self.flush()
 
     def flush(self) -> None:
+        """Pack each message of the outbox once and send the same bytes to every peer it goes to.
+
+        With no peer on any link and no tlog nobody would see them: they are dropped unpacked
+        (docs/speed.md §6). The builders have run, so what they remember is as if sent."""
         ctx = self.ctx
-        outbox, ctx.outbox = ctx.outbox, []
+        outbox = ctx.outbox
+        if not outbox:
+            return
+        ctx.outbox = []
+        broadcast = [(link, link.peers()) for link in self.links]  # each link's peers, once per flush
+        if self._tlog is None and not any(peers for _, peers in broadcast):
+            return
         for msg, to in outbox:
             try:
                 frame = msg.pack(ctx.mav)
@@ -188,12 +201,13 @@ class VehicleNode:
                     self._pack_logged_at = now
                     log.exception("could not pack %s (%d messages unsent so far)", msg.get_type(), self.pack_errors)
                 continue
-            self._log(frame)
+            if self._tlog is not None:
+                self._tlog.write(frame)
             if self._v1_peers:  # someone speaks MAVLink 1: per peer (else pack once for all)
                 self._send_by_version(msg, frame, to)
             elif to is None:
-                for link in self.links:
-                    link.send(frame)
+                for link, peers in broadcast:
+                    link.send_to(frame, peers)
             else:
                 peer_link = self._peer_link.get(to)
                 if peer_link is not None:

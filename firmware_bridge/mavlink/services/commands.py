@@ -154,6 +154,8 @@ class CommandService:
         self._after_ack: Callable[[], None] | None = None
 
     # ------------------------------------------------------------------ service interface
+    periodic = False  # tick does nothing: the node leaves it out of its tick (context.Service)
+
     def tick(self, t_us: int) -> None:
         """Nothing periodic: every answer goes out from its handler."""
 

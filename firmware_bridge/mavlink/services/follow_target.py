@@ -59,6 +59,8 @@ class FollowTargetService:
             return
         self.ctx.autopilot.follow_target(fix)
 
+    periodic = False  # tick does nothing: the node leaves it out of its tick (context.Service)
+
     def tick(self, t_us: int) -> None:
         pass
 

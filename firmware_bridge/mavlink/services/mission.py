@@ -180,6 +180,7 @@ class MissionService:
         self._last_reached = -1
         self._reached_repeats = REACHED_REPEATS
         self._current_key: tuple[int, ...] | None = None
+        self._stale = True  # an event came since MISSION_CURRENT's state was last worked out
         self._periodic_us: int | None = None
         self._text_id = 0
 
@@ -195,6 +196,7 @@ class MissionService:
             log.exception("mission service tick failed")
 
     def on_event(self, event: Event, t_us: int) -> None:
+        self._stale = True
         try:
             self._on_event(event, t_us)
         except Exception:
@@ -492,7 +494,7 @@ class MissionService:
                 self._ack(up.partner, OPERATION_CANCELLED, up.mission_type)
             elif t_us - up.last_sent_us > RETRY_US:
                 self._request(up, t_us)
-        for p, dl in list(self._downloads.items()):
+        for p, dl in list(self._downloads.items()) if self._downloads else ():
             if t_us - dl.last_recv_us > TIMEOUT_US:
                 del self._downloads[p]
                 if not dl.all_sent:
@@ -504,8 +506,8 @@ class MissionService:
             if self._last_reached >= 0 and self._reached_repeats < REACHED_REPEATS and self._total() > 0:
                 self._reached_repeats += 1
                 self.ctx.send(self._mav.mission_item_reached_encode(self._last_reached & 0xFFFF))
-        else:
-            self._send_current()
+        elif self._stale or self.ctx.autopilot.mission_items(MISSION) is not self._mission_ref:
+            self._send_current()  # only then can the state have changed (mode changes come as events)
 
     def _total(self) -> int:
         return len(self.ctx.autopilot.mission_items(MISSION))
@@ -535,6 +537,7 @@ class MissionService:
         return (STATE_PAUSED if self._started else STATE_NOT_STARTED), mode
 
     def _send_current(self, force: bool = False) -> None:
+        self._stale = False
         state, mode = self._state()
         total = self._total()
         key = (self._current_seq(), total if total else NO_MISSION_TOTAL, state, mode)

@@ -153,6 +153,8 @@ class ParamService:
 
     # --- Service protocol ---------------------------------------------------------------------
     def tick(self, t_us: int) -> None:
+        if not self._changed and not self._streams:
+            return  # nothing to send (the common tick)
         try:
             self._send_changed()
             for peer, stream in list(self._streams.items()):

@@ -219,14 +219,20 @@ class TelemetryService:
         if t_us < self._next_due:
             return
         send = self.ctx.send
+        next_due = 1 << 62
         for s in self._order:
             due = s.due
-            if due is not None and due <= t_us:
+            if due is None:
+                continue
+            if due <= t_us:
                 msg = self._build(s.build, t_us, False)
                 if msg is not None:
                     send(msg, None)
                 s.advance(t_us)
-        self._next_due = self._earliest()
+                due = s.due
+            if due is not None and due < next_due:
+                next_due = due
+        self._next_due = next_due  # as _earliest(), worked out in the same pass
 
     def on_event(self, event: Event, t_us: int) -> None:
         handler = self._events.get(type(event))
