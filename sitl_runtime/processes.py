@@ -4,6 +4,11 @@ PX4 SITL runs one px4 process per vehicle; one Python process is one core. Each 
 its own vehicles against the wall clock, so they stay together in simulated time. As fast as
 possible, all stay in one process, on one clock. The parent forwards SIGINT/SIGTERM and stops
 the others when one fails.
+
+How many processes (process_count, docs/speed.md §6): by measured cost. A calibration vehicle
+(sitl_runtime.calibrate: the run's airframe and options, on ephemeral ports, sending to a sink)
+flies a second of simulated time as fast as possible, and its CPU time per simulated second
+says how many vehicles one core carries at the speed factor, planned at PROCESS_LOAD of a core.
 """
 
 from __future__ import annotations
@@ -21,23 +26,48 @@ from typing import TypeVar
 from .options import RunOptions
 
 log = logging.getLogger("sitl.run")
-VEHICLES_PER_PROCESS = 16  # at 1x (fewer at a higher speed factor): each costs a few % of a core
+# the share of a core one process is planned at: the calibration vehicle idles on the ground, a
+# flying one costs up to about 1.5 times as much, and a pacer needs slack to make up for stalls
+PROCESS_LOAD = 0.6
 
 S = TypeVar("S")  # what fly's setup argument is; run_in_processes hands it on
 # fly(opts, indices, setup, header): fly vehicles `indices` in this process until stopped
 Fly = Callable[[RunOptions, Sequence[int], S, bool], None]
+# measure(opts): CPU seconds one vehicle of opts costs per simulated second (sitl_runtime.calibrate)
+Measure = Callable[[RunOptions], float]
 
 
-def process_count(opts: RunOptions) -> int:
-    """opts.processes, or: one process as fast as possible (one clock) or for one vehicle; else
-    enough for VEHICLES_PER_PROCESS vehicles at 1x each (fewer at a higher speed), at most one per core."""
+def processes_needed(instances: int, speed: float, cpu_s_per_sim_s: float, cores: int) -> int:
+    """Processes for `instances` vehicles at `speed` when each costs cpu_s_per_sim_s CPU seconds
+    per simulated second: enough to keep each at PROCESS_LOAD of a core, at most one per core."""
+    load = instances * speed * cpu_s_per_sim_s  # cores the whole fleet needs
+    need = math.ceil(load / PROCESS_LOAD) if load > 0 else 1
+    return max(1, min(cores, instances, need))
+
+
+def process_count(opts: RunOptions, measure: Measure | None = None) -> int:
+    """opts.processes, or: one process as fast as possible (one clock) or for one vehicle; else as
+    many as the measured cost of a vehicle needs at opts.speed (processes_needed), at most one per
+    core. measure: the cost of one vehicle (default: sitl_runtime.calibrate.vehicle_cost)."""
     n = opts.instances
     if opts.processes:
         return max(1, min(opts.processes, n))
-    if opts.speed is None or n == 1:
+    cores = os.cpu_count() or 1
+    if opts.speed is None or n == 1 or cores == 1:
         return 1
-    need = math.ceil(n * max(opts.speed, 1.0) / VEHICLES_PER_PROCESS)
-    return max(1, min(os.cpu_count() or 1, n, need))
+    if measure is None:
+        from .calibrate import vehicle_cost as measure
+    cost = measure(opts)
+    k = processes_needed(n, opts.speed, cost, cores)
+    log.info(
+        "one vehicle costs %.2f %% of a core per simulated second (measured): %d vehicles at %s in %d process%s",
+        cost * 100.0,
+        n,
+        speed_text(opts.speed),
+        k,
+        "es" if k > 1 else "",
+    )
+    return k
 
 
 def speed_text(speed: float | None) -> str:
