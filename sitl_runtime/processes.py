@@ -56,7 +56,9 @@ def process_count(opts: RunOptions, measure: Measure | None = None) -> int:
     if opts.speed is None or n == 1 or cores == 1:
         return 1
     if measure is None:
-        from .calibrate import vehicle_cost as measure
+        from .calibrate import vehicle_cost
+
+        measure = vehicle_cost
     cost = measure(opts)
     k = processes_needed(n, opts.speed, cost, cores)
     log.info(
