@@ -11,8 +11,10 @@ touches 14540/14550 and the clients here do not share its interpreter:
     DEFAULT_RATES_HZ, in simulated time, at 1x and 10x;
 (c) the highest speed factor at which a MAVSDK (libcmavsdk) takeoff, mission and
     landing still passes;
-(d) CPU per vehicle at 1x with 1, 10 and 50 instances (process-tree CPU time from
-    /proc over a fixed wall interval), and whether the loop kept real time.
+(d) CPU per vehicle at 1x with 1, 50, 100 and 200 instances (process-tree CPU time from
+    /proc over a fixed wall interval, processes as `sitl run` picks them: sitl_runtime.processes),
+    whether the loop kept real time, and its tick lateness p99; the most vehicles at 1x is the
+    figure, 200 on 2 cores the target (docs/speed.md §8).
 
 Alongside (a), (b) and (d) a bare select() loop in another process, doing nothing at the
 same tick rate, measures how late the machine itself wakes a process in the same window
@@ -41,7 +43,7 @@ MSG_AUTOPILOT_VERSION = 148
 TARGET_COMMAND_P99_MS = 5.0
 TARGET_LATENESS_P99_MS = 1.0
 TARGET_RATE_ERROR_PCT = 2.0
-TARGET_INSTANCES = 50
+TARGET_INSTANCES = 200  # MAVLink vehicles at 1x real time on a 2-core machine (issue 16)
 KEPT_REAL_TIME = 0.99  # simulated / wall time over a run at 1x that counts as real time
 
 
@@ -499,12 +501,12 @@ def print_cpu(counts: tuple[int, ...], seconds: float) -> list[dict]:
             f"max {r['floor']['max_ms']:.1f} ms)"
         )
         results.append(r)
-    big = [r for r in results if r["instances"] >= TARGET_INSTANCES]
-    if big:
-        print(
-            f"  target {TARGET_INSTANCES} vehicles at real time (simulated/wall >= {KEPT_REAL_TIME:g}): "
-            f"{'met' if big[-1]['kept'] else 'NOT met'}"
-        )
+    kept = [r["instances"] for r in results if r["kept"]]
+    print(
+        f"  vehicles at 1x: {max(kept) if kept else 0} (the most that kept real time of those tried); target "
+        f"{TARGET_INSTANCES} vehicles at 1x on 2 cores (simulated/wall >= {KEPT_REAL_TIME:g}, tick lateness p99 "
+        f"reported, not a condition): {'met' if any(n >= TARGET_INSTANCES for n in kept) else 'NOT met'}"
+    )
     return results
 
 
@@ -513,7 +515,7 @@ def print_link(
     commands: int = 500,
     stream_s: float = 10.0,
     speeds: tuple = (5.0, 10.0, 20.0, 40.0, None),
-    instances: tuple[int, ...] = (1, 10, 50),
+    instances: tuple[int, ...] = (1, 50, 100, 200),
     cpu_s: float = 10.0,
     flight_wall_s: float = 90.0,
 ) -> None:

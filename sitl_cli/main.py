@@ -192,7 +192,7 @@ def build_parser() -> argparse.ArgumentParser:
         "sets MAV_SIGN_CFG to 1 unless a saved value says otherwise (docs/signing.md)",
     )
     bench = sub.add_parser("bench", help="print performance figures")
-    bench.add_argument("what", choices=["physics", "flight", "link", "scenarios", "campaign", "abuse"])
+    bench.add_argument("what", choices=["physics", "flight", "link", "mavsdk", "scenarios", "campaign", "abuse"])
     bench.add_argument("abuse", nargs="?", choices=["fuzz", "flood", "soak"], help="abuse: which (docs/abuse.md)")
     bench.add_argument(
         "--seconds",
@@ -220,10 +220,11 @@ def build_parser() -> argparse.ArgumentParser:
     bench.add_argument(
         "--cpu-instances",
         type=_items(int),
-        default="1,10,50",
+        default="1,50,100,200",
         help="link: vehicle counts for CPU at 1x, comma-separated ('' to skip)",
     )
     bench.add_argument("--cpu-seconds", type=float, default=10.0, help="link: wall seconds of CPU measured per count")
+    bench.add_argument("--mavsdk-runs", type=int, default=3, help="mavsdk: flights of the script (the best counts)")
     bench.add_argument(
         "--scenario-jobs",
         type=_items(int),
@@ -321,6 +322,10 @@ def main(argv: list[str] | None = None) -> int:
                 cpu_s=args.cpu_seconds,
                 flight_wall_s=args.flight_wall,
             )
+        elif args.command == "bench" and args.what == "mavsdk":
+            from .bench_mavsdk import print_mavsdk
+
+            print_mavsdk(runs=args.mavsdk_runs)
         elif args.command == "airframe":
             from .airframe_cli import airframe_cli
 
