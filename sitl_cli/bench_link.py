@@ -446,17 +446,18 @@ def _mavsdk_version() -> str:
 def bench_cpu(
     instances: int, seconds: float = 10.0, settle_s: float | None = None, processes: int | None = None
 ) -> dict:
-    """CPU time of the vehicle process tree over `seconds` of wall time at 1x, all links
-    sending to a sink socket (never read: the kernel drops what does not fit), after
-    settle_s (default min(3 s, seconds)) of running; processes as `sitl run --processes`
-    (default: as it decides)."""
+    """CPU time of the vehicle process tree over `seconds` of wall time at 1x, after settle_s
+    (default min(3 s, seconds)) of running; processes as `sitl run --processes` (default: as it
+    decides). As a fleet's run: every ground-station link sends to one socket that listens (a
+    ground station for all, never read: the kernel drops what does not fit), every API link to a
+    closed port (no MAVSDK on most of them), which then gets HEARTBEATs only (docs/speed.md §6)."""
     settle_s = min(3.0, seconds) if settle_s is None else settle_s
     sink = udp_socket()
     try:
         addr = list(sink.getsockname())
-        child = spawn(
-            {"speed": 1.0, "instances": instances, "gcs": addr, "api": addr, "skip_s": settle_s, "processes": processes}
-        )
+        closed = ["127.0.0.1", free_udp_port()]
+        config = {"speed": 1.0, "instances": instances, "gcs": addr, "api": closed, "skip_s": settle_s}
+        child = spawn({**config, "processes": processes})
         try:
             time.sleep(settle_s)
             c0, w0 = proc_tree_cpu_s(child.proc.pid), time.monotonic()
@@ -485,7 +486,10 @@ def bench_cpu(
 
 
 def print_cpu(counts: tuple[int, ...], seconds: float) -> list[dict]:
-    print(f"CPU at 1x real time, {seconds:g} s wall per count, telemetry to a UDP sink ({os.cpu_count()} cores):")
+    print(
+        f"CPU at 1x real time, {seconds:g} s wall per count, ground-station links to a listening socket, "
+        f"API links to a closed port ({os.cpu_count()} cores):"
+    )
     results = []
     for n in counts:
         r = bench_cpu(n, seconds)

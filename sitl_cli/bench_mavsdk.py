@@ -3,10 +3,11 @@ Prints figures and the target, never asserts on time (docs/speed.md §8).
 
 The vehicle is a `sitl run --speed max` child process (the command line itself) on free ports:
 every bind port ephemeral, its API link sending to the port MAVSDK (the native `mavsdk` package,
-docs/mavsdk.md) listens on, its ground-station link to a socket of this process that is never
-read. The script is the one PX4's SIH flew for the issue's figure: take off to 5 m, go to a point
-30 m away at 8 m, upload and fly a 4-corner square at 8 m/s, return to launch and land, until
-disarmed. Each stage is timed in wall time and in simulated time (HIGHRES_IMU's time_usec as
+docs/mavsdk.md) listens on, its ground-station link to a free port nobody listens on (as
+14550 with no QGroundControl: it gets HEARTBEATs only, docs/speed.md §6). The script is the
+takeoff-goto-mission-RTL flight of tests/test_e2e_mavsdk.py without its checks: take off to 5 m,
+go to a point 30 m away at 8 m, upload and fly a 4-corner square at 8 m/s, return to launch and
+land, until disarmed. Each stage is timed in wall time and in simulated time (HIGHRES_IMU's time_usec as
 MAVSDK's telemetry.imu() reports it), so what limits the total shows: the vehicle's speed, or
 waits on the wall clock (start-up, discovery, round trips of the mission upload).
 
@@ -188,49 +189,48 @@ def fly_once(wall_limit_s: float = 120.0) -> FlightResult:
     result = FlightResult()
     api_port = _free_udp_port()
     log = Path(os.environ.get("TMPDIR", "/tmp")) / f"sitl-bench-mavsdk-{os.getpid()}.log"
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as gcs_sink:  # never read
-        gcs_sink.bind(("127.0.0.1", 0))
-        sdk = Mavsdk(Configuration.create_with_component_type(ComponentType.GROUND_STATION))
-        script: _Script | None = None
-        t0 = time.monotonic()
-        sdk.add_any_connection(f"udpin://127.0.0.1:{api_port}")  # listening before the vehicle speaks
-        proc = _spawn(api_port, gcs_sink.getsockname()[1], log)
-        deadline = t0 + wall_limit_s
+    gcs_port = _free_udp_port()  # closed: no ground station
+    sdk = Mavsdk(Configuration.create_with_component_type(ComponentType.GROUND_STATION))
+    script: _Script | None = None
+    t0 = time.monotonic()
+    sdk.add_any_connection(f"udpin://127.0.0.1:{api_port}")  # listening before the vehicle speaks
+    proc = _spawn(api_port, gcs_port, log)
+    deadline = t0 + wall_limit_s
+    try:
+        system = None
+        while system is None:
+            if proc.poll() is not None:
+                raise RuntimeError(f"sitl run exited with {proc.returncode}")
+            if time.monotonic() > deadline:
+                raise TimeoutError("connect")
+            system = sdk.first_autopilot(0.05)
+        connected = time.monotonic()
+        result.start_s = connected - t0
+        script = _Script(system, result, lambda: deadline)
+        result.stages.append(Stage("start sitl run, discover the autopilot", result.start_s, math.nan))
+        script.fly()
+        done = time.monotonic()
+        result.passed = True
+        result.script_s = done - connected
+        result.total_s = done - t0
+        result.sim_s = script._sim_s() - script.first_sim_s
+        result.vehicle_cpu_s = proc_tree_cpu_s(proc.pid)
+    except Exception as e:  # a refused command, a timeout: the attempt fails, the bench goes on
+        result.error = f"{type(e).__name__}: {e}"
+        tail = log.read_text(errors="replace").splitlines()[-5:] if log.exists() else []
+        result.error += "".join(f"\n    sitl run: {line}" for line in tail)
+    finally:
+        if script is not None:
+            script.destroy()
+        sdk.destroy()
+        if proc.poll() is None:
+            proc.send_signal(signal.SIGTERM)
         try:
-            system = None
-            while system is None:
-                if proc.poll() is not None:
-                    raise RuntimeError(f"sitl run exited with {proc.returncode}")
-                if time.monotonic() > deadline:
-                    raise TimeoutError("connect")
-                system = sdk.first_autopilot(0.05)
-            connected = time.monotonic()
-            result.start_s = connected - t0
-            script = _Script(system, result, lambda: deadline)
-            result.stages.append(Stage("start sitl run, discover the autopilot", result.start_s, math.nan))
-            script.fly()
-            done = time.monotonic()
-            result.passed = True
-            result.script_s = done - connected
-            result.total_s = done - t0
-            result.sim_s = script._sim_s() - script.first_sim_s
-            result.vehicle_cpu_s = proc_tree_cpu_s(proc.pid)
-        except Exception as e:  # a refused command, a timeout: the attempt fails, the bench goes on
-            result.error = f"{type(e).__name__}: {e}"
-            tail = log.read_text(errors="replace").splitlines()[-5:] if log.exists() else []
-            result.error += "".join(f"\n    sitl run: {line}" for line in tail)
-        finally:
-            if script is not None:
-                script.destroy()
-            sdk.destroy()
-            if proc.poll() is None:
-                proc.send_signal(signal.SIGTERM)
-            try:
-                proc.wait(timeout=20.0)
-            except subprocess.TimeoutExpired:
-                proc.kill()
-                proc.wait()
-            log.unlink(missing_ok=True)
+            proc.wait(timeout=20.0)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait()
+        log.unlink(missing_ok=True)
     return result
 
 

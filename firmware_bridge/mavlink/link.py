@@ -6,6 +6,13 @@ there and learns the vehicle); it binds 14580+i for the API link and sends to 14
 (MAVSDK's udpin). A client that talks to us from another address is remembered and
 answered too, and forgotten after PEER_TIMEOUT_S of silence (the configured remote
 never is). Bytes only: the node does the MAVLink.
+
+Nobody listening (docs/speed.md §6): on Linux the socket asks for ICMP errors (IP_RECVERR), so a
+peer whose port is closed (ICMP port unreachable: on this machine, at once) is known as
+`refused`. live_peers() leaves it out, so the node sends it only its HEARTBEATs, each a probe:
+probe() forgets the refusals, and a closed port refuses again before the next tick, while a
+client that has bound the port meanwhile gets the full streams from then on. Hearing from a peer
+clears its refusal too.
 """
 
 from __future__ import annotations
@@ -13,6 +20,7 @@ from __future__ import annotations
 import errno
 import logging
 import socket
+import sys
 import time
 from collections.abc import Sequence
 
@@ -20,6 +28,9 @@ log = logging.getLogger(__name__)
 PEER_TIMEOUT_S = 10.0  # as MAVSDK's remote expiry
 PEER_RECHECK_S = 0.1  # the peer list is rebuilt at most this often (and whenever a new peer is heard)
 MAX_DATAGRAM = 65535
+# Linux's IP_RECVERR (not in Python's socket module): ICMP errors of sends are queued for the sender
+IP_RECVERR = getattr(socket, "IP_RECVERR", 11) if sys.platform.startswith("linux") else None
+MAX_ERRORS_DRAINED = 256  # ICMP errors read from the error queue per receive
 
 
 class PortInUse(OSError):
@@ -58,6 +69,14 @@ class UdpLink:
                 raise PortInUse(name, bind[0], bind[1]) from None
             raise
         self.local = self.sock.getsockname()
+        self._errors = False  # whether ICMP errors of our sends are queued for us (IP_RECVERR)
+        if IP_RECVERR is not None:
+            try:
+                self.sock.setsockopt(socket.IPPROTO_IP, IP_RECVERR, 1)
+                self._errors = True
+            except OSError:
+                pass
+        self.refused: set[tuple[str, int]] = set()  # peers whose port was closed at the last probe
         self._peers: dict[tuple[str, int], float] = {}  # learned peer -> last heard (monotonic s)
         self._peer_list: list[tuple[str, int]] | None = None  # peers() until _peer_list_until
         self._peer_list_until = 0.0
@@ -69,12 +88,14 @@ class UdpLink:
     def receive(self, limit: int | None = None) -> list[tuple[bytes, tuple[str, int]]]:
         """Every datagram waiting now, or the first `limit` of them (never blocks)."""
         out: list[tuple[bytes, tuple[str, int]]] = []
+        refused = False
         while limit is None or len(out) < limit:
             try:
                 data, addr = self.sock.recvfrom(MAX_DATAGRAM)
             except (BlockingIOError, InterruptedError):
                 break
-            except ConnectionRefusedError:  # an ICMP error for an earlier send: ignore
+            except ConnectionRefusedError:  # an ICMP error for an earlier send: which peer, below
+                refused = True
                 continue
             except OSError as e:
                 log.warning("%s: receive failed: %s", self.name, e)
@@ -82,8 +103,35 @@ class UdpLink:
             if addr not in self._peers:
                 self._peer_list = None
             self._peers[addr] = time.monotonic()
+            self.refused.discard(addr)
             out.append((data, addr))
+        if self._errors and (refused or not out):  # woken with no datagram: an error, most likely
+            self._drain_errors()
         return out
+
+    def _drain_errors(self) -> None:
+        """Note the peers the queued ICMP errors name (the address each failed send went to)."""
+        for _ in range(MAX_ERRORS_DRAINED):
+            try:
+                _, _, _, addr = self.sock.recvmsg(1, 512, socket.MSG_ERRQUEUE)
+            except (BlockingIOError, InterruptedError):
+                return
+            except OSError:
+                return
+            if isinstance(addr, tuple) and len(addr) >= 2:
+                self.refused.add((addr[0], addr[1]))
+
+    def live_peers(self) -> list[tuple[str, int]]:
+        """peers() but those whose port was closed at the last probe (do not modify)."""
+        peers = self.peers()
+        if not self.refused:
+            return peers
+        return [p for p in peers if p not in self.refused]
+
+    def probe(self) -> None:
+        """Forget the refusals: the datagram just sent to every peer finds out again."""
+        if self.refused:
+            self.refused.clear()
 
     def peers(self) -> list[tuple[str, int]]:
         """Every peer heard from within PEER_TIMEOUT_S, and the configured remote (do not modify)."""

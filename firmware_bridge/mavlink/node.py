@@ -181,17 +181,23 @@ class VehicleNode:
     def flush(self) -> None:
         """Pack each message of the outbox once and send the same bytes to every peer it goes to.
 
-        With no peer on any link and no tlog nobody would see them: they are dropped unpacked
-        (docs/speed.md §6). The builders have run, so what they remember is as if sent."""
+        A broadcast goes to each link's live peers: one whose port was closed at the last probe
+        gets only the HEARTBEATs, each a new probe (UdpLink.live_peers, docs/speed.md §6). With no
+        live peer on any link and no tlog, nobody would see a broadcast: it is dropped unpacked.
+        The builders have run, so what they remember is as if it had gone."""
         ctx = self.ctx
         outbox = ctx.outbox
         if not outbox:
             return
         ctx.outbox = []
-        broadcast = [(link, link.peers()) for link in self.links]  # each link's peers, once per flush
-        if self._tlog is None and not any(peers for _, peers in broadcast):
-            return
+        links = self.links
+        broadcast = [(link, link.live_peers()) for link in links]  # each link's peers, once per flush
+        quiet = self._tlog is None and not any(peers for _, peers in broadcast)
+        probed = False
         for msg, to in outbox:
+            heartbeat = msg.get_msgId() == mavlink.MAVLINK_MSG_ID_HEARTBEAT
+            if quiet and to is None and not (heartbeat and any(link.refused for link in links)):
+                continue
             try:
                 frame = msg.pack(ctx.mav)
             except Exception:  # a bug of ours; logged with its traceback at most every PACK_LOG_EVERY_S
@@ -205,6 +211,10 @@ class VehicleNode:
                 self._tlog.write(frame)
             if self._v1_peers:  # someone speaks MAVLink 1: per peer (else pack once for all)
                 self._send_by_version(msg, frame, to)
+            elif to is None and heartbeat:  # to every peer, refused or not: a probe
+                probed = True
+                for link in links:
+                    link.send_to(frame, link.peers())
             elif to is None:
                 for link, peers in broadcast:
                     link.send_to(frame, peers)
@@ -215,6 +225,9 @@ class VehicleNode:
                 else:
                     for link in self.links:
                         link.send(frame, to)
+        if probed:  # from the next flush on, a port still closed has said so again (ICMP comes at once)
+            for link in links:
+                link.probe()
 
     def _send_by_version(self, msg: Any, frame: bytes, to: Peer | None) -> None:
         """Send `frame` (MAVLink 2) to v2 peers and a MAVLink 1 packing of `msg` to v1 peers; a
