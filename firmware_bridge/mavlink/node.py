@@ -77,6 +77,8 @@ class VehicleNode:
             for name, handler in service.handlers.items():
                 self.handlers.setdefault(name, []).append(handler)
         self.handlers.setdefault("SETUP_SIGNING", []).append(self.signing.on_setup_signing)
+        # the services whose tick does something (a service with `periodic = False` is left out)
+        self._tickers = [s for s in self.services if getattr(s, "periodic", True)]
         self._decoders = {id(link): self._decoder() for link in links}
         self._peer_link: dict[Peer, UdpLink] = {}
         self._tlog = Tlog(tlog) if tlog is not None else None
@@ -168,17 +170,34 @@ class VehicleNode:
                     service.on_event(event, t_us)
                 except Exception:
                     log.exception("event %s failed in %s", event, type(service).__name__)
-        for service in self.services:
+        for service in self._tickers:
             try:
                 service.tick(t_us)
             except Exception:
                 log.exception("%s.tick failed", type(service).__name__)
-        self.flush()
+        if self.ctx.outbox:
+            self.flush()
 
     def flush(self) -> None:
+        """Pack each message of the outbox once and send the same bytes to every peer it goes to.
+
+        A broadcast goes to each link's live peers: one whose port was closed at the last probe
+        gets only the HEARTBEATs, each a new probe (UdpLink.live_peers, docs/speed.md §6). With no
+        live peer on any link and no tlog, nobody would see a broadcast: it is dropped unpacked.
+        The builders have run, so what they remember is as if it had gone."""
         ctx = self.ctx
-        outbox, ctx.outbox = ctx.outbox, []
+        outbox = ctx.outbox
+        if not outbox:
+            return
+        ctx.outbox = []
+        links = self.links
+        broadcast = [(link, link.live_peers()) for link in links]  # each link's peers, once per flush
+        quiet = self._tlog is None and not any(peers for _, peers in broadcast)
+        probed = False
         for msg, to in outbox:
+            heartbeat = msg.get_msgId() == mavlink.MAVLINK_MSG_ID_HEARTBEAT
+            if quiet and to is None and not (heartbeat and any(link.refused for link in links)):
+                continue
             try:
                 frame = msg.pack(ctx.mav)
             except Exception:  # a bug of ours; logged with its traceback at most every PACK_LOG_EVERY_S
@@ -188,12 +207,17 @@ class VehicleNode:
                     self._pack_logged_at = now
                     log.exception("could not pack %s (%d messages unsent so far)", msg.get_type(), self.pack_errors)
                 continue
-            self._log(frame)
+            if self._tlog is not None:
+                self._tlog.write(frame)
             if self._v1_peers:  # someone speaks MAVLink 1: per peer (else pack once for all)
                 self._send_by_version(msg, frame, to)
+            elif to is None and heartbeat:  # to every peer, refused or not: a probe
+                probed = True
+                for link in links:
+                    link.send_to(frame, link.peers())
             elif to is None:
-                for link in self.links:
-                    link.send(frame)
+                for link, peers in broadcast:
+                    link.send_to(frame, peers)
             else:
                 peer_link = self._peer_link.get(to)
                 if peer_link is not None:
@@ -201,6 +225,9 @@ class VehicleNode:
                 else:
                     for link in self.links:
                         link.send(frame, to)
+        if probed:  # from the next flush on, a port still closed has said so again (ICMP comes at once)
+            for link in links:
+                link.probe()
 
     def _send_by_version(self, msg: Any, frame: bytes, to: Peer | None) -> None:
         """Send `frame` (MAVLink 2) to v2 peers and a MAVLink 1 packing of `msg` to v1 peers; a
