@@ -72,7 +72,7 @@ class Simulation:
         self._control_period_us = ticks_per(control_rate_hz, self.physics_dt_us, "control rate") * self.physics_dt_us
         self.firmware = firmware
         vehicle = self.vehicle
-        self.sensors.attach_esc(lambda: vehicle.state.rotor_speeds)
+        self.sensors.attach_esc(lambda: vehicle.packed_state[13:])  # the rotor speeds, with no VehicleState built
         self._pending = []
         self._crashes_told = len(vehicle.crashes)
 
@@ -101,7 +101,11 @@ class Simulation:
     def _sample_and_control(self, t: int) -> list[Reading]:
         """What a tick at t does before its physics: the sensors due sample the state at t and,
         on a control tick, the firmware gets the readings since the last and sets the commands."""
-        readings = self.sensors.sample(t, self.truth) if t >= self.sensors.next_due_us else []
+        sensors = self.sensors
+        if t >= sensors.next_due_us:  # from the packed state: no Truth record built (docs/speed.md §5)
+            readings = sensors.sample_state(t, self.vehicle.packed_state, self.vehicle.specific_force_frd)
+        else:
+            readings = []
         fw = self.firmware
         if fw is not None:
             if readings:
