@@ -20,12 +20,14 @@ from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import TYPE_CHECKING, TypeVar
 
-from sitl import Airframe, SensorConfig, Simulation
+from sitl import Airframe, SensorConfig
 from sitl.airframe import presets
 from sitl.faults import Injection
 
 if TYPE_CHECKING:
     from _typeshed import DataclassInstance
+
+    from sitl import Simulation  # a type only here: importing it loads the compiled physics
 
 log = logging.getLogger(__name__)
 

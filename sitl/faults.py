@@ -13,9 +13,12 @@ import logging
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 from .airframe import MAX_ROTORS
-from .simulation import Simulation
+
+if TYPE_CHECKING:
+    from .simulation import Simulation  # a type only: importing it loads the compiled physics
 
 log = logging.getLogger(__name__)
 
