@@ -192,13 +192,13 @@ def build_parser() -> argparse.ArgumentParser:
         "sets MAV_SIGN_CFG to 1 unless a saved value says otherwise (docs/signing.md)",
     )
     bench = sub.add_parser("bench", help="print performance figures")
-    bench.add_argument("what", choices=["physics", "flight", "link", "scenarios", "campaign", "abuse"])
+    bench.add_argument("what", choices=["physics", "flight", "link", "scenarios", "campaign", "abuse", "px4"])
     bench.add_argument("abuse", nargs="?", choices=["fuzz", "flood", "soak"], help="abuse: which (docs/abuse.md)")
     bench.add_argument(
         "--seconds",
         type=float,
         default=None,
-        help="physics: simulated seconds (20); abuse flood: wall seconds at most (120)",
+        help="physics: simulated seconds (20); abuse flood: wall seconds at most (120); px4: hover seconds (20)",
     )
     bench.add_argument(
         "--airframe",
@@ -230,6 +230,10 @@ def build_parser() -> argparse.ArgumentParser:
         default="1,2",
         help="scenarios: job counts to fly the library with, comma-separated (default 1,2)",
     )
+    bench.add_argument(
+        "--px4-bin", default=None, metavar="FILE", help="px4: PX4's build/px4_sitl_*/bin/px4 (else $SITL_PX4_BIN)"
+    )
+    bench.add_argument("--px4-instance", type=int, default=0, metavar="N", help="px4: PX4's -i N (its ports + N)")
     from .bench_abuse_cli import add_arguments as add_abuse_arguments
 
     add_abuse_arguments(bench)
@@ -354,6 +358,10 @@ def main(argv: list[str] | None = None) -> int:
             from .bench_scenarios import print_scenarios
 
             print_scenarios(jobs=args.scenario_jobs)
+        elif args.command == "bench" and args.what == "px4":
+            from .bench_px4 import print_px4
+
+            return print_px4(args.px4_bin, args.airframe, args.px4_instance, args.seconds or 20.0)
         elif args.command == "bench" and args.what == "campaign":
             from .bench_campaign import print_campaign
 

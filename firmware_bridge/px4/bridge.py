@@ -90,6 +90,10 @@ class Px4Bridge:
         self.resets = 0
         self._done = False  # vehicle.duration_s reached: finished, closed
         self._sockets: tuple[Any, ...] = (self.listener,)
+        # speed None: once the steps run, advance() reads PX4 itself (one poll, one recv a step) and
+        # the loop sees no socket of ours, so it selects on nothing between steps (docs/speed.md §7)
+        self._reads_itself = vehicle.speed is None
+        self._poller: Any = None  # select.poll() on the connection and the listener, per connection
         # per connection (set by _connected)
         self.heartbeat_seen = False
         self._started = False  # the heartbeat wait is over: sensor steps run
@@ -151,7 +155,7 @@ class Px4Bridge:
                         self.index + 1,
                         HEARTBEAT_WAIT_S,
                     )
-                self._started = True
+                self._start()
             elif self._sent:
                 self._step()
             self._go_on()
@@ -203,6 +207,9 @@ class Px4Bridge:
             self._tlog, self._csv = Tlog(tlog_path), TruthCsv(csv_path, len(self.mapping))
         self.conn = Px4Connection(sock, addr, self.mav, self._tlog)
         self._sockets = (self.conn, self.listener)
+        self._poller = select.poll()
+        for fd in (self.conn.fileno(), self.listener.fileno()):
+            self._poller.register(fd, select.POLLIN)
         # its errors are told once per connection
         self.mapper = ActuatorMapper(self.mapping, airframe_ref(self.sim.vehicle.airframe))
         self._reset_world()
@@ -218,6 +225,7 @@ class Px4Bridge:
             if f is not None:
                 f.close()
         self._tlog = self._csv = None
+        self._poller = None
         self._sockets = (self.listener,) if not self._done else ()
 
     def _reset_world(self) -> None:
@@ -251,7 +259,8 @@ class Px4Bridge:
         (vehicle.duration_s reached), or send them."""
         if self.conn is None or self._done or not self._started and not self.heartbeat_seen or self._sent:
             return
-        self._started = True
+        if not self._started:
+            self._start()
         end_us = self.vehicle.end_us
         if end_us is not None and self.sim.t_us >= end_us:
             log.info(
@@ -262,30 +271,42 @@ class Px4Bridge:
             return
         self._send()
 
+    def _start(self) -> None:
+        """The heartbeat wait is over: the sensor steps run (and, at speed None, read PX4 themselves)."""
+        self._started = True
+        if self._reads_itself and self.conn is not None:
+            self._sockets = ()
+
     def _send(self) -> None:
-        """The messages of step t = sim.t_us: faults due, sensors sampled at t, HIL_* out."""
+        """The messages of step t = sim.t_us: faults due, sensors sampled at t, HIL_* out.
+
+        They go out in one write, in the order gazebo-classic sends them (HIL_SENSOR, HIL_GPS,
+        HIL_STATE_QUATERNION, HEARTBEAT), as the last thing before we wait for PX4's answer: the
+        write wakes PX4, which the kernel runs on our core as we go to sleep (docs/speed.md §7)."""
         sim, conn = self.sim, self.conn
         assert conn is not None
         t = sim.t_us
         self.schedule.apply_due(sim)
-        readings = self._carry + (sim.sensors.sample(t, sim.truth) if t >= sim.sensors.next_due_us else [])
+        truth = sim.truth()  # the state at t: the sensors' and HIL_STATE_QUATERNION's
+        sampled = sim.sensors.sample(t, lambda: truth) if t >= sim.sensors.next_due_us else []
+        readings = self._carry + sampled if self._carry else sampled
         self._carry = []
         bits = self.sensor_state.update(readings) | self._reset_bits
         self._reset_bits = 0
         self._sent_us = t
         self._sent = True
-        conn.send(hil_sensor(self.mav, t, self.sensor_state, bits))
+        conn.queue(hil_sensor(self.mav, t, self.sensor_state, bits))
         for r in readings:
             if isinstance(r, GpsReading):
-                conn.send(hil_gps(self.mav, r))
+                conn.queue(hil_gps(self.mav, r))
         if self._state_interval_us and t >= self._next_state_us:
             env = sim.environment
-            conn.send(hil_state_quaternion(self.mav, sim.truth(), env.home, sim.vehicle.wind_ned_m_s, env.gravity_m_s2))
+            conn.queue(hil_state_quaternion(self.mav, truth, env.home, sim.vehicle.wind_ned_m_s, env.gravity_m_s2))
             self._next_state_us = max(self._next_state_us + self._state_interval_us, t + 1)
         if t >= self._next_heartbeat_us:
-            conn.send(heartbeat(self.mav))
+            conn.queue(heartbeat(self.mav))
             self._next_heartbeat_us = t + HEARTBEAT_PERIOD_US
-        if conn.unsent_bytes:
+        if not conn.flush():
             conn.flush(wait_s=0.05)  # PX4 reads slower than we write: let it catch up (or PeerGone)
 
     def _step(self) -> None:
@@ -309,9 +330,11 @@ class Px4Bridge:
             )
             self._silenced = True
             self.commands = [math.nan] * len(self.mapping)
-        csv = self._csv
+        csv, step = self._csv, sim.step
+        commands: list[float] | None = self.commands  # held by sim after the first tick
         for _ in range(self._physics_per_step):
-            late = sim.step(self.commands)
+            late = step(commands)
+            commands = None
             if late:
                 self._carry.extend(late)
             if csv is not None:
@@ -320,12 +343,15 @@ class Px4Bridge:
         self._sent = False
 
     def _lockstep_wait(self, t: int) -> None:
-        """In lockstep (armed, or always with speed None): wait at most LOCKSTEP_WAIT_S for the answer to step t."""
+        """In lockstep (armed, or always with speed None): wait at most LOCKSTEP_WAIT_S for the answer
+        to step t. When the loop does not read our sockets (speed None), what came is taken in here
+        even when there is no need to wait."""
         conn, sim = self.conn, self.sim
         assert conn is not None
         if not self.lockstep or self._answered_us >= t or not (self.armed or self.vehicle.speed is None):
+            if self._reads_itself:
+                self._poll(0.0)
             return
-        waiting: list[Any] = [conn, self.listener]
         deadline = time.monotonic() + LOCKSTEP_WAIT_S
         while self._answered_us < t and self.conn is conn and self.sim is sim:
             remaining = deadline - time.monotonic()
@@ -338,9 +364,18 @@ class Px4Bridge:
                     LOCKSTEP_WAIT_S * 1e3,
                 )
                 return
-            self._take_in(select.select(waiting, [], [], remaining)[0])
+            self._poll(remaining)
 
     # ------------------------------------------------------------------ input
+    def _poll(self, timeout_s: float) -> None:
+        """Wait up to timeout_s for input on the connection or the listener and take it in."""
+        conn, poller = self.conn, self._poller
+        assert conn is not None and poller is not None
+        ready = poller.poll(timeout_s * 1e3)  # ms; any event (data, hang-up, error) is read
+        if ready:
+            fd = conn.fileno()
+            self._take_in([conn if f == fd else self.listener for f, _ in ready])
+
     def _take_in(self, readable: Sequence[Any]) -> None:
         """Handle what is readable: the connection first (its EOF is a disconnect), then a new one."""
         conn = self.conn

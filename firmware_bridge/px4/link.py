@@ -140,16 +140,36 @@ class Px4Connection:
             log.warning("ignored bad data from PX4 at %s:%d (%d so far): %s", *self.peer, self.rx_bad, reason)
 
     # ------------------------------------------------------------------ out
-    def send(self, msg: Any) -> None:
-        """Queue one message and write what the socket takes now. Raises PeerGone."""
+    def queue(self, msg: Any) -> None:
+        """Pack one message behind those queued; nothing is written until flush(). A step's
+        messages go out in one write: each write to a waiting PX4 wakes it (docs/speed.md §7)."""
         frame = msg.pack(self.mav)
         if self.tlog is not None:
             self.tlog.write(frame)
         self._out += frame
+
+    def send(self, msg: Any) -> None:
+        """Queue one message and write what the socket takes now. Raises PeerGone."""
+        self.queue(msg)
         self.flush()
 
     def flush(self, wait_s: float = 0.0) -> bool:
         """Write queued bytes, waiting up to wait_s for room; True when all are out. Raises PeerGone."""
+        out = self._out
+        if not out:
+            return True
+        try:  # the usual case: the socket takes all of it at once
+            n = self.sock.send(out)
+        except OSError:
+            n = 0  # full, interrupted or broken: the slow path below tries again and tells
+        if n == len(out):
+            out.clear()
+            self._stalled_since = None
+            return True
+        del out[:n]
+        return self._flush_slowly(wait_s)
+
+    def _flush_slowly(self, wait_s: float) -> bool:
         deadline = time.monotonic() + wait_s
         while self._out:
             try:
