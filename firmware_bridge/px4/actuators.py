@@ -56,33 +56,43 @@ class ActuatorMapper:
         if not mode & MAV_MODE_FLAG_SAFETY_ARMED:
             self._missing_since_us = None
             return [math.nan] * n
-        self._check(controls, t_us)
+        motors = [float(c) for c in controls[:n]]
+        self._check(controls, motors, t_us)
         cmd = [math.nan] * n
-        for k, i in enumerate(self.mapping):
-            u = float(controls[k])
+        for i, u in zip(self.mapping, motors):
             cmd[i] = u if u != u else (0.0 if u < 0.0 else 1.0 if u > 1.0 else u)
         return cmd
 
-    def _check(self, controls: Sequence[float], t_us: int) -> None:
+    def _check(self, controls: Sequence[float], motors: list[float], t_us: int) -> None:
+        """One pass over the motors and one C-level pass over the other outputs per message (PX4
+        sends 250 a second); the lists that name the culprits are built only for an error."""
         n = len(self.mapping)
-        extra = [k + 1 for k in range(n, len(controls)) if not abs(controls[k]) <= EXTRA_OUTPUT_EPS]
-        if extra:
+        rest = controls[n:]
+        if rest and not all(map(EXTRA_OUTPUT_EPS.__ge__, map(abs, rest))):  # NaN counts as driven
+            extra = [k + 1 for k in range(n, len(controls)) if not abs(controls[k]) <= EXTRA_OUTPUT_EPS]
             self._error(
                 "extra",
                 f"PX4 drives output(s) {', '.join(map(str, extra))} but airframe {self.airframe_name} "
                 f"has {n} motors on outputs 1..{n}: set CA_ROTOR_COUNT {n} and PWM_MAIN_FUNC{n + 1}.. 0 "
                 f"(`sitl airframe export {self.airframe_name} --px4` writes them); those outputs are ignored",
             )
-        motors = [float(c) for c in controls[:n]]
-        bad = [k + 1 for k, u in enumerate(motors) if not 0.0 <= u <= 1.0]
-        if bad:
+        in_range, some_zero, top = True, False, 0.0
+        for u in motors:
+            if not 0.0 <= u <= 1.0:
+                in_range = False
+            if u == 0.0:
+                some_zero = True
+            elif u > top:  # NaN never is
+                top = u
+        if not in_range:
+            bad = [k + 1 for k, u in enumerate(motors) if not 0.0 <= u <= 1.0]
             self._error(
                 "range",
                 f"PX4 motor output(s) {', '.join(map(str, bad))} outside [0, 1] "
                 f"(e.g. {motors[bad[0] - 1]:g}): a servo or reversible function on a motor output? "
                 f"Clamped (NaN stops the motor)",
             )
-        if any(u == 0.0 for u in motors) and max((u for u in motors if u == u), default=0.0) > MISSING_MOTOR_OTHER:
+        if some_zero and top > MISSING_MOTOR_OTHER:
             if self._missing_since_us is None:
                 self._missing_since_us = t_us
             elif t_us - self._missing_since_us >= MISSING_MOTOR_S * 1e6:

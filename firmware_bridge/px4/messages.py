@@ -109,40 +109,44 @@ def hil_gps(mav: mavlink.MAVLink, r: GpsReading):
     )
 
 
+def _milli(x: float) -> int:
+    """x * 1000 as int16 (HIL_STATE_QUATERNION's accelerations, §6)."""
+    return units.scaled(x, 1000.0, units.INT16)
+
+
 def hil_state_quaternion(mav: mavlink.MAVLink, truth: Truth, home: Home, wind_ned_m_s, gravity_m_s2: float):
     """HIL_STATE_QUATERNION: the true state, for PX4's *_groundtruth topics.
 
     xacc..zacc: the NED acceleration times 1000, as PX4 reads it (it divides by 1000 into
     vehicle_local_position.ax) and gazebo-classic sends it; the MAVLink spec calls it mG.
+    Sent at up to 250 Hz: written out flat (the same operations in the same order as the
+    generator it replaced, so the same bytes).
     """
     n, e, d = truth.position_ned
     lat, lon, alt = ned_to_geodetic(home, n, e, d)
-    v = truth.velocity_ned
-    air = math.sqrt(sum((v[i] - wind_ned_m_s[i]) ** 2 for i in range(3)))
-    f = quat_rotate(truth.quaternion, truth.specific_force_frd)  # FRD -> NED
-    acc = (f[0], f[1], f[2] + gravity_m_s2)
+    vn, ve, vd = truth.velocity_ned
+    air = math.sqrt(0 + (vn - wind_ned_m_s[0]) ** 2 + (ve - wind_ned_m_s[1]) ** 2 + (vd - wind_ned_m_s[2]) ** 2)
+    q = truth.quaternion
+    fn, fe, fd = quat_rotate(q, truth.specific_force_frd)  # FRD -> NED
     w = truth.rate_frd
-
-    def milli(x: float) -> int:
-        return units.scaled(x, 1000.0, units.INT16)
-
+    air_cm_s = units.cm_s_u16(air)
     return mav.hil_state_quaternion_encode(
         truth.t_us,
-        [float(q) for q in truth.quaternion],
+        [float(q[0]), float(q[1]), float(q[2]), float(q[3])],
         w[0],
         w[1],
         w[2],
         units.deg_e7(lat),
         units.deg_e7(lon),
         units.mm(alt),
-        units.cm_s(v[0]),
-        units.cm_s(v[1]),
-        units.cm_s(v[2]),
-        units.cm_s_u16(air),
-        units.cm_s_u16(air),
-        milli(acc[0]),
-        milli(acc[1]),
-        milli(acc[2]),
+        units.cm_s(vn),
+        units.cm_s(ve),
+        units.cm_s(vd),
+        air_cm_s,
+        air_cm_s,
+        _milli(fn),
+        _milli(fe),
+        _milli(fd + gravity_m_s2),
     )
 
 
