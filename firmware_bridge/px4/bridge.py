@@ -250,6 +250,7 @@ class Px4Bridge:
         self._reset_bits = 0
         self._carry: list[Reading] = []  # readings taken between sensor steps (none with the default rates)
         self._physics_per_step = SENSOR_PERIOD_US // self.sim.physics_dt_us
+        self._whole_ticks = self._physics_per_step * self.sim.physics_dt_us == SENSOR_PERIOD_US
         for _ in range(self._physics_per_step):  # t = 0 -> 4 ms at rest, motors stopped
             self.sim.step(self.commands)
 
@@ -330,15 +331,23 @@ class Px4Bridge:
             )
             self._silenced = True
             self.commands = [math.nan] * len(self.mapping)
-        csv, step = self._csv, sim.step
-        commands: list[float] | None = self.commands  # held by sim after the first tick
-        for _ in range(self._physics_per_step):
-            late = step(commands)
-            commands = None
-            if late:
-                self._carry.extend(late)
-            if csv is not None:
-                csv.write(sim)
+        csv = self._csv
+        if csv is None and self._whole_ticks and sim.sensors.next_due_us >= t + SENSOR_PERIOD_US:
+            # No sensor falls due within the step (none does at the default rates) and no truth
+            # row is written per tick: the ticks are Simulation.advance's quiet stretch, the
+            # same physics in one call (compiled in one kernel call where sitl has one).
+            sim.commands = list(self.commands)
+            sim.advance(SENSOR_PERIOD_US * 1e-6)
+        else:
+            step = sim.step
+            commands: list[float] | None = self.commands  # held by sim after the first tick
+            for _ in range(self._physics_per_step):
+                late = step(commands)
+                commands = None
+                if late:
+                    self._carry.extend(late)
+                if csv is not None:
+                    csv.write(sim)
         self.steps += 1
         self._sent = False
 
