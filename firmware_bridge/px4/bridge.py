@@ -281,9 +281,11 @@ class Px4Bridge:
     def _send(self) -> None:
         """The messages of step t = sim.t_us: faults due, sensors sampled at t, HIL_* out.
 
-        They go out in one write, in the order gazebo-classic sends them (HIL_SENSOR, HIL_GPS,
-        HIL_STATE_QUATERNION, HEARTBEAT), as the last thing before we wait for PX4's answer: the
-        write wakes PX4, which the kernel runs on our core as we go to sleep (docs/speed.md §7)."""
+        HIL_SENSOR and HIL_GPS (PX4's inputs at t) go out in one write, behind what the last step
+        left queued; then, while PX4 computes its answer, HIL_STATE_QUATERNION of t (ground truth
+        only, §6) and our HEARTBEAT are encoded and queued for the next write. PX4 still reads
+        them at its time t (its clock moves only with the next HIL_SENSOR), and nothing but
+        the sensors stands between PX4's answer and its next input (docs/speed.md §7)."""
         sim, conn = self.sim, self.conn
         assert conn is not None
         t = sim.t_us
@@ -300,6 +302,8 @@ class Px4Bridge:
         for r in readings:
             if isinstance(r, GpsReading):
                 conn.queue(hil_gps(self.mav, r))
+        if not conn.flush():
+            conn.flush(wait_s=0.05)  # PX4 reads slower than we write: let it catch up (or PeerGone)
         if self._state_interval_us and t >= self._next_state_us:
             env = sim.environment
             conn.queue(hil_state_quaternion(self.mav, truth, env.home, sim.vehicle.wind_ned_m_s, env.gravity_m_s2))
@@ -307,8 +311,6 @@ class Px4Bridge:
         if t >= self._next_heartbeat_us:
             conn.queue(heartbeat(self.mav))
             self._next_heartbeat_us = t + HEARTBEAT_PERIOD_US
-        if not conn.flush():
-            conn.flush(wait_s=0.05)  # PX4 reads slower than we write: let it catch up (or PeerGone)
 
     def _step(self) -> None:
         """Paced to the end of step t (by the loop): in lockstep wait for PX4's answer to it, then
