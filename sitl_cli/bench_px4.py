@@ -7,8 +7,9 @@ started as the pytest plugin starts it (sitl_pytest.firmware.start_px4: `px4 -d 
 fresh rootfs). No MAVLink client competes for the CPU: PX4 flies itself through its own shell
 (`px4-commander --instance N takeoff`, then `land`), the commands given at simulated times
 from the loop's own thread. The flight: PX4 boots, takes off to MIS_TAKEOFF_ALT (2.5 m),
-hovers, lands and disarms itself. The figure is taken over the lockstep part (from PX4's
-first actuator message to its disarm), where both sides strictly take turns.
+hovers (counted from CLIMBED_M up), lands and disarms itself. The figure is taken over the
+lockstep part (from PX4's first actuator message to its disarm), where both sides strictly take
+turns.
 
 PX4's ports are fixed per instance (4560+N, 18570+N, 14580+N, ...): run it where no other PX4
 runs, or in a network namespace of its own. Without a build it says why and skips.
@@ -29,6 +30,8 @@ from sitl_runtime.options import RunOptions
 TARGET_RTF = 20.0  # issue 16: real PX4 through `sitl run --firmware px4 --speed max`
 BIN_ENV = "SITL_PX4_BIN"
 TAKEOFF_FROM_S = 5.0  # simulated s: PX4's estimator needs GPS first; takeoff is retried until armed
+CLIMBED_M = 2.0  # the hover starts once above this (PX4's MIS_TAKEOFF_ALT is 2.5 m) ...
+CLIMB_LIMIT_S = 30.0  # ... or this long after arming
 RETRY_S = 2.0  # simulated s between tries of a command that has not taken effect
 WALL_LIMIT_S = 300.0
 
@@ -42,6 +45,7 @@ class Px4Flight:
     lockstep_sim_s: float = 0.0  # simulated, PX4's first actuator message to its disarm
     lockstep_wall_s: float = 0.0
     armed_at_s: float | None = None
+    climbed_at_s: float | None = None
     landed: bool = False
     max_alt_m: float = 0.0
     cpu_ours_s: float = 0.0  # this process, lockstep part
@@ -91,6 +95,9 @@ class Pilot:
         if t >= self._next_alt_us:
             f.max_alt_m = max(f.max_alt_m, -b.sim.truth().position_ned[2])
             self._next_alt_us = t + 100_000
+            climbing = f.climbed_at_s is None and f.armed_at_s is not None
+            if climbing and (f.max_alt_m >= CLIMBED_M or t * 1e-6 >= f.armed_at_s + CLIMB_LIMIT_S):
+                f.climbed_at_s = t * 1e-6
         if f.armed_at_s is None:
             if b.armed:
                 f.armed_at_s = t * 1e-6
@@ -98,7 +105,7 @@ class Pilot:
                 self._command("takeoff")  # switches to takeoff and arms
                 self.next_try_us = t + round(RETRY_S * 1e6)
         elif b.armed:
-            if t * 1e-6 >= f.armed_at_s + self.hover_s and t >= self.next_try_us:
+            if f.climbed_at_s is not None and t * 1e-6 >= f.climbed_at_s + self.hover_s and t >= self.next_try_us:
                 self._command("land")
                 self.landing_sent = True
                 self.next_try_us = t + round(5 * RETRY_S * 1e6)
