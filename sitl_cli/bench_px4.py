@@ -95,8 +95,9 @@ class Pilot:
         if t >= self._next_alt_us:
             f.max_alt_m = max(f.max_alt_m, -b.sim.truth().position_ned[2])
             self._next_alt_us = t + 100_000
-            climbing = f.climbed_at_s is None and f.armed_at_s is not None
-            if climbing and (f.max_alt_m >= CLIMBED_M or t * 1e-6 >= f.armed_at_s + CLIMB_LIMIT_S):
+            armed_at = f.armed_at_s
+            up = armed_at is not None and (f.max_alt_m >= CLIMBED_M or t * 1e-6 >= armed_at + CLIMB_LIMIT_S)
+            if f.climbed_at_s is None and up:
                 f.climbed_at_s = t * 1e-6
         if f.armed_at_s is None:
             if b.armed:
