@@ -3,12 +3,13 @@ as a part of the one loop (sitl.loop.run_loop): no loop of its own.
 
 Per sensor step of 4 ms of simulated time t (the reference simulators' pattern, docs/px4_bridge.md §3):
 faults due -> sensors sampled at t -> HIL_SENSOR (time_usec = t: PX4's clock), HIL_GPS
-when a fix is delivered, HIL_STATE_QUATERNION at the interval PX4 asked for -> wait
-(pacing, lockstep) taking in what PX4 sends -> the physics advances 4 ms at 1 kHz with
-the motor commands of the latest HIL_ACTUATOR_CONTROLS. As a Part: the messages of t go
-out as soon as the previous step is done, due_us() is t + 4 ms (the loop paces to it and
-hands over what PX4 sends meanwhile: take_in), and advance() is the lockstep wait and the
-physics, then the messages of the next step.
+when a fix is delivered, in one write -> HIL_STATE_QUATERNION at the interval PX4 asked for
+queued for the next write -> wait (pacing, lockstep) taking in what PX4 sends -> the physics
+advances 4 ms at 1 kHz with the motor commands of the latest HIL_ACTUATOR_CONTROLS. As a
+Part: the messages of t go out as soon as the previous step is done, due_us() is t + 4 ms
+(the loop paces to it and hands over what PX4 sends meanwhile: take_in), and advance() is
+the lockstep wait and the physics, then the messages of the next step. At --speed max a
+running bridge shows the loop no sockets and reads PX4 in its own wait (docs/speed.md §7).
 
 Lockstep, as gazebo-classic after commit 00ac441 and jMAVSim: until PX4's first actuator
 message we free-run at the pacing (wall clock x speed; flat out with speed None).
