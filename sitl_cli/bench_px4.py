@@ -3,13 +3,13 @@
 
 Our side is what `sitl run --firmware px4 --speed max` runs (sitl_runtime.bridges.px4_parts on
 sitl.loop.run_loop, in this process); PX4 is the build named by --px4-bin or $SITL_PX4_BIN,
-started as the pytest plugin starts it (sitl_pytest.firmware.start_px4: `px4 -d -i N` in a
-fresh rootfs). No MAVLink client competes for the CPU: PX4 flies itself through its own shell
-(`px4-commander --instance N takeoff`, then `land`), the commands given at simulated times
-from the loop's own thread. The flight: PX4 boots, takes off to MIS_TAKEOFF_ALT (2.5 m),
-hovers (counted from CLIMBED_M up), lands and disarms itself. The figure is taken over the
-lockstep part (from PX4's first actuator message to its disarm), where both sides strictly take
-turns.
+started as the pytest plugin starts it (`px4 -d -i N` in a fresh rootfs with the build's etc/
+linked and our airframe's px4-rc.params first on PATH, docs/pytest_plugin.md §7). No MAVLink
+client competes for the CPU: PX4 flies itself through its own shell (`px4-commander --instance
+N takeoff`, then `land`), the commands given at simulated times from the loop's own thread.
+The flight: PX4 boots, takes off to MIS_TAKEOFF_ALT (2.5 m), hovers (counted from CLIMBED_M
+up), lands and disarms itself. The figure is taken over the lockstep part (from PX4's first
+actuator message to its disarm), where both sides strictly take turns.
 
 PX4's ports are fixed per instance (4560+N, 18570+N, 14580+N, ...): run it where no other PX4
 runs, or in a network namespace of its own. Without a build it says why and skips.
@@ -18,14 +18,17 @@ runs, or in a network namespace of its own. Without a build it says why and skip
 from __future__ import annotations
 
 import os
+import signal
 import subprocess
 import tempfile
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from firmware_bridge.px4.params_file import params_file
+from sitl import Airframe
 from sitl_runtime.bridges import px4_parts
-from sitl_runtime.options import RunOptions
+from sitl_runtime.options import AS_FAST_AS_POSSIBLE_FACTOR, RunOptions
 
 TARGET_RTF = 20.0  # issue 16: real PX4 through `sitl run --firmware px4 --speed max`
 BIN_ENV = "SITL_PX4_BIN"
@@ -34,6 +37,8 @@ CLIMBED_M = 2.0  # the hover starts once above this (PX4's MIS_TAKEOFF_ALT is 2.
 CLIMB_LIMIT_S = 30.0  # ... or this long after arming
 RETRY_S = 2.0  # simulated s between tries of a command that has not taken effect
 WALL_LIMIT_S = 300.0
+PX4_AUTOSTART = "10016"  # none_iris: a multicopter flown by an external simulator (docs/px4_bridge.md §1)
+TERM_WAIT_S = 3.0
 
 
 @dataclass
@@ -128,20 +133,71 @@ def _cpu_s(pid: int | None = None) -> float:
     return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
 
 
+class Px4Process:
+    """PX4 SITL `bin/px4 -d -i N` in a fresh rootfs under `where`, in a process group of its own
+    (stop() signals that group only), its output in where/px4.log."""
+
+    def __init__(self, binary: Path, airframe: str, instance: int, where: Path):
+        etc = next(
+            (d for d in (binary.parent.parent / "rootfs" / "etc", binary.parent.parent / "etc") if d.is_dir()), None
+        )
+        if etc is None or not (etc / "init.d-posix" / "rcS").is_file():
+            raise FileNotFoundError(
+                f"{binary}: no etc/init.d-posix/rcS beside it; expected bin/px4 of a px4_sitl build"
+            )
+        rootfs, params = where / "px4-rootfs", where / "px4-params"
+        rootfs.mkdir()
+        params.mkdir()
+        (rootfs / "etc").symlink_to(etc.resolve(), target_is_directory=True)
+        (params / "px4-rc.params").write_text(params_file(Airframe.load(airframe)))
+        env = dict(os.environ)
+        env.update(
+            PATH=os.pathsep.join([str(params), env.get("PATH", os.defpath)]),
+            PX4_SYS_AUTOSTART=PX4_AUTOSTART,
+            PX4_SIM_MODEL="none_iris",
+            PX4_SIM_SPEED_FACTOR=f"{AS_FAST_AS_POSSIBLE_FACTOR:g}",
+        )
+        self.output = where / "px4.log"
+        with open(self.output, "wb") as out:
+            self.proc = subprocess.Popen(
+                [str(binary), "-d", "-i", str(instance)],
+                cwd=rootfs,
+                env=env,
+                stdin=subprocess.DEVNULL,
+                stdout=out,
+                stderr=subprocess.STDOUT,
+                process_group=0,
+            )
+
+    def tail(self, lines: int = 15) -> str:
+        return "\n".join(self.output.read_text(errors="replace").splitlines()[-lines:])
+
+    def stop(self) -> None:
+        """SIGTERM to the group, SIGKILL after TERM_WAIT_S."""
+        for sig in (signal.SIGTERM, signal.SIGKILL):
+            try:
+                os.killpg(self.proc.pid, sig)
+            except ProcessLookupError:
+                break
+            try:
+                self.proc.wait(TERM_WAIT_S)
+                break
+            except subprocess.TimeoutExpired:
+                continue
+
+
 def binary_path(option: str | None) -> Path | None:
     raw = option or os.environ.get(BIN_ENV) or None
     return None if raw is None else Path(raw).expanduser().resolve()
 
 
 def fly_px4(binary: Path, airframe: str = "x500", instance: int = 0, hover_s: float = 20.0) -> Px4Flight:
-    """One flight (module docstring); raises sitl_pytest.firmware.FirmwareError for a port in use."""
+    """One flight (module docstring); a taken simulator port raises PortInUse (an OSError)."""
     from sitl.loop import run_loop
-    from sitl_pytest.firmware import check_ports, start_px4
 
     commander = binary.parent / "px4-commander"
     if not commander.exists():
         raise FileNotFoundError(f"{commander}: PX4's shell client (a link to px4 beside it) is missing")
-    check_ports("px4", instance)
     opts = RunOptions(airframe=airframe, speed=None, firmware="px4", px4_port=4560 + instance)
     flight = Px4Flight()
     with tempfile.TemporaryDirectory(prefix="sitl-bench-px4-") as tmp:
@@ -149,7 +205,7 @@ def fly_px4(binary: Path, airframe: str = "x500", instance: int = 0, hover_s: fl
         bridge = bridges[0]
         px4 = None
         try:
-            px4 = start_px4(binary, opts, instance, Path(tmp))
+            px4 = Px4Process(binary, airframe, instance, Path(tmp))
             pilot = Pilot(bridge, commander, instance, hover_s, flight)
             t0 = time.monotonic()
             run_loop(bridges, pilot)
@@ -159,7 +215,7 @@ def fly_px4(binary: Path, airframe: str = "x500", instance: int = 0, hover_s: fl
                 w, c, s = pilot.lockstep_at
                 flight.lockstep_wall_s, flight.cpu_ours_s = end_wall - w, end_cpu - c
                 flight.lockstep_sim_s = (bridge.sim.t_us - s) * 1e-6
-            flight.cpu_px4_s = _cpu_s(px4.proc.pid)
+            flight.cpu_px4_s = _cpu_s(px4.proc.pid)  # its threads are one process
             flight.steps, flight.lockstep_timeouts = bridge.steps, bridge.lockstep_timeouts
             if not flight.landed:
                 flight.commands.append("PX4's log ends:\n" + px4.tail())
