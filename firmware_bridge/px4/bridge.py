@@ -3,12 +3,13 @@ as a part of the one loop (sitl.loop.run_loop): no loop of its own.
 
 Per sensor step of 4 ms of simulated time t (the reference simulators' pattern, docs/px4_bridge.md §3):
 faults due -> sensors sampled at t -> HIL_SENSOR (time_usec = t: PX4's clock), HIL_GPS
-when a fix is delivered, HIL_STATE_QUATERNION at the interval PX4 asked for -> wait
-(pacing, lockstep) taking in what PX4 sends -> the physics advances 4 ms at 1 kHz with
-the motor commands of the latest HIL_ACTUATOR_CONTROLS. As a Part: the messages of t go
-out as soon as the previous step is done, due_us() is t + 4 ms (the loop paces to it and
-hands over what PX4 sends meanwhile: take_in), and advance() is the lockstep wait and the
-physics, then the messages of the next step.
+when a fix is delivered, in one write -> HIL_STATE_QUATERNION at the interval PX4 asked for
+queued for the next write -> wait (pacing, lockstep) taking in what PX4 sends -> the physics
+advances 4 ms at 1 kHz with the motor commands of the latest HIL_ACTUATOR_CONTROLS. As a
+Part: the messages of t go out as soon as the previous step is done, due_us() is t + 4 ms
+(the loop paces to it and hands over what PX4 sends meanwhile: take_in), and advance() is
+the lockstep wait and the physics, then the messages of the next step. At --speed max a
+running bridge shows the loop no sockets and reads PX4 in its own wait (docs/speed.md §7).
 
 Lockstep, as gazebo-classic after commit 00ac441 and jMAVSim: until PX4's first actuator
 message we free-run at the pacing (wall clock x speed; flat out with speed None).
@@ -90,6 +91,10 @@ class Px4Bridge:
         self.resets = 0
         self._done = False  # vehicle.duration_s reached: finished, closed
         self._sockets: tuple[Any, ...] = (self.listener,)
+        # speed None: once the steps run, advance() reads PX4 itself (one poll, one recv a step) and
+        # the loop sees no socket of ours, so it selects on nothing between steps (docs/speed.md §7)
+        self._reads_itself = vehicle.speed is None
+        self._poller: Any = None  # select.poll() on the connection and the listener, per connection
         # per connection (set by _connected)
         self.heartbeat_seen = False
         self._started = False  # the heartbeat wait is over: sensor steps run
@@ -151,7 +156,7 @@ class Px4Bridge:
                         self.index + 1,
                         HEARTBEAT_WAIT_S,
                     )
-                self._started = True
+                self._start()
             elif self._sent:
                 self._step()
             self._go_on()
@@ -203,6 +208,9 @@ class Px4Bridge:
             self._tlog, self._csv = Tlog(tlog_path), TruthCsv(csv_path, len(self.mapping))
         self.conn = Px4Connection(sock, addr, self.mav, self._tlog)
         self._sockets = (self.conn, self.listener)
+        self._poller = select.poll()
+        for fd in (self.conn.fileno(), self.listener.fileno()):
+            self._poller.register(fd, select.POLLIN)
         # its errors are told once per connection
         self.mapper = ActuatorMapper(self.mapping, airframe_ref(self.sim.vehicle.airframe))
         self._reset_world()
@@ -218,6 +226,7 @@ class Px4Bridge:
             if f is not None:
                 f.close()
         self._tlog = self._csv = None
+        self._poller = None
         self._sockets = (self.listener,) if not self._done else ()
 
     def _reset_world(self) -> None:
@@ -242,6 +251,7 @@ class Px4Bridge:
         self._reset_bits = 0
         self._carry: list[Reading] = []  # readings taken between sensor steps (none with the default rates)
         self._physics_per_step = SENSOR_PERIOD_US // self.sim.physics_dt_us
+        self._whole_ticks = self._physics_per_step * self.sim.physics_dt_us == SENSOR_PERIOD_US
         for _ in range(self._physics_per_step):  # t = 0 -> 4 ms at rest, motors stopped
             self.sim.step(self.commands)
 
@@ -251,7 +261,8 @@ class Px4Bridge:
         (vehicle.duration_s reached), or send them."""
         if self.conn is None or self._done or not self._started and not self.heartbeat_seen or self._sent:
             return
-        self._started = True
+        if not self._started:
+            self._start()
         end_us = self.vehicle.end_us
         if end_us is not None and self.sim.t_us >= end_us:
             log.info(
@@ -262,31 +273,45 @@ class Px4Bridge:
             return
         self._send()
 
+    def _start(self) -> None:
+        """The heartbeat wait is over: the sensor steps run (and, at speed None, read PX4 themselves)."""
+        self._started = True
+        if self._reads_itself and self.conn is not None:
+            self._sockets = ()
+
     def _send(self) -> None:
-        """The messages of step t = sim.t_us: faults due, sensors sampled at t, HIL_* out."""
+        """The messages of step t = sim.t_us: faults due, sensors sampled at t, HIL_* out.
+
+        HIL_SENSOR and HIL_GPS (PX4's inputs at t) go out in one write, behind what the last step
+        left queued; then, while PX4 computes its answer, HIL_STATE_QUATERNION of t (ground truth
+        only, §6) and our HEARTBEAT are encoded and queued for the next write. PX4 still reads
+        them at its time t (its clock moves only with the next HIL_SENSOR), and nothing but
+        the sensors stands between PX4's answer and its next input (docs/speed.md §7)."""
         sim, conn = self.sim, self.conn
         assert conn is not None
         t = sim.t_us
         self.schedule.apply_due(sim)
-        readings = self._carry + (sim.sensors.sample(t, sim.truth) if t >= sim.sensors.next_due_us else [])
+        truth = sim.truth()  # the state at t: the sensors' and HIL_STATE_QUATERNION's
+        sampled = sim.sensors.sample(t, lambda: truth) if t >= sim.sensors.next_due_us else []
+        readings = self._carry + sampled if self._carry else sampled
         self._carry = []
         bits = self.sensor_state.update(readings) | self._reset_bits
         self._reset_bits = 0
         self._sent_us = t
         self._sent = True
-        conn.send(hil_sensor(self.mav, t, self.sensor_state, bits))
+        conn.queue(hil_sensor(self.mav, t, self.sensor_state, bits))
         for r in readings:
             if isinstance(r, GpsReading):
-                conn.send(hil_gps(self.mav, r))
+                conn.queue(hil_gps(self.mav, r))
+        if not conn.flush():
+            conn.flush(wait_s=0.05)  # PX4 reads slower than we write: let it catch up (or PeerGone)
         if self._state_interval_us and t >= self._next_state_us:
             env = sim.environment
-            conn.send(hil_state_quaternion(self.mav, sim.truth(), env.home, sim.vehicle.wind_ned_m_s, env.gravity_m_s2))
+            conn.queue(hil_state_quaternion(self.mav, truth, env.home, sim.vehicle.wind_ned_m_s, env.gravity_m_s2))
             self._next_state_us = max(self._next_state_us + self._state_interval_us, t + 1)
         if t >= self._next_heartbeat_us:
-            conn.send(heartbeat(self.mav))
+            conn.queue(heartbeat(self.mav))
             self._next_heartbeat_us = t + HEARTBEAT_PERIOD_US
-        if conn.unsent_bytes:
-            conn.flush(wait_s=0.05)  # PX4 reads slower than we write: let it catch up (or PeerGone)
 
     def _step(self) -> None:
         """Paced to the end of step t (by the loop): in lockstep wait for PX4's answer to it, then
@@ -310,22 +335,35 @@ class Px4Bridge:
             self._silenced = True
             self.commands = [math.nan] * len(self.mapping)
         csv = self._csv
-        for _ in range(self._physics_per_step):
-            late = sim.step(self.commands)
-            if late:
-                self._carry.extend(late)
-            if csv is not None:
-                csv.write(sim)
+        if csv is None and self._whole_ticks and sim.sensors.next_due_us >= t + SENSOR_PERIOD_US:
+            # No sensor falls due within the step (none does at the default rates) and no truth
+            # row is written per tick: the ticks are Simulation.advance's quiet stretch, the
+            # same physics in one call (compiled in one kernel call where sitl has one).
+            sim.commands = list(self.commands)
+            sim.advance(SENSOR_PERIOD_US * 1e-6)
+        else:
+            step = sim.step
+            commands: list[float] | None = self.commands  # held by sim after the first tick
+            for _ in range(self._physics_per_step):
+                late = step(commands)
+                commands = None
+                if late:
+                    self._carry.extend(late)
+                if csv is not None:
+                    csv.write(sim)
         self.steps += 1
         self._sent = False
 
     def _lockstep_wait(self, t: int) -> None:
-        """In lockstep (armed, or always with speed None): wait at most LOCKSTEP_WAIT_S for the answer to step t."""
+        """In lockstep (armed, or always with speed None): wait at most LOCKSTEP_WAIT_S for the answer
+        to step t. When the loop does not read our sockets (speed None), what came is taken in here
+        even when there is no need to wait."""
         conn, sim = self.conn, self.sim
         assert conn is not None
         if not self.lockstep or self._answered_us >= t or not (self.armed or self.vehicle.speed is None):
+            if self._reads_itself:
+                self._poll(0.0)
             return
-        waiting: list[Any] = [conn, self.listener]
         deadline = time.monotonic() + LOCKSTEP_WAIT_S
         while self._answered_us < t and self.conn is conn and self.sim is sim:
             remaining = deadline - time.monotonic()
@@ -338,9 +376,18 @@ class Px4Bridge:
                     LOCKSTEP_WAIT_S * 1e3,
                 )
                 return
-            self._take_in(select.select(waiting, [], [], remaining)[0])
+            self._poll(remaining)
 
     # ------------------------------------------------------------------ input
+    def _poll(self, timeout_s: float) -> None:
+        """Wait up to timeout_s for input on the connection or the listener and take it in."""
+        conn, poller = self.conn, self._poller
+        assert conn is not None and poller is not None
+        ready = poller.poll(timeout_s * 1e3)  # ms; any event (data, hang-up, error) is read
+        if ready:
+            fd = conn.fileno()
+            self._take_in([conn if f == fd else self.listener for f, _ in ready])
+
     def _take_in(self, readable: Sequence[Any]) -> None:
         """Handle what is readable: the connection first (its EOF is a disconnect), then a new one."""
         conn = self.conn
