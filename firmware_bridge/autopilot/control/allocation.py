@@ -20,7 +20,8 @@ motors at full speed).
    default, airmode off) never raises thrust to unsaturate, trades roll/pitch only if lowering
    thrust is not enough, then mixes yaw last with a 15 % headroom above full and gives yaw up
    first. Outputs are clipped to [0, 1]; the torque actually allocated is reported, so the
-   rate controller can stop its integrators winding up in a saturated direction.
+   rate controller can stop its integrators winding up in a saturated direction. The step is
+   allocation_kernel.py's compiled `allocate` (docs/speed.md §4).
 4. Thrust curve. The simulated motor turns command u into speed w = w_min + u (w_max - w_min)
    and thrust k_f w^2, so a motor thrust fraction t (of k_f w_max^2) needs
    u = (w_max sqrt(t) - w_min) / (w_max - w_min), inverted exactly from the Airframe. This
@@ -48,15 +49,14 @@ import numpy as np
 from sitl.airframe import Airframe
 
 from ...params import ParamStore
+from . import allocation_kernel as ak
+from .vectors import vec3, vector
 
 logger = logging.getLogger(__name__)
 
-MAX_ROTORS = 8  # sitl.airframe allows 3..8 rotors (PX4's CA_ROTOR_COUNT goes to 12)
+MAX_ROTORS = ak.MAX_ROTORS  # sitl.airframe allows 3..8 rotors (PX4's CA_ROTOR_COUNT goes to 12)
 UP_FRD = (0.0, 0.0, -1.0)  # an upright rotor's thrust axis (PX4's CA_ROTORn_AX/AY/AZ default)
-FLT_EPSILON = 1.1920929e-07
-MIN_DESATURATION_ENTRY = 0.2  # PX4: weak actuators are not used to desaturate
-MINIMUM_YAW_MARGIN = 0.15  # PX4 mixYaw: yaw may push motors 15 % above full before thrust drops
-TORQUE_ACHIEVED_TOL_SQ = 1e-6  # PX4 torque_setpoint_achieved: |unallocated torque|^2 below this
+FLT_EPSILON = ak.FLT_EPSILON
 
 
 @dataclass(frozen=True)
@@ -205,174 +205,87 @@ class ControlAllocator:
         self._alive = tuple(i not in self.failed for i in range(n))
         self.mix = mix
         self.scale = scale
-        # the four controlled axes in plain floats: roll, pitch, yaw, thrust z
-        self._mr = tuple(float(x) for x in mix[:, 0])
-        self._mp = tuple(float(x) for x in mix[:, 1])
-        self._my = tuple(float(x) for x in mix[:, 2])
-        self._mt = tuple(float(x) for x in mix[:, 5])
-        # normalized effectiveness: allocated control = scale * (B @ u); Python floats, as numpy
-        # scalars would make every step's arithmetic (and the flags derived from it) numpy's
-        b = self.effectiveness  # the failed rotors' columns are zero: they make nothing
-        self._br = tuple(float(x) * float(scale[0]) for x in b[0])
-        self._bp = tuple(float(x) * float(scale[1]) for x in b[1])
-        self._by = tuple(float(x) * float(scale[2]) for x in b[2])
-        self._bt = tuple(float(x) * float(scale[5]) for x in b[5])
-        self.motor_thrust: tuple[float, ...] = (0.0,) * n
-        self.allocated_torque: tuple[float, float, float] = (0.0, 0.0, 0.0)
-        self.allocated_thrust = 0.0
-        self.unallocated_torque: tuple[float, float, float] = (0.0, 0.0, 0.0)
-        self.saturation_positive: tuple[bool, bool, bool] = (False, False, False)
-        self.saturation_negative: tuple[bool, bool, bool] = (False, False, False)
-        self.torque_achieved = True
-        self.motor_saturated = False
-        self._warned_nonfinite = False
-
-    # ---- the desaturation steps of PX4 ----
-    @staticmethod
-    def _gain(vec, u, lo, hi) -> float:
-        """PX4 computeDesaturationGain: the scale of vec that best brings u inside [lo, hi]."""
-        k_min = 0.0
-        k_max = 0.0
-        for vi, ui in zip(vec, u):
-            if -MIN_DESATURATION_ENTRY < vi < MIN_DESATURATION_ENTRY:
-                continue
-            if ui < lo:
-                k = (lo - ui) / vi
-            elif ui > hi:
-                k = (hi - ui) / vi
-            else:
-                continue
-            if k < k_min:
-                k_min = k
-            if k > k_max:
-                k_max = k
-        return k_min + k_max
-
-    def _desaturate(self, u: list, vec, increase_only: bool = False, hi: float = 1.0) -> None:
-        """PX4 desaturateActuators: move u along vec by the gain, then by half the residual gain."""
-        if not u or (min(u) >= 0.0 and max(u) <= hi):
-            return  # nothing saturated: the gain would be 0
-        g = self._gain(vec, u, 0.0, hi)
-        if g == 0.0 or (increase_only and g < 0.0):
-            return
-        for i in range(len(u)):
-            u[i] += g * vec[i]
-        g = 0.5 * self._gain(vec, u, 0.0, hi)
-        if g != 0.0:
-            for i in range(len(u)):
-                u[i] += g * vec[i]
-
-    def _mix_yaw(self, u: list, yaw: float) -> None:
-        my = self._my
-        u[:] = [ui + m * yaw for ui, m in zip(u, my)]
-        if u and not (min(u) >= 0.0 and max(u) <= 1.0):  # else neither step below has work
-            self._desaturate(u, my, hi=1.0 + MINIMUM_YAW_MARGIN)
-            self._desaturate(u, self._mt, increase_only=True)
+        # the kernel's matrix vector: per rotor its mix (roll, pitch, yaw, thrust z) and its
+        # normalized effectiveness (allocated control = scale * (B @ u)); the failed rotors'
+        # columns of the effectiveness are zero: they make nothing
+        b = self.effectiveness
+        m = self.m = vector(ak.HEADER + ak.ROTOR_STRIDE * n)
+        m[ak.COUNT], m[ak.AIRMODE] = float(n), float(config.airmode)
+        m[ak.FAST] = 1.0 if n == 4 and config.airmode == 0 and not self.failed else 0.0
+        for i in range(n):
+            o = ak.HEADER + i * ak.ROTOR_STRIDE
+            row = (
+                mix[i, 0],
+                mix[i, 1],
+                mix[i, 2],
+                mix[i, 5],
+                float(b[0, i]) * float(scale[0]),
+                float(b[1, i]) * float(scale[1]),
+                float(b[2, i]) * float(scale[2]),
+                float(b[5, i]) * float(scale[5]),
+                1.0 if self._alive[i] else 0.0,
+            )
+            for j, value in enumerate(row):
+                m[o + j] = float(value)
+        self.s = vector(ak.STATE_SIZE)
+        self.reset()
 
     def allocate(self, torque: tuple[float, float, float], thrust: float) -> tuple[float, ...]:
         """Per-motor thrust fractions [0, 1] for normalized torque (FRD) and collective thrust [0, 1]."""
         r, p, y = torque
-        s = r + p + y + thrust
-        if s - s != 0.0:  # a NaN or an infinity somewhere
-            if not self._warned_nonfinite:
-                logger.warning("allocator got a non-finite control (%r, %r); using 0 for it", torque, thrust)
-                self._warned_nonfinite = True
-            r, p, y, thrust = (v if math.isfinite(v) else 0.0 for v in (r, p, y, thrust))
-        tz = -thrust
-        n = self.num_rotors
-        mr, mp, mt = self._mr, self._mp, self._mt
-        airmode = self.config.airmode
-        if n == 4 and airmode == 0 and not self.failed:  # the quadrotor's fast path
-            fast = self._allocate_unsaturated(r, p, y, tz)
-            if fast is not None:
-                return fast
-        if airmode == 2:
-            u = [a * r + b * p + c * y + d * tz for a, b, c, d in zip(mr, mp, self._my, mt)]
-            self._desaturate(u, mt)
-            self._desaturate(u, self._my)
-        else:
-            u = [a * r + b * p + d * tz for a, b, d in zip(mr, mp, mt)]
-            if airmode == 1:
-                self._desaturate(u, mt)
-            elif u and not (min(u) >= 0.0 and max(u) <= 1.0):  # else nothing to desaturate
-                self._desaturate(u, mt, increase_only=True)  # only reduce thrust
-                self._desaturate(u, mr)
-                self._desaturate(u, mp)
-            self._mix_yaw(u, y)
-        # clip to [0, 1], and the control the clipped outputs make
-        sat = False
-        out = []
-        ar = ap = ay = at = 0.0
-        for ui, a, b, c, d, alive in zip(u, self._br, self._bp, self._by, self._bt, self._alive):
-            if not alive:  # a failed motor: stopped (its column is zero, so it makes nothing)
-                out.append(math.nan)
-                continue
-            if ui <= FLT_EPSILON:
-                if ui < 0.0:
-                    ui = 0.0
-                sat = True
-            elif ui >= 1.0 - FLT_EPSILON:
-                if ui > 1.0:
-                    ui = 1.0
-                sat = True
-            out.append(ui)
-            ar += a * ui
-            ap += b * ui
-            ay += c * ui
-            at += d * ui
-        return self._report(r, p, y, tuple(out), sat, ar, ap, ay, at)
+        if ak.allocate(self.m, self.s, r, p, y, thrust):
+            self.warn_nonfinite(torque, thrust)
+        return self.motor_thrust
 
-    def _allocate_unsaturated(self, r: float, p: float, y: float, tz: float) -> tuple[float, ...] | None:
-        """allocate() for four rotors in airmode 0 while no motor reaches 0 or 1 (the usual case),
-        as straight-line code; None (nothing changed) as soon as one would: then allocate() runs
-        the desaturation steps. Same arithmetic in the same order as the general path."""
-        mr0, mr1, mr2, mr3 = self._mr
-        mp0, mp1, mp2, mp3 = self._mp
-        mt0, mt1, mt2, mt3 = self._mt
-        u0 = mr0 * r + mp0 * p + mt0 * tz
-        u1 = mr1 * r + mp1 * p + mt1 * tz
-        u2 = mr2 * r + mp2 * p + mt2 * tz
-        u3 = mr3 * r + mp3 * p + mt3 * tz
-        if not (min(u0, u1, u2, u3) >= 0.0 and max(u0, u1, u2, u3) <= 1.0):
-            return None  # roll / pitch / thrust desaturation needed
-        my0, my1, my2, my3 = self._my
-        u0, u1, u2, u3 = u0 + my0 * y, u1 + my1 * y, u2 + my2 * y, u3 + my3 * y
-        if not (min(u0, u1, u2, u3) > FLT_EPSILON and max(u0, u1, u2, u3) < 1.0 - FLT_EPSILON):
-            return None  # yaw desaturation, or an output at a limit
-        b0, b1, b2, b3 = self._br
-        ar = 0.0 + b0 * u0 + b1 * u1 + b2 * u2 + b3 * u3
-        b0, b1, b2, b3 = self._bp
-        ap = 0.0 + b0 * u0 + b1 * u1 + b2 * u2 + b3 * u3
-        b0, b1, b2, b3 = self._by
-        ay = 0.0 + b0 * u0 + b1 * u1 + b2 * u2 + b3 * u3
-        b0, b1, b2, b3 = self._bt
-        at = 0.0 + b0 * u0 + b1 * u1 + b2 * u2 + b3 * u3
-        return self._report(r, p, y, (u0, u1, u2, u3), False, ar, ap, ay, at)
+    @staticmethod
+    def warn_nonfinite(torque: object, thrust: object) -> None:
+        logger.warning("allocator got a non-finite control (%r, %r); using 0 for it", torque, thrust)
 
-    def _report(
-        self, r: float, p: float, y: float, out: tuple, sat: bool, ar: float, ap: float, ay: float, at: float
-    ) -> tuple[float, ...]:
-        """Record the outputs and the control they make (allocated, unallocated, saturation)."""
-        self.motor_saturated = sat
-        self.allocated_torque = (ar, ap, ay)
-        self.allocated_thrust = -at
-        dr, dp, dy = r - ar, p - ap, y - ay
-        self.unallocated_torque = (dr, dp, dy)
-        achieved = dr * dr + dp * dp + dy * dy < TORQUE_ACHIEVED_TOL_SQ
-        self.torque_achieved = achieved
-        if achieved:
-            self.saturation_positive = self.saturation_negative = (False, False, False)
-        else:
-            self.saturation_positive = (dr > FLT_EPSILON, dp > FLT_EPSILON, dy > FLT_EPSILON)
-            self.saturation_negative = (dr < -FLT_EPSILON, dp < -FLT_EPSILON, dy < -FLT_EPSILON)
-        self.motor_thrust = out
-        return out  # type: ignore[return-value]
+    # ---- what the last allocation did (allocation_kernel.py's state vector) ----
+    @property
+    def motor_thrust(self) -> tuple[float, ...]:
+        """The motors' thrust fractions (NaN: a failed motor, stopped)."""
+        s = self.s
+        return tuple(float(s[ak.MOTORS + i]) for i in range(self.num_rotors))
+
+    @property
+    def allocated_torque(self) -> tuple[float, float, float]:
+        return vec3(self.s, ak.ALLOCATED)
+
+    @property
+    def allocated_thrust(self) -> float:
+        return float(self.s[ak.ALLOCATED_THRUST])
+
+    @property
+    def unallocated_torque(self) -> tuple[float, float, float]:
+        """Requested minus allocated normalized torque."""
+        return vec3(self.s, ak.UNALLOCATED)
+
+    @property
+    def saturation_positive(self) -> tuple[bool, bool, bool]:
+        s = self.s
+        return (bool(s[ak.SAT_POS]), bool(s[ak.SAT_POS + 1]), bool(s[ak.SAT_POS + 2]))
+
+    @property
+    def saturation_negative(self) -> tuple[bool, bool, bool]:
+        s = self.s
+        return (bool(s[ak.SAT_NEG]), bool(s[ak.SAT_NEG + 1]), bool(s[ak.SAT_NEG + 2]))
+
+    @property
+    def torque_achieved(self) -> bool:
+        return bool(self.s[ak.ACHIEVED])
+
+    @property
+    def motor_saturated(self) -> bool:
+        return bool(self.s[ak.MOTOR_SATURATED])
 
     def reset(self) -> None:
         """Forget the last allocation (saturation flags cleared)."""
-        self.saturation_positive = self.saturation_negative = (False, False, False)
-        self.torque_achieved = True
-        self.motor_saturated = False
+        s = self.s
+        for i in range(6):
+            s[ak.SAT_POS + i] = 0.0
+        s[ak.ACHIEVED] = 1.0
+        s[ak.MOTOR_SATURATED] = 0.0
 
 
 class ThrustCurve:

@@ -14,6 +14,9 @@ marks them stale; the next update rebuilds them), and so take effect at the next
 
 Defaults: PX4's gains, with the airframe file's [px4] overrides on top (the x500 flies well on
 PX4's defaults; a small or large vehicle sets its own, as PX4's airframe scripts do).
+
+One step of the cascade is one compiled call (cascade_kernel.py, docs/speed.md §4) on the state
+vectors the four controllers keep; the controllers' own methods run the same compiled steps.
 """
 
 from __future__ import annotations
@@ -30,16 +33,19 @@ from ..types import (
     ActuatorSetpoint,
     AttitudeSetpoint,
     EstimatedState,
-    Quat,
     RateSetpoint,
     Setpoint,
     TrajectorySetpoint,
     Vec3,
 )
+from . import inner_kernel as ik
+from . import position_kernel as pk
 from .allocation import ControlAllocator, ThrustCurve, allocation_config, allocation_param_names
 from .attitude import ATTITUDE_PARAMS, AttitudeControl, AttitudeControlConfig
+from .cascade_kernel import ATTITUDE, FAILSAFE_ENTERED, NONFINITE_CONTROL, RATE, TRAJECTORY, cascade
 from .position import POSITION_PARAMS, PositionControl, PositionControlConfig
 from .rate import RATE_PARAMS, RateControl, RateControlConfig
+from .vectors import vec3
 
 logger = logging.getLogger(__name__)
 
@@ -70,10 +76,9 @@ class MulticopterControl:
         self._allocator = ControlAllocator(allocation_config(params))
         self._stale = False
         self._att_sp: AttitudeSetpoint | None = None
-        self._att_target: tuple[Quat, float, float] | None = None  # _att_sp's fields, not yet made
-        self._rate_sp: Vec3 = _NAN3
-        self._thrust = math.nan
-        self._torque: Vec3 = _NAN3
+        self._att_from_position = False  # the last step's attitude setpoint is the position controller's
+        self._forget_rate_setpoint()
+        self._curve_a, self._curve_b = self._thrust_curve._a, self._thrust_curve._b
         self._motors: tuple[float, ...] = (math.nan,) * self.num_motors
         self._passthrough = False
         self._ran_position = False  # whether the previous step ran the position controller
@@ -136,53 +141,117 @@ class MulticopterControl:
         if isinstance(sp, ActuatorSetpoint):
             self._passthrough = True
             self._ran_position = False
-            self._att_sp = self._att_target = None
-            self._rate_sp, self._thrust, self._torque = _NAN3, math.nan, _NAN3
+            self._att_sp, self._att_from_position = None, False
+            self._forget_rate_setpoint()
             self._motors = self._fit(tuple(sp.motors))
             return self._motors
         if self._passthrough:  # back from passthrough: the rate filters hold stale samples
             self._rate.restart()
             self._passthrough = False
-        q = est.quaternion
+        est_q = est.quaternion
         ran_position = isinstance(sp, TrajectorySetpoint)
         if ran_position and not self._ran_position:
             self._position.restart()  # its velocity derivative would span the gap
         self._ran_position = ran_position
+        rate = self._rate
+        if dt_s != rate._dt:
+            rate.set_dt(dt_s)
+        yaw_now = math.nan
         if isinstance(sp, TrajectorySetpoint):  # ran_position, narrowed for mypy
-            pos, vel = est.position_ned, est.velocity_ned
+            level = TRAJECTORY
+            p0, p1, p2 = est.position_ned
+            v0, v1, v2 = est.velocity_ned
             if not est.local_position_valid:
-                pos, vel = (math.nan, math.nan, pos[2]), (math.nan, math.nan, vel[2])
+                p0 = p1 = v0 = v1 = math.nan
             if not est.altitude_valid:
-                pos, vel = (pos[0], pos[1], math.nan), (vel[0], vel[1], math.nan)
-            if self._failed and sp.yaw_rad == sp.yaw_rad:
+                p2 = v2 = math.nan
+            yaw = sp.yaw_rad
+            if self._failed and yaw == yaw:
                 # A motor is out: the heading cannot be held (a hexa X then lacks yaw authority
                 # one way), so the yaw setpoint follows the vehicle and the rate loop only damps
                 # the spin. Holding a heading would, every half turn, drive the spin faster the
                 # other way round.
                 sp = replace(sp, yaw_rad=math.nan)
-            yaw = sp.yaw_rad  # the current yaw is only needed when the setpoint leaves it free
-            target = self._position.attitude_target(dt_s, pos, vel, yaw if yaw == yaw else est.yaw_rad, sp, landed)
-            self._att_sp, self._att_target = None, target  # the AttitudeSetpoint is made when asked for
-            q_sp, thrust, yaw_ff = target
-            rate_sp = self._attitude.update(q, q_sp, yaw_ff)
-        elif isinstance(sp, AttitudeSetpoint):
-            self._att_sp, self._att_target = sp, None
-            rate_sp = self._attitude.update(q, sp.quaternion, sp.yaw_rate_ff_rad_s)
-            thrust = sp.thrust
-        elif isinstance(sp, RateSetpoint):
-            self._att_sp = self._att_target = None
-            rate_sp, thrust = sp.rate_frd, sp.thrust
+                yaw = math.nan
+            if yaw != yaw:
+                yaw_now = est.yaw_rad  # the current yaw is only needed when the setpoint leaves it free
+            s0, s1, s2 = sp.position_ned
+            s3, s4, s5 = sp.velocity_ned
+            s6, s7, s8 = sp.acceleration_ned
+            s9, s10 = yaw, sp.yaw_rate_rad_s
+            self._att_sp, self._att_from_position = None, True  # the AttitudeSetpoint is made when asked for
         else:
-            raise TypeError(f"not a setpoint: {sp!r}")
+            self._att_from_position = False
+            p0 = p1 = p2 = v0 = v1 = v2 = s4 = s5 = s6 = s7 = s8 = s9 = s10 = 0.0
+            if isinstance(sp, AttitudeSetpoint):
+                level = ATTITUDE
+                self._att_sp = sp
+                s0, s1, s2, s3 = sp.quaternion
+                s4, s5 = sp.thrust, sp.yaw_rate_ff_rad_s
+            elif isinstance(sp, RateSetpoint):
+                level = RATE
+                self._att_sp = None
+                s0, s1, s2 = sp.rate_frd
+                s3 = sp.thrust
+            else:
+                raise TypeError(f"not a setpoint: {sp!r}")
+        qw, qx, qy, qz = est_q
+        wx, wy, wz = est.rate_frd
         alloc = self._allocator
-        torque = self._rate.update(
-            dt_s, est.rate_frd, rate_sp, landed, alloc.saturation_positive, alloc.saturation_negative
+        out = cascade(
+            level,
+            self._position.s,
+            self._position.c,
+            self._attitude.c,
+            rate.s,
+            rate.c,
+            alloc.m,
+            alloc.s,
+            dt_s,
+            p0,
+            p1,
+            p2,
+            v0,
+            v1,
+            v2,
+            yaw_now,
+            qw,
+            qx,
+            qy,
+            qz,
+            wx,
+            wy,
+            wz,
+            s0,
+            s1,
+            s2,
+            s3,
+            s4,
+            s5,
+            s6,
+            s7,
+            s8,
+            s9,
+            s10,
+            landed,
+            self._curve_a,
+            self._curve_b,
         )
-        motor_thrust = alloc.allocate(torque, thrust)
-        self._rate_sp, self._thrust, self._torque = rate_sp, thrust, torque
-        out = self._thrust_curve.commands(motor_thrust)
-        self._motors = out if len(out) == self.num_motors else self._fit(out)
+        flags = out[8]
+        if flags:
+            if int(flags) & int(FAILSAFE_ENTERED):
+                PositionControl.warn_failsafe(sp)  # type: ignore[arg-type]
+            if int(flags) & int(NONFINITE_CONTROL):
+                ControlAllocator.warn_nonfinite(self.torque_setpoint, self.thrust_setpoint)
+        n = alloc.num_rotors
+        self._motors = out[:n] if n == self.num_motors else self._fit(out[:n])
         return self._motors
+
+    def _forget_rate_setpoint(self) -> None:
+        """No rate setpoint, thrust or torque (NaN): before the first step and for a passthrough."""
+        s = self._rate.s
+        for i in range(ik.RATE_SP, ik.RATE_STATE_SIZE):
+            s[i] = math.nan
 
     def _fit(self, commands: tuple[float, ...]) -> tuple[float, ...]:
         """Exactly num_motors commands: NaN (stopped) for motors not covered (CA_ROTOR_COUNT
@@ -194,24 +263,28 @@ class MulticopterControl:
     @property
     def attitude_setpoint(self) -> AttitudeSetpoint | None:
         """The attitude setpoint flown (from the position controller or given); None below it."""
-        if self._att_sp is None and self._att_target is not None:
-            self._att_sp = AttitudeSetpoint(*self._att_target)
+        if self._att_sp is None and self._att_from_position:
+            s = self._position.s
+            q = (float(s[pk.Q_SP]), float(s[pk.Q_SP + 1]), float(s[pk.Q_SP + 2]), float(s[pk.Q_SP + 3]))
+            self._att_sp = AttitudeSetpoint(q, float(s[pk.THRUST_SP]), float(s[pk.YAW_FF]))
         return self._att_sp
 
     @property
     def rate_setpoint(self) -> RateSetpoint | None:
         """Body-rate setpoint (FRD, rad/s) and collective thrust; None for a passthrough."""
-        return None if self._passthrough else RateSetpoint(self._rate_sp, self._thrust)
+        if self._passthrough:
+            return None
+        return RateSetpoint(vec3(self._rate.s, ik.RATE_SP), float(self._rate.s[ik.THRUST_SP]))
 
     @property
     def thrust_setpoint(self) -> float:
         """Collective thrust fraction asked of the allocator (NaN for a passthrough)."""
-        return self._thrust
+        return float(self._rate.s[ik.THRUST_SP])
 
     @property
     def torque_setpoint(self) -> Vec3:
         """Normalized torque (FRD, [-1, 1]) from the rate controller."""
-        return self._torque
+        return vec3(self._rate.s, ik.TORQUE)
 
     @property
     def velocity_setpoint_ned(self) -> Vec3:
