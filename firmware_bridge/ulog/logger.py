@@ -4,14 +4,15 @@ SDLOG_MODE 0), in PX4's layout ROOT/YYYY-MM-DD/HH_MM_SS.ulg (UTC wall-clock time
 Ticked once per control tick, before the MAVLink node drains the autopilot's events, so that
 every StatusText becomes a LOGGING line. It only reads the autopilot (never changes what it
 flies) and writes a topic's row when its interval (topics.LOGGED) has passed: disarmed it
-costs one attribute read per tick. docs/ulog.md §3.
+costs one attribute read per tick, armed two comparisons on a tick with nothing due, and a
+row is one precomputed struct pack and one buffered write (docs/ulog.md §3, docs/speed.md §4).
 """
 
 from __future__ import annotations
 
 import logging
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import BinaryIO, Protocol
 
@@ -58,7 +59,7 @@ class FlightLogger:
         self.files: list[Path] = []  # the files written (closed) so far
         self._file: BinaryIO | None = None
         self._writer: UlogWriter | None = None
-        self._ids: list[int] = []
+        self._rows: list[Callable[[Sequence[object]], None]] = []  # per LOGGED topic: writes one row
         self._due = [0] * len(LOGGED)
         self._next_due = 0  # the earliest of _due: most ticks have no row due
 
@@ -70,7 +71,10 @@ class FlightLogger:
             self._start(t_us)
             if self._writer is None:
                 return
-        self._write_due(t_us)
+        if self.ap.events:
+            self._write_events(t_us)
+        if t_us >= self._next_due:
+            self._write_due(t_us)
         if not armed:
             self.stop()
 
@@ -96,21 +100,23 @@ class FlightLogger:
         for name, value in params.items():
             is_int = params.definition(name).type == "INT32"
             w.param(name, int(value) if is_int else float(value), is_int)
-        self._ids = [w.add_logged_msg(logged.topic) for logged in LOGGED]
+        self._rows = [w.row_writer(w.add_logged_msg(logged.topic), logged.topic) for logged in LOGGED]
         self._due = [0] * len(LOGGED)
         self._next_due = 0
         log.info("flight log %s started", path)
 
-    def _write_due(self, t_us: int) -> None:
+    def _write_events(self, t_us: int) -> None:
         w = self._writer
         assert w is not None
         for event in self.ap.events:  # the node drains them after this tick: each is seen once
             if isinstance(event, StatusText):
                 w.logging(event.severity, t_us, event.text)
-        if t_us < self._next_due:
-            return
+
+    def _write_due(self, t_us: int) -> None:
+        """The rows whose interval has passed (the caller checked that one has)."""
         due = self._due
         ap = self.ap
+        rows = self._rows
         for i, logged in enumerate(LOGGED):
             if t_us < due[i]:
                 continue
@@ -118,7 +124,7 @@ class FlightLogger:
             due[i] = t_us - t_us % interval + interval
             row = logged.build(ap, t_us)
             if row is not None:
-                w.data(self._ids[i], logged.topic, row)
+                rows[i](row)
         self._next_due = min(due)
 
     def stop(self) -> None:

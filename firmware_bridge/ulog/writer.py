@@ -10,7 +10,7 @@ Every message is `uint16 size, uint8 type` and `size` bytes of payload.
 from __future__ import annotations
 
 import struct
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import BinaryIO
 
@@ -31,6 +31,7 @@ TYPE_CODES = {
     "bool": "?",
     "char": "c",
 }
+DATA = ord("D")  # the DATA message's type byte
 # LOGGING levels as PX4 writes them (ASCII digits, syslog's order): MAVLink severity 0..7 maps 1:1
 LOG_LEVEL_INFO = 6
 
@@ -105,6 +106,20 @@ class UlogWriter:
     def data(self, msg_id: int, topic: Topic, values: Sequence[object]) -> None:
         """One row: `values` flat, in the topic's field order (arrays element by element)."""
         self._message(b"D", struct.pack("<H", msg_id) + topic.layout.pack(*values))
+
+    def row_writer(self, msg_id: int, topic: Topic) -> Callable[[Sequence[object]], None]:
+        """data(msg_id, topic, values) as one function: the message's header, msg id and fields
+        packed by one precomputed struct and written at once (the same bytes, less work per row:
+        docs/speed.md §4)."""
+        layout = struct.Struct("<HBH" + topic.layout.format[1:])
+        size = layout.size - 3  # the payload: msg id and fields
+        pack, write = layout.pack, self.out.write
+
+        def row(values: Sequence[object]) -> None:
+            write(pack(size, DATA, msg_id, *values))
+            self.bytes_written += size + 3
+
+        return row
 
     def logging(self, level: int, timestamp_us: int, text: str) -> None:
         """A console line (LOGGING): level 0 (emergency) .. 7 (debug), as an ASCII digit."""

@@ -23,9 +23,11 @@ TRAJECTORY, ATTITUDE, RATE = 0, 1, 2  # the level a setpoint enters the cascade 
 FAILSAFE_ENTERED = 1.0  # bits of the result's last entry: the position failsafe was just entered,
 NONFINITE_CONTROL = 2.0  # the allocator just replaced a non-finite control by 0 (the caller logs both)
 
+V3 = "UniTuple(float64, 3)"
 CASCADE_SIG = (
     "UniTuple(float64, 9)(int64, float64[:], float64[:], float64[:], float64[:], float64[:], float64[:],"
-    " float64[:], float64" + ", float64" * 14 + ", float64" * 11 + ", boolean, float64, float64)"
+    f" float64[:], float64, {V3}, {V3}, float64, UniTuple(float64, 4), {V3}, {V3}, {V3}, {V3}, float64, float64,"
+    " boolean, float64, float64)"
 )
 
 
@@ -53,41 +55,35 @@ def cascade(
     alloc_m: Any,
     alloc_s: Any,
     dt: float,
-    p0: float,
-    p1: float,
-    p2: float,
-    v0: float,
-    v1: float,
-    v2: float,
+    pos: tuple[float, float, float],
+    vel: tuple[float, float, float],
     yaw_now: float,
-    qw: float,
-    qx: float,
-    qy: float,
-    qz: float,
-    wx: float,
-    wy: float,
-    wz: float,
-    s0: float,
-    s1: float,
-    s2: float,
-    s3: float,
-    s4: float,
-    s5: float,
-    s6: float,
-    s7: float,
-    s8: float,
-    s9: float,
-    s10: float,
+    q: tuple[float, float, float, float],
+    rate: tuple[float, float, float],
+    sp_a: tuple[float, float, float],
+    sp_b: tuple[float, float, float],
+    sp_c: tuple[float, float, float],
+    sp_d: float,
+    sp_e: float,
     landed: bool,
     curve_a: float,
     curve_b: float,
 ) -> tuple[float, float, float, float, float, float, float, float, float]:
     """One control step for dt s. The estimate: position and velocity NED (NaN where invalid),
-    yaw, attitude quaternion, body rates (FRD). The setpoint s0..s10 by level:
-    TRAJECTORY position, velocity, acceleration NED (3 each), yaw, yaw rate; ATTITUDE quaternion
-    (4), thrust, yaw-rate feed-forward; RATE body rates (3), thrust. Returns eight motor commands
-    (the first CA_ROTOR_COUNT meaningful) and the flag bits above."""
+    yaw (used when the setpoint's is NaN), attitude quaternion, body rates (FRD). The setpoint
+    (sp_a, sp_b, sp_c, sp_d, sp_e) by level: TRAJECTORY position, velocity, acceleration NED,
+    yaw, yaw rate; ATTITUDE quaternion (w, x, y in sp_a, z in sp_b[0]), thrust sp_b[1], yaw-rate
+    feed-forward sp_b[2]; RATE body rates sp_a, thrust sp_b[0]. Returns eight motor commands (the
+    first CA_ROTOR_COUNT meaningful) and the flag bits above."""
     flags = 0.0
+    p0, p1, p2 = pos
+    v0, v1, v2 = vel
+    qw, qx, qy, qz = q
+    wx, wy, wz = rate
+    s0, s1, s2 = sp_a
+    s3, s4, s5 = sp_b
+    s6, s7, s8 = sp_c
+    s9, s10 = sp_d, sp_e
     if level == TRAJECTORY:
         dw, dx, dy, dz, thrust, yaw_ff, entered = pk.position_target(
             pos_s, pos_c, dt, p0, p1, p2, v0, v1, v2, yaw_now, s0, s1, s2, s3, s4, s5, s6, s7, s8, s9, s10, landed

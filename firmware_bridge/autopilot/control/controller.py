@@ -50,6 +50,7 @@ from .vectors import vec3
 logger = logging.getLogger(__name__)
 
 _NAN3 = (math.nan, math.nan, math.nan)
+_ZERO3 = (0.0, 0.0, 0.0)
 
 
 class MulticopterControl:
@@ -148,7 +149,6 @@ class MulticopterControl:
         if self._passthrough:  # back from passthrough: the rate filters hold stale samples
             self._rate.restart()
             self._passthrough = False
-        est_q = est.quaternion
         ran_position = isinstance(sp, TrajectorySetpoint)
         if ran_position and not self._ran_position:
             self._position.restart()  # its velocity derivative would span the gap
@@ -156,47 +156,41 @@ class MulticopterControl:
         rate = self._rate
         if dt_s != rate._dt:
             rate.set_dt(dt_s)
-        yaw_now = math.nan
+        yaw_now = 0.0
+        sp_d = sp_e = 0.0
         if isinstance(sp, TrajectorySetpoint):  # ran_position, narrowed for mypy
             level = TRAJECTORY
-            p0, p1, p2 = est.position_ned
-            v0, v1, v2 = est.velocity_ned
+            pos, vel = est.position_ned, est.velocity_ned
             if not est.local_position_valid:
-                p0 = p1 = v0 = v1 = math.nan
+                pos, vel = (math.nan, math.nan, pos[2]), (math.nan, math.nan, vel[2])
             if not est.altitude_valid:
-                p2 = v2 = math.nan
-            yaw = sp.yaw_rad
-            if self._failed and yaw == yaw:
+                pos, vel = (pos[0], pos[1], math.nan), (vel[0], vel[1], math.nan)
+            sp_d = sp.yaw_rad
+            if self._failed and sp_d == sp_d:
                 # A motor is out: the heading cannot be held (a hexa X then lacks yaw authority
                 # one way), so the yaw setpoint follows the vehicle and the rate loop only damps
                 # the spin. Holding a heading would, every half turn, drive the spin faster the
                 # other way round.
                 sp = replace(sp, yaw_rad=math.nan)
-                yaw = math.nan
-            if yaw != yaw:
+                sp_d = math.nan
+            if sp_d != sp_d:
                 yaw_now = est.yaw_rad  # the current yaw is only needed when the setpoint leaves it free
-            s0, s1, s2 = sp.position_ned
-            s3, s4, s5 = sp.velocity_ned
-            s6, s7, s8 = sp.acceleration_ned
-            s9, s10 = yaw, sp.yaw_rate_rad_s
+            sp_a, sp_b, sp_c, sp_e = sp.position_ned, sp.velocity_ned, sp.acceleration_ned, sp.yaw_rate_rad_s
             self._att_sp, self._att_from_position = None, True  # the AttitudeSetpoint is made when asked for
         else:
             self._att_from_position = False
-            p0 = p1 = p2 = v0 = v1 = v2 = s4 = s5 = s6 = s7 = s8 = s9 = s10 = 0.0
+            pos = vel = sp_c = _ZERO3
             if isinstance(sp, AttitudeSetpoint):
                 level = ATTITUDE
                 self._att_sp = sp
-                s0, s1, s2, s3 = sp.quaternion
-                s4, s5 = sp.thrust, sp.yaw_rate_ff_rad_s
+                qw, qx, qy, qz = sp.quaternion
+                sp_a, sp_b = (qw, qx, qy), (qz, sp.thrust, sp.yaw_rate_ff_rad_s)
             elif isinstance(sp, RateSetpoint):
                 level = RATE
                 self._att_sp = None
-                s0, s1, s2 = sp.rate_frd
-                s3 = sp.thrust
+                sp_a, sp_b = sp.rate_frd, (sp.thrust, 0.0, 0.0)
             else:
                 raise TypeError(f"not a setpoint: {sp!r}")
-        qw, qx, qy, qz = est_q
-        wx, wy, wz = est.rate_frd
         alloc = self._allocator
         out = cascade(
             level,
@@ -208,31 +202,16 @@ class MulticopterControl:
             alloc.m,
             alloc.s,
             dt_s,
-            p0,
-            p1,
-            p2,
-            v0,
-            v1,
-            v2,
+            pos,
+            vel,
             yaw_now,
-            qw,
-            qx,
-            qy,
-            qz,
-            wx,
-            wy,
-            wz,
-            s0,
-            s1,
-            s2,
-            s3,
-            s4,
-            s5,
-            s6,
-            s7,
-            s8,
-            s9,
-            s10,
+            est.quaternion,
+            est.rate_frd,
+            sp_a,
+            sp_b,
+            sp_c,
+            sp_d,
+            sp_e,
             landed,
             self._curve_a,
             self._curve_b,
