@@ -41,7 +41,7 @@ class Mode(Enum):
     @property
     def is_manual(self) -> bool:
         """Flown with sticks (MANUAL_CONTROL); the rest are autonomous."""
-        return self in MANUAL_MODES
+        return self._manual  # type: ignore[attr-defined, no-any-return]  # set below: asked twice a tick
 
     @property
     def needs_position(self) -> bool:
@@ -112,6 +112,8 @@ class UnsupportedMode(ValueError):
 
 
 MANUAL_MODES = frozenset({Mode.MANUAL, Mode.STABILIZED, Mode.ACRO, Mode.ALTCTL, Mode.POSCTL})
+for _mode in Mode:
+    object.__setattr__(_mode, "_manual", _mode in MANUAL_MODES)  # is_manual without an enum hash
 POSITION_MODES = frozenset(
     {
         Mode.POSCTL,

@@ -12,6 +12,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Any
 
 from sitl.geodesy import Home, geodetic_to_ned
 
@@ -48,8 +49,11 @@ class NavContext:
 
     def item_ned(self, frame: int, lat_deg: float, lon_deg: float, alt_m: float) -> Vec3:
         n, e, _ = geodetic_to_ned(self.origin, lat_deg, lon_deg, self.origin.alt_m)
-        d = self.origin.alt_m - alt_m if frame in FRAMES_AMSL else self.home_ned[2] - alt_m
-        return (n, e, d)
+        return (n, e, self.item_down(frame, alt_m))
+
+    def item_down(self, frame: int, alt_m: float) -> float:
+        """An item altitude (m; AMSL or above home by frame) as local NED down (m)."""
+        return self.origin.alt_m - alt_m if frame in FRAMES_AMSL else self.home_ned[2] - alt_m
 
 
 def _yaw_toward(frm: Vec3, to: Vec3, current: float) -> float:
@@ -301,7 +305,17 @@ class MissionTask(Task):
         self.yaw_goal = NAN
         self.takeoff_for_waypoint = False
         self.land_target: Vec3 = est.position_ned
+        self._north_east: dict[int, tuple[float, float]] = {}  # seq -> the item's (north, east), m
         self._enter(est)
+
+    def _item_ned(self, item: Any) -> Vec3:
+        """ctx.item_ned of the current item, its horizontal projection computed once per item
+        (the same numbers each tick; the down part follows home, which DO_SET_HOME may move)."""
+        ne = self._north_east.get(self.seq)
+        if ne is None:
+            n, e, _ = self.ctx.item_ned(item.frame, item.lat_deg, item.lon_deg, item.z)
+            ne = self._north_east[self.seq] = (n, e)
+        return (ne[0], ne[1], self.ctx.item_down(item.frame, item.z))
 
     def _enter(self, est: EstimatedState) -> None:
         """Start the current item; run non-NAV items at once."""
@@ -401,9 +415,9 @@ class MissionTask(Task):
             return sp
         if cmd in (NAV_WAYPOINT, NAV_LOITER_UNLIM, NAV_LOITER_TIME):
             target = (
-                self.ctx.item_ned(item.frame, item.lat_deg, item.lon_deg, item.z)
+                self._item_ned(item)
                 if (item.lat_deg or item.lon_deg)
-                else (self.ref.position[0], self.ref.position[1], self.ctx.item_ned(item.frame, 0, 0, item.z)[2])
+                else (self.ref.position[0], self.ref.position[1], self.ctx.item_down(item.frame, item.z))
             )
             yaw_item = item.param4 * DEG if cmd == NAV_WAYPOINT and item.param4 == item.param4 else NAN
             goal = yaw_item if yaw_item == yaw_item else self.yaw_goal

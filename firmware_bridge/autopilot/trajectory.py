@@ -36,36 +36,49 @@ class LineReference:
         accel: float,
         jerk: float = 4.0,
     ) -> tuple[Vec3, Vec3]:
-        """Advance dt toward target; returns (position, velocity) of the reference."""
-        p = self.position
-        d = (target[0] - p[0], target[1] - p[1], target[2] - p[2])
-        dist = math.sqrt(d[0] * d[0] + d[1] * d[1] + d[2] * d[2])
+        """Advance dt toward target; returns (position, velocity) of the reference.
+
+        Scalars and conditional expressions instead of small tuples and min/max calls (the
+        same operations and results: each expression picks what min or max would; docs/speed.md §4).
+        """
+        px, py, pz = self.position
+        tx, ty, tz = target
+        dx, dy, dz = tx - px, ty - py, tz - pz
+        dist = math.sqrt(dx * dx + dy * dy + dz * dz)
         if dist < 1e-6:
             return self._arrive(target)
-        u = (d[0] / dist, d[1] / dist, d[2] / dist)
+        ux, uy, uz = dx / dist, dy / dist, dz / dist
         # the speed along the line that keeps every axis within its limit
-        hor = math.hypot(u[0], u[1])
+        hor = math.hypot(ux, uy)
         limit = speed_xy / hor if hor > 1e-9 else math.inf
-        if abs(u[2]) > 1e-9:
-            limit = min(limit, (speed_down if u[2] > 0 else speed_up) / abs(u[2]))
+        if abs(uz) > 1e-9:
+            axis = (speed_down if uz > 0 else speed_up) / abs(uz)
+            limit = axis if axis < limit else limit  # min(limit, axis)
         v, a = self._speed, self._accel
         t_jerk = accel / jerk  # time to build up full acceleration
-        v_brake = math.sqrt(2.0 * accel * max(dist - v * t_jerk, 0.0))
+        ahead = dist - v * t_jerk
+        v_brake = math.sqrt(2.0 * accel * (0.0 if ahead < 0.0 else ahead))
         # the braking curve alone approaches the target exponentially (seconds for the last
         # centimetres); a creep floor makes the reference arrive, as PX4's trajectories end
-        v_des = min(limit, max(v_brake, ARRIVE_SPEED_M_S))
-        a_des = max(-accel, min(accel, (v_des - v) / max(t_jerk, dt)))
-        a += max(-jerk * dt, min(jerk * dt, a_des - a))
+        floor = ARRIVE_SPEED_M_S if v_brake < ARRIVE_SPEED_M_S else v_brake
+        v_des = floor if floor < limit else limit
+        ramp = (v_des - v) / (dt if dt > t_jerk else t_jerk)
+        ramp = ramp if ramp < accel else accel
+        a_des = ramp if ramp > -accel else -accel
+        jdt = jerk * dt
+        da = a_des - a
+        da = da if da < jdt else jdt
+        a += da if da > -jdt else -jdt
         v += a * dt
         if v <= 0.0:
-            v, a = 0.0, max(a, 0.0)
+            v, a = 0.0, (0.0 if a < 0.0 else a)
         self._speed, self._accel = v, a
         step = v * dt
         if step >= dist:
             return self._arrive(target)
-        self.position = (p[0] + u[0] * step, p[1] + u[1] * step, p[2] + u[2] * step)
-        self.velocity = (u[0] * v, u[1] * v, u[2] * v)
-        self.acceleration = (u[0] * a, u[1] * a, u[2] * a)
+        self.position = (px + ux * step, py + uy * step, pz + uz * step)
+        self.velocity = (ux * v, uy * v, uz * v)
+        self.acceleration = (ux * a, uy * a, uz * a)
         return self.position, self.velocity
 
     def _arrive(self, target: Vec3) -> tuple[Vec3, Vec3]:
