@@ -53,6 +53,7 @@ from sitl.rotation import euler_to_quat
 from sitl.sensors import BaroReading, GpsReading, ImuReading, MagReading, Reading, Truth
 
 from .estimator_config import GPS_3D_FIX, EstimatorConfig
+from .estimator_kernel import imu_step
 from .estimator_math import (
     History,
     HistoryEntry,
@@ -73,6 +74,8 @@ __all__ = ["GPS_3D_FIX", "Estimator", "EstimatorConfig", "TruthEstimator"]
 log = logging.getLogger(__name__)
 
 _NEVER = -(1 << 62)
+_ZERO3 = (0.0, 0.0, 0.0)
+_ZERO6 = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
 
 
 class Estimator:
@@ -102,6 +105,15 @@ class Estimator:
         self._ki = c.bias_gain
         self._gate_lo = c.accel_gate_full * c.gravity_m_s2
         self._gate_hi = c.accel_gate_zero * c.gravity_m_s2
+        self._imu_cfg = (
+            self._g,
+            self._gate_lo,
+            self._gate_hi,
+            float(self._tilt_kp),
+            float(self._ki),
+            float(c.align_gain),
+            float(c.bias_limit_rad_s),
+        )
         # reading type -> fusion step (IMU predicts; mag, baro, GPS correct)
         self._handlers: dict[type, Callable[[Any], None]] = {
             ImuReading: self._imu,
@@ -261,68 +273,35 @@ class Estimator:
             predict(self._xn, self._xe, self._xd, self._hist, t, dt, 0.0, 0.0, 0.0)
             return
 
-        w, x, y, z = self._q
+        # propagate, predict, tilt from gravity: one compiled step (estimator_kernel.py)
+        xn, xe, xd, hist, b = self._xn, self._xe, self._xd, self._hist, self._bias
+        res = imu_step(
+            dt,
+            gyr or _ZERO3,
+            f or _ZERO3,
+            gyr is not None,
+            f is not None,
+            self._q,
+            (b[0], b[1], b[2]),
+            self._corr,
+            (xn[0], xn[1], xe[0], xe[1], xd[0], xd[1]),
+            hist[-1][1:] if hist else _ZERO6,
+            bool(hist),
+            t - self._t_gps_tilt > self._gps_timeout_us,
+            t < self._align_until_us,
+            self._imu_cfg,
+        )
         if gyr is not None:
-            bx, by, bz = self._bias
-            gx, gy, gz = gyr
-            wx, wy, wz = gx - bx, gy - by, gz - bz
-            self._rate = (wx, wy, wz)
+            self._rate = res[4:7]
             self._t_gyro = t
             if dt > 0.0:
-                cx, cy, cz = self._corr
-                ax, ay, az = (wx + cx) * dt, (wy + cy) * dt, (wz + cz) * dt
-                th2 = ax * ax + ay * ay + az * az
-                if th2 > 1e-12:
-                    th = math.sqrt(th2)
-                    s = math.sin(0.5 * th) / th
-                    c = math.cos(0.5 * th)
-                else:
-                    s, c = 0.5, 1.0 - th2 * 0.125
-                dx, dy, dz = ax * s, ay * s, az * s
-                w, x, y, z = (
-                    w * c - x * dx - y * dy - z * dz,
-                    w * dx + x * c + y * dz - z * dy,
-                    w * dy - x * dz + y * c + z * dx,
-                    w * dz + x * dy - y * dx + z * c,
-                )
-                n = 1.0 / math.sqrt(w * w + x * x + y * y + z * z)
-                w, x, y, z = w * n, x * n, y * n, z * n
-                self._q = (w, x, y, z)
-        self._corr = (0.0, 0.0, 0.0)
-        if f is None:
-            predict(self._xn, self._xe, self._xd, self._hist, t, dt, 0.0, 0.0, 0.0)
-            return
-        fx, fy, fz = f
-        # R (FRD -> NED) of the propagated quaternion
-        xx, yy, zz = x * x, y * y, z * z
-        xy, xz, yz, wx_, wy_, wz_ = x * y, x * z, y * z, w * x, w * y, w * z
-        r20, r21, r22 = 2.0 * (xz - wy_), 2.0 * (yz + wx_), 1.0 - 2.0 * (xx + yy)
-        an = (1.0 - 2.0 * (yy + zz)) * fx + 2.0 * (xy - wz_) * fy + 2.0 * (xz + wy_) * fz
-        ae = 2.0 * (xy + wz_) * fx + (1.0 - 2.0 * (xx + zz)) * fy + 2.0 * (yz - wx_) * fz
-        ad = r20 * fx + r21 * fy + r22 * fz + self._g
-        predict(self._xn, self._xe, self._xd, self._hist, t, dt, an, ae, ad)
-
-        # tilt from gravity, only without GPS aiding and while |f| is close to g
-        if t - self._t_gps_tilt > self._gps_timeout_us and gyr is not None:
-            fn = math.sqrt(fx * fx + fy * fy + fz * fz)
-            dev = abs(fn - self._g)
-            lo, hi = self._gate_lo, self._gate_hi
-            wgt = 1.0 if dev <= lo else (hi - dev) / (hi - lo) if dev < hi else 0.0
-            self._accel_weight = wgt
-            if wgt > 0.0:
-                k = -1.0 / fn  # measured down direction in FRD: -f / |f|
-                mx, my, mz = fx * k, fy * k, fz * k
-                # e = measured x estimated down (r20, r21, r22): the body rotation that aligns them
-                ex, ey, ez = my * r22 - mz * r21, mz * r20 - mx * r22, mx * r21 - my * r20
-                kp, ki = self._tilt_kp, self._ki
-                if t < self._align_until_us:
-                    kp, ki = kp * self.config.align_gain, 0.0
-                kp *= wgt
-                self._corr = (kp * ex, kp * ey, kp * ez)
-                if ki > 0.0:
-                    integrate_bias(self._bias, self.config.bias_limit_rad_s, ex, ey, ez, ki * wgt * dt)
-        else:
-            self._accel_weight = 0.0
+                self._q = res[0:4]
+        self._corr = res[7:10]
+        if f is not None:  # without one, the weight of the last is kept
+            self._accel_weight = res[10]
+        b[0], b[1], b[2] = res[11], res[12], res[13]
+        xn[0], xn[1], xe[0], xe[1], xd[0], xd[1] = res[14:20]
+        hist.append((t, *res[20:26]) if hist else (t, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0))
 
     def _init_attitude(self, f: Vec3, m: Vec3 | None) -> None:
         """Level from the specific force, heading from the field; body FRD -> NED."""
