@@ -292,16 +292,16 @@ class Estimator:
             self._imu_cfg,
         )
         if gyr is not None:
-            self._rate = res[4:7]
+            self._rate = (res[4], res[5], res[6])
             self._t_gyro = t
             if dt > 0.0:
-                self._q = res[0:4]
-        self._corr = res[7:10]
+                self._q = (res[0], res[1], res[2], res[3])
+        self._corr = (res[7], res[8], res[9])
         if f is not None:  # without one, the weight of the last is kept
             self._accel_weight = res[10]
         b[0], b[1], b[2] = res[11], res[12], res[13]
         xn[0], xn[1], xe[0], xe[1], xd[0], xd[1] = res[14:20]
-        hist.append((t, *res[20:26]) if hist else (t, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0))
+        hist.append((t, res[20], res[21], res[22], res[23], res[24], res[25]))  # zeros for the first
 
     def _init_attitude(self, f: Vec3, m: Vec3 | None) -> None:
         """Level from the specific force, heading from the field; body FRD -> NED."""
