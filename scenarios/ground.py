@@ -1,8 +1,18 @@
-"""The scenario's ground station: a pymavlink UDP client with a live view and a flight record."""
+"""The scenario's ground station: a pymavlink UDP client with a live view and a flight record.
+
+What is decoded (docs/speed.md §8, "The scenario library"): every datagram's frame headers are
+read (msgid, component), and pymavlink decodes at once only the kinds whose every message
+counts: the record's (RECORD_KINDS) and the replies the steps wait for in the inbox
+(INBOX_KINDS, plus what a step asks for with `watch`). The others (most of the telemetry:
+IMU, attitude, local position at 10-50 Hz) are kept undecoded as the latest of their kind in
+the live view, and pymavlink decodes one when a step reads it. What a step sees is the same
+either way; the vehicle's ~130 messages per simulated second cost ~15 decodes.
+"""
 
 from __future__ import annotations
 
 import socket
+from collections.abc import Iterable, Iterator, Mapping
 from typing import Any
 
 from pymavlink.dialects.v20 import common as mavlink
@@ -13,6 +23,91 @@ HEARTBEAT_PERIOD_US = 1_000_000
 STATUSTEXT_CHUNK = 50  # bytes: a shorter chunk ends a chunked STATUSTEXT
 ARMED = mavlink.MAV_MODE_FLAG_SAFETY_ARMED
 MODE_NAMES = {m.custom_mode: m.short_name for m in Mode}  # HEARTBEAT custom_mode -> scenario mode name
+RECORD_KINDS = frozenset({"HEARTBEAT", "STATUSTEXT", "MISSION_CURRENT"})  # the flight record reads each one
+# what the client's steps wait for in the inbox (scenarios.client, steps/mission.py)
+INBOX_KINDS = frozenset({"COMMAND_ACK", "PARAM_VALUE", "MISSION_REQUEST_INT", "MISSION_REQUEST", "MISSION_ACK"})
+KIND_NAMES = {msg_id: cls.msgname for msg_id, cls in mavlink.mavlink_map.items()}  # msgid -> message name
+VEHICLE_COMPID = 1  # the autopilot's component: the only one the ground station listens to
+
+
+def frame_headers(data: bytes) -> list[tuple[int, int, int, int]] | None:
+    """(msgid, compid, start, end) of each MAVLink frame in a datagram, from the headers alone; None
+    unless the datagram is nothing but whole frames pymavlink would take (then it parses it itself)."""
+    out = []
+    i, n = 0, len(data)
+    while i < n:
+        magic = data[i]
+        if magic == mavlink.PROTOCOL_MARKER_V2:
+            if n - i < mavlink.HEADER_LEN_V2 or data[i + 2] & ~mavlink.MAVLINK_IFLAG_SIGNED:
+                return None
+            end = i + mavlink.HEADER_LEN_V2 + 2 + data[i + 1]
+            if data[i + 2] & mavlink.MAVLINK_IFLAG_SIGNED:
+                end += mavlink.MAVLINK_SIGNATURE_BLOCK_LEN
+            msg_id, compid = data[i + 7] | data[i + 8] << 8 | data[i + 9] << 16, data[i + 6]
+        elif magic == mavlink.PROTOCOL_MARKER_V1:
+            if n - i < mavlink.HEADER_LEN_V1:
+                return None
+            end = i + mavlink.HEADER_LEN_V1 + 2 + data[i + 1]
+            msg_id, compid = data[i + 5], data[i + 4]
+        else:
+            return None
+        if end > n:
+            return None
+        out.append((msg_id, compid, i, end))
+        i = end
+    return out
+
+
+class LiveView(Mapping[str, Any]):
+    """The latest message of each kind, as a read-only mapping by message name; a kind that came
+    in undecoded (`put_frame`) is decoded by pymavlink when first read."""
+
+    def __init__(self) -> None:
+        self._latest: dict[str, Any] = {}  # name -> message, or the bytes of its frame
+        self._dec = mavlink.MAVLink(None)
+        self._dec.robust_parsing = True
+
+    def put(self, kind: str, msg: Any) -> None:
+        self._latest[kind] = msg
+
+    def put_frame(self, kind: str, frame: bytes) -> None:
+        self._latest[kind] = frame
+
+    def get(self, kind: str, default: Any = None) -> Any:
+        m = self._latest.get(kind)
+        if type(m) is bytes:
+            m = self._decode(kind, m)
+        return default if m is None else m
+
+    def _decode(self, kind: str, frame: bytes) -> Any:
+        dec = self._dec
+        dec.buf, dec.buf_index = bytearray(), 0
+        dec.expected_length = mavlink.HEADER_LEN_V1 + 2
+        try:
+            msgs = dec.parse_buffer(frame) or []
+        except Exception:
+            msgs = []
+        m = msgs[0] if msgs and msgs[0].get_type() == kind else None
+        if m is None:  # a frame pymavlink refuses (bad CRC) was never a message of the live view
+            del self._latest[kind]
+        else:
+            self._latest[kind] = m
+        return m
+
+    def __getitem__(self, kind: str) -> Any:
+        m = self.get(kind)
+        if m is None:
+            raise KeyError(kind)
+        return m
+
+    def __contains__(self, kind: object) -> bool:
+        return isinstance(kind, str) and self.get(kind) is not None
+
+    def __iter__(self) -> Iterator[str]:
+        return iter([k for k in list(self._latest) if k in self])
+
+    def __len__(self) -> int:
+        return sum(1 for _ in self)
 
 
 class GroundStation:
@@ -21,7 +116,8 @@ class GroundStation:
     Two views of what the vehicle sends: the live one (`last`, `inbox`: what the steps act
     on) and the flight record (`modes`, `statustexts`, `mission_complete_t`: what the
     expectations judge after the flight, as a telemetry log would hold it). With the link
-    cut (`cut`) nothing is sent and the live view freezes; the record goes on.
+    cut (`cut`) nothing is sent and the live view freezes; the record goes on. The inbox
+    holds the kinds steps wait for (INBOX_KINDS and those `watch`ed), in order of arrival.
     """
 
     def __init__(self) -> None:
@@ -35,8 +131,10 @@ class GroundStation:
         self.dec = mavlink.MAVLink(None)
         self.dec.robust_parsing = True
         self.vehicle: tuple[str, int] | None = None
-        self.last: dict[str, Any] = {}
-        self.inbox: list[Any] = []  # messages since the current step last looked
+        self.last = LiveView()
+        self.inbox: list[Any] = []  # messages of the inbox kinds since the current step last looked
+        self.inbox_kinds = set(INBOX_KINDS)
+        self._decoded = RECORD_KINDS | self.inbox_kinds  # the kinds decoded on arrival
         self.modes: list[str] = []
         self.statustexts: list[tuple[float, str]] = []
         self.mode_changes: list[tuple[float, str]] = []  # (t_s, mode) of the record, repeats collapsed
@@ -44,36 +142,59 @@ class GroundStation:
         self.mission_complete_live = False  # the live view's
         self.cut = False
         self._chunks: dict[int, list[str]] = {}  # STATUSTEXT id -> chunks so far
-        self.t_s = 0.0
+        self.t_us = 0  # simulated time of the last receive
+
+    @property
+    def t_s(self) -> float:
+        """Simulated time of the last receive, s (rounded to the microsecond, as the record's times)."""
+        return round(self.t_us * 1e-6, 6)
+
+    def watch(self, kinds: Iterable[str]) -> None:
+        """Put messages of these kinds into the inbox too, from now on (a step that waits for them)."""
+        self.inbox_kinds.update(kinds)
+        self._decoded = RECORD_KINDS | self.inbox_kinds
 
     def send(self, msg: Any) -> None:
         if self.vehicle is not None and not self.cut:
             self.sock.sendto(msg.pack(self.mav), self.vehicle)
 
-    def receive(self, t_s: float) -> None:
-        self.t_s = t_s
+    def receive(self, t_us: int) -> None:
+        """Take in what the vehicle sent since the last call, at simulated time t_us."""
+        self.t_us = t_us
+        recv, names, decoded = self.sock.recvfrom, KIND_NAMES, self._decoded
         while True:
             try:
-                data, addr = self.sock.recvfrom(65535)
-            except (BlockingIOError, InterruptedError):
-                return
-            except OSError:
+                data, addr = recv(65535)
+            except OSError:  # BlockingIOError: nothing more now
                 return
             self.vehicle = self.vehicle or addr
-            self.dec.buf, self.dec.buf_index = bytearray(), 0
-            self.dec.expected_length = mavlink.HEADER_LEN_V1 + 2
-            try:
-                msgs = self.dec.parse_buffer(data) or []
-            except Exception:
+            frames = frame_headers(data)
+            if frames is None or any(names.get(f[0]) in decoded for f in frames):
+                self._parse(data)
+            elif not self.cut:
+                for msg_id, compid, start, end in frames:
+                    if compid == VEHICLE_COMPID:
+                        frame = data if end - start == len(data) else data[start:end]
+                        self.last.put_frame(names.get(msg_id, f"UNKNOWN_{msg_id}"), frame)
+
+    def _parse(self, data: bytes) -> None:
+        """pymavlink decodes the whole datagram (it holds a kind decoded on arrival, or is not clean frames)."""
+        self.dec.buf, self.dec.buf_index = bytearray(), 0
+        self.dec.expected_length = mavlink.HEADER_LEN_V1 + 2
+        try:
+            msgs = self.dec.parse_buffer(data) or []
+        except Exception:
+            return
+        for m in msgs:
+            kind = m.get_type()
+            if kind == "BAD_DATA" or m.get_srcComponent() != VEHICLE_COMPID:
                 continue
-            for m in msgs:
-                kind = m.get_type()
-                if kind == "BAD_DATA" or m.get_srcComponent() != 1:
-                    continue
-                if not self.cut:
-                    self.last[kind] = m
+            if not self.cut:
+                self.last.put(kind, m)
+                if kind in self.inbox_kinds:
                     self.inbox.append(m)
-                self._record(m, kind, t_s)
+            if kind in RECORD_KINDS:
+                self._record(m, kind, self.t_s)
 
     def _record(self, m: Any, kind: str, t_s: float) -> None:
         if kind == "HEARTBEAT":

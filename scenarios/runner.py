@@ -94,9 +94,10 @@ def _fly(
     """The ground station and the script (a SimClient) before the vehicle (a BuiltinPart) on one
     sitl.loop.run_loop; speed None: lockstep as fast as possible."""
     gcs = GroundStation()
-    api_sink = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)  # the API link's peer: drained, unused
+    # the API link's peer: never read (what it is sent is dropped once its small buffer is full)
+    api_sink = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    api_sink.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1)
     api_sink.bind(("127.0.0.1", 0))
-    api_sink.setblocking(False)
     veh = client = None
     try:
         veh = _build_vehicle(sc, gcs.port, api_sink.getsockname()[1], log_dir)
@@ -113,12 +114,7 @@ def _fly(
         def act(t: int) -> bool:
             """One control tick of the client at t: read the replies, sample, act; False: the flight is over."""
             nonlocal next_hb, next_trace, done, crash_end
-            gcs.receive(round(t * 1e-6, 6))  # what the vehicle answered at the last tick
-            try:
-                while api_sink.recv(65535):
-                    pass
-            except (BlockingIOError, OSError):
-                pass
+            gcs.receive(t)  # what the vehicle answered at the last tick
             client.t_us = t
             if t >= next_trace:
                 _sample(result, veh, t)

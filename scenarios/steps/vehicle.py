@@ -3,7 +3,8 @@
 from __future__ import annotations
 
 import math
-from typing import ClassVar
+from collections.abc import Mapping
+from typing import Any, ClassVar
 
 from pymavlink.dialects.v20 import common as mavlink
 
@@ -27,7 +28,7 @@ class WaitReady(StepKind):
             yield
 
     @staticmethod
-    def ready(g: dict) -> bool:
+    def ready(g: Mapping[str, Any]) -> bool:
         gps = g.get("GPS_RAW_INT")
         return (
             "HEARTBEAT" in g

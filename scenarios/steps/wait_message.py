@@ -67,6 +67,7 @@ class WaitMessage(StepKind):
             return m.get_type() == name and op(getattr(m, field), value)
 
         gcs = client.gcs
+        gcs.watch({name})  # every one that comes goes to the inbox, not only the latest to the live view
         gcs.inbox.clear()  # from here on: the latest message, then every one that comes
         last = gcs.last.get(name)
         if last is not None and holds(last):
