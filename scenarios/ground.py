@@ -1,7 +1,7 @@
 """The scenario's ground station: a pymavlink UDP client with a live view and a flight record.
 
-What is decoded (docs/speed.md §8, "The scenario library"): every datagram's frame headers are
-read (msgid, component), and pymavlink decodes at once only the kinds whose every message
+What is decoded (docs/speed.md §8, "The scenario library"): a datagram's frame header is read
+(msgid, component), and pymavlink decodes at once only the kinds whose every message
 counts: the record's (RECORD_KINDS) and the replies the steps wait for in the inbox
 (INBOX_KINDS, plus what a step asks for with `watch`). The others (most of the telemetry:
 IMU, attitude, local position at 10-50 Hz) are kept undecoded as the latest of their kind in
@@ -11,6 +11,7 @@ either way; the vehicle's ~130 messages per simulated second cost ~15 decodes.
 
 from __future__ import annotations
 
+import select
 import socket
 from collections.abc import Iterable, Iterator, Mapping
 from typing import Any
@@ -28,34 +29,26 @@ RECORD_KINDS = frozenset({"HEARTBEAT", "STATUSTEXT", "MISSION_CURRENT"})  # the 
 INBOX_KINDS = frozenset({"COMMAND_ACK", "PARAM_VALUE", "MISSION_REQUEST_INT", "MISSION_REQUEST", "MISSION_ACK"})
 KIND_NAMES = {msg_id: cls.msgname for msg_id, cls in mavlink.mavlink_map.items()}  # msgid -> message name
 VEHICLE_COMPID = 1  # the autopilot's component: the only one the ground station listens to
+_V1, _V2, _SIGNED = mavlink.PROTOCOL_MARKER_V1, mavlink.PROTOCOL_MARKER_V2, mavlink.MAVLINK_IFLAG_SIGNED
+_V1_MIN, _V2_MIN = mavlink.HEADER_LEN_V1 + 2, mavlink.HEADER_LEN_V2 + 2  # header and CRC: a frame's bytes but payload
+_SIGNATURE = mavlink.MAVLINK_SIGNATURE_BLOCK_LEN
 
 
-def frame_headers(data: bytes) -> list[tuple[int, int, int, int]] | None:
-    """(msgid, compid, start, end) of each MAVLink frame in a datagram, from the headers alone; None
-    unless the datagram is nothing but whole frames pymavlink would take (then it parses it itself)."""
-    out = []
-    i, n = 0, len(data)
-    while i < n:
-        magic = data[i]
-        if magic == mavlink.PROTOCOL_MARKER_V2:
-            if n - i < mavlink.HEADER_LEN_V2 or data[i + 2] & ~mavlink.MAVLINK_IFLAG_SIGNED:
-                return None
-            end = i + mavlink.HEADER_LEN_V2 + 2 + data[i + 1]
-            if data[i + 2] & mavlink.MAVLINK_IFLAG_SIGNED:
-                end += mavlink.MAVLINK_SIGNATURE_BLOCK_LEN
-            msg_id, compid = data[i + 7] | data[i + 8] << 8 | data[i + 9] << 16, data[i + 6]
-        elif magic == mavlink.PROTOCOL_MARKER_V1:
-            if n - i < mavlink.HEADER_LEN_V1:
-                return None
-            end = i + mavlink.HEADER_LEN_V1 + 2 + data[i + 1]
-            msg_id, compid = data[i + 5], data[i + 4]
-        else:
+def frame_header(data: bytes) -> tuple[int, int] | None:
+    """(msgid, compid) of a datagram that is one whole MAVLink frame pymavlink would take, read from
+    its header alone; None for anything else (several frames, a bad header: pymavlink parses those)."""
+    n = len(data)
+    if n >= _V2_MIN and data[0] == _V2:
+        flags = data[2]
+        end = _V2_MIN + data[1]
+        if flags == _SIGNED:
+            end += _SIGNATURE
+        elif flags:
             return None
-        if end > n:
-            return None
-        out.append((msg_id, compid, i, end))
-        i = end
-    return out
+        return (data[7] | data[8] << 8 | data[9] << 16, data[6]) if end == n else None
+    if n >= _V1_MIN and data[0] == _V1:
+        return (data[5], data[4]) if _V1_MIN + data[1] == n else None
+    return None
 
 
 class LiveView(Mapping[str, Any]):
@@ -126,6 +119,10 @@ class GroundStation:
         self.sock.bind(("127.0.0.1", 0))
         self.sock.setblocking(False)
         self.port = self.sock.getsockname()[1]
+        # asked each tick whether anything came: most ticks nothing did, and a poll that says so
+        # costs less than a recvfrom that raises BlockingIOError
+        self._poll = select.poll()
+        self._poll.register(self.sock, select.POLLIN)
         self.mav = mavlink.MAVLink(None, srcSystem=255, srcComponent=190)
         self.mav.robust_parsing = True
         self.dec = mavlink.MAVLink(None)
@@ -161,21 +158,18 @@ class GroundStation:
     def receive(self, t_us: int) -> None:
         """Take in what the vehicle sent since the last call, at simulated time t_us."""
         self.t_us = t_us
-        recv, names, decoded = self.sock.recvfrom, KIND_NAMES, self._decoded
-        while True:
+        recv, poll, names, decoded = self.sock.recvfrom, self._poll.poll, KIND_NAMES, self._decoded
+        while poll(0):
             try:
                 data, addr = recv(65535)
             except OSError:  # BlockingIOError: nothing more now
                 return
             self.vehicle = self.vehicle or addr
-            frames = frame_headers(data)
-            if frames is None or any(names.get(f[0]) in decoded for f in frames):
+            head = frame_header(data)
+            if head is None or names.get(head[0]) in decoded:
                 self._parse(data)
-            elif not self.cut:
-                for msg_id, compid, start, end in frames:
-                    if compid == VEHICLE_COMPID:
-                        frame = data if end - start == len(data) else data[start:end]
-                        self.last.put_frame(names.get(msg_id, f"UNKNOWN_{msg_id}"), frame)
+            elif not self.cut and head[1] == VEHICLE_COMPID:
+                self.last.put_frame(names.get(head[0], f"UNKNOWN_{head[0]}"), data)
 
     def _parse(self, data: bytes) -> None:
         """pymavlink decodes the whole datagram (it holds a kind decoded on arrival, or is not clean frames)."""
