@@ -1,8 +1,11 @@
 """Fly scenarios one after another or N at once in worker processes, in file order.
 
 `fly_all(scenarios, jobs=N, ...) -> [Outcome]`: each scenario is flown (and flown again for
---check-determinism) by `fly_one`, in this process for one job, else in a spawned worker
-process (each flight binds its own ephemeral loopback ports, so they never collide).
+--check-determinism) by `fly_one`, in this process for one job, else in a worker process
+(each flight binds its own ephemeral loopback ports, so they never collide). The workers are
+forked from this process with the runner loaded (on Linux, when no other thread runs here),
+so none pays the imports and the compiled hot path's loading again; else spawned, each a fresh
+interpreter that imports them (about a second each, docs/speed.md §8).
 Progress comes back as events, relayed from the workers by a multiprocessing queue:
 ("start", i), ("time", i, sim_s[, mode]) once per simulated second, ("again", i) when the
 determinism flight starts. With a report dir, the plots are drawn in the worker.
@@ -14,6 +17,8 @@ import concurrent.futures as cf
 import logging
 import multiprocessing
 import queue as queue_mod
+import sys
+import threading
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -88,7 +93,7 @@ def fly_all(
             outcomes[i] = outcome
             on_done(i, outcome)
         return outcomes  # type: ignore[return-value]
-    ctx = multiprocessing.get_context("spawn")  # a fresh interpreter: nothing inherited but the arguments
+    ctx = _context()
     events = ctx.Queue()
     with cf.ProcessPoolExecutor(
         jobs, mp_context=ctx, initializer=_init_worker, initargs=(events, logging.getLogger().getEffectiveLevel())
@@ -111,6 +116,16 @@ def fly_all(
             raise
     events.close()
     return outcomes  # type: ignore[return-value]
+
+
+def _context() -> Any:
+    """fork where it is safe (Linux, no other thread in this process to leave a lock held), with the
+    runner imported first so the workers start with it; else spawn (nothing inherited but the arguments)."""
+    if sys.platform == "linux" and threading.active_count() == 1:
+        from scenarios import runner  # noqa: F401 (loaded once, here, for every worker)
+
+        return multiprocessing.get_context("fork")
+    return multiprocessing.get_context("spawn")
 
 
 def _drain(events, on_event: Emit, wait_s: float) -> None:
