@@ -94,10 +94,12 @@ def _fly(
     """The ground station and the script (a SimClient) before the vehicle (a BuiltinPart) on one
     sitl.loop.run_loop; speed None: lockstep as fast as possible."""
     gcs = GroundStation()
-    # the API link's peer: never read (what it is sent is dropped once its small buffer is full)
+    # The API link's peer: a port held (no one else can bind it) that looks closed to the vehicle,
+    # connected to itself so that no datagram from the vehicle is taken: the kernel answers each
+    # with port-unreachable, as for an API port nobody listens on, and nothing is read here.
     api_sink = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    api_sink.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1)
     api_sink.bind(("127.0.0.1", 0))
+    api_sink.connect(api_sink.getsockname())
     veh = client = None
     try:
         veh = _build_vehicle(sc, gcs.port, api_sink.getsockname()[1], log_dir)
