@@ -94,9 +94,12 @@ def _fly(
     """The ground station and the script (a SimClient) before the vehicle (a BuiltinPart) on one
     sitl.loop.run_loop; speed None: lockstep as fast as possible."""
     gcs = GroundStation()
-    api_sink = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)  # the API link's peer: drained, unused
+    # The API link's peer: a port held (no one else can bind it) that looks closed to the vehicle,
+    # connected to itself so that no datagram from the vehicle is taken: the kernel answers each
+    # with port-unreachable, as for an API port nobody listens on, and nothing is read here.
+    api_sink = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     api_sink.bind(("127.0.0.1", 0))
-    api_sink.setblocking(False)
+    api_sink.connect(api_sink.getsockname())
     veh = client = None
     try:
         veh = _build_vehicle(sc, gcs.port, api_sink.getsockname()[1], log_dir)
@@ -113,12 +116,7 @@ def _fly(
         def act(t: int) -> bool:
             """One control tick of the client at t: read the replies, sample, act; False: the flight is over."""
             nonlocal next_hb, next_trace, done, crash_end
-            gcs.receive(round(t * 1e-6, 6))  # what the vehicle answered at the last tick
-            try:
-                while api_sink.recv(65535):
-                    pass
-            except (BlockingIOError, OSError):
-                pass
+            gcs.receive(t)  # what the vehicle answered at the last tick
             client.t_us = t
             if t >= next_trace:
                 _sample(result, veh, t)
