@@ -25,7 +25,9 @@ $(LINT_STAMP): $(STAMP)
 run: $(STAMP)
 	$(VENV)/bin/sitl run $(ARGS)
 
+# `sitl compile` first: a machine's first compile of the hot path happens once, not in every worker
 test: $(STAMP)
+	$(VENV)/bin/sitl compile
 	$(VENV)/bin/python -m pytest $(PYTEST_ARGS)
 
 # ruff (lint and format) and mypy (the files and strictness in pyproject.toml's [tool.mypy]).

@@ -14,6 +14,7 @@ for a debugger or a print (and slower).
 from __future__ import annotations
 
 import functools
+import hashlib
 import os
 import time
 from collections.abc import Callable
@@ -88,10 +89,31 @@ def jit(signature: str) -> Callable[[F], F]:
         if not ENABLED:
             return fn
         numba = _load_numba()
+        key = _source_key(fn)
+        numba.config.CACHE_DIR = str(Path(os.environ["NUMBA_CACHE_DIR"]) / key)  # read as it is decorated
         compiled: F = numba.njit(signature, cache=True, nogil=True)(fn)
+        _keys[id(compiled)] = key
         return compiled
 
     return wrap
+
+
+_keys: dict[int, str] = {}  # id of each compiled function -> the source key its cache is kept under
+
+
+def _source_key(fn: Callable[..., Any]) -> str:
+    """A digest of fn's source file and of the keys of the compiled functions it calls.
+
+    numba's own cache checks only the file of the function it compiled, but a compiled caller
+    inlines its compiled callees: after an edit to a callee's module the caller's cached code
+    would be stale. Each function's cache therefore lives in a folder named by this key, which
+    changes with any file its machine code came from (docs/speed.md §1)."""
+    h = hashlib.sha256(Path(fn.__code__.co_filename).read_bytes())
+    for name in sorted(set(fn.__code__.co_names)):
+        dep = fn.__globals__.get(name)
+        if dep is not None and id(dep) in _keys:
+            h.update(_keys[id(dep)].encode())
+    return h.hexdigest()[:16]
 
 
 def compile_seconds() -> float:

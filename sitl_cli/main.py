@@ -191,6 +191,9 @@ def build_parser() -> argparse.ArgumentParser:
         help="MAVLink 2 signing: FILE holds a passphrase, the key is its SHA-256 (as MAVProxy's `signing setup`); "
         "sets MAV_SIGN_CFG to 1 unless a saved value says otherwise (docs/signing.md)",
     )
+    sub.add_parser(
+        "compile", help="compile the hot path into the cache now (a machine's first start would; docs/speed.md §1)"
+    )
     bench = sub.add_parser("bench", help="print performance figures")
     bench.add_argument("what", choices=["physics", "flight", "link", "mavsdk", "scenarios", "campaign", "abuse", "px4"])
     bench.add_argument("abuse", nargs="?", choices=["fuzz", "flood", "soak"], help="abuse: which (docs/abuse.md)")
@@ -315,6 +318,10 @@ def main(argv: list[str] | None = None) -> int:
             from sitl_runtime.root import run
 
             run(run_options(args))
+        elif args.command == "compile":
+            from sitl_runtime.compiled import load_all
+
+            print(load_all())
         elif args.command == "bench" and args.what == "link":
             from .bench_link import print_link
 
