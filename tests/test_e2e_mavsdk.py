@@ -36,7 +36,7 @@ from mavsdk_e2e_support import (  # noqa: E402
     read_truth,
 )
 
-SPEED = 4.0
+SPEED = 8.0
 
 
 @pytest.fixture

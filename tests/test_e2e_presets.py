@@ -20,7 +20,7 @@ from mavsdk.plugins.telemetry import FlightMode  # noqa: E402
 from mavsdk_e2e_support import Drone, Sitl, distance_m, free_udp_ports, in_thread, offset_lat_lon, ok  # noqa: E402
 from sitl import presets  # noqa: E402
 
-SPEED = 4.0
+SPEED = 8.0
 
 
 @pytest.mark.timeout(240)
