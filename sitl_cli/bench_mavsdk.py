@@ -29,13 +29,14 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from sitl.geodesy import Home, geodetic_to_ned, ned_to_geodetic
+
 from .bench_link_child import proc_tree_cpu_s
 
 TARGET_WALL_S = 3.5  # half of PX4 SIH's wall time for the same script (6.9 s on a 2-core machine)
 PX4_SIH_WALL_S = 6.9
 POLL_S = 0.002  # how often a wait looks at MAVSDK's cached telemetry (wall seconds)
 STAGE_TIMEOUT_S = 60.0  # wall seconds any one stage may take before the attempt fails
-EARTH_RADIUS_M = 6_371_000.0
 GOTO_NE_M = (24.0, 18.0)  # the goto point, north and east of home
 GOTO_ALT_M = 8.0  # above home
 SQUARE_NE_M = ((24.0, -2.0), (4.0, -2.0), (4.0, 18.0), (14.0, 18.0))
@@ -44,14 +45,14 @@ MISSION_SPEED_M_S = 8.0
 
 
 def _offset(lat_deg: float, lon_deg: float, north_m: float, east_m: float) -> tuple[float, float]:
-    dlat = math.degrees(north_m / EARTH_RADIUS_M)
-    dlon = math.degrees(east_m / (EARTH_RADIUS_M * math.cos(math.radians(lat_deg))))
-    return lat_deg + dlat, lon_deg + dlon
+    """The point north_m/east_m (m) from lat/lon (deg), by sitl's own geodesy."""
+    lat, lon, _ = ned_to_geodetic(Home(lat_deg, lon_deg, 0.0), north_m, east_m, 0.0)
+    return lat, lon
 
 
 def _distance_m(lat1: float, lon1: float, lat2: float, lon2: float) -> float:
-    n = math.radians(lat2 - lat1) * EARTH_RADIUS_M
-    e = math.radians(lon2 - lon1) * EARTH_RADIUS_M * math.cos(math.radians(lat1))
+    """Horizontal distance (m) between two points, by sitl's own geodesy."""
+    n, e, _ = geodetic_to_ned(Home(lat1, lon1, 0.0), lat2, lon2, 0.0)
     return math.hypot(n, e)
 
 
