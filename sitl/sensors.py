@@ -41,6 +41,9 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field, fields, replace
 from typing import Any, TypeVar
 
+import numpy as np
+
+from . import flight_kernel as fk
 from .atmosphere import (
     KELVIN_AT_0_C,
     LAPSE_RATE_K_M,
@@ -64,7 +67,7 @@ from .readings import MagReading as MagReading
 from .readings import Reading as Reading
 from .readings import baro_reading, imu_reading, mag_reading
 from .rotation import Quat, Vec3, ned_to_frd
-from .sensor_errors import bias_and_white
+from .sensor_errors import BLOCK_SAMPLES, bias_and_white, bias_and_white_blocks
 
 log = logging.getLogger(__name__)
 
@@ -252,6 +255,7 @@ def _floats(values: Sequence[float]) -> Sequence[float]:
     return tolist() if tolist is not None else tuple(map(float, values))
 
 
+IMU_KERNEL_ROWS = 64  # IMU samples flight_kernel.run writes before Python takes them
 _ORIGIN: Vec3 = (0.0, 0.0, 0.0)  # stands in for a truth no sensor reads at this tick
 _NO_STATE = (0.0,) * 13  # a packed state no sensor reads (only a GPS delivery or ESC is due)
 
@@ -299,9 +303,16 @@ class SensorSuite:
         # per sample: the white noise of accel and gyro, then their bias random walks (12 draws);
         # the magnetometer's white noise, then its walk (6); the barometer's noise, then its walk (2)
         sa, sg, sm = imu.accel_noise_m_s2, imu.gyro_noise_rad_s, mag.noise_tesla
-        self._imu_err = bias_and_white(
+        self._imu_blocks = bias_and_white_blocks(
             rng.normal_stream("imu"), (sa, sa, sa, sg, sg, sg), (accel_rw,) * 3 + (gyro_rw,) * 3
         )
+        # The IMU's state the compiled stretch reads and writes (flight_kernel.py's M_* layout):
+        # its next tick, its noise block and row, the rows it measured, the row it holds.
+        self._imu_noise0, size = fk.imu_layout(IMU_KERNEL_ROWS, BLOCK_SAMPLES)
+        self.imu_kernel = m = np.zeros(size, dtype=np.float64)
+        m[fk.M_INDEX] = m[fk.M_ROWS] = BLOCK_SAMPLES  # no block drawn yet
+        m[fk.M_HELD_T], m[fk.M_PERIOD], m[fk.M_HOME_ALT] = -1.0, self._imu_period, self._home_alt_m
+        m[fk.M_CAP] = IMU_KERNEL_ROWS
         self._mag_err = bias_and_white(rng.normal_stream("mag"), (sm, sm, sm), (mag_rw,) * 3)
         self._baro_err = bias_and_white(rng.normal_stream("baro"), (baro.noise_pa,), (baro_rw,))
         self._gps_n = rng.normal_stream("gps")
@@ -360,6 +371,11 @@ class SensorSuite:
 
     # ---------------------------------------------------------------- sampling
 
+    @property
+    def next_slow_us(self) -> int:
+        """When a sensor other than the IMU (or a GPS delivery, ESC telemetry) is next due (us)."""
+        return self._slow_next
+
     def sample(self, t_us: int, truth_fn: Callable[[], Truth]) -> list[Reading]:
         """The readings due at t_us (IMU, mag, baro, delivered GPS, then ESC), in that order.
 
@@ -388,27 +404,92 @@ class SensorSuite:
         sf = specific_force_fn()
         return self._due(t_us, x, sf if type(sf) is tuple else _floats(sf))
 
-    def _due(self, t_us: int, x: Sequence[float], sf: Sequence[float]) -> list[Reading]:
-        """The readings of every sensor due at t_us, from the packed truth x and the specific force."""
+    def sample_vehicle(self, t_us: int, state: Sequence[float], specific_force_fn: Callable[[], Vec3]) -> list[Reading]:
+        """sample_state() for the simulation whose compiled stretch (flight_kernel.run) measured
+        the IMU at t_us: its held row is reported (the same values sample_state() would compute
+        from this state: the kernel measured it, nothing has stepped since)."""
+        m = self.imu_kernel
+        if m[fk.M_HELD_T] != t_us or t_us < self.next_due_us:
+            return self.sample_state(t_us, state, specific_force_fn)
+        m[fk.M_HELD_T] = -1.0
+        m[fk.M_INDEX] += 1.0  # its noise row, taken
+        x = state if type(state) is tuple else _floats(state)
+        return self._due(t_us, x, _ORIGIN, m[fk.M_HELD : fk.M_HELD + 7].tolist())
+
+    def take_kernel_imu(self, t_us: int) -> list[Reading]:
+        """After a compiled stretch that sampled the IMU (Vehicle.step_many with imu_kernel) and
+        reached t_us: the readings of its ticks before t_us, and the suite's schedule brought up to
+        date (the row of t_us itself, if measured, is held for sample_vehicle)."""
+        m = self.imu_kernel
+        nxt, _, count = m[0:3].tolist()
+        self._imu_next = imu_next = int(nxt)
+        slow, measure = self._slow_next, self._measure_slow_next
+        self.next_due_us = imu_next if imu_next < slow else slow
+        self._measure_next = imu_next if imu_next < measure else measure
+        out: list[Reading] = []
+        if not count:
+            return out
+        m[fk.M_COUNT] = 0.0
+        rows = iter(m[fk.M_OUT : fk.M_OUT + fk.ROW * int(count)].tolist())
+        accel: Vec3 | None
+        gyro: Vec3 | None
+        faulty = self._imu_faulty
+        for t, ax, ay, az, gx, gy, gz, temperature_c in zip(rows, rows, rows, rows, rows, rows, rows, rows):
+            accel, gyro = (ax, ay, az), (gx, gy, gz)
+            if faulty:
+                accel, gyro = self._imu_faults(accel, gyro)
+                if accel is None and gyro is None:
+                    continue
+            out.append(imu_reading(int(t), accel, gyro, temperature_c))
+        if not faulty:
+            self._last_accel, self._last_gyro = accel, gyro
+        return out
+
+    def _imu_row(self) -> list[float]:
+        """The IMU's next noise row (accel and gyro bias, then white noise), taken."""
+        m = self.imu_kernel
+        row = int(m[fk.M_INDEX])
+        if row >= BLOCK_SAMPLES:
+            m[self._imu_noise0 :] = next(self._imu_blocks).ravel()
+            row = 0
+        m[fk.M_INDEX] = row + 1
+        at = self._imu_noise0 + fk.NOISE * row
+        values: list[float] = m[at : at + fk.NOISE].tolist()
+        return values
+
+    def _due(
+        self, t_us: int, x: Sequence[float], sf: Sequence[float], held: list[float] | None = None
+    ) -> list[Reading]:
+        """The readings of every sensor due at t_us, from the packed truth x and the specific force
+        (or, held, the IMU's values flight_kernel measured at t_us)."""
         out: list[Reading] = []
         if t_us >= self._imu_next:
-            # truth + bias + white noise; the biases have taken their walk step (sensor_errors.py)
-            bax, bay, baz, bgx, bgy, bgz, wax, way, waz, wgx, wgy, wgz = next(self._imu_err)
-            fx, fy, fz = sf
-            accel: Vec3 | None = (fx + bax + wax, fy + bay + way, fz + baz + waz)
-            gyro: Vec3 | None = (x[10] + bgx + wgx, x[11] + bgy + wgy, x[12] + bgz + wgz)
+            accel: Vec3 | None
+            gyro: Vec3 | None
+            if held is not None:
+                ax, ay, az, gx, gy, gz, temperature_c = held
+                accel, gyro = (ax, ay, az), (gx, gy, gz)
+            else:
+                # truth + bias + white noise; the biases have taken their walk step (sensor_errors.py)
+                bax, bay, baz, bgx, bgy, bgz, wax, way, waz, wgx, wgy, wgz = self._imu_row()
+                self.imu_kernel[fk.M_HELD_T] = -1.0  # a row held for this tick is made afresh here
+                fx, fy, fz = sf
+                accel = (fx + bax + wax, fy + bay + way, fz + baz + waz)
+                gyro = (x[10] + bgx + wgx, x[11] + bgy + wgy, x[12] + bgz + wgz)
             if self._imu_faulty:
-                accel, gyro = self._imu_faults(accel, gyro)  # type: ignore[arg-type]
+                accel, gyro = self._imu_faults(accel, gyro)
             else:
                 self._last_accel, self._last_gyro = accel, gyro
-            if accel is not None or gyro is not None:
+            if held is None and (accel is not None or gyro is not None):
                 alt_m = self._home_alt_m - x[2]
                 if not MIN_ALT_M <= alt_m <= MAX_ALT_M:
                     isa_temperature_k(alt_m)  # raises: outside the atmosphere model
                 temperature_c = SEA_LEVEL_TEMPERATURE_K - LAPSE_RATE_K_M * alt_m - KELVIN_AT_0_C  # isa_temperature_k
+            if accel is not None or gyro is not None:
                 out.append(imu_reading(t_us, accel, gyro, temperature_c))
             nxt = self._imu_next + self._imu_period
             self._imu_next = nxt if nxt > t_us else self._advance(t_us, self._imu_next, self._imu_period, "imu")
+            self.imu_kernel[fk.M_NEXT] = self._imu_next
         if t_us >= self._slow_next:
             self._due_slow(t_us, x, out)
         imu_next, slow, measure = self._imu_next, self._slow_next, self._measure_slow_next

@@ -103,7 +103,7 @@ class Simulation:
         on a control tick, the firmware gets the readings since the last and sets the commands."""
         sensors = self.sensors
         if t >= sensors.next_due_us:  # from the packed state: no Truth record built (docs/speed.md §5)
-            readings = sensors.sample_state(t, self.vehicle.packed_state, self.vehicle.specific_force_frd)
+            readings = sensors.sample_vehicle(t, self.vehicle.packed_state, self.vehicle.specific_force_frd)
         else:
             readings = []
         fw = self.firmware
@@ -126,19 +126,23 @@ class Simulation:
 
     def advance(self, duration_s: float) -> None:
         """Run the attached firmware and the physics for duration_s of simulated time: the same
-        ticks as as many step() calls, with the physics from one sensor sample or control tick to
-        the next in one compiled call (Vehicle.step_many)."""
+        ticks as as many step() calls, with the physics, the air and the IMU from one sample of
+        the slower sensors or control tick to the next in one compiled call (Vehicle.step_many
+        with the suite's imu_kernel; docs/speed.md §3, §5)."""
         vehicle, sensors = self.vehicle, self.sensors
         end = vehicle.t_us + round(duration_s * 1e6)
-        physics_steps, dt_us = vehicle.step_many, self.physics_dt_us
+        physics_steps, dt_us, imu = vehicle.step_many, self.physics_dt_us, sensors.imu_kernel
         while vehicle.t_us < end:
             t = vehicle.t_us
             period = self._control_period_us if self.firmware is not None else 0
             if t >= sensors.next_due_us or (period and t % period == 0):
                 self._sample_and_control(t)
-            # The ticks after t up to the next sensor sample, control tick or the end read no
-            # sensor and run no control: their physics joins t's in one call.
-            until = min(sensors.next_due_us, end)
+            # The ticks after t up to the next sample of a slower sensor, control tick or the end
+            # run no Python sensor and no control: their physics and IMU samples join t's in one call.
+            until = min(sensors.next_slow_us, end)
             if period:
                 until = min(until, (t // period + 1) * period)
-            physics_steps(self.physics_dt_s, self.commands, max(1, -(-(until - t) // dt_us)))
+            physics_steps(self.physics_dt_s, self.commands, max(1, -(-(until - t) // dt_us)), imu)
+            readings = sensors.take_kernel_imu(vehicle.t_us)
+            if readings and self.firmware is not None:
+                self._pending.extend(readings)

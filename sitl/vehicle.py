@@ -13,13 +13,14 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
+from . import air_kernel as ak
+from . import flight_kernel as fk
 from . import physics_kernel as pk
 from .airframe import Airframe
 from .atmosphere import isa
 from .battery import Battery, BatteryConfig, rotor_power_coefficient
 from .dynamics import (
     N_RIGID,
-    SEA_LEVEL_DENSITY_KG_M3,
     Decay,
     Floats,
     Inputs,
@@ -34,7 +35,7 @@ from .noise import RunRandom
 from .rotation import Quat, Vec3, euler_to_quat, quat_to_euler
 from .sensors import CrashReading
 from .sim_battery import SimBattery
-from .wind import WindConfig, WindModel
+from .wind import WindConfig, WindModel, check_sample
 
 WIND_UPDATE_US = 10_000  # wind, turbulence and air density refresh at 100 Hz
 CRASH_IMPACT_SPEED_M_S = 4.0  # a touchdown faster than this is a crash (docs/battery.md §3)
@@ -126,13 +127,12 @@ class Vehicle:
         self._stepped = False
         self._f = make_derivative(airframe, self.environment.gravity_m_s2)
         self._random = random if random is not None else RunRandom(seed)
-        self._wind_model = WindModel(self.environment.wind, self._random.generator("wind"))
         self.t_us = 0
-        self._next_wind_us = 0
-        self._wind_ned: Vec3 = tuple(self.environment.wind.steady_ned_m_s)  # type: ignore[assignment]
-        self._density_ratio = 1.0
-        self._inp_wind: Vec3 | None = None  # the wind and density last written into the inputs
-        self._inp_rho = math.nan
+        # the wind and the density ratio held over a step live in the inputs (the air update writes
+        # them there, air_kernel.air_update); until the first update, the steady wind at sea level
+        self._inp[pk.I_WIND : pk.I_WIND + 3] = self.environment.wind.steady_ned_m_s
+        self._inp[pk.I_RHO] = 1.0
+        self._no_imu = np.full(fk.M_OUT, float(1 << 62))  # step_many's IMU array when it samples none
         # the commands last mapped to speed targets, and what the mapping depended on
         self._cmd_in: tuple[float, ...] | None = None
         self._cmd_failed: list[bool] = []
@@ -159,6 +159,7 @@ class Vehicle:
         self._battery_t_us = 0
         self._speed_min = airframe.speed_min_rad_s
         self._speed_span = airframe.speed_max_rad_s - airframe.speed_min_rad_s
+        self._wind_model = self._new_wind_model(self.environment.wind, 0)
 
     # ---- stepping ----
     def step(self, dt_s: float, commands: Sequence[float]) -> None:
@@ -177,30 +178,44 @@ class Vehicle:
                 return
         self.t_us += self._step_us
 
-    def step_many(self, dt_s: float, commands: Sequence[float], count: int) -> None:
+    def step_many(self, dt_s: float, commands: Sequence[float], count: int, imu: pk.Arr | None = None) -> None:
         """Advance count steps of dt_s seconds holding the commands: the same as count step()
-        calls, in one compiled call per stretch between wind updates (physics_kernel.advance)."""
+        calls, in one compiled call (flight_kernel.run, the air updated inside it) until Python
+        must act: a touchdown to book, a battery to drain, the air's normals to refill.
+
+        imu, a sensor suite's IMU array (SensorSuite.imu_kernel), has the IMU sampled at its ticks
+        in the same call; then the steps stop early at an IMU tick the kernel could not sample,
+        for the caller to sample it there (docs/speed.md §5)."""
         if dt_s != self._step_arg_s:
             self._set_step_length(dt_s)
         dt_us, held = self._step_us, tuple(commands)
-        buf, n, st = self._buf, self.num_rotors, self._st
+        buf, n, st, wind = self._buf, self.num_rotors, self._st, self._wind_model.state
+        sensed = imu if imu is not None else self._no_imu
         while count > 0:
-            self._hold(held)
-            steps = min(count, -(-(self._next_wind_us - self.t_us) // dt_us))
-            if st[pk.S_FIXED] == 0.0:
-                steps = pk.advance(buf, n, steps)
+            self._hold_inputs(held)
+            steps = fk.run(buf, n, count, self.t_us, dt_us, wind, sensed)
+            if steps:
                 self._x = None
                 self._stepped = True
-            self.t_us += steps * dt_us
-            count -= steps
+                self.t_us += steps * dt_us
+                count -= steps
             if st[pk.S_TOUCHDOWN] != 0.0:
                 self._touchdown()
+            if count:
+                if imu is not None and imu[fk.M_NEXT] <= self.t_us:
+                    return  # an IMU tick the kernel left to the caller
+                if self.t_us >= wind[ak.W_NEXT_US]:
+                    self._update_air()  # an air update the kernel left to Python
 
     def _hold(self, commands: tuple[float, ...]) -> None:
         """Bring what the next steps hold up to date: the air (at 100 Hz), the speed targets of
         the commands, the external wrench (each written into the kernel's buffer when it changes)."""
-        if self.t_us >= self._next_wind_us:
+        if self.t_us >= self._wind_model.state[ak.W_NEXT_US]:
             self._update_air()
+        self._hold_inputs(commands)
+
+    def _hold_inputs(self, commands: tuple[float, ...]) -> None:
+        """_hold without the air (flight_kernel.run updates it)."""
         if commands != self._cmd_in or self.motor_failed != self._cmd_failed:
             self._map_commands(commands)  # commands are held for several steps: map them once
         if self._force_in is not self.force_ext_frd_n or self._moment_in is not self.moment_ext_frd_nm:
@@ -218,18 +233,18 @@ class Vehicle:
         self._renew_inputs()
 
     def _renew_inputs(self) -> None:
-        """Write the inputs held over a step into the kernel's buffer. Only a change, bit for bit,
-        clears its S_FIXED (the idle fast path holds while nothing changes: a steady wind sampled
-        again is no change)."""
+        """Write the inputs held over a step into the kernel's buffer (the wind and density are the
+        air update's). Only a change, bit for bit, clears its S_FIXED (the idle fast path holds
+        while nothing changes: a steady wind sampled again is no change)."""
         self._force_in, self._moment_in = self.force_ext_frd_n, self.moment_ext_frd_nm
         held = np.array(
-            (*self._wind_ned, *self.force_ext_frd_n, *self.moment_ext_frd_nm, self._density_ratio, self._step_s)
-            + self._step_decay,
-            dtype=np.float64,
+            (*self.force_ext_frd_n, *self.moment_ext_frd_nm, self._step_s) + self._step_decay, dtype=np.float64
         )
         inp = self._inp
-        if held.tobytes() != inp.tobytes():
-            inp[:] = held
+        wrench, rest = inp[pk.I_FORCE : pk.I_RHO], inp[pk.I_DT :]
+        if held.tobytes() != wrench.tobytes() + rest.tobytes():
+            wrench[:] = held[:6]
+            rest[:] = held[6:]
             self._st[pk.S_FIXED] = 0.0
 
     def _map_commands(self, commands: tuple[float, ...]) -> None:
@@ -274,15 +289,19 @@ class Vehicle:
             self.crashes.append(CrashReading(self.t_us, impact, tilt, (north, east, GROUND_DOWN_M)))
 
     def _update_air(self) -> None:
-        x = self.packed_state
-        w0 = self._wind_ned
-        airspeed = math.sqrt((x[3] - w0[0]) ** 2 + (x[4] - w0[1]) ** 2 + (x[5] - w0[2]) ** 2)
-        self._wind_ned = self._wind_model.sample(self.t_us * 1e-6, WIND_UPDATE_US * 1e-6, -x[2], airspeed)
-        self._density_ratio = isa(self.environment.home.alt_m - x[2])[2] / SEA_LEVEL_DENSITY_KG_M3
-        self._next_wind_us = self.t_us + WIND_UPDATE_US
-        if self._inp_wind is not self._wind_ned or self._inp_rho != self._density_ratio:
-            self._inp_wind, self._inp_rho = self._wind_ned, self._density_ratio
-            self._renew_inputs()
+        """The 100 Hz air update (air_kernel.air_update: the wind at the airspeed through the air,
+        the density at the altitude), then the battery's."""
+        model = self._wind_model
+        status = ak.air_update(self._buf, self.num_rotors, self.t_us, model.state)
+        if status == ak.AIR_REFILL:
+            model.refill()
+            status = ak.air_update(self._buf, self.num_rotors, self.t_us, model.state)
+        if status != ak.AIR_OK:  # outside the models: raise what they raise
+            x, w0 = self.packed_state, self.wind_ned_m_s
+            airspeed = math.sqrt((x[3] - w0[0]) ** 2 + (x[4] - w0[1]) ** 2 + (x[5] - w0[2]) ** 2)
+            check_sample(WIND_UPDATE_US * 1e-6, -x[2], airspeed)
+            isa(self.environment.home.alt_m - x[2])
+            raise AssertionError(f"the air update failed at {x}")  # unreachable: one of them raised
         if self.battery is not None:
             self._update_battery()
 
@@ -308,8 +327,16 @@ class Vehicle:
         set_wind, docs/pytest_plugin.md §4): a new model on the run's seeded wind stream,
         sampled at the next step. Never called in a flight that does not ask for it."""
         self.environment = replace(self.environment, wind=config)
-        self._wind_model = WindModel(config, self._random.generator("wind"))
-        self._next_wind_us = self.t_us
+        self._wind_model = self._new_wind_model(config, self.t_us)
+
+    def _new_wind_model(self, config: WindConfig, first_update_us: int) -> WindModel:
+        """A wind model on the run's wind stream, its air updates scheduled every WIND_UPDATE_US from
+        first_update_us, made inside the compiled stretches unless a battery drains at each."""
+        model = WindModel(config, self._random.generator("wind"))
+        w = model.state
+        w[ak.W_NEXT_US], w[ak.W_PERIOD_US] = first_update_us, WIND_UPDATE_US
+        w[ak.W_HOME_ALT], w[ak.W_IN_KERNEL] = self.environment.home.alt_m, self.battery is None
+        return model
 
     # ---- what the world sees ----
     @property
@@ -333,7 +360,9 @@ class Vehicle:
 
     @property
     def wind_ned_m_s(self) -> Vec3:
-        return self._wind_ned
+        """The wind NED (m/s) held over the present step."""
+        n, e, d = self._inp[pk.I_WIND : pk.I_WIND + 3].tolist()
+        return (n, e, d)
 
     def specific_force_frd(self) -> Vec3:
         """Non-gravitational acceleration in FRD (m/s^2): what an ideal accelerometer reads.
@@ -348,7 +377,7 @@ class Vehicle:
         if self._st[pk.S_SUPPORTED] != 0.0:
             return ned_to_frd(q, (0.0, 0.0, -g))
         if not self._stepped:  # before the first step: the dynamics at the current state
-            inp = Inputs(self._wind_ned, self.force_ext_frd_n, self.moment_ext_frd_nm, self._density_ratio)
+            inp = Inputs(self.wind_ned_m_s, self.force_ext_frd_n, self.moment_ext_frd_nm, self._inp[pk.I_RHO].item())
             d = self._f(x[:13], x[13:], inp)
             return ned_to_frd(q, (d[3], d[4], d[5] - g))
         x0 = self._xp.tolist()

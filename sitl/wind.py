@@ -33,16 +33,20 @@ from typing import Any
 
 import numpy as np
 
+from . import air_kernel as ak
+from .air_kernel import FT_PER_M as FT_PER_M
+from .air_kernel import MAX_ALTITUDE_FT as MAX_ALTITUDE_FT
+from .air_kernel import MIN_AIRSPEED_M_S as MIN_AIRSPEED_M_S
+from .air_kernel import MIN_ALTITUDE_FT as MIN_ALTITUDE_FT
+
 log = logging.getLogger(__name__)
 
 Vec3 = tuple[float, float, float]
 
 KNOT_M_S = 1852.0 / 3600.0
-FT_PER_M = 1.0 / 0.3048
 TURBULENCE_W20_KNOTS = {"none": 0.0, "light": 15.0, "moderate": 30.0, "severe": 45.0}
-MIN_ALTITUDE_FT = 10.0
-MAX_ALTITUDE_FT = 1000.0
-MIN_AIRSPEED_M_S = 1.0  # turbulence advances as if moving at least this fast
+# FT_PER_M; MIN_ALTITUDE_FT, MAX_ALTITUDE_FT (h's clamp); MIN_AIRSPEED_M_S: turbulence advances as
+# if moving at least this fast (the compiled step's constants, air_kernel.py)
 NORMAL_BLOCK = 1024  # normals are drawn 3 x this at a time
 
 
@@ -157,7 +161,11 @@ def dryden_low_altitude(w20_m_s: float, altitude_agl_m: float) -> DrydenParamete
 
 
 class WindModel:
-    """Total wind NED (m/s) over time for one vehicle; owns its turbulence state."""
+    """Total wind NED (m/s) over time for one vehicle; owns its turbulence state.
+
+    The state lives in one float64 array, `state` (air_kernel.py's W_* layout), which the
+    compiled step (air_kernel.turbulent_wind) advances; the vehicle's batched physics advances it
+    in the same array (docs/speed.md §3)."""
 
     def __init__(self, config: WindConfig, generator: np.random.Generator) -> None:
         if not isinstance(config, WindConfig):
@@ -171,8 +179,8 @@ class WindModel:
         n, e, _ = self._steady
         horizontal = math.hypot(n, e)
         # Unit vector of the horizontal mean-wind direction; u is along it.
-        self._cos, self._sin = (n / horizontal, e / horizontal) if horizontal > 0 else (1.0, 0.0)
-        self._gusts = tuple(
+        cos, sin = (n / horizontal, e / horizontal) if horizontal > 0 else (1.0, 0.0)
+        gusts = [
             (
                 g.start_s,
                 g.start_s + g.duration_s,
@@ -182,27 +190,32 @@ class WindModel:
                 0.5 * g.peak_ned_m_s[2],
             )
             for g in config.gusts
-        )
-        self._normals: list[float] = []
-        self._index = 0
-        self._z = (0.0, 0.0, 0.0)  # unit-variance turbulence state (u, v, w)
+        ]
+        self._normals_at = ak.W_GUSTS + ak.GUST_FIELDS * len(gusts)
+        w = self.state = np.zeros(self._normals_at + 3 * NORMAL_BLOCK, dtype=np.float64)
+        w[ak.W_STEADY : ak.W_STEADY + 3] = self._steady
+        w[ak.W_SIGMA], w[ak.W_COS], w[ak.W_SIN], w[ak.W_TWO] = self._sigma_w_m_s, cos, sin, 2.0
+        w[ak.W_NGUSTS] = len(gusts)
+        w[ak.W_GUSTS : self._normals_at] = [v for g in gusts for v in g]
+        w[ak.W_COUNT] = 3 * NORMAL_BLOCK
+        w[ak.W_INDEX] = 3 * NORMAL_BLOCK  # none drawn yet
         if self._sigma_w_m_s > 0.0:
-            self._refill()
-            z = self._normals
-            self._z = (z[0], z[1], z[2])  # start stationary: no warm-up transient
-            self._index = 3
-        log.debug(
-            "wind model: steady %s m/s NED, W20 %.3f m/s, %d gusts", self._steady, config.w20_m_s, len(self._gusts)
-        )
+            self.refill()
+            w[ak.W_Z : ak.W_Z + 3] = w[self._normals_at : self._normals_at + 3]  # start stationary: no warm-up
+            w[ak.W_INDEX] = 3
+        log.debug("wind model: steady %s m/s NED, W20 %.3f m/s, %d gusts", self._steady, config.w20_m_s, len(gusts))
 
-    def _refill(self) -> None:
-        self._normals = self._generator.standard_normal(3 * NORMAL_BLOCK).tolist()
-        self._index = 0
+    def refill(self) -> None:
+        """The next 3 x NORMAL_BLOCK normals of the generator, from the first."""
+        w = self.state
+        w[self._normals_at :] = self._generator.standard_normal(3 * NORMAL_BLOCK)
+        w[ak.W_INDEX] = 0
 
     @property
     def turbulence_state(self) -> Vec3:
         """The normalised (unit-variance) turbulence state (u, v, w); dimensionless."""
-        return self._z
+        u, v, w = self.state[ak.W_Z : ak.W_Z + 3].tolist()
+        return (u, v, w)
 
     def sample(self, t_s: float, dt_s: float, altitude_agl_m: float, airspeed_m_s: float) -> Vec3:
         """Advance turbulence by dt_s (s) and return the total wind NED (m/s) at t_s (s).
@@ -211,51 +224,20 @@ class WindModel:
         airspeed_m_s (m/s through the air mass, floored at 1 m/s) sets how fast the
         turbulence decorrelates. dt_s = 0 reads without advancing (and draws nothing).
         """
-        if not (dt_s >= 0.0 and airspeed_m_s >= 0.0 and altitude_agl_m == altitude_agl_m):
-            raise ValueError(
-                f"WindModel.sample: expected dt_s >= 0, airspeed_m_s >= 0 and a numeric "
-                f"altitude_agl_m, got dt_s={dt_s!r}, airspeed_m_s={airspeed_m_s!r}, "
-                f"altitude_agl_m={altitude_agl_m!r}"
-            )
-        n, e, d = self._steady
-        sigma_w = self._sigma_w_m_s
-        if sigma_w > 0.0:
-            h_ft = altitude_agl_m * FT_PER_M
-            if h_ft < MIN_ALTITUDE_FT:
-                h_ft = MIN_ALTITUDE_FT
-            elif h_ft > MAX_ALTITUDE_FT:
-                h_ft = MAX_ALTITUDE_FT
-            k04 = (0.177 + 0.000823 * h_ft) ** 0.4
-            zu, zv, zw = self._z
-            if dt_s > 0.0:
-                v = airspeed_m_s if airspeed_m_s > MIN_AIRSPEED_M_S else MIN_AIRSPEED_M_S
-                x_w = -v * dt_s * FT_PER_M / h_ft  # -V dt / L_w (L_w = h)
-                x_u = x_w * (k04 * k04 * k04)  # -V dt / L_u (L_u = h / k^1.2)
-                a_u = math.exp(x_u)
-                b_u = math.sqrt(-math.expm1(2.0 * x_u))  # sqrt(1 - a^2), accurate for a ~ 1
-                a_w = math.exp(x_w)
-                b_w = math.sqrt(-math.expm1(2.0 * x_w))
-                i = self._index
-                if i >= 3 * NORMAL_BLOCK:
-                    self._refill()
-                    i = 0
-                r = self._normals
-                zu = a_u * zu + b_u * r[i]
-                zv = a_u * zv + b_u * r[i + 1]
-                zw = a_w * zw + b_w * r[i + 2]
-                self._index = i + 3
-                self._z = (zu, zv, zw)
-            sigma_uv = sigma_w / k04
-            tu = sigma_uv * zu
-            tv = sigma_uv * zv
-            c, s = self._cos, self._sin
-            n += tu * c - tv * s
-            e += tu * s + tv * c
-            d += sigma_w * zw
-        for start, end, omega, hn, he, hd in self._gusts:
-            if start <= t_s <= end:
-                f = 1.0 - math.cos(omega * (t_s - start))
-                n += hn * f
-                e += he * f
-                d += hd * f
+        check_sample(dt_s, altitude_agl_m, airspeed_m_s)
+        w = self.state
+        if dt_s > 0.0 and self._sigma_w_m_s > 0.0 and w[ak.W_INDEX] >= w[ak.W_COUNT]:
+            self.refill()
+        ak.turbulent_wind(w, t_s, dt_s, altitude_agl_m, airspeed_m_s)
+        n, e, d = w[ak.W_OUT : ak.W_OUT + 3].tolist()
         return (n, e, d)
+
+
+def check_sample(dt_s: float, altitude_agl_m: float, airspeed_m_s: float) -> None:
+    """WindModel.sample's arguments, or ValueError."""
+    if not (dt_s >= 0.0 and airspeed_m_s >= 0.0 and altitude_agl_m == altitude_agl_m):
+        raise ValueError(
+            f"WindModel.sample: expected dt_s >= 0, airspeed_m_s >= 0 and a numeric "
+            f"altitude_agl_m, got dt_s={dt_s!r}, airspeed_m_s={airspeed_m_s!r}, "
+            f"altitude_agl_m={altitude_agl_m!r}"
+        )

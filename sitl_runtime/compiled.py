@@ -15,6 +15,8 @@ from sitl import jit
 # the modules that define @jit functions (tests/test_jit_modules.py keeps this list whole)
 MODULES = (
     "sitl.physics_kernel",
+    "sitl.air_kernel",
+    "sitl.flight_kernel",
     "firmware_bridge.autopilot.estimator_kernel",
     "firmware_bridge.autopilot.control.position_kernel",
     "firmware_bridge.autopilot.control.inner_kernel",

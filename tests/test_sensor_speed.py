@@ -83,3 +83,50 @@ def test_sample_state_gives_the_readings_of_sample():
             got[i] += [repr(r) for r in out]
     assert len(got[0]) > 1000 and "np.float64" not in "".join(got[2])
     assert got[1] == got[0] and got[2] == got[0]
+
+
+class _Recorder:
+    """A firmware that keeps every reading it is handed and flies a climb, then a descent."""
+
+    def __init__(self, hover: float) -> None:
+        self.hover, self.readings = hover, []
+
+    def tick(self, t_us, readings, truth):
+        self.readings += [repr(r) for r in readings]
+        s = t_us * 1e-6
+        return [self.hover * (1.2 if s < 0.8 else 0.5) + 0.01 * i for i in range(4)]
+
+
+@pytest.mark.parametrize("imu_hz", [250.0, 1000.0])
+def test_advance_hands_the_firmware_the_readings_of_tick_by_tick_steps(imu_hz):
+    """Simulation.advance measures the IMU and updates the air inside its compiled stretches
+    (flight_kernel.run): the firmware gets the same readings, bit for bit, and the vehicle flies
+    the same, as stepped one tick at a time in Python, through faults, a touchdown and readings
+    taken between the calls."""
+    from sitl import Airframe, Environment, Gust, Simulation, WindConfig
+    from sitl.sensors import ImuConfig
+
+    af = Airframe.load("x500")
+    env = Environment(wind=WindConfig((4.0, -1.0, 0.0), "moderate", (Gust(0.2, 0.4, (2.0, 0.0, 0.0)),)))
+    runs = []
+    for batched in (True, False):
+        sim = Simulation(af, env, SensorConfig(imu=ImuConfig(rate_hz=imu_hz)), seed=5, position_ned=(0, 0, -1.0))
+        fw = _Recorder(af.hover_command)
+        sim.attach(fw)
+        states = []
+        for k in range(700):  # 2.8 s in 4 ms calls
+            if k in (100, 150, 200):
+                sim.sensors.set_fault("imu" if k < 200 else "accel", "stuck" if k == 100 else None)
+            if k == 180:
+                sim.sensors.set_fault("gyro", "off")
+            if k == 300:  # a reading taken outside the simulation's own loop
+                fw.readings += [repr(r) for r in sim.sensors.sample(sim.t_us, sim.truth)]
+            if batched:
+                sim.advance(0.004)
+            else:
+                for _ in range(4):
+                    sim.step()
+            states.append((sim.vehicle.packed_state, sim.vehicle.wind_ned_m_s, sim.vehicle.contact))
+        runs.append((fw.readings, states))
+    assert runs[0][1][-1][2].touchdowns >= 1  # it came back down
+    assert len(runs[0][0]) > 500 and runs[0] == runs[1]
