@@ -67,7 +67,7 @@ from .readings import MagReading as MagReading
 from .readings import Reading as Reading
 from .readings import baro_reading, imu_reading, mag_reading
 from .rotation import Quat, Vec3, ned_to_frd
-from .sensor_errors import BLOCK_SAMPLES, bias_and_white, bias_and_white_blocks
+from .sensor_errors import BLOCK_SAMPLES, bias_and_white_blocks
 
 log = logging.getLogger(__name__)
 
@@ -255,7 +255,7 @@ def _floats(values: Sequence[float]) -> Sequence[float]:
     return tolist() if tolist is not None else tuple(map(float, values))
 
 
-IMU_KERNEL_ROWS = 64  # IMU samples flight_kernel.run writes before Python takes them
+KERNEL_ROWS = 128  # samples flight_kernel.run writes before Python takes them
 _ORIGIN: Vec3 = (0.0, 0.0, 0.0)  # stands in for a truth no sensor reads at this tick
 _NO_STATE = (0.0,) * 13  # a packed state no sensor reads (only a GPS delivery or ESC is due)
 
@@ -294,6 +294,7 @@ class SensorSuite:
         # due times of everything but the IMU, and of the sensors that read the truth
         self._slow_next = self._measure_slow_next = 0
         self._measure_next = 0
+        self._python_next = 0  # the next GPS measurement or delivery or ESC telemetry
 
         imu, mag, baro, gps = config.imu, config.mag, config.baro, config.gps
         accel_rw = imu.accel_bias_rw_m_s2_sqrt_s * math.sqrt(self._imu_period * 1e-6)
@@ -303,18 +304,25 @@ class SensorSuite:
         # per sample: the white noise of accel and gyro, then their bias random walks (12 draws);
         # the magnetometer's white noise, then its walk (6); the barometer's noise, then its walk (2)
         sa, sg, sm = imu.accel_noise_m_s2, imu.gyro_noise_rad_s, mag.noise_tesla
-        self._imu_blocks = bias_and_white_blocks(
-            rng.normal_stream("imu"), (sa, sa, sa, sg, sg, sg), (accel_rw,) * 3 + (gyro_rw,) * 3
-        )
-        # The IMU's state the compiled stretch reads and writes (flight_kernel.py's M_* layout):
-        # its next tick, its noise block and row, the rows it measured, the row it holds.
-        self._imu_noise0, size = fk.imu_layout(IMU_KERNEL_ROWS, BLOCK_SAMPLES)
-        self.imu_kernel = m = np.zeros(size, dtype=np.float64)
-        m[fk.M_INDEX] = m[fk.M_ROWS] = BLOCK_SAMPLES  # no block drawn yet
-        m[fk.M_HELD_T], m[fk.M_PERIOD], m[fk.M_HOME_ALT] = -1.0, self._imu_period, self._home_alt_m
-        m[fk.M_CAP] = IMU_KERNEL_ROWS
-        self._mag_err = bias_and_white(rng.normal_stream("mag"), (sm, sm, sm), (mag_rw,) * 3)
-        self._baro_err = bias_and_white(rng.normal_stream("baro"), (baro.noise_pa,), (baro_rw,))
+        self._blocks = {
+            fk.S_IMU: bias_and_white_blocks(
+                rng.normal_stream("imu"), (sa, sa, sa, sg, sg, sg), (accel_rw,) * 3 + (gyro_rw,) * 3
+            ),
+            fk.S_MAG: bias_and_white_blocks(rng.normal_stream("mag"), (sm, sm, sm), (mag_rw,) * 3),
+            fk.S_BARO: bias_and_white_blocks(rng.normal_stream("baro"), (baro.noise_pa,), (baro_rw,)),
+        }
+        # What the compiled stretch reads and writes (flight_kernel.py's K_* layout): each sensor's
+        # next tick, its noise block and row, the rows measured, the samples held.
+        noise_at, size = fk.layout(KERNEL_ROWS, BLOCK_SAMPLES)
+        self.kernel = k = np.zeros(size, dtype=np.float64)
+        k[fk.K_CAP], k[fk.K_HOME_ALT], k[fk.K_BLOCK] = KERNEL_ROWS, self._home_alt_m, BLOCK_SAMPLES
+        periods = (self._imu_period, self._mag_period, self._baro_period)
+        for sec, period, at, width in zip((fk.S_IMU, fk.S_MAG, fk.S_BARO), periods, noise_at, fk.WIDTH):
+            k[sec + fk.C_PERIOD], k[sec + fk.C_NOISE], k[sec + fk.C_WIDTH] = period, at, width
+            k[sec + fk.C_INDEX] = BLOCK_SAMPLES  # no block drawn yet
+            k[sec + fk.C_HELD_T] = -1.0
+        k[fk.S_MAG + fk.C_EXTRA : fk.S_MAG + fk.C_EXTRA + 3] = self._field_ned
+        k[fk.S_BARO + fk.C_EXTRA] = baro.drift_pa_s
         self._gps_n = rng.normal_stream("gps")
         self._baro_drift_pa_s = baro.drift_pa_s
 
@@ -372,9 +380,10 @@ class SensorSuite:
     # ---------------------------------------------------------------- sampling
 
     @property
-    def next_slow_us(self) -> int:
-        """When a sensor other than the IMU (or a GPS delivery, ESC telemetry) is next due (us)."""
-        return self._slow_next
+    def next_python_us(self) -> int:
+        """When a GPS measurement or delivery or ESC telemetry is next due (us): what the compiled
+        stretch (flight_kernel.run) leaves to Python."""
+        return self._python_next
 
     def sample(self, t_us: int, truth_fn: Callable[[], Truth]) -> list[Reading]:
         """The readings due at t_us (IMU, mag, baro, delivered GPS, then ESC), in that order.
@@ -405,74 +414,96 @@ class SensorSuite:
         return self._due(t_us, x, sf if type(sf) is tuple else _floats(sf))
 
     def sample_vehicle(self, t_us: int, state: Sequence[float], specific_force_fn: Callable[[], Vec3]) -> list[Reading]:
-        """sample_state() for the simulation whose compiled stretch (flight_kernel.run) measured
-        the IMU at t_us: its held row is reported (the same values sample_state() would compute
+        """sample_state() for the simulation whose compiled stretch (flight_kernel.run) reached
+        t_us: the samples it held for t_us are reported (the values sample_state() would compute
         from this state: the kernel measured it, nothing has stepped since)."""
-        m = self.imu_kernel
-        if m[fk.M_HELD_T] != t_us or t_us < self.next_due_us:
-            return self.sample_state(t_us, state, specific_force_fn)
-        m[fk.M_HELD_T] = -1.0
-        m[fk.M_INDEX] += 1.0  # its noise row, taken
+        if t_us < self.next_due_us:
+            return []
         x = state if type(state) is tuple else _floats(state)
-        return self._due(t_us, x, _ORIGIN, m[fk.M_HELD : fk.M_HELD + 7].tolist())
+        if t_us < self._imu_next or self.kernel[fk.S_IMU + fk.C_HELD_T] == t_us:
+            return self._due(t_us, x, _ORIGIN, True)
+        sf = specific_force_fn()
+        return self._due(t_us, x, sf if type(sf) is tuple else _floats(sf), True)
 
-    def take_kernel_imu(self, t_us: int) -> list[Reading]:
-        """After a compiled stretch that sampled the IMU (Vehicle.step_many with imu_kernel) and
-        reached t_us: the readings of its ticks before t_us, and the suite's schedule brought up to
-        date (the row of t_us itself, if measured, is held for sample_vehicle)."""
-        m = self.imu_kernel
-        nxt, _, count = m[0:3].tolist()
-        self._imu_next = imu_next = int(nxt)
-        slow, measure = self._slow_next, self._measure_slow_next
-        self.next_due_us = imu_next if imu_next < slow else slow
-        self._measure_next = imu_next if imu_next < measure else measure
+    def take_kernel(self, t_us: int) -> list[Reading]:
+        """After a compiled stretch (Vehicle.step_many with `kernel`) that reached t_us: the readings
+        of its ticks before t_us, in order, and the suite's schedule brought up to date (what it
+        measured at t_us itself is held for sample_vehicle)."""
+        k = self.kernel
+        imu, mag, baro = map(int, k[fk.S_IMU : fk.ROWS : fk.SECTION].tolist())
+        self._imu_next, self._mag_next, self._baro_next = imu, mag, baro
+        gps = self._gps_next
+        measure = mag if mag < baro else baro
+        measure = measure if measure < gps else gps
+        self._measure_slow_next = measure
+        other = self._python_next
+        self._slow_next = slow = measure if measure < other else other
+        self.next_due_us = imu if imu < slow else slow
+        self._measure_next = imu if imu < measure else measure
         out: list[Reading] = []
+        count = int(k[fk.K_COUNT])
         if not count:
             return out
-        m[fk.M_COUNT] = 0.0
-        rows = iter(m[fk.M_OUT : fk.M_OUT + fk.ROW * int(count)].tolist())
-        accel: Vec3 | None
-        gyro: Vec3 | None
-        faulty = self._imu_faulty
-        for t, ax, ay, az, gx, gy, gz, temperature_c in zip(rows, rows, rows, rows, rows, rows, rows, rows):
-            accel, gyro = (ax, ay, az), (gx, gy, gz)
-            if faulty:
-                accel, gyro = self._imu_faults(accel, gyro)
-                if accel is None and gyro is None:
-                    continue
-            out.append(imu_reading(int(t), accel, gyro, temperature_c))
-        if not faulty:
+        k[fk.K_COUNT] = 0.0
+        rows = iter(k[fk.ROWS : fk.ROWS + fk.ROW * count].tolist())
+        imu_faulty = self._imu_faulty
+        accel: Vec3 | None = None
+        gyro: Vec3 | None = None
+        for sec, t, a, b, c, d, e, f, g in zip(rows, rows, rows, rows, rows, rows, rows, rows, rows):
+            if sec == fk.S_IMU:
+                accel, gyro = (a, b, c), (d, e, f)
+                if imu_faulty:
+                    accel, gyro = self._imu_faults(accel, gyro)
+                    if accel is None and gyro is None:
+                        continue
+                out.append(imu_reading(int(t), accel, gyro, g))
+            elif sec == fk.S_MAG:
+                self._mag_out(int(t), (a, b, c), out)
+            else:
+                self._baro_out(int(t), (a, b, c), out)
+        if accel is not None and not imu_faulty:
             self._last_accel, self._last_gyro = accel, gyro
         return out
 
-    def _imu_row(self) -> list[float]:
-        """The IMU's next noise row (accel and gyro bias, then white noise), taken."""
-        m = self.imu_kernel
-        row = int(m[fk.M_INDEX])
+    def _noise_row(self, sec: int) -> list[float]:
+        """Sensor sec's (flight_kernel.S_*) next noise row (biases, then white noise), taken; a
+        value it held for the kernel is dropped (the sample is made afresh)."""
+        k = self.kernel
+        row = int(k[sec + fk.C_INDEX])
+        at = int(k[sec + fk.C_NOISE])
+        width = int(k[sec + fk.C_WIDTH])
         if row >= BLOCK_SAMPLES:
-            m[self._imu_noise0 :] = next(self._imu_blocks).ravel()
+            k[at : at + width * BLOCK_SAMPLES] = next(self._blocks[sec]).ravel()
             row = 0
-        m[fk.M_INDEX] = row + 1
-        at = self._imu_noise0 + fk.NOISE * row
-        values: list[float] = m[at : at + fk.NOISE].tolist()
+        k[sec + fk.C_INDEX] = row + 1
+        k[sec + fk.C_HELD_T] = -1.0
+        values: list[float] = k[at + width * row : at + width * row + width].tolist()
         return values
 
-    def _due(
-        self, t_us: int, x: Sequence[float], sf: Sequence[float], held: list[float] | None = None
-    ) -> list[Reading]:
+    def _held(self, sec: int, t_us: int) -> list[float] | None:
+        """What sensor sec measured at t_us in the compiled stretch, its noise row taken; or None."""
+        k = self.kernel
+        if k[sec + fk.C_HELD_T] != t_us:
+            return None
+        k[sec + fk.C_HELD_T] = -1.0
+        k[sec + fk.C_INDEX] += 1.0
+        values: list[float] = k[sec + fk.C_HELD : sec + fk.C_HELD + fk.HELD_N].tolist()
+        return values
+
+    def _due(self, t_us: int, x: Sequence[float], sf: Sequence[float], kernel: bool = False) -> list[Reading]:
         """The readings of every sensor due at t_us, from the packed truth x and the specific force
-        (or, held, the IMU's values flight_kernel measured at t_us)."""
+        (kernel: or what flight_kernel measured and held at t_us, for sample_vehicle)."""
         out: list[Reading] = []
         if t_us >= self._imu_next:
             accel: Vec3 | None
             gyro: Vec3 | None
+            held = self._held(fk.S_IMU, t_us) if kernel else None
             if held is not None:
                 ax, ay, az, gx, gy, gz, temperature_c = held
                 accel, gyro = (ax, ay, az), (gx, gy, gz)
             else:
                 # truth + bias + white noise; the biases have taken their walk step (sensor_errors.py)
-                bax, bay, baz, bgx, bgy, bgz, wax, way, waz, wgx, wgy, wgz = self._imu_row()
-                self.imu_kernel[fk.M_HELD_T] = -1.0  # a row held for this tick is made afresh here
+                bax, bay, baz, bgx, bgy, bgz, wax, way, waz, wgx, wgy, wgz = self._noise_row(fk.S_IMU)
                 fx, fy, fz = sf
                 accel = (fx + bax + wax, fy + bay + way, fz + baz + waz)
                 gyro = (x[10] + bgx + wgx, x[11] + bgy + wgy, x[12] + bgz + wgz)
@@ -489,24 +520,34 @@ class SensorSuite:
                 out.append(imu_reading(t_us, accel, gyro, temperature_c))
             nxt = self._imu_next + self._imu_period
             self._imu_next = nxt if nxt > t_us else self._advance(t_us, self._imu_next, self._imu_period, "imu")
-            self.imu_kernel[fk.M_NEXT] = self._imu_next
+            self.kernel[fk.S_IMU + fk.C_NEXT] = self._imu_next
         if t_us >= self._slow_next:
-            self._due_slow(t_us, x, out)
+            self._due_slow(t_us, x, out, kernel)
         imu_next, slow, measure = self._imu_next, self._slow_next, self._measure_slow_next
         self.next_due_us = imu_next if imu_next < slow else slow
         self._measure_next = imu_next if imu_next < measure else measure
         return out
 
-    def _due_slow(self, t_us: int, x: Sequence[float], out: list[Reading]) -> None:
+    def _due_slow(self, t_us: int, x: Sequence[float], out: list[Reading], kernel: bool = False) -> None:
         """Magnetometer, barometer, GPS (measure and deliver) and ESC telemetry, when due."""
         if t_us >= self._mag_next:
-            self._sample_mag(t_us, x[6:10], out)
+            held = self._held(fk.S_MAG, t_us) if kernel else None
+            if held is not None:
+                self._mag_out(t_us, (held[0], held[1], held[2]), out)
+            else:
+                self._sample_mag(t_us, x[6:10], out)
             nxt = self._mag_next + self._mag_period
             self._mag_next = nxt if nxt > t_us else self._advance(t_us, self._mag_next, self._mag_period, "mag")
+            self.kernel[fk.S_MAG + fk.C_NEXT] = self._mag_next
         if t_us >= self._baro_next:
-            self._sample_baro(t_us, x[2], out)
+            held = self._held(fk.S_BARO, t_us) if kernel else None
+            if held is not None:
+                self._baro_out(t_us, (held[0], held[1], held[2]), out)
+            else:
+                self._sample_baro(t_us, x[2], out)
             nxt = self._baro_next + self._baro_period
             self._baro_next = nxt if nxt > t_us else self._advance(t_us, self._baro_next, self._baro_period, "baro")
+            self.kernel[fk.S_BARO + fk.C_NEXT] = self._baro_next
         if t_us >= self._gps_next:
             self._measure_gps(t_us, x)
             nxt = self._gps_next + self._gps_period
@@ -521,7 +562,9 @@ class SensorSuite:
                 self._esc_next = self._advance(t_us, self._esc_next, self._esc_period, "esc")
         measure = min(self._mag_next, self._baro_next, self._gps_next)
         self._measure_slow_next = measure
-        self._slow_next = min(measure, pending[0][0] if pending else _NEVER_US, self._esc_next)
+        other = min(pending[0][0] if pending else _NEVER_US, self._esc_next)
+        self._python_next = min(self._gps_next, other)
+        self._slow_next = min(measure, other)
 
     @staticmethod
     def _advance(t_us: int, due_us: int, period_us: int, name: str) -> int:
@@ -556,9 +599,12 @@ class SensorSuite:
         return out_a, out_g
 
     def _sample_mag(self, t_us: int, q: Sequence[float], out: list[Reading]) -> None:
-        b0, b1, b2, w0, w1, w2 = next(self._mag_err)  # bias, then white noise (sensor_errors.py)
+        b0, b1, b2, w0, w1, w2 = self._noise_row(fk.S_MAG)  # bias, then white noise (sensor_errors.py)
         f0, f1, f2 = ned_to_frd(q, self._field_ned)
-        value = (f0 + b0 + w0, f1 + b1 + w1, f2 + b2 + w2)
+        self._mag_out(t_us, (f0 + b0 + w0, f1 + b1 + w1, f2 + b2 + w2), out)
+
+    def _mag_out(self, t_us: int, value: Vec3, out: list[Reading]) -> None:
+        """The magnetometer's reading of value (T FRD) as its fault makes it."""
         fault = self._fault["mag"]
         if fault is None:
             self._last_mag = value
@@ -571,16 +617,25 @@ class SensorSuite:
         out.append(mag_reading(t_us, value))
 
     def _sample_baro(self, t_us: int, down_m: float, out: list[Reading]) -> None:
-        bias, white = next(self._baro_err)  # bias, then white noise (sensor_errors.py)
+        bias, white = self._noise_row(fk.S_BARO)  # bias, then white noise (sensor_errors.py)
         p, temp_k, _ = isa(self._home_alt_m - down_m)
         p_meas = p + bias + self._baro_drift_pa_s * (t_us * 1e-6) + white
+        if self._fault["baro"] == "off":
+            return
+        last = self._last_baro
+        if self._fault["baro"] is None or last is None:  # else stuck: the last healthy value
+            last = (p_meas, temp_k - KELVIN_AT_0_C, pressure_altitude_m(p_meas))
+        self._baro_out(t_us, last, out)
+
+    def _baro_out(self, t_us: int, value: tuple[float, float, float], out: list[Reading]) -> None:
+        """The barometer's reading of value (pressure Pa, temperature deg C, pressure altitude m)
+        as its fault makes it."""
         fault = self._fault["baro"]
         if fault is None:
-            value = (p_meas, temp_k - KELVIN_AT_0_C, pressure_altitude_m(p_meas))
             self._last_baro = value
         elif fault == "stuck":
             if self._last_baro is None:
-                self._last_baro = (p_meas, temp_k - KELVIN_AT_0_C, pressure_altitude_m(p_meas))
+                self._last_baro = value
             value = self._last_baro
         else:
             return

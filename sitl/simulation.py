@@ -126,23 +126,23 @@ class Simulation:
 
     def advance(self, duration_s: float) -> None:
         """Run the attached firmware and the physics for duration_s of simulated time: the same
-        ticks as as many step() calls, with the physics, the air and the IMU from one sample of
-        the slower sensors or control tick to the next in one compiled call (Vehicle.step_many
-        with the suite's imu_kernel; docs/speed.md §3, §5)."""
+        ticks as as many step() calls, with the physics, the air and the IMU, magnetometer and
+        barometer from one GPS or ESC event or control tick to the next in one compiled call
+        (Vehicle.step_many with the suite's kernel array; docs/speed.md §3, §5)."""
         vehicle, sensors = self.vehicle, self.sensors
         end = vehicle.t_us + round(duration_s * 1e6)
-        physics_steps, dt_us, imu = vehicle.step_many, self.physics_dt_us, sensors.imu_kernel
+        physics_steps, dt_us, kernel = vehicle.step_many, self.physics_dt_us, sensors.kernel
         while vehicle.t_us < end:
             t = vehicle.t_us
             period = self._control_period_us if self.firmware is not None else 0
             if t >= sensors.next_due_us or (period and t % period == 0):
                 self._sample_and_control(t)
-            # The ticks after t up to the next sample of a slower sensor, control tick or the end
-            # run no Python sensor and no control: their physics and IMU samples join t's in one call.
-            until = min(sensors.next_slow_us, end)
+            # The ticks after t up to the next GPS or ESC event, control tick or the end run no
+            # Python sensor and no control: their physics and other samples join t's in one call.
+            until = min(sensors.next_python_us, end)
             if period:
                 until = min(until, (t // period + 1) * period)
-            physics_steps(self.physics_dt_s, self.commands, max(1, -(-(until - t) // dt_us)), imu)
-            readings = sensors.take_kernel_imu(vehicle.t_us)
+            physics_steps(self.physics_dt_s, self.commands, max(1, -(-(until - t) // dt_us)), kernel)
+            readings = sensors.take_kernel(vehicle.t_us)
             if readings and self.firmware is not None:
                 self._pending.extend(readings)

@@ -132,7 +132,7 @@ class Vehicle:
         # them there, air_kernel.air_update); until the first update, the steady wind at sea level
         self._inp[pk.I_WIND : pk.I_WIND + 3] = self.environment.wind.steady_ned_m_s
         self._inp[pk.I_RHO] = 1.0
-        self._no_imu = np.full(fk.M_OUT, float(1 << 62))  # step_many's IMU array when it samples none
+        self._no_sensors = np.full(fk.ROWS, float(1 << 62))  # step_many's sensor array when it samples none
         # the commands last mapped to speed targets, and what the mapping depended on
         self._cmd_in: tuple[float, ...] | None = None
         self._cmd_failed: list[bool] = []
@@ -178,19 +178,19 @@ class Vehicle:
                 return
         self.t_us += self._step_us
 
-    def step_many(self, dt_s: float, commands: Sequence[float], count: int, imu: pk.Arr | None = None) -> None:
+    def step_many(self, dt_s: float, commands: Sequence[float], count: int, sensors: pk.Arr | None = None) -> None:
         """Advance count steps of dt_s seconds holding the commands: the same as count step()
         calls, in one compiled call (flight_kernel.run, the air updated inside it) until Python
         must act: a touchdown to book, a battery to drain, the air's normals to refill.
 
-        imu, a sensor suite's IMU array (SensorSuite.imu_kernel), has the IMU sampled at its ticks
-        in the same call; then the steps stop early at an IMU tick the kernel could not sample,
-        for the caller to sample it there (docs/speed.md §5)."""
+        sensors, a sensor suite's kernel array (SensorSuite.kernel), has the IMU, magnetometer and
+        barometer sampled at their ticks in the same call; then the steps stop early at a tick
+        where the kernel left a sample to the caller (docs/speed.md §5)."""
         if dt_s != self._step_arg_s:
             self._set_step_length(dt_s)
         dt_us, held = self._step_us, tuple(commands)
         buf, n, st, wind = self._buf, self.num_rotors, self._st, self._wind_model.state
-        sensed = imu if imu is not None else self._no_imu
+        sensed = sensors if sensors is not None else self._no_sensors
         while count > 0:
             self._hold_inputs(held)
             steps = fk.run(buf, n, count, self.t_us, dt_us, wind, sensed)
@@ -202,8 +202,8 @@ class Vehicle:
             if st[pk.S_TOUCHDOWN] != 0.0:
                 self._touchdown()
             if count:
-                if imu is not None and imu[fk.M_NEXT] <= self.t_us:
-                    return  # an IMU tick the kernel left to the caller
+                if sensors is not None and sensors[fk.K_LEFT] != 0.0:
+                    return  # a sample the kernel left to the caller
                 if self.t_us >= wind[ak.W_NEXT_US]:
                     self._update_air()  # an air update the kernel left to Python
 
