@@ -445,24 +445,41 @@ class SensorSuite:
         if not count:
             return out
         k[fk.K_COUNT] = 0.0
+        s_imu, s_mag = fk.S_IMU, fk.S_MAG
+        fault = self._fault
+        if self._imu_faulty or fault["mag"] is not None or fault["baro"] is not None:  # row by row
+            rows = iter(k[fk.ROWS : fk.ROWS + fk.ROW * count].tolist())
+            for sec, t, a, b, c, d, e, f, g in zip(rows, rows, rows, rows, rows, rows, rows, rows, rows):
+                if sec == s_imu:
+                    accel, gyro = self._imu_faults((a, b, c), (d, e, f))
+                    if accel is not None or gyro is not None:
+                        out.append(imu_reading(int(t), accel, gyro, g))
+                elif sec == s_mag:
+                    self._mag_out(int(t), (a, b, c), out)
+                else:
+                    self._baro_out(int(t), (a, b, c), out)
+            return out
+        # no fault: each value is the reading's and the last healthy one (_imu_faults, _mag_out, _baro_out)
         rows = iter(k[fk.ROWS : fk.ROWS + fk.ROW * count].tolist())
-        imu_faulty = self._imu_faulty
-        accel: Vec3 | None = None
-        gyro: Vec3 | None = None
+        append, make_imu = out.append, imu_reading
+        accel = gyro = mag_value = baro_value = None
         for sec, t, a, b, c, d, e, f, g in zip(rows, rows, rows, rows, rows, rows, rows, rows, rows):
-            if sec == fk.S_IMU:
-                accel, gyro = (a, b, c), (d, e, f)
-                if imu_faulty:
-                    accel, gyro = self._imu_faults(accel, gyro)
-                    if accel is None and gyro is None:
-                        continue
-                out.append(imu_reading(int(t), accel, gyro, g))
-            elif sec == fk.S_MAG:
-                self._mag_out(int(t), (a, b, c), out)
+            if sec == s_imu:
+                accel = (a, b, c)
+                gyro = (d, e, f)
+                append(make_imu(int(t), accel, gyro, g))
+            elif sec == s_mag:
+                mag_value = (a, b, c)
+                append(mag_reading(int(t), mag_value))
             else:
-                self._baro_out(int(t), (a, b, c), out)
-        if accel is not None and not imu_faulty:
+                baro_value = (a, b, c)
+                append(baro_reading(int(t), a, b, c))
+        if accel is not None:
             self._last_accel, self._last_gyro = accel, gyro
+        if mag_value is not None:
+            self._last_mag = mag_value
+        if baro_value is not None:
+            self._last_baro = baro_value
         return out
 
     def _noise_row(self, sec: int) -> list[float]:
