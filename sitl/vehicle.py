@@ -194,6 +194,7 @@ class Vehicle:
         while count > 0:
             self._hold_inputs(held)
             steps = fk.run(buf, n, count, self.t_us, dt_us, wind, sensed)
+            self._next_air_us = int(wind[ak.W_NEXT_US])
             if steps:
                 self._x = None
                 self._stepped = True
@@ -204,13 +205,13 @@ class Vehicle:
             if count:
                 if sensors is not None and sensors[fk.K_LEFT] != 0.0:
                     return  # a sample the kernel left to the caller
-                if self.t_us >= wind[ak.W_NEXT_US]:
+                if self.t_us >= self._next_air_us:
                     self._update_air()  # an air update the kernel left to Python
 
     def _hold(self, commands: tuple[float, ...]) -> None:
         """Bring what the next steps hold up to date: the air (at 100 Hz), the speed targets of
         the commands, the external wrench (each written into the kernel's buffer when it changes)."""
-        if self.t_us >= self._wind_model.state[ak.W_NEXT_US]:
+        if self.t_us >= self._next_air_us:
             self._update_air()
         self._hold_inputs(commands)
 
@@ -302,6 +303,7 @@ class Vehicle:
             check_sample(WIND_UPDATE_US * 1e-6, -x[2], airspeed)
             isa(self.environment.home.alt_m - x[2])
             raise AssertionError(f"the air update failed at {x}")  # unreachable: one of them raised
+        self._next_air_us = int(model.state[ak.W_NEXT_US])
         if self.battery is not None:
             self._update_battery()
 
@@ -336,6 +338,7 @@ class Vehicle:
         w = model.state
         w[ak.W_NEXT_US], w[ak.W_PERIOD_US] = first_update_us, WIND_UPDATE_US
         w[ak.W_HOME_ALT], w[ak.W_IN_KERNEL] = self.environment.home.alt_m, self.battery is None
+        self._next_air_us = first_update_us  # W_NEXT_US as an int, for step()'s check
         return model
 
     # ---- what the world sees ----

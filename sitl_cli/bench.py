@@ -18,10 +18,11 @@ def bench_physics(seconds: float = 20.0, airframe: str = "x500") -> dict[str, fl
     """Physics steps per second at 1 kHz, every model on (wind, turbulence, drag, sensors), and the
     steps per second of an uncompiled minimal RK4 quadrotor timed in the same run (docs/speed.md §3).
 
-    The full figure runs Simulation.advance as a flight does with no firmware attached: each
-    sensor sample is a Simulation.step (the sensors' Python), the ticks between samples go to the
-    compiled kernel in one call (Vehicle.step_many). sim.step per tick and the rigid body alone
-    are printed beside it."""
+    The full figure runs Simulation.advance as a flight does with no firmware attached: the
+    physics, the 100 Hz air update and the IMU, magnetometer and barometer samples run compiled,
+    one call from one GPS sample to the next (flight_kernel.run); every sample still becomes its
+    record (readings.py) in Python, and the GPS is Python. sim.step per tick and the rigid body
+    alone are printed beside it."""
     af = Airframe.load(airframe)
     n = af.num_rotors
     results: dict[str, float] = {}
@@ -115,7 +116,8 @@ def print_physics(seconds: float, airframe: str = "x500") -> None:
     )
     print(
         f"  {full:,.0f} steps/s  = {full / 1000:.1f}x real time  ({1e6 / full:.2f} us/step, {seconds:g} s simulated "
-        "with Simulation.advance: sensors sampled in Python, the ticks between samples compiled in one call)"
+        "with Simulation.advance: physics, air, IMU, mag and baro compiled, one call per GPS sample; "
+        "every reading made as its Python record)"
     )
     per_tick = r["full_per_tick_steps_per_s"]
     print(
