@@ -353,7 +353,7 @@ class SensorSuite:
             self._esc_next = _NEVER_US
         elif self._esc_next == _NEVER_US:
             self._esc_next = 0  # sample() puts it on its grid
-            self.next_due_us = self._slow_next = 0
+            self.next_due_us = self._slow_next = self._python_next = 0
 
     # ---------------------------------------------------------------- faults
 
