@@ -41,6 +41,7 @@ class _CompileTimer:
     def __init__(self) -> None:
         self.seconds = 0.0
         self.functions = 0
+        self.helpers = 0  # helper processes that compiled for this start (sitl_runtime.compiled)
         self._depth = 0
         self._t0 = 0.0
 
@@ -154,12 +155,26 @@ def compile_seconds() -> float:
     return _timer.seconds
 
 
+def compile_functions() -> int:
+    """How many functions this process compiled (0 when everything came from the cache)."""
+    return _timer.functions
+
+
+def note_helper(functions: int, waited_s: float) -> None:
+    """Count a helper process's compile as this start's: the functions it compiled and the wall
+    seconds this process waited for it beyond its own compiling."""
+    _timer.helpers += 1
+    _timer.functions += functions
+    _timer.seconds += max(0.0, waited_s)
+
+
 def compile_report() -> str | None:
     """One line for a start that compiled (None when nothing was compiled): printed once by the
     composition root, so a user sees why the first start on a machine was slow."""
     if _timer.seconds <= 0.0:
         return None
+    where = f", in {_timer.helpers + 1} processes" if _timer.helpers else ""
     return (
-        f"compiled the hot path in {_timer.seconds:.1f} s ({_timer.functions} functions; cached in "
+        f"compiled the hot path in {_timer.seconds:.1f} s ({_timer.functions} functions{where}; cached in "
         f"{os.environ.get('NUMBA_CACHE_DIR', cache_dir())}, later starts load it)"
     )

@@ -314,6 +314,10 @@ def main(argv: list[str] | None = None) -> int:
     logging.basicConfig(level=logging.INFO, format="%(levelname)s %(name)s: %(message)s")
     args = build_parser().parse_args(argv)
     try:
+        if args.command in ("run", "bench") or (args.command == "scenario" and args.scenario_command != "list"):
+            from sitl_runtime.compiled import warm
+
+            warm()  # a cold cache compiles here, in two processes when it can (docs/speed.md §1)
         if args.command == "run":
             from sitl_runtime.root import run
 

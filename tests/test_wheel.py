@@ -31,6 +31,7 @@ import pytest
 from mavsdk_e2e_support import free_udp_ports
 from scenarios.library import library_dir, library_entries, library_files, library_names
 from scenarios.schema import ScenarioError, load_scenario
+from sitl import jit
 from sitl_cli.scenario_cli import list_cli
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -175,6 +176,11 @@ def test_sitl_runs_outside_checkout(installed: Installed) -> None:
     )
     assert "stopped at t = 5.0 s" in out, out
     assert not list(installed.cwd.iterdir()), "sitl run wrote into its cwd"
+    if jit.ENABLED:  # the install's first start compiles (the cache is kept by source path), once, and says so
+        compiled = r"^compiled the hot path in [\d.]+ s \(\d+ functions(, in 2 processes)?; cached in"
+        said = re.findall(compiled, out, re.M)
+        assert len(said) == 1, out
+        assert (said[0] != "") == (len(os.sched_getaffinity(0)) >= 2), out  # two cores: two processes
 
 
 @SLOW
