@@ -64,6 +64,10 @@ _timer = _CompileTimer()  # one per process, as numba's own dispatcher registry 
 def _load_numba() -> Any:
     """numba, imported once with the cache directory set and the compile timer listening."""
     os.environ.setdefault("NUMBA_CACHE_DIR", str(cache_dir()))  # read by numba at its import
+    # LLVM at -O1 rather than numba's -O3: a cold compile takes about 15% less CPU, and the code
+    # runs as fast (scalar code, no loops to vectorize: docs/speed.md §1); the same IEEE operations
+    # either way (no fastmath), so the same numbers. NUMBA_OPT in the environment still decides.
+    os.environ.setdefault("NUMBA_OPT", "1")
     import numba
     from numba.core import event
 
