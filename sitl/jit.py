@@ -129,7 +129,9 @@ def jit(signature: str) -> Callable[[F], F]:
         numba = _load_numba()
         key = _source_key(fn)
         numba.config.CACHE_DIR = str(Path(os.environ["NUMBA_CACHE_DIR"]) / key)  # read as it is decorated
-        compiled: F = numba.njit(signature, cache=True, nogil=True)(fn)
+        # no C-ABI wrapper (numba's cfunc, for passing the function as a pointer; nothing here does):
+        # one function less per module for LLVM to optimise and emit
+        compiled: F = numba.njit(signature, cache=True, nogil=True, no_cfunc_wrapper=True)(fn)
         _keys[id(compiled)] = key
         return compiled
 
