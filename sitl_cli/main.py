@@ -310,11 +310,21 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
+def _flies_builtin(args: argparse.Namespace) -> bool:
+    """Whether the command flies the built-in autopilot, so needs the whole compiled hot path (an
+    external firmware's run compiles only the physics, when it imports it)."""
+    if args.command == "run":
+        return bool(args.firmware == "builtin")
+    if args.command == "bench":
+        return bool(args.what != "px4")  # link and mavsdk: their children find the cache warm
+    return bool(args.command == "scenario" and args.scenario_command != "list")
+
+
 def main(argv: list[str] | None = None) -> int:
     logging.basicConfig(level=logging.INFO, format="%(levelname)s %(name)s: %(message)s")
     args = build_parser().parse_args(argv)
     try:
-        if args.command in ("run", "bench") or (args.command == "scenario" and args.scenario_command != "list"):
+        if _flies_builtin(args):
             from sitl_runtime.compiled import warm
 
             warm()  # a cold cache compiles here, in two processes when it can (docs/speed.md §1)
