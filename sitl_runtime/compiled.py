@@ -69,8 +69,11 @@ def warm() -> None:
     for name in MODULES:
         importlib.import_module(name)
     if stamp is not None:
-        stamp.parent.mkdir(parents=True, exist_ok=True)
-        stamp.touch()
+        try:
+            stamp.parent.mkdir(parents=True, exist_ok=True)
+            stamp.touch()
+        except OSError:
+            pass  # a cache folder that cannot be written: numba warns and compiles at each start
 
 
 def _cores() -> int:
