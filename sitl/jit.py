@@ -41,6 +41,7 @@ class _CompileTimer:
     def __init__(self) -> None:
         self.seconds = 0.0
         self.functions = 0
+        self.helpers = 0  # helper processes that compiled for this start (sitl_runtime.compiled)
         self._depth = 0
         self._t0 = 0.0
 
@@ -63,6 +64,10 @@ _timer = _CompileTimer()  # one per process, as numba's own dispatcher registry 
 def _load_numba() -> Any:
     """numba, imported once with the cache directory set and the compile timer listening."""
     os.environ.setdefault("NUMBA_CACHE_DIR", str(cache_dir()))  # read by numba at its import
+    # LLVM at -O1 rather than numba's -O3: a cold compile takes about 15% less CPU, and the code
+    # runs as fast (scalar code, no loops to vectorize: docs/speed.md §1); the same IEEE operations
+    # either way (no fastmath), so the same numbers. NUMBA_OPT in the environment still decides.
+    os.environ.setdefault("NUMBA_OPT", "1")
     import numba
     from numba.core import event
 
@@ -78,7 +83,40 @@ def _load_numba() -> Any:
             _timer.on_end(e)
 
     event.register("numba:compile", _Listener())  # type: ignore[no-untyped-call]
+    _remember_call_types()
     return numba
+
+
+def _remember_call_types() -> None:
+    """Type each (function, argument types) call once per process rather than at every use.
+
+    numba types a call such as `a * b` (operator.mul) by trying the function's typing templates
+    in turn (dozens for an operator: numpy's, lists', strings', ...) each time it meets it: in
+    every round of type inference and again when lowering, in every compiled function. The answer
+    depends only on the function type, the argument types and the typing context, all hashable
+    and immutable, so it is kept: about a fifth of a cold compile's CPU (docs/speed.md §1). The
+    same signature comes back, so the machine code is the same. A failure raises as before and
+    is not kept. numba without this method (a future version) is left as it is."""
+    from numba.core.types import functions
+
+    cls: Any = functions.BaseFunction
+    typer = getattr(cls, "get_call_type", None)
+    if typer is None or getattr(typer, "remembers", False):
+        return
+    known: dict[Any, Any] = {}
+
+    def get_call_type(self: Any, context: Any, args: Any, kws: Any) -> Any:
+        try:
+            key = (self, context, tuple(args), tuple(sorted(kws.items())))
+            sig = known.get(key)
+        except TypeError:  # an unhashable type somewhere: ask numba every time
+            return typer(self, context, args, kws)
+        if sig is None:
+            sig = known[key] = typer(self, context, args, kws)
+        return sig
+
+    get_call_type.remembers = True  # type: ignore[attr-defined]
+    cls.get_call_type = get_call_type
 
 
 def jit(signature: str) -> Callable[[F], F]:
@@ -91,7 +129,9 @@ def jit(signature: str) -> Callable[[F], F]:
         numba = _load_numba()
         key = _source_key(fn)
         numba.config.CACHE_DIR = str(Path(os.environ["NUMBA_CACHE_DIR"]) / key)  # read as it is decorated
-        compiled: F = numba.njit(signature, cache=True, nogil=True)(fn)
+        # no C-ABI wrapper (numba's cfunc, for passing the function as a pointer; nothing here does):
+        # one function less per module for LLVM to optimise and emit
+        compiled: F = numba.njit(signature, cache=True, nogil=True, no_cfunc_wrapper=True)(fn)
         _keys[id(compiled)] = key
         return compiled
 
@@ -121,12 +161,26 @@ def compile_seconds() -> float:
     return _timer.seconds
 
 
+def compile_functions() -> int:
+    """How many functions this process compiled (0 when everything came from the cache)."""
+    return _timer.functions
+
+
+def note_helper(functions: int, waited_s: float) -> None:
+    """Count a helper process's compile as this start's: the functions it compiled and the wall
+    seconds this process waited for it beyond its own compiling."""
+    _timer.helpers += 1
+    _timer.functions += functions
+    _timer.seconds += max(0.0, waited_s)
+
+
 def compile_report() -> str | None:
     """One line for a start that compiled (None when nothing was compiled): printed once by the
     composition root, so a user sees why the first start on a machine was slow."""
     if _timer.seconds <= 0.0:
         return None
+    where = f", in {_timer.helpers + 1} processes" if _timer.helpers else ""
     return (
-        f"compiled the hot path in {_timer.seconds:.1f} s ({_timer.functions} functions; cached in "
+        f"compiled the hot path in {_timer.seconds:.1f} s ({_timer.functions} functions{where}; cached in "
         f"{os.environ.get('NUMBA_CACHE_DIR', cache_dir())}, later starts load it)"
     )
