@@ -36,7 +36,7 @@ from .control.controller import MulticopterControl
 from .crash import crash_report
 from .estimator import Estimator, TruthEstimator
 from .events import Event, HomeChanged, ItemReached, MissionCurrent, MissionFinished, MotorFailure, StatusText
-from .failure_detector import MotorCheckConfig, MotorFailureDetector
+from .failure_detector import MOTOR_CHECK_PARAMS, MotorCheckConfig, MotorFailureDetector
 from .follow_target import FollowInbox, FollowTask, TargetFix
 from .geofence import Zone
 from .land_detector import IN_AIR, LANDING, ON_GROUND, TAKEOFF, LandDetector
@@ -46,7 +46,7 @@ from .mission_store import FENCE, MISSION, RALLY, MissionStore
 from .modes import Mode
 from .navigator import HoldTask, LandTask, MissionTask, NavContext, OrbitTask, RtlTask, TakeoffTask
 from .status import OK, Ack, ActuatorOutputs, BatteryEstimate, CommanderStatus, HomeStatus, Result, VehicleStatus
-from .types import NAN, EstimatedState, Setpoint, TrajectorySetpoint, Vec3
+from .types import NAN, NAN3, EstimatedState, Setpoint, TrajectorySetpoint, Vec3, trajectory_setpoint
 
 __all__ = ["Ack", "Autopilot", "FENCE", "MISSION", "OK", "RALLY", "Result"]
 log = logging.getLogger(__name__)
@@ -100,6 +100,8 @@ class Autopilot:
         self.control = MulticopterControl(airframe, params)
         self.motor_check = MotorFailureDetector(self.num_motors, airframe.speed_min_rad_s, airframe.speed_max_rad_s)
         self._esc_checked: object = None  # the EscReading last checked
+        self._motor_check_cfg: MotorCheckConfig | None = None  # made again after an FD_* change
+        params.subscribe(self._motor_check_changed, MOTOR_CHECK_PARAMS)
         self.land_detector = LandDetector(self.param)
         self.manual = ManualModes(self.param)
         self.events: deque[Event] = deque(maxlen=1000)
@@ -376,7 +378,7 @@ class Autopilot:
             return c.health.offboard_sp or TrajectorySetpoint(velocity_ned=(0.0, 0.0, 0.0))
         task = self._task
         if task is None:  # landed in Hold or Return: stay put
-            return TrajectorySetpoint(position_ned=est.position_ned, yaw_rad=est.yaw_rad)
+            return trajectory_setpoint(est.position_ned, NAN3, NAN3, est.yaw_rad)
         if isinstance(task, MissionTask) and task.seq != self.mission_current:
             self.mission_current = task.seq
         sp: Setpoint = task.update(dt, est)
@@ -392,19 +394,20 @@ class Autopilot:
                 return tuple(mt[1] if i == mt[0] else NAN for i in range(self.num_motors))
             self._motor_test = None
             return self._stopped
-        mode = c.mode
-        spooling = (self.t_us - c.armed_us) * 1e-6 < self.param("COM_SPOOLUP_TIME")
-        taking_off = (
-            mode is Mode.AUTO_TAKEOFF
-            or (isinstance(self._task, MissionTask) and landed)
-            or mode is Mode.OFFBOARD
-            or mode.is_manual
-        )
-        if landed and (spooling or not taking_off):
-            if mode is Mode.AUTO_TAKEOFF and isinstance(self._task, TakeoffTask) and spooling:
-                self._task = TakeoffTask(self.nav, est, self._task.target[2])  # start the climb after spool-up
-            self.control.reset()
-            return self._idle
+        if landed:  # on the ground: idle through the spool-up, and unless this mode takes off
+            mode = c.mode
+            spooling = (self.t_us - c.armed_us) * 1e-6 < self.param("COM_SPOOLUP_TIME")
+            taking_off = (
+                mode is Mode.AUTO_TAKEOFF
+                or isinstance(self._task, MissionTask)
+                or mode is Mode.OFFBOARD
+                or mode.is_manual
+            )
+            if spooling or not taking_off:
+                if mode is Mode.AUTO_TAKEOFF and isinstance(self._task, TakeoffTask) and spooling:
+                    self._task = TakeoffTask(self.nav, est, self._task.target[2])  # start the climb after spool-up
+                self.control.reset()
+                return self._idle
         commands: tuple[float, ...] = self.control.update(dt, est, sp, landed)
         return commands
 
@@ -570,14 +573,18 @@ class Autopilot:
         if announce:
             self._emit(StatusText(6, "Home position set"))
 
+    def _motor_check_changed(self, name: str, value: object) -> None:
+        self._motor_check_cfg = None
+
     def _check_motors(self, esc: EscReading) -> None:
         """PX4's failure detector on one ESC reading, against the commands the motors had; a
         newly failed motor is announced, and handed to the allocator (CA_FAILURE_MODE decides)."""
         c = self.commander
         airborne = c.armed and c.landed_state != ON_GROUND
-        new = self.motor_check.update(
-            esc.t_us, esc.rotor_speeds_rad_s, self.commands, MotorCheckConfig.from_params(self.param), airborne
-        )
+        cfg = self._motor_check_cfg
+        if cfg is None:
+            cfg = self._motor_check_cfg = MotorCheckConfig.from_params(self.param)
+        new = self.motor_check.update(esc.t_us, esc.rotor_speeds_rad_s, self.commands, cfg, airborne)
         for i in new:
             self._emit(StatusText(2, f"Motor {i + 1} failure detected"))
             self._emit(MotorFailure(i + 1))

@@ -34,6 +34,7 @@ from .calibration_apply import (
     BOARD_OFF,
     GAUSS_T,
     GYRO_OFF,
+    IDENTITY,
     MAG_OFF,
     MAG_SCALE,
     NAMES,
@@ -112,7 +113,8 @@ class Calibration:
             except _Failed as e:
                 self._text(f"[cal] calibration failed: {e}", CRITICAL)
                 self._end()
-        return self.correction.correct(readings)
+        correction = self.correction
+        return readings if correction is IDENTITY else correction.correct(readings)
 
     def start(self, kind: str, armed: bool) -> Result:
         """MAV_CMD_PREFLIGHT_CALIBRATION for one sensor: refused while armed or busy (PX4:

@@ -67,7 +67,7 @@ from .estimator_math import (
     wrap_pi,
 )
 from .truth_estimator import TruthEstimator
-from .types import EstimatedState, Quat, Vec3
+from .types import EstimatedState, Quat, Vec3, estimated_state
 
 __all__ = ["GPS_3D_FIX", "Estimator", "EstimatorConfig", "TruthEstimator"]
 
@@ -127,7 +127,7 @@ class Estimator:
         """Forget everything: uninitialised, no history."""
         self._t_us: int | None = None  # time of the state (last IMU sample)
         self._q: Quat = (1.0, 0.0, 0.0, 0.0)
-        self._bias = [0.0, 0.0, 0.0]  # gyro bias, rad/s FRD
+        self._bias: Vec3 = (0.0, 0.0, 0.0)  # gyro bias, rad/s FRD
         self._rate: Vec3 = (0.0, 0.0, 0.0)
         self._corr: Vec3 = (0.0, 0.0, 0.0)  # gravity-tilt correction rate for the next step
         self._accel_weight = 0.0
@@ -175,18 +175,18 @@ class Estimator:
         Other reading types (e.g. battery) are skipped; truth_fn is ignored (the
         signature matches TruthEstimator).
         """
-        handlers = self._handlers
-        for r in readings:
-            handle = handlers.get(type(r))
-            if handle is not None:
-                handle(r)
+        if readings:
+            handlers = self._handlers
+            for r in readings:
+                handle = handlers.get(type(r))
+                if handle is not None:
+                    handle(r)
         return self._output(t_us)
 
     @property
     def gyro_bias(self) -> Vec3:
         """Estimated gyro bias, FRD rad/s."""
-        b = self._bias
-        return (b[0], b[1], b[2])
+        return self._bias
 
     @property
     def status(self) -> dict[str, Any]:
@@ -227,17 +227,18 @@ class Estimator:
         if t0 is None:
             t0 = t_us
         dt = (t_us - t0) * 1e-6  # extrapolate position to t_us (0 when called at the IMU tick)
-        return EstimatedState(
+        position_valid = self._h_init and t_us - self._t_gps <= self._gps_timeout_us
+        return estimated_state(  # EstimatedState(...), built at half the cost (types.py)
             t_us,
             (xn[0] + xn[1] * dt, xe[0] + xe[1] * dt, xd[0] + xd[1] * dt),
             (xn[1], xe[1], xd[1]),
             self._q,
             self._rate,
             self._att_init and t_us - self._t_gyro <= self._gyro_timeout_us,
-            self._h_init and t_us - self._t_gps <= self._gps_timeout_us,
+            position_valid,
             self._v_init
             and (t_us - self._t_baro <= self._alt_timeout_us or t_us - self._t_gps_alt <= self._gps_timeout_us),
-            self._h_init and t_us - self._t_gps <= self._gps_timeout_us,
+            position_valid,
         )
 
     # ------------------------------------------------------------------ IMU: predict
@@ -273,16 +274,17 @@ class Estimator:
             predict(self._xn, self._xe, self._xd, self._hist, t, dt, 0.0, 0.0, 0.0)
             return
 
-        # propagate, predict, tilt from gravity: one compiled step (estimator_kernel.py)
-        xn, xe, xd, hist, b = self._xn, self._xe, self._xd, self._hist, self._bias
-        res = imu_step(
+        # propagate, predict, tilt from gravity: one compiled step (estimator_kernel.py), whose
+        # result is nested tuples kept as they come (no tuple built or unpacked here)
+        xn, xe, xd, hist = self._xn, self._xe, self._xd, self._hist
+        q, rate, corr, weight, bias, nav, incr = imu_step(
             dt,
             gyr or _ZERO3,
             f or _ZERO3,
             gyr is not None,
             f is not None,
             self._q,
-            (b[0], b[1], b[2]),
+            self._bias,
             self._corr,
             (xn[0], xn[1], xe[0], xe[1], xd[0], xd[1]),
             hist[-1][1:] if hist else _ZERO6,
@@ -292,16 +294,16 @@ class Estimator:
             self._imu_cfg,
         )
         if gyr is not None:
-            self._rate = (res[4], res[5], res[6])
+            self._rate = rate
             self._t_gyro = t
             if dt > 0.0:
-                self._q = (res[0], res[1], res[2], res[3])
-        self._corr = (res[7], res[8], res[9])
+                self._q = q
+        self._corr = corr
         if f is not None:  # without one, the weight of the last is kept
-            self._accel_weight = res[10]
-        b[0], b[1], b[2] = res[11], res[12], res[13]
-        xn[0], xn[1], xe[0], xe[1], xd[0], xd[1] = res[14:20]
-        hist.append((t, res[20], res[21], res[22], res[23], res[24], res[25]))  # zeros for the first
+            self._accel_weight = weight
+        self._bias = bias
+        xn[0], xn[1], xe[0], xe[1], xd[0], xd[1] = nav
+        hist.append((t, *incr))  # zeros for the first
 
     def _init_attitude(self, f: Vec3, m: Vec3 | None) -> None:
         """Level from the specific force, heading from the field; body FRD -> NED."""
@@ -355,7 +357,7 @@ class Estimator:
         self._q = rotate_world(self._q, 0.0, 0.0, kp * interval * dpsi)
         if ki > 0.0:  # bias: the correction about NED down expressed in FRD is dpsi * (R^T e_down)
             w, x, y, z = self._q
-            integrate_bias(
+            self._bias = integrate_bias(
                 self._bias,
                 self.config.bias_limit_rad_s,
                 2.0 * (x * z - w * y),
@@ -563,5 +565,5 @@ class Estimator:
         bx = (1.0 - 2.0 * (y * y + z * z)) * en + 2.0 * (x * y + w * z) * ee
         by = 2.0 * (x * y - w * z) * en + (1.0 - 2.0 * (x * x + z * z)) * ee
         bz = 2.0 * (x * z + w * y) * en + 2.0 * (y * z - w * x) * ee
-        integrate_bias(self._bias, self.config.bias_limit_rad_s, bx, by, bz, self._ki * interval)
+        self._bias = integrate_bias(self._bias, self.config.bias_limit_rad_s, bx, by, bz, self._ki * interval)
         self._t_gps_tilt = self._t_us if self._t_us is not None else t_m

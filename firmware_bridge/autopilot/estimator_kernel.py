@@ -12,18 +12,20 @@ and handed back as floats. Frames and units as estimator.py: FRD body, NED, m, m
 from __future__ import annotations
 
 import math
+from typing import Any
 
 from sitl.jit import jit
 
 V3 = "UniTuple(float64, 3)"
 V6 = "UniTuple(float64, 6)"
 IMU_SIG = (
-    f"UniTuple(float64, 26)(float64, {V3}, {V3}, boolean, boolean, UniTuple(float64, 4), {V3}, {V3}, {V6},"
-    f" {V6}, boolean, boolean, boolean, UniTuple(float64, 7))"
+    f"Tuple((UniTuple(float64, 4), {V3}, {V3}, float64, {V3}, {V6}, {V6}))(float64, {V3}, {V3}, boolean, boolean,"
+    f" UniTuple(float64, 4), {V3}, {V3}, {V6}, {V6}, boolean, boolean, boolean, UniTuple(float64, 7))"
 )
 
-# the result: q (4), rate (3), correction (3), accel weight, bias (3), nav (6), history entry (6)
-Q, RATE, CORR, WEIGHT, BIAS, NAV, HIST = 0, 4, 7, 10, 11, 14, 20
+# the result, tuples the estimator keeps as they come: q (4), rate (3), correction (3), accel
+# weight, bias (3), nav (6), history increments (6)
+Q, RATE, CORR, WEIGHT, BIAS, NAV, HIST = 0, 1, 2, 3, 4, 5, 6
 
 
 @jit(IMU_SIG)
@@ -42,14 +44,15 @@ def imu_step(
     tilt_from_gravity: bool,
     aligning: bool,
     cfg: tuple[float, float, float, float, float, float, float],
-) -> tuple[float, ...]:
+) -> tuple[Any, ...]:
     """One IMU sample dt s after the last: gyro (rad/s) and specific force (m/s^2) FRD, and
     whether the sample has each (without the gyro the attitude stays, without the accelerometer
     the prediction has no acceleration and there is no tilt correction); the
     quaternion, gyro bias and pending tilt correction; nav = (pos, vel) north, east, down; the
     newest history increments (VN, VE, VD, PN, PE, PD), if any; whether gravity is the tilt
     reference and whether the alignment gains apply; cfg = (g, accel gate full, accel gate zero
-    (m/s^2), tilt gain, bias gain, align gain, bias limit). Returns the result layout above."""
+    (m/s^2), tilt gain, bias gain, align gain, bias limit). Returns the result layout above (nested
+    tuples: numba builds them, so the caller keeps them without unpacking)."""
     g, gate_lo, gate_hi, tilt_kp, bias_ki, align_gain, bias_lim = cfg
     w, x, y, z = q
     bx, by, bz = bias
@@ -124,30 +127,11 @@ def imu_step(
                 v = bz - kb * ez
                 bz = bias_lim if v > bias_lim else -bias_lim if v < -bias_lim else v
     return (
-        w,
-        x,
-        y,
-        z,
-        wx,
-        wy,
-        wz,
-        cx,
-        cy,
-        cz,
+        (w, x, y, z),
+        (wx, wy, wz),
+        (cx, cy, cz),
         wgt,
-        bx,
-        by,
-        bz,
-        pn,
-        vn,
-        pe,
-        ve,
-        pd,
-        vd,
-        h0,
-        h1,
-        h2,
-        h3,
-        h4,
-        h5,
+        (bx, by, bz),
+        (pn, vn, pe, ve, pd, vd),
+        (h0, h1, h2, h3, h4, h5),
     )

@@ -110,11 +110,15 @@ def predict(
         hist.append((t, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0))
 
 
-def integrate_bias(b: list[float], lim: float, ex: float, ey: float, ez: float, k: float) -> None:
-    """Gyro bias b -= k e (e an FRD correction in rad), clamped to +-lim rad/s per axis."""
-    for i, e in enumerate((ex, ey, ez)):
-        v = b[i] - k * e
-        b[i] = lim if v > lim else -lim if v < -lim else v
+def integrate_bias(b: Vec3, lim: float, ex: float, ey: float, ez: float, k: float) -> Vec3:
+    """Gyro bias b -= k e (e an FRD correction in rad), clamped to +-lim rad/s per axis: the new bias."""
+    v = b[0] - k * ex
+    bx = lim if v > lim else -lim if v < -lim else v
+    v = b[1] - k * ey
+    by = lim if v > lim else -lim if v < -lim else v
+    v = b[2] - k * ez
+    bz = lim if v > lim else -lim if v < -lim else v
+    return (bx, by, bz)
 
 
 def field_ne(q: Quat, m: Vec3) -> tuple[float, float]:

@@ -22,6 +22,7 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 RESPONSE_RATIO = 0.5  # measured / commanded speed below this counts as no response
+MOTOR_CHECK_PARAMS = ("FD_ACT_EN", "FD_ESCS_EN", "FD_ACT_MOT_THR", "FD_ACT_MOT_TOUT")  # what MotorCheckConfig reads
 
 
 @dataclass(frozen=True)

@@ -19,9 +19,11 @@ from sitl.geodesy import Home, geodetic_to_ned
 from .events import Event, HomeChanged, ItemReached, MissionCurrent, MissionFinished, StatusText
 from .modes import Mode
 from .trajectory import LineReference
-from .types import NAN, EstimatedState, TrajectorySetpoint, Vec3
+from .types import NAN, NAN3, EstimatedState, TrajectorySetpoint, Vec3, trajectory_setpoint
 
 DEG = math.pi / 180.0
+_PI = math.pi
+_TWO_PI = 2 * math.pi
 TAKEOFF_ACCEL_M_S2 = 1.0
 
 # MAV_CMD ids the navigator flies
@@ -62,7 +64,7 @@ def _yaw_toward(frm: Vec3, to: Vec3, current: float) -> float:
 
 
 def _wrap(a: float) -> float:
-    return (a + math.pi) % (2 * math.pi) - math.pi
+    return (a + _PI) % _TWO_PI - _PI
 
 
 class Task:
@@ -82,24 +84,27 @@ class Task:
         if target != target:
             return self.yaw
         step = self.ctx.param("MPC_YAWRAUTO_MAX") * DEG * dt
-        err = _wrap(target - self.yaw)
-        self.yaw = _wrap(self.yaw + max(-step, min(step, err)))
-        return self.yaw
+        yaw = self.yaw
+        err = (target - yaw + _PI) % _TWO_PI - _PI  # _wrap, written out
+        err = err if err < step else step  # max(-step, min(step, err)), as the comparisons they make
+        err = err if err > -step else -step
+        self.yaw = yaw = (yaw + err + _PI) % _TWO_PI - _PI
+        return yaw
 
     def fly_to(self, dt: float, target: Vec3, speed_xy: float | None = None) -> TrajectorySetpoint:
-        p = self.ctx.param
-        pos, vel = self.ref.step(
+        ctx = self.ctx
+        p = ctx.param
+        ref = self.ref
+        pos, vel = ref.step(
             dt,
             target,
-            speed_xy or self.ctx.speed_xy(),
+            speed_xy or ctx.speed_xy(),
             p("MPC_Z_V_AUTO_UP"),
             p("MPC_Z_V_AUTO_DN"),
             p("MPC_ACC_HOR"),
             p("MPC_JERK_AUTO"),
         )
-        return TrajectorySetpoint(
-            position_ned=pos, velocity_ned=vel, acceleration_ned=self.ref.acceleration, yaw_rad=self.yaw
-        )
+        return trajectory_setpoint(pos, vel, ref.acceleration, self.yaw)
 
     def update(self, dt: float, est: EstimatedState) -> TrajectorySetpoint:  # pragma: no cover
         raise NotImplementedError
@@ -147,9 +152,7 @@ class TakeoffTask(Task):
         pos, vel = self.ref.step(dt, self.target, 1.0, speed, speed, TAKEOFF_ACCEL_M_S2, p("MPC_JERK_AUTO"))
         if self.ref.at_target(self.target) and abs(est.position_ned[2] - self.target[2]) < 0.3:
             self.done, self.next_mode, self.hold_target = True, Mode.AUTO_LOITER, self.target
-        return TrajectorySetpoint(
-            position_ned=pos, velocity_ned=vel, acceleration_ned=self.ref.acceleration, yaw_rad=self.yaw
-        )
+        return trajectory_setpoint(pos, vel, self.ref.acceleration, self.yaw)
 
 
 class LandTask(Task):
@@ -179,7 +182,7 @@ class LandTask(Task):
         pos, _ = self.ref.step(
             dt, (*self.target_xy, est.position_ned[2]), self.ctx.speed_xy(), 1.0, 1.0, p("MPC_ACC_HOR")
         )
-        return TrajectorySetpoint(position_ned=(pos[0], pos[1], NAN), velocity_ned=(0.0, 0.0, vz), yaw_rad=self.yaw)
+        return trajectory_setpoint((pos[0], pos[1], NAN), (0.0, 0.0, vz), NAN3, self.yaw)
 
 
 class RtlTask(Task):
@@ -390,13 +393,14 @@ class MissionTask(Task):
 
     def update(self, dt, est):
         self.t += dt
-        if isinstance(self.sub, (RtlTask, LandTask)):  # also after the finish: stay landed
-            return self.sub.update(dt, est)
+        sub = self.sub
+        if sub is not None and isinstance(sub, (RtlTask, LandTask)):  # also after the finish: stay landed
+            return sub.update(dt, est)
         if self.done or self.seq >= len(self.items):
             return self.fly_to(dt, self.ref.position)
         item = self.items[self.seq]
         cmd = item.command
-        if isinstance(self.sub, TakeoffTask):
+        if sub is not None and isinstance(self.sub, TakeoffTask):
             sp = self.sub.update(dt, est)
             if self.sub.done:
                 self.ref = LineReference(sp.position_ned, (0.0, 0.0, 0.0))

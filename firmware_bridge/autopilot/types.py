@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Any
 
 Vec3 = tuple[float, float, float]
 Quat = tuple[float, float, float, float]
@@ -72,3 +73,58 @@ class ActuatorSetpoint:
 
 
 Setpoint = TrajectorySetpoint | AttitudeSetpoint | RateSetpoint | ActuatorSetpoint
+
+# Constructors for the records made every control tick that set the slots directly: the very
+# objects the generated __init__ makes (equal, frozen), at about half its cost (it goes through
+# object.__setattr__ once per field; docs/speed.md §4). Every field is given, in field order.
+_new = object.__new__
+_E = [EstimatedState.__dict__[name].__set__ for name in EstimatedState.__slots__]
+_T = [TrajectorySetpoint.__dict__[name].__set__ for name in TrajectorySetpoint.__slots__]
+
+
+def estimated_state(
+    t_us: int,
+    position_ned: Vec3,
+    velocity_ned: Vec3,
+    quaternion: Quat,
+    rate_frd: Vec3,
+    attitude_valid: bool,
+    local_position_valid: bool,
+    altitude_valid: bool,
+    global_position_valid: bool,
+    _new: Any = _new,
+    _cls: Any = EstimatedState,
+    _s: Any = tuple(_E),
+) -> EstimatedState:
+    """EstimatedState(...) with all nine fields, its slots set directly."""
+    r = _new(_cls)
+    _s[0](r, t_us)
+    _s[1](r, position_ned)
+    _s[2](r, velocity_ned)
+    _s[3](r, quaternion)
+    _s[4](r, rate_frd)
+    _s[5](r, attitude_valid)
+    _s[6](r, local_position_valid)
+    _s[7](r, altitude_valid)
+    _s[8](r, global_position_valid)
+    return r  # type: ignore[no-any-return]
+
+
+def trajectory_setpoint(
+    position_ned: Vec3,
+    velocity_ned: Vec3,
+    acceleration_ned: Vec3,
+    yaw_rad: float,
+    yaw_rate_rad_s: float = NAN,
+    _new: Any = _new,
+    _cls: Any = TrajectorySetpoint,
+    _s: Any = tuple(_T),
+) -> TrajectorySetpoint:
+    """TrajectorySetpoint(...) with its fields given in order, its slots set directly."""
+    r = _new(_cls)
+    _s[0](r, position_ned)
+    _s[1](r, velocity_ned)
+    _s[2](r, acceleration_ned)
+    _s[3](r, yaw_rad)
+    _s[4](r, yaw_rate_rad_s)
+    return r  # type: ignore[no-any-return]

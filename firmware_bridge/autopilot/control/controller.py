@@ -139,7 +139,8 @@ class MulticopterControl:
         """Normalized motor commands in [0, 1] (PX4 motor order; NaN = stopped) for one step of dt_s."""
         if self._stale:
             self._refresh()
-        if isinstance(sp, ActuatorSetpoint):
+        kind = type(sp)
+        if kind is not TrajectorySetpoint and isinstance(sp, ActuatorSetpoint):
             self._passthrough = True
             self._ran_position = False
             self._att_sp, self._att_from_position = None, False
