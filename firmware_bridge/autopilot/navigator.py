@@ -309,6 +309,7 @@ class MissionTask(Task):
         self.takeoff_for_waypoint = False
         self.land_target: Vec3 = est.position_ned
         self._north_east: dict[int, tuple[float, float]] = {}  # seq -> the item's (north, east), m
+        self._waypoint: tuple[int, Vec3, Vec3 | None, float, float] | None = None  # _waypoint_of's, for its item
         self._enter(est)
 
     def _item_ned(self, item: Any) -> Vec3:
@@ -319,6 +320,13 @@ class MissionTask(Task):
             n, e, _ = self.ctx.item_ned(item.frame, item.lat_deg, item.lon_deg, item.z)
             ne = self._north_east[self.seq] = (n, e)
         return (ne[0], ne[1], self.ctx.item_down(item.frame, item.z))
+
+    def _waypoint_of(self, item: Any, home: Vec3) -> tuple[int, Vec3, Vec3 | None, float, float]:
+        """What a waypoint or loiter item flies to, the same each tick while the item and home are
+        (seq, home, its NED or None for here, its down, its yaw or NaN): made once per item and home."""
+        target = self._item_ned(item) if (item.x or item.y) else None  # lat_deg or lon_deg, without the division
+        yaw_item = item.param4 * DEG if item.command == NAV_WAYPOINT and item.param4 == item.param4 else NAN
+        return (self.seq, home, target, self.ctx.item_down(item.frame, item.z), yaw_item)
 
     def _enter(self, est: EstimatedState) -> None:
         """Start the current item; run non-NAV items at once."""
@@ -418,12 +426,14 @@ class MissionTask(Task):
                 self.sub = LandTask(self.ctx, est, (target[0], target[1]))
             return sp
         if cmd in (NAV_WAYPOINT, NAV_LOITER_UNLIM, NAV_LOITER_TIME):
-            target = (
-                self._item_ned(item)
-                if (item.lat_deg or item.lon_deg)
-                else (self.ref.position[0], self.ref.position[1], self.ctx.item_down(item.frame, item.z))
-            )
-            yaw_item = item.param4 * DEG if cmd == NAV_WAYPOINT and item.param4 == item.param4 else NAN
+            home = self.ctx.home_ned
+            wp = self._waypoint
+            if wp is None or wp[0] != self.seq or wp[1] is not home:
+                wp = self._waypoint = self._waypoint_of(item, home)
+            target = wp[2]
+            if target is None:  # no position: here, at the item's altitude
+                target = (self.ref.position[0], self.ref.position[1], wp[3])
+            yaw_item = wp[4]
             goal = yaw_item if yaw_item == yaw_item else self.yaw_goal
             if goal != goal:
                 goal = _yaw_toward(est.position_ned, target, NAN)
