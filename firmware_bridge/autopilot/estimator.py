@@ -181,7 +181,23 @@ class Estimator:
                 handle = handlers.get(type(r))
                 if handle is not None:
                     handle(r)
-        return self._output(t_us)
+        # the estimate at t_us, position extrapolated from the state's time (by 0 s at the IMU tick)
+        t0 = self._t_us
+        dt = (t_us - t0) * 1e-6 if t0 is not None else 0.0
+        xn, xe, xd = self._xn, self._xe, self._xd
+        position_valid = self._h_init and t_us - self._t_gps <= self._gps_timeout_us
+        return estimated_state(  # EstimatedState(...), built at half the cost (types.py)
+            t_us,
+            (xn[0] + xn[1] * dt, xe[0] + xe[1] * dt, xd[0] + xd[1] * dt),
+            (xn[1], xe[1], xd[1]),
+            self._q,
+            self._rate,
+            self._att_init and t_us - self._t_gyro <= self._gyro_timeout_us,
+            position_valid,
+            self._v_init
+            and (t_us - self._t_baro <= self._alt_timeout_us or t_us - self._t_gps_alt <= self._gps_timeout_us),
+            position_valid,
+        )
 
     @property
     def gyro_bias(self) -> Vec3:
@@ -218,28 +234,6 @@ class Estimator:
             "rejected": dict(self._rejected),
             "resets": dict(self._resets),
         }
-
-    # ------------------------------------------------------------------ output
-
-    def _output(self, t_us: int) -> EstimatedState:
-        t0 = self._t_us
-        xn, xe, xd = self._xn, self._xe, self._xd
-        if t0 is None:
-            t0 = t_us
-        dt = (t_us - t0) * 1e-6  # extrapolate position to t_us (0 when called at the IMU tick)
-        position_valid = self._h_init and t_us - self._t_gps <= self._gps_timeout_us
-        return estimated_state(  # EstimatedState(...), built at half the cost (types.py)
-            t_us,
-            (xn[0] + xn[1] * dt, xe[0] + xe[1] * dt, xd[0] + xd[1] * dt),
-            (xn[1], xe[1], xd[1]),
-            self._q,
-            self._rate,
-            self._att_init and t_us - self._t_gyro <= self._gyro_timeout_us,
-            position_valid,
-            self._v_init
-            and (t_us - self._t_baro <= self._alt_timeout_us or t_us - self._t_gps_alt <= self._gps_timeout_us),
-            position_valid,
-        )
 
     # ------------------------------------------------------------------ IMU: predict
 

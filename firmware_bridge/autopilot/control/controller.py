@@ -75,6 +75,10 @@ class MulticopterControl:
         self._attitude = AttitudeControl(bind(params, AttitudeControlConfig, ATTITUDE_PARAMS))
         self._rate = RateControl(bind(params, RateControlConfig, RATE_PARAMS))
         self._allocator = ControlAllocator(allocation_config(params))
+        # the controllers' vectors, which they keep for their lifetime (set_config writes into them)
+        self._pos_s, self._pos_c = self._position.s, self._position.c
+        self._att_c = self._attitude.c
+        self._rate_s, self._rate_c = self._rate.s, self._rate.c
         self._stale = False
         self._att_sp: AttitudeSetpoint | None = None
         self._att_from_position = False  # the last step's attitude setpoint is the position controller's
@@ -195,11 +199,11 @@ class MulticopterControl:
         alloc = self._allocator
         out = cascade(
             level,
-            self._position.s,
-            self._position.c,
-            self._attitude.c,
-            rate.s,
-            rate.c,
+            self._pos_s,
+            self._pos_c,
+            self._att_c,
+            self._rate_s,
+            self._rate_c,
             alloc.m,
             alloc.s,
             dt_s,
