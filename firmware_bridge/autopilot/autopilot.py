@@ -52,6 +52,9 @@ __all__ = ["Ack", "Autopilot", "FENCE", "MISSION", "OK", "RALLY", "Result"]
 log = logging.getLogger(__name__)
 FORCE_MAGIC = 21196  # PX4: arm/disarm with this param2 skips the checks (and kills in the air)
 MONITOR_PERIOD_US = 20_000
+# the setpoint of a disarmed vehicle with no task, "stay where the estimate is", until asked for:
+# all NaN, so the land detector reads no descent from it, as from the real one (Autopilot.setpoint)
+HOLD_HERE = TrajectorySetpoint()
 R = TypeVar("R")
 
 
@@ -119,6 +122,7 @@ class Autopilot:
         self._monitor_us = -MONITOR_PERIOD_US
         self._landed = True
         self._setpoint: Setpoint = TrajectorySetpoint()
+        self._hold_here: EstimatedState | None = None  # the estimate a HOLD_HERE setpoint stands for
         self._motor_test: tuple[int, float, int] | None = None  # (motor index, command, until_us)
         self.follow_inbox = FollowInbox()  # the latest FOLLOW_TARGET fix (docs/follow_me.md)
         self._load_missions()
@@ -378,6 +382,9 @@ class Autopilot:
             return c.health.offboard_sp or TrajectorySetpoint(velocity_ned=(0.0, 0.0, 0.0))
         task = self._task
         if task is None:  # landed in Hold or Return: stay put
+            if not c.armed:  # nothing flies it (PX4 runs no controller disarmed): made when asked for
+                self._hold_here = est
+                return HOLD_HERE
             return trajectory_setpoint(est.position_ned, NAN3, NAN3, est.yaw_rad)
         if isinstance(task, MissionTask) and task.seq != self.mission_current:
             self.mission_current = task.seq
@@ -430,7 +437,10 @@ class Autopilot:
 
     @property
     def setpoint(self) -> Setpoint:
-        return self._setpoint
+        sp, est = self._setpoint, self._hold_here
+        if sp is HOLD_HERE and est is not None:  # a disarmed vehicle's "stay here" of its last tick
+            sp = self._setpoint = trajectory_setpoint(est.position_ned, NAN3, NAN3, est.yaw_rad)
+        return sp
 
     def vehicle_status(self) -> VehicleStatus:
         c = self.commander
