@@ -16,7 +16,6 @@ from sitl import jit
 MODULES = (
     "sitl.physics_kernel",
     "firmware_bridge.autopilot.estimator_kernel",
-    "firmware_bridge.autopilot.trajectory_kernel",
     "firmware_bridge.autopilot.control.position_kernel",
     "firmware_bridge.autopilot.control.inner_kernel",
     "firmware_bridge.autopilot.control.allocation_kernel",

@@ -12,12 +12,10 @@ from __future__ import annotations
 
 import math
 
-from .trajectory_kernel import ARRIVE_SPEED_M_S, line_step
 from .types import Vec3
 
-__all__ = ["ARRIVE_SPEED_M_S", "LineReference"]
-
 ZERO3: Vec3 = (0.0, 0.0, 0.0)
+ARRIVE_SPEED_M_S = 0.2  # the slowest the reference moves before it is on the target
 
 
 class LineReference:
@@ -40,17 +38,48 @@ class LineReference:
     ) -> tuple[Vec3, Vec3]:
         """Advance dt toward target; returns (position, velocity) of the reference.
 
-        One compiled call (trajectory_kernel.py: the same operations and results as the scalar
-        Python it replaced; docs/speed.md §4).
+        Scalars and conditional expressions instead of small tuples and min/max calls (the
+        same operations and results: each expression picks what min or max would; docs/speed.md §4).
         """
-        arrived, pos, vel, acc, v, a = line_step(
-            self.position, target, dt, speed_xy, speed_up, speed_down, accel, jerk, self._speed, self._accel
-        )
-        if arrived:
+        px, py, pz = self.position
+        tx, ty, tz = target
+        dx, dy, dz = tx - px, ty - py, tz - pz
+        dist = math.sqrt(dx * dx + dy * dy + dz * dz)
+        if dist < 1e-6:
             return self._arrive(target)
+        ux, uy, uz = dx / dist, dy / dist, dz / dist
+        # the speed along the line that keeps every axis within its limit
+        hor = math.hypot(ux, uy)
+        limit = speed_xy / hor if hor > 1e-9 else math.inf
+        if abs(uz) > 1e-9:
+            axis = (speed_down if uz > 0 else speed_up) / abs(uz)
+            limit = axis if axis < limit else limit  # min(limit, axis)
+        v, a = self._speed, self._accel
+        t_jerk = accel / jerk  # time to build up full acceleration
+        ahead = dist - v * t_jerk
+        v_brake = math.sqrt(2.0 * accel * (0.0 if ahead < 0.0 else ahead))
+        # the braking curve alone approaches the target exponentially (seconds for the last
+        # centimetres); a creep floor makes the reference arrive, as PX4's trajectories end
+        floor = ARRIVE_SPEED_M_S if v_brake < ARRIVE_SPEED_M_S else v_brake
+        v_des = floor if floor < limit else limit
+        ramp = (v_des - v) / (dt if dt > t_jerk else t_jerk)
+        ramp = ramp if ramp < accel else accel
+        a_des = ramp if ramp > -accel else -accel
+        jdt = jerk * dt
+        da = a_des - a
+        da = da if da < jdt else jdt
+        a += da if da > -jdt else -jdt
+        v += a * dt
+        if v <= 0.0:
+            v, a = 0.0, (0.0 if a < 0.0 else a)
         self._speed, self._accel = v, a
-        self.position, self.velocity, self.acceleration = pos, vel, acc
-        return pos, vel
+        step = v * dt
+        if step >= dist:
+            return self._arrive(target)
+        self.position = (px + ux * step, py + uy * step, pz + uz * step)
+        self.velocity = (ux * v, uy * v, uz * v)
+        self.acceleration = (ux * a, uy * a, uz * a)
+        return self.position, self.velocity
 
     def _arrive(self, target: Vec3) -> tuple[Vec3, Vec3]:
         self.position, self.velocity, self.acceleration = tuple(target), ZERO3, ZERO3  # type: ignore[assignment]
