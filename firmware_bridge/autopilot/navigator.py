@@ -19,9 +19,11 @@ from sitl.geodesy import Home, geodetic_to_ned
 from .events import Event, HomeChanged, ItemReached, MissionCurrent, MissionFinished, StatusText
 from .modes import Mode
 from .trajectory import LineReference
-from .types import NAN, EstimatedState, TrajectorySetpoint, Vec3
+from .types import NAN, NAN3, EstimatedState, TrajectorySetpoint, Vec3, trajectory_setpoint
 
 DEG = math.pi / 180.0
+_PI = math.pi
+_TWO_PI = 2 * math.pi
 TAKEOFF_ACCEL_M_S2 = 1.0
 
 # MAV_CMD ids the navigator flies
@@ -62,7 +64,7 @@ def _yaw_toward(frm: Vec3, to: Vec3, current: float) -> float:
 
 
 def _wrap(a: float) -> float:
-    return (a + math.pi) % (2 * math.pi) - math.pi
+    return (a + _PI) % _TWO_PI - _PI
 
 
 class Task:
@@ -82,24 +84,27 @@ class Task:
         if target != target:
             return self.yaw
         step = self.ctx.param("MPC_YAWRAUTO_MAX") * DEG * dt
-        err = _wrap(target - self.yaw)
-        self.yaw = _wrap(self.yaw + max(-step, min(step, err)))
-        return self.yaw
+        yaw = self.yaw
+        err = (target - yaw + _PI) % _TWO_PI - _PI  # _wrap, written out
+        err = err if err < step else step  # max(-step, min(step, err)), as the comparisons they make
+        err = err if err > -step else -step
+        self.yaw = yaw = (yaw + err + _PI) % _TWO_PI - _PI
+        return yaw
 
     def fly_to(self, dt: float, target: Vec3, speed_xy: float | None = None) -> TrajectorySetpoint:
-        p = self.ctx.param
-        pos, vel = self.ref.step(
+        ctx = self.ctx
+        p = ctx.param
+        ref = self.ref
+        pos, vel = ref.step(
             dt,
             target,
-            speed_xy or self.ctx.speed_xy(),
+            speed_xy or ctx.speed_xy(),
             p("MPC_Z_V_AUTO_UP"),
             p("MPC_Z_V_AUTO_DN"),
             p("MPC_ACC_HOR"),
             p("MPC_JERK_AUTO"),
         )
-        return TrajectorySetpoint(
-            position_ned=pos, velocity_ned=vel, acceleration_ned=self.ref.acceleration, yaw_rad=self.yaw
-        )
+        return trajectory_setpoint(pos, vel, ref.acceleration, self.yaw)
 
     def update(self, dt: float, est: EstimatedState) -> TrajectorySetpoint:  # pragma: no cover
         raise NotImplementedError
@@ -147,9 +152,7 @@ class TakeoffTask(Task):
         pos, vel = self.ref.step(dt, self.target, 1.0, speed, speed, TAKEOFF_ACCEL_M_S2, p("MPC_JERK_AUTO"))
         if self.ref.at_target(self.target) and abs(est.position_ned[2] - self.target[2]) < 0.3:
             self.done, self.next_mode, self.hold_target = True, Mode.AUTO_LOITER, self.target
-        return TrajectorySetpoint(
-            position_ned=pos, velocity_ned=vel, acceleration_ned=self.ref.acceleration, yaw_rad=self.yaw
-        )
+        return trajectory_setpoint(pos, vel, self.ref.acceleration, self.yaw)
 
 
 class LandTask(Task):
@@ -179,7 +182,7 @@ class LandTask(Task):
         pos, _ = self.ref.step(
             dt, (*self.target_xy, est.position_ned[2]), self.ctx.speed_xy(), 1.0, 1.0, p("MPC_ACC_HOR")
         )
-        return TrajectorySetpoint(position_ned=(pos[0], pos[1], NAN), velocity_ned=(0.0, 0.0, vz), yaw_rad=self.yaw)
+        return trajectory_setpoint((pos[0], pos[1], NAN), (0.0, 0.0, vz), NAN3, self.yaw)
 
 
 class RtlTask(Task):
@@ -306,6 +309,7 @@ class MissionTask(Task):
         self.takeoff_for_waypoint = False
         self.land_target: Vec3 = est.position_ned
         self._north_east: dict[int, tuple[float, float]] = {}  # seq -> the item's (north, east), m
+        self._waypoint: tuple[int, Vec3, Vec3 | None, float, float] | None = None  # _waypoint_of's, for its item
         self._enter(est)
 
     def _item_ned(self, item: Any) -> Vec3:
@@ -316,6 +320,13 @@ class MissionTask(Task):
             n, e, _ = self.ctx.item_ned(item.frame, item.lat_deg, item.lon_deg, item.z)
             ne = self._north_east[self.seq] = (n, e)
         return (ne[0], ne[1], self.ctx.item_down(item.frame, item.z))
+
+    def _waypoint_of(self, item: Any, home: Vec3) -> tuple[int, Vec3, Vec3 | None, float, float]:
+        """What a waypoint or loiter item flies to, the same each tick while the item and home are
+        (seq, home, its NED or None for here, its down, its yaw or NaN): made once per item and home."""
+        target = self._item_ned(item) if (item.x or item.y) else None  # lat_deg or lon_deg, without the division
+        yaw_item = item.param4 * DEG if item.command == NAV_WAYPOINT and item.param4 == item.param4 else NAN
+        return (self.seq, home, target, self.ctx.item_down(item.frame, item.z), yaw_item)
 
     def _enter(self, est: EstimatedState) -> None:
         """Start the current item; run non-NAV items at once."""
@@ -390,13 +401,14 @@ class MissionTask(Task):
 
     def update(self, dt, est):
         self.t += dt
-        if isinstance(self.sub, (RtlTask, LandTask)):  # also after the finish: stay landed
-            return self.sub.update(dt, est)
+        sub = self.sub
+        if sub is not None and isinstance(sub, (RtlTask, LandTask)):  # also after the finish: stay landed
+            return sub.update(dt, est)
         if self.done or self.seq >= len(self.items):
             return self.fly_to(dt, self.ref.position)
         item = self.items[self.seq]
         cmd = item.command
-        if isinstance(self.sub, TakeoffTask):
+        if sub is not None and isinstance(self.sub, TakeoffTask):
             sp = self.sub.update(dt, est)
             if self.sub.done:
                 self.ref = LineReference(sp.position_ned, (0.0, 0.0, 0.0))
@@ -414,12 +426,14 @@ class MissionTask(Task):
                 self.sub = LandTask(self.ctx, est, (target[0], target[1]))
             return sp
         if cmd in (NAV_WAYPOINT, NAV_LOITER_UNLIM, NAV_LOITER_TIME):
-            target = (
-                self._item_ned(item)
-                if (item.lat_deg or item.lon_deg)
-                else (self.ref.position[0], self.ref.position[1], self.ctx.item_down(item.frame, item.z))
-            )
-            yaw_item = item.param4 * DEG if cmd == NAV_WAYPOINT and item.param4 == item.param4 else NAN
+            home = self.ctx.home_ned
+            wp = self._waypoint
+            if wp is None or wp[0] != self.seq or wp[1] is not home:
+                wp = self._waypoint = self._waypoint_of(item, home)
+            target = wp[2]
+            if target is None:  # no position: here, at the item's altitude
+                target = (self.ref.position[0], self.ref.position[1], wp[3])
+            yaw_item = wp[4]
             goal = yaw_item if yaw_item == yaw_item else self.yaw_goal
             if goal != goal:
                 goal = _yaw_toward(est.position_ned, target, NAN)

@@ -75,6 +75,10 @@ class MulticopterControl:
         self._attitude = AttitudeControl(bind(params, AttitudeControlConfig, ATTITUDE_PARAMS))
         self._rate = RateControl(bind(params, RateControlConfig, RATE_PARAMS))
         self._allocator = ControlAllocator(allocation_config(params))
+        # the controllers' vectors, which they keep for their lifetime (set_config writes into them)
+        self._pos_s, self._pos_c = self._position.s, self._position.c
+        self._att_c = self._attitude.c
+        self._rate_s, self._rate_c = self._rate.s, self._rate.c
         self._stale = False
         self._att_sp: AttitudeSetpoint | None = None
         self._att_from_position = False  # the last step's attitude setpoint is the position controller's
@@ -139,7 +143,8 @@ class MulticopterControl:
         """Normalized motor commands in [0, 1] (PX4 motor order; NaN = stopped) for one step of dt_s."""
         if self._stale:
             self._refresh()
-        if isinstance(sp, ActuatorSetpoint):
+        kind = type(sp)
+        if kind is not TrajectorySetpoint and isinstance(sp, ActuatorSetpoint):
             self._passthrough = True
             self._ran_position = False
             self._att_sp, self._att_from_position = None, False
@@ -194,11 +199,11 @@ class MulticopterControl:
         alloc = self._allocator
         out = cascade(
             level,
-            self._position.s,
-            self._position.c,
-            self._attitude.c,
-            rate.s,
-            rate.c,
+            self._pos_s,
+            self._pos_c,
+            self._att_c,
+            self._rate_s,
+            self._rate_c,
             alloc.m,
             alloc.s,
             dt_s,
