@@ -16,6 +16,7 @@ out at once rather than at the next tick.
 from __future__ import annotations
 
 import logging
+import select
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any, Literal
@@ -257,7 +258,9 @@ class BuiltinPart:
 
     poll_each_tick: take in what came before every tick instead of listening (a client in the
     same process and the same simulated time, the scenario runner's, sends just before the
-    vehicle's tick); the part then has no sockets for the loop to wait on.
+    vehicle's tick); the part then has no sockets for the loop to wait on. Each tick asks one
+    `poll` per vehicle which of its links has a datagram or an ICMP error queued (most ticks:
+    none) instead of a receive on each link that raises (docs/speed.md §8).
     """
 
     def __init__(
@@ -278,11 +281,19 @@ class BuiltinPart:
         self._clock = self._live[0]  # the vehicle whose sim tells the run's time
         self._sockets: tuple[Any, ...] = ()
         self._owner: dict[Any, tuple[BuiltinVehicle, UdpLink]] = {}
+        self._polls: dict[int, Any] = {}  # poll_each_tick: id(vehicle) -> a select.poll of its links
         self._listen()
 
     def _listen(self) -> None:
         self._owner = {link.sock: (v, link) for v in self._live for link in v.node.links}
         self._sockets = () if self.poll_each_tick else tuple(self._owner)
+        if self.poll_each_tick:
+            self._polls = {}
+            for v in self._live:
+                p = select.poll()
+                for link in v.node.links:
+                    p.register(link.sock, select.POLLIN)  # POLLERR (a queued ICMP error) comes unasked
+                self._polls[id(v)] = p
 
     @property
     def sockets(self) -> Sequence[Any]:
@@ -331,9 +342,10 @@ class BuiltinPart:
             if v.pending is not None:
                 self._boot_or_stop()
                 break
+        polls = self._polls if self.poll_each_tick else None
         for v in self._live:
             sim, node = v.sim, v.node
-            if self.poll_each_tick:
+            if polls is not None and polls[id(v)].poll(0):  # what came since the last tick, link by link in order
                 node.poll(sim.t_us)
                 node.flush()
             # one call for the period, so the physics between control ticks runs as one batch; the
