@@ -7,7 +7,12 @@ from and the simulated time in integer microseconds. It answers by building mess
 with ``ctx.mav.<name>_encode(...)`` and calling ``ctx.send(msg, to=peer)`` (``to=None``:
 every connected peer, as PX4 sends streams and broadcasts). ``tick(t_us)`` is called
 between control ticks for periodic output and protocol timeouts, and ``on_event(event,
-t_us)`` receives the autopilot's events (firmware_bridge/autopilot/events.py). The autopilot
+t_us)`` receives the autopilot's events (firmware_bridge/autopilot/events.py).
+
+A service may say when its tick next has work (``next_tick_us(t_us)``, asked after each of its
+ticks: the simulated time of its next due message or timeout, IDLE_US for none): the node then
+skips its ticks until then, or until a message comes in, an event comes, or something else
+hands it work and calls ``ctx.wake()`` (docs/speed.md §6). One without it is ticked every tick. The autopilot
 is seen only through its narrow interface (autopilot/api.py: status records and commands).
 Bad input is answered with the protocol's own refusal and logged; a handler never raises.
 """
@@ -24,6 +29,7 @@ from ..autopilot.api import AutopilotApi
 from ..autopilot.events import Event
 
 Peer = tuple[str, int]  # (host, port) of the UDP peer a message came from
+IDLE_US = 1 << 62  # next_tick_us of a service with nothing to do until it is handed work
 
 
 class FaultInjector(Protocol):
@@ -40,9 +46,14 @@ class NodeContext:
     compid: int = 1
     faults: FaultInjector | None = None
     outbox: list[tuple[Any, Peer | None]] = field(default_factory=list)
+    woken: bool = False  # a service was handed work outside a message or an event: tick them all
 
     def send(self, msg: Any, to: Peer | None = None) -> None:
         self.outbox.append((msg, to))
+
+    def wake(self) -> None:
+        """Have every service ticked at the next tick (one was handed work from outside the node)."""
+        self.woken = True
 
 
 class Service(Protocol):

@@ -24,7 +24,7 @@ from typing import Any
 from pymavlink.dialects.v20 import common as mavlink
 
 from ..autopilot.api import AutopilotApi
-from .context import FaultInjector, NodeContext, Peer, Service, new_encoder
+from .context import IDLE_US, FaultInjector, NodeContext, Peer, Service, new_encoder
 from .link import UdpLink
 from .services.commands import CommandService
 from .services.follow_target import FollowTargetService
@@ -40,6 +40,7 @@ from .tlog import Tlog
 log = logging.getLogger(__name__)
 PACK_LOG_EVERY_S = 5.0  # a message that cannot be packed is logged at most this often (wall clock): it recurs each tick
 MAX_TRACKED_PEERS = 1024  # peers whose MAVLink version is remembered, before the silent ones are forgotten
+HEARTBEAT_ID = mavlink.MAVLINK_MSG_ID_HEARTBEAT
 
 
 class VehicleNode:
@@ -77,8 +78,12 @@ class VehicleNode:
             for name, handler in service.handlers.items():
                 self.handlers.setdefault(name, []).append(handler)
         self.handlers.setdefault("SETUP_SIGNING", []).append(self.signing.on_setup_signing)
-        # the services whose tick does something (a service with `periodic = False` is left out)
+        # the services whose tick does something (a service with `periodic = False` is left out),
+        # each with when it is next due (its next_tick_us; 0: at the next tick)
         self._tickers = [s for s in self.services if getattr(s, "periodic", True)]
+        self._next_fns: list[Callable[[int], int] | None] = [getattr(s, "next_tick_us", None) for s in self._tickers]
+        self._due_us = [0] * len(self._tickers)
+        self._tick_at = 0  # the earliest of _due_us
         self._decoders = {id(link): self._decoder() for link in links}
         self._peer_link: dict[Peer, UdpLink] = {}
         self._tlog = Tlog(tlog) if tlog is not None else None
@@ -132,7 +137,11 @@ class VehicleNode:
                 self._note_version(msg, addr)
             self.rx_count += 1
             self._log(msg.get_msgbuf())
-            for handler in self.handlers.get(kind, ()):
+            handlers = self.handlers.get(kind)
+            if not handlers:
+                continue
+            self._tick_at = 0  # a handler may have handed any service work: tick them all next
+            for handler in handlers:
                 try:
                     handler(msg, addr, t_us)
                 except Exception:  # a handler bug must not take the vehicle down
@@ -162,21 +171,43 @@ class VehicleNode:
 
     # ------------------------------------------------------------------ outgoing
     def tick(self, t_us: int) -> None:
-        events = self.ctx.autopilot.events
-        while events:
-            event = events.popleft()
-            for service in self.services:
-                try:
-                    service.on_event(event, t_us)
-                except Exception:
-                    log.exception("event %s failed in %s", event, type(service).__name__)
-        for service in self._tickers:
-            try:
-                service.tick(t_us)
-            except Exception:
-                log.exception("%s.tick failed", type(service).__name__)
-        if self.ctx.outbox:
+        """The autopilot's events to every service, then the services' ticks; a service that said
+        when it is next due (next_tick_us) is skipped until then unless a message, an event or a
+        wake() came meanwhile (what it skips would do nothing), so an idle node costs a few tests."""
+        ctx = self.ctx
+        events = ctx.autopilot.events
+        if events:
+            self._tick_at = 0
+            while events:
+                event = events.popleft()
+                for service in self.services:
+                    try:
+                        service.on_event(event, t_us)
+                    except Exception:
+                        log.exception("event %s failed in %s", event, type(service).__name__)
+        if ctx.woken:
+            ctx.woken = False
+            self._tick_at = 0
+        if t_us >= self._tick_at:
+            self._tick_services(t_us)
+        if ctx.outbox:
             self.flush()
+
+    def _tick_services(self, t_us: int) -> None:
+        due, everything = self._due_us, self._tick_at == 0
+        earliest = IDLE_US
+        for i, service in enumerate(self._tickers):
+            if everything or t_us >= due[i]:
+                next_fn = self._next_fns[i]
+                try:
+                    service.tick(t_us)
+                    due[i] = t_us + 1 if next_fn is None else next_fn(t_us)
+                except Exception:
+                    due[i] = t_us + 1
+                    log.exception("%s.tick failed", type(service).__name__)
+            if due[i] < earliest:
+                earliest = due[i]
+        self._tick_at = earliest
 
     def flush(self) -> None:
         """Pack each message of the outbox once and send the same bytes to every peer it goes to.
@@ -191,12 +222,15 @@ class VehicleNode:
             return
         ctx.outbox = []
         links = self.links
-        broadcast = [(link, link.live_peers()) for link in links]  # each link's peers, once per flush
-        quiet = self._tlog is None and not any(peers for _, peers in broadcast)
+        # each link with live peers and its peers, once per flush (a refused set changes only as
+        # datagrams are received and at a probe, after this loop)
+        broadcast = [(link.send_to, peers) for link in links if (peers := link.live_peers())]
+        quiet = self._tlog is None and not broadcast
+        refused = any(link.refused for link in links)  # then a HEARTBEAT is a probe even when quiet
         probed = False
         for msg, to in outbox:
-            heartbeat = msg.get_msgId() == mavlink.MAVLINK_MSG_ID_HEARTBEAT
-            if quiet and to is None and not (heartbeat and any(link.refused for link in links)):
+            heartbeat = msg.get_msgId() == HEARTBEAT_ID
+            if quiet and to is None and not (heartbeat and refused):
                 continue
             try:
                 frame = msg.pack(ctx.mav)
@@ -216,8 +250,8 @@ class VehicleNode:
                 for link in links:
                     link.send_to(frame, link.peers())
             elif to is None:
-                for link, peers in broadcast:
-                    link.send_to(frame, peers)
+                for send_to, peers in broadcast:
+                    send_to(frame, peers)
             else:
                 peer_link = self._peer_link.get(to)
                 if peer_link is not None:

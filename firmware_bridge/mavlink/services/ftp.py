@@ -22,7 +22,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from ..context import NodeContext, Peer
+from ..context import IDLE_US, NodeContext, Peer
 from ..ftp_paths import FtpError, Refused, Resolved, is_protected, resolve
 
 log = logging.getLogger(__name__)
@@ -159,6 +159,10 @@ class FtpService:
         header = HEADER.pack((req.seq + 1) & 0xFFFF, req.session, code, len(data), req.opcode, burst, offset)
         payload = (header + data).ljust(251, b"\0")
         return self.ctx.mav.file_transfer_protocol_encode(0, to[0], to[1], list(payload))
+
+    def next_tick_us(self, t_us: int) -> int:
+        """At the next tick while a session is open (bursts, the idle timeout), else never."""
+        return IDLE_US if self.session is None else t_us + 1
 
     def tick(self, t_us: int) -> None:
         s = self.session

@@ -22,7 +22,7 @@ from pathlib import Path
 from typing import Any, BinaryIO
 
 from ...autopilot.events import Event
-from ..context import NodeContext, Peer
+from ..context import IDLE_US, NodeContext, Peer
 
 log = logging.getLogger(__name__)
 CHUNK = 90  # LOG_DATA.data
@@ -144,6 +144,10 @@ class LogFilesService:
                     day.rmdir()
         self.entries = None
         log.info("LOG_ERASE from %s: %d logs deleted", peer, removed)
+
+    def next_tick_us(self, t_us: int) -> int:
+        """At the next tick while a listing or a download is being sent, else never."""
+        return IDLE_US if self._listing is None and self._sending is None else t_us + 1
 
     def tick(self, t_us: int) -> None:
         if self._listing is not None:

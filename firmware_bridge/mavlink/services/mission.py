@@ -195,6 +195,14 @@ class MissionService:
         except Exception:  # a service never takes the node down
             log.exception("mission service tick failed")
 
+    def next_tick_us(self, t_us: int) -> int:
+        """At the next tick during a transfer or after an event, else at the next periodic
+        MISSION_CURRENT. A mission replaced meanwhile (here or through the autopilot's API)
+        comes with the autopilot's MissionCurrent event, which has the node tick this at once."""
+        if self._upload is not None or self._downloads or self._stale or self._periodic_us is None:
+            return t_us + 1
+        return self._periodic_us + CURRENT_PERIOD_US
+
     def on_event(self, event: Event, t_us: int) -> None:
         self._stale = True
         try:

@@ -55,7 +55,7 @@ from pymavlink.dialects.v20 import common as mavlink
 from ...autopilot.events import Event
 from ...param_defs import MAX_NAME_LENGTH, ParamDef, SetStatus, Value
 from ...params import SetResult, decode_bytewise_bytes, encode_bytewise_bytes
-from ..context import NodeContext, Peer
+from ..context import IDLE_US, NodeContext, Peer
 
 logger = logging.getLogger(__name__)
 
@@ -161,6 +161,10 @@ class ParamService:
                 self._advance(peer, stream, t_us)
         except Exception:
             logger.exception("parameter service tick failed")
+
+    def next_tick_us(self, t_us: int) -> int:
+        """At the next tick while there is something to send, else never (the store wakes the node)."""
+        return t_us + 1 if self._changed or self._streams else IDLE_US
 
     def on_event(self, event: Event, t_us: int) -> None:
         """No autopilot event concerns parameters (changes arrive through the store)."""
@@ -281,6 +285,7 @@ class ParamService:
     def _on_change(self, name: str, value: Value) -> None:
         if name != self._echoing:
             self._changed.append(name)
+            self.ctx.wake()  # changed on board (the autopilot, a script): broadcast at the next tick
 
     def _send_changed(self) -> None:
         seen: set[str] = set()

@@ -17,7 +17,7 @@ from typing import Any
 from pymavlink.dialects.v20 import common as mavlink
 
 from ...autopilot.events import Event, StatusText
-from ..context import NodeContext, Peer
+from ..context import IDLE_US, NodeContext, Peer
 from .shell_commands import Job, Shell
 
 log = logging.getLogger(__name__)
@@ -102,6 +102,12 @@ class ShellService:
         if len(data) > room:
             data = data[: max(room - 20, 0)] + b"\r\n[output cut]\r\n"
         self._out += data
+
+    def next_tick_us(self, t_us: int) -> int:
+        """At the next tick while a command runs or output waits, else never (input brings work)."""
+        if self._job is None and (self._peer is None or not self._out):
+            return IDLE_US
+        return t_us + 1
 
     def tick(self, t_us: int) -> None:
         self._t_us = t_us

@@ -234,6 +234,10 @@ class TelemetryService:
                 next_due = due
         self._next_due = next_due  # as _earliest(), worked out in the same pass
 
+    def next_tick_us(self, t_us: int) -> int:
+        """When the earliest stream is due (the node skips the ticks before it)."""
+        return self._next_due
+
     def on_event(self, event: Event, t_us: int) -> None:
         handler = self._events.get(type(event))
         if handler is None:
@@ -310,6 +314,7 @@ class TelemetryService:
             period = s.default
         s.configure(period, t_us, reanchor=True)
         self._next_due = self._earliest()
+        self.ctx.wake()  # the node's idea of when this service is due is older
         return ACCEPTED
 
     def message_interval_us(self, msg_id: int) -> int:
