@@ -27,7 +27,7 @@ from __future__ import annotations
 import selectors
 import time
 from collections.abc import Callable, Sequence
-from typing import Any, Protocol
+from typing import Any, Literal, Protocol
 
 from .clock import Pacer
 
@@ -58,21 +58,24 @@ class Part(Protocol):
         ...
 
 
-def _next(parts: Sequence[Part]) -> tuple[Part, int] | None:
+def _next(parts: Sequence[Part]) -> tuple[Part, int] | None | Literal[False]:
     """The part to act next and its due time: the earliest wall-clock deadline (the earliest
-    due time as fast as possible); ties go to the part given first."""
+    due time as fast as possible); ties go to the part given first. None: every part that is
+    not finished waits for input; False: every part is finished."""
     best: tuple[Part, int] | None = None
     best_key = 0.0
+    live = False
     for p in parts:
         if p.finished:
             continue
+        live = True
         d = p.due_us()
         if d is None:
             continue
         key = float(d) if p.pacer.speed is None else p.pacer.deadline(d)
         if best is None or key < best_key:
             best, best_key = (p, d), key
-    return best
+    return best if live else False
 
 
 class _Poller:
@@ -136,9 +139,9 @@ def _drive(parts: Sequence[Part], should_stop: Callable[[], bool], idle_poll_s: 
             owner = {s: p for p, socks in zip(parts, current) for s in socks}
             sockets = list(owner)
             poller.update(sockets)
-        if all(p.finished for p in parts):
-            return
         chosen = _next(parts)
+        if chosen is False:  # every part is finished
+            return
         if chosen is None:  # every part waits for input
             readable = poller.poll(idle_poll_s)
             if readable:
