@@ -121,7 +121,7 @@ def run_loop(
 
 def _drive(parts: Sequence[Part], should_stop: Callable[[], bool], idle_poll_s: float, poller: _Poller) -> None:
     owner: dict[Any, Part] = {}
-    known: list[Sequence[Any]] = []
+    known: list[Sequence[Any] | None] = [None] * len(parts)  # each part's sockets when last registered
     sockets: list[Any] = []
 
     def dispatch(readable: Sequence[Any]) -> None:
@@ -133,12 +133,13 @@ def _drive(parts: Sequence[Part], should_stop: Callable[[], bool], idle_poll_s: 
             p.take_in(socks)
 
     while not should_stop():
-        current = [p.sockets for p in parts]
-        if len(current) != len(known) or any(a is not b for a, b in zip(current, known)):
-            known = current
-            owner = {s: p for p, socks in zip(parts, current) for s in socks}
-            sockets = list(owner)
-            poller.update(sockets)
+        for p, k in zip(parts, known):  # a part's set of sockets changed (a new connection)?
+            if p.sockets is not k:
+                known = [p.sockets for p in parts]
+                owner = {s: p for p, socks in zip(parts, known) if socks is not None for s in socks}
+                sockets = list(owner)
+                poller.update(sockets)
+                break
         chosen = _next(parts)
         if chosen is False:  # every part is finished
             return
