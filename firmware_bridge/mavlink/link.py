@@ -77,6 +77,8 @@ class UdpLink:
             except OSError:
                 pass
         self.refused: set[tuple[str, int]] = set()  # peers whose port was closed at the last probe
+        self._refusals = 0  # changes of `refused` so far (live_peers' list is kept until the next one)
+        self._live: tuple[list[tuple[str, int]] | None, int, list[tuple[str, int]]] = (None, -1, [])
         self._peers: dict[tuple[str, int], float] = {}  # learned peer -> last heard (monotonic s)
         self._peer_list: list[tuple[str, int]] | None = None  # peers() until _peer_list_until
         self._peer_list_until = 0.0
@@ -103,7 +105,9 @@ class UdpLink:
             if addr not in self._peers:
                 self._peer_list = None
             self._peers[addr] = time.monotonic()
-            self.refused.discard(addr)
+            if addr in self.refused:
+                self.refused.discard(addr)
+                self._refusals += 1
             out.append((data, addr))
         if self._errors and (refused or not out):  # woken with no datagram: an error, most likely
             self._drain_errors()
@@ -120,18 +124,25 @@ class UdpLink:
                 return
             if isinstance(addr, tuple) and len(addr) >= 2:
                 self.refused.add((addr[0], addr[1]))
+                self._refusals += 1
 
     def live_peers(self) -> list[tuple[str, int]]:
-        """peers() but those whose port was closed at the last probe (do not modify)."""
+        """peers() but those whose port was closed at the last probe (do not modify): the same
+        list until the peers or the refusals change (asked once per flush, ~100 times a second)."""
         peers = self.peers()
         if not self.refused:
             return peers
-        return [p for p in peers if p not in self.refused]
+        base, refusals, live = self._live
+        if base is not peers or refusals != self._refusals:
+            live = [p for p in peers if p not in self.refused]
+            self._live = (peers, self._refusals, live)
+        return live
 
     def probe(self) -> None:
         """Forget the refusals: the datagram just sent to every peer finds out again."""
         if self.refused:
             self.refused.clear()
+            self._refusals += 1
 
     def peers(self) -> list[tuple[str, int]]:
         """Every peer heard from within PEER_TIMEOUT_S, and the configured remote (do not modify)."""
