@@ -211,6 +211,7 @@ class TelemetryService:
             s.configure(s.default, 0)
             self._streams[msg_id] = s
         self._order = tuple(self._streams.values())
+        self._active = self._running()
         self._next_due = self._earliest()
         self._statustext_id = 0
 
@@ -220,17 +221,15 @@ class TelemetryService:
             return
         send = self.ctx.send
         next_due = 1 << 62
-        for s in self._order:
-            due = s.due
-            if due is None:
-                continue
+        for s in self._active:  # the running streams in table order (a sent one stays running)
+            due: int = s.due  # type: ignore[assignment]
             if due <= t_us:
                 msg = self._build(s.build, t_us, False)
                 if msg is not None:
                     send(msg, None)
                 s.advance(t_us)
-                due = s.due
-            if due is not None and due < next_due:
+                due = s.due  # type: ignore[assignment]
+            if due < next_due:
                 next_due = due
         self._next_due = next_due  # as _earliest(), worked out in the same pass
 
@@ -313,6 +312,7 @@ class TelemetryService:
         else:  # 0 and NaN: default, as PX4
             period = s.default
         s.configure(period, t_us, reanchor=True)
+        self._active = self._running()
         self._next_due = self._earliest()
         self.ctx.wake()  # the node's idea of when this service is due is older
         return ACCEPTED
@@ -342,6 +342,10 @@ class TelemetryService:
             self.ctx.send(self.mav.statustext_encode(severity, chunk, self._statustext_id, seq), to)
 
     # ------------------------------------------------------------------ scheduling
+    def _running(self) -> tuple[_Stream, ...]:
+        """The streams with a schedule (not stopped, not on request only), in table order."""
+        return tuple(s for s in self._order if s.due is not None)
+
     def _earliest(self) -> int:
         dues = [s.due for s in self._order if s.due is not None]
         return min(dues) if dues else 1 << 62
