@@ -27,7 +27,7 @@ from __future__ import annotations
 import selectors
 import time
 from collections.abc import Callable, Sequence
-from typing import Any, Protocol
+from typing import Any, Literal, Protocol
 
 from .clock import Pacer
 
@@ -58,21 +58,24 @@ class Part(Protocol):
         ...
 
 
-def _next(parts: Sequence[Part]) -> tuple[Part, int] | None:
+def _next(parts: Sequence[Part]) -> tuple[Part, int] | None | Literal[False]:
     """The part to act next and its due time: the earliest wall-clock deadline (the earliest
-    due time as fast as possible); ties go to the part given first."""
+    due time as fast as possible); ties go to the part given first. None: every part that is
+    not finished waits for input; False: every part is finished."""
     best: tuple[Part, int] | None = None
     best_key = 0.0
+    live = False
     for p in parts:
         if p.finished:
             continue
+        live = True
         d = p.due_us()
         if d is None:
             continue
         key = float(d) if p.pacer.speed is None else p.pacer.deadline(d)
         if best is None or key < best_key:
             best, best_key = (p, d), key
-    return best
+    return best if live else False
 
 
 class _Poller:
@@ -118,7 +121,7 @@ def run_loop(
 
 def _drive(parts: Sequence[Part], should_stop: Callable[[], bool], idle_poll_s: float, poller: _Poller) -> None:
     owner: dict[Any, Part] = {}
-    known: list[Sequence[Any]] = []
+    known: list[Sequence[Any] | None] = [None] * len(parts)  # each part's sockets when last registered
     sockets: list[Any] = []
 
     def dispatch(readable: Sequence[Any]) -> None:
@@ -130,15 +133,16 @@ def _drive(parts: Sequence[Part], should_stop: Callable[[], bool], idle_poll_s: 
             p.take_in(socks)
 
     while not should_stop():
-        current = [p.sockets for p in parts]
-        if len(current) != len(known) or any(a is not b for a, b in zip(current, known)):
-            known = current
-            owner = {s: p for p, socks in zip(parts, current) for s in socks}
-            sockets = list(owner)
-            poller.update(sockets)
-        if all(p.finished for p in parts):
-            return
+        for p, k in zip(parts, known):  # a part's set of sockets changed (a new connection)?
+            if p.sockets is not k:
+                known = [p.sockets for p in parts]
+                owner = {s: p for p, socks in zip(parts, known) if socks is not None for s in socks}
+                sockets = list(owner)
+                poller.update(sockets)
+                break
         chosen = _next(parts)
+        if chosen is False:  # every part is finished
+            return
         if chosen is None:  # every part waits for input
             readable = poller.poll(idle_poll_s)
             if readable:
