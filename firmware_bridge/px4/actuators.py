@@ -68,7 +68,8 @@ class ActuatorMapper:
         sends 250 a second); the lists that name the culprits are built only for an error."""
         n = len(self.mapping)
         rest = controls[n:]
-        if rest and not all(map(EXTRA_OUTPUT_EPS.__ge__, map(abs, rest))):  # NaN counts as driven
+        # any(): all exactly 0.0, PX4's usual, in one C-level pass; else the real test (NaN counts as driven)
+        if any(rest) and not all(map(EXTRA_OUTPUT_EPS.__ge__, map(abs, rest))):
             extra = [k + 1 for k in range(n, len(controls)) if not abs(controls[k]) <= EXTRA_OUTPUT_EPS]
             self._error(
                 "extra",

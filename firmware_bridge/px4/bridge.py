@@ -49,6 +49,7 @@ from sitl.sensors import GpsReading, Reading
 from sitl.truth_csv import TruthCsv, log_paths
 
 from .actuators import ActuatorMapper, px4_motor_map
+from .frames import FrameWriter
 from .link import PeerGone, Px4Connection, Px4Listener
 from .messages import (
     FULL_RESET_BIT,
@@ -84,6 +85,9 @@ class Px4Bridge:
         self.listener = Px4Listener(vehicle.bind, vehicle.port)
         self.port = self.listener.address[1]
         self.mav = mavlink.MAVLink(None, srcSystem=1 + vehicle.index, srcComponent=SIM_COMPONENT_ID)
+        # the two messages of every step, packed without a message object (frames.py)
+        self._sensor_frames = FrameWriter(mavlink.MAVLink_hil_sensor_message, self.mav)
+        self._truth_frames = FrameWriter(mavlink.MAVLink_hil_state_quaternion_message, self.mav)
         self.conn: Px4Connection | None = None
         self.sim = world
         self.pacer = Pacer(vehicle.speed)
@@ -291,15 +295,18 @@ class Px4Bridge:
         assert conn is not None
         t = sim.t_us
         self.schedule.apply_due(sim)
-        truth = sim.truth()  # the state at t: the sensors' and HIL_STATE_QUATERNION's
-        sampled = sim.sensors.sample(t, lambda: truth) if t >= sim.sensors.next_due_us else []
+        if t >= sim.sensors.next_due_us:  # from the packed state: no Truth record built (docs/speed.md §5)
+            vehicle = sim.vehicle
+            sampled = sim.sensors.sample_state(t, vehicle.packed_state, vehicle.specific_force_frd)
+        else:
+            sampled = []
         readings = self._carry + sampled if self._carry else sampled
         self._carry = []
         bits = self.sensor_state.update(readings) | self._reset_bits
         self._reset_bits = 0
         self._sent_us = t
         self._sent = True
-        conn.queue(hil_sensor(self.mav, t, self.sensor_state, bits))
+        conn.queue_frame(hil_sensor(self._sensor_frames, t, self.sensor_state, bits))
         for r in readings:
             if isinstance(r, GpsReading):
                 conn.queue(hil_gps(self.mav, r))
@@ -307,7 +314,11 @@ class Px4Bridge:
             conn.flush(wait_s=0.05)  # PX4 reads slower than we write: let it catch up (or PeerGone)
         if self._state_interval_us and t >= self._next_state_us:
             env = sim.environment
-            conn.queue(hil_state_quaternion(self.mav, truth, env.home, sim.vehicle.wind_ned_m_s, env.gravity_m_s2))
+            truth = sim.truth()  # the state at t, as the sensors read it
+            frame = hil_state_quaternion(
+                self._truth_frames, truth, env.home, sim.vehicle.wind_ned_m_s, env.gravity_m_s2
+            )
+            conn.queue_frame(frame)
             self._next_state_us = max(self._next_state_us + self._state_interval_us, t + 1)
         if t >= self._next_heartbeat_us:
             conn.queue(heartbeat(self.mav))
