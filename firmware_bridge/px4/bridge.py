@@ -30,6 +30,7 @@ sample has a nonzero time and dt. After vehicle.duration_s the part is finished 
 
 from __future__ import annotations
 
+import gc
 import logging
 import math
 import select
@@ -70,6 +71,17 @@ MOTOR_SILENCE_US = 200_000  # gazebo-classic: no actuator message for 0.2 s -> m
 CLOCK_BACK_US = 1_000_000  # PX4's time going back more than this: PX4 restarted
 MAV_CMD_SET_MESSAGE_INTERVAL = 511
 HIL_STATE_QUATERNION_ID = 115
+
+
+def settle_heap() -> None:
+    """Collect, then move every object alive now (the modules, numba's and the world's: about
+    110,000) out of the cyclic collector's reach (gc.freeze, process-wide). The steps allocate
+    little that lives, but each full collection still walked all of them: 100-170 ms, once
+    every few thousand steps, in the middle of the lockstep (docs/speed.md §7). unfreeze first,
+    so a world dropped at a reconnect can still be collected."""
+    gc.unfreeze()
+    gc.collect()
+    gc.freeze()
 
 
 class Px4Bridge:
@@ -280,6 +292,7 @@ class Px4Bridge:
     def _start(self) -> None:
         """The heartbeat wait is over: the sensor steps run (and, at speed None, read PX4 themselves)."""
         self._started = True
+        settle_heap()
         if self._reads_itself and self.conn is not None:
             self._sockets = ()
 
