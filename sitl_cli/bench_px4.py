@@ -55,6 +55,7 @@ class Px4Flight:
     max_alt_m: float = 0.0
     cpu_ours_s: float = 0.0  # this process, lockstep part
     cpu_px4_s: float = 0.0  # PX4, whole run
+    cpu_px4_lockstep_s: float = 0.0  # PX4, lockstep part (its boot scripts still run in its first second)
     steps: int = 0
     lockstep_timeouts: int = 0
     commands: list[str] = field(default_factory=list)
@@ -68,12 +69,12 @@ class Pilot:
     """PX4's shell commands at simulated times; called by run_loop as its stop check (every pass,
     in the loop's thread, so it reads the bridge between steps)."""
 
-    def __init__(self, bridge, commander: Path, instance: int, hover_s: float, flight: Px4Flight):
-        self.bridge, self.commander, self.instance = bridge, commander, instance
+    def __init__(self, bridge, commander: Path, instance: int, hover_s: float, flight: Px4Flight, px4_pid: int = 0):
+        self.bridge, self.commander, self.instance, self.px4_pid = bridge, commander, instance, px4_pid
         self.hover_s, self.flight = hover_s, flight
         self.next_try_us = round(TAKEOFF_FROM_S * 1e6)
         self.child: subprocess.Popen | None = None
-        self.lockstep_at: tuple[float, float, int] | None = None  # wall, cpu, sim us
+        self.lockstep_at: tuple[float, float, int, float] | None = None  # wall, cpu, sim us, PX4's cpu
         self.landing_sent = False
         self.done = False
         self.deadline = time.monotonic() + WALL_LIMIT_S
@@ -96,7 +97,7 @@ class Pilot:
             return True
         t = b.sim.t_us
         if b.lockstep and self.lockstep_at is None:
-            self.lockstep_at = (time.monotonic(), _cpu_s(), t)
+            self.lockstep_at = (time.monotonic(), _cpu_s(), t, _cpu_s(self.px4_pid) if self.px4_pid else 0.0)
         if t >= self._next_alt_us:
             f.max_alt_m = max(f.max_alt_m, -b.sim.truth().position_ned[2])
             self._next_alt_us = t + 100_000
@@ -206,16 +207,17 @@ def fly_px4(binary: Path, airframe: str = "x500", instance: int = 0, hover_s: fl
         px4 = None
         try:
             px4 = Px4Process(binary, airframe, instance, Path(tmp))
-            pilot = Pilot(bridge, commander, instance, hover_s, flight)
+            pilot = Pilot(bridge, commander, instance, hover_s, flight, px4.proc.pid)
             t0 = time.monotonic()
             run_loop(bridges, pilot)
             end_wall, end_cpu = time.monotonic(), _cpu_s()
             flight.wall_s, flight.sim_s = end_wall - t0, bridge.sim.t_us * 1e-6
+            flight.cpu_px4_s = _cpu_s(px4.proc.pid)  # its threads are one process
             if pilot.lockstep_at is not None:
-                w, c, s = pilot.lockstep_at
+                w, c, s, p = pilot.lockstep_at
                 flight.lockstep_wall_s, flight.cpu_ours_s = end_wall - w, end_cpu - c
                 flight.lockstep_sim_s = (bridge.sim.t_us - s) * 1e-6
-            flight.cpu_px4_s = _cpu_s(px4.proc.pid)  # its threads are one process
+                flight.cpu_px4_lockstep_s = flight.cpu_px4_s - p
             flight.steps, flight.lockstep_timeouts = bridge.steps, bridge.lockstep_timeouts
             if not flight.landed:
                 flight.commands.append("PX4's log ends:\n" + px4.tail())
@@ -244,9 +246,9 @@ def print_px4(binary_option: str | None, airframe: str = "x500", instance: int =
     print(f"  whole run from PX4's start: {f.sim_s:.1f} s simulated in {f.wall_s:.2f} s wall")
     per_step = 1e6 / (f.lockstep_sim_s / 0.004) if f.lockstep_sim_s else 0.0
     print(
-        f"  CPU in lockstep: ours {f.cpu_ours_s:.2f} s ({f.cpu_ours_s * per_step:.0f} us per 4 ms step); "
-        f"PX4 {f.cpu_px4_s:.2f} s over the whole run; {f.steps} steps, "
-        f"{f.lockstep_timeouts} lockstep waits timed out"
+        f"  CPU in lockstep: ours {f.cpu_ours_s:.2f} s ({f.cpu_ours_s * per_step:.0f} us per 4 ms step), "
+        f"PX4's {f.cpu_px4_lockstep_s:.2f} s ({f.cpu_px4_lockstep_s * per_step:.0f} us per step; "
+        f"{f.cpu_px4_s:.2f} s over the whole run); {f.steps} steps, {f.lockstep_timeouts} lockstep waits timed out"
     )
     print("  commands: " + "; ".join(f.commands))
     print(f"  target >= {TARGET_RTF:g}x real time: {'met' if f.landed and f.rtf >= TARGET_RTF else 'NOT met'}")
