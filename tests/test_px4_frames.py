@@ -11,6 +11,7 @@ import struct
 import pytest
 from pymavlink.dialects.v20 import common as M
 
+from firmware_bridge.px4 import frames
 from firmware_bridge.px4.frames import FrameWriter, split_actuator_frames
 from firmware_bridge.px4.link import Px4Connection
 
@@ -133,3 +134,10 @@ def test_split_actuator_frames_takes_whole_good_frames_only():
     assert used == 2 * len(a) and [m.time_usec for m in msgs] == [4000, 4000]
     assert msgs[0].controls == (0.25,) * 4 + (0.0,) * 12 and msgs[0].mode == 129 and msgs[0].flags == 1
     assert split_actuator_frames(a[:-1]) == ([], 0)  # cut by a read: pymavlink's parser keeps it
+
+
+def test_the_crc_called_directly_is_pymavlinks_x25crc():
+    rng = random.Random(3)
+    for n in range(0, 300, 7):
+        data = bytes(rng.randrange(256) for _ in range(n))
+        assert frames._crc16(data) == frames._x25crc_of(data) == M.x25crc(data).crc

@@ -5,16 +5,18 @@ Each 4 ms step carries one HIL_SENSOR and (at 200 Hz) one HIL_STATE_QUATERNION o
 HIL_ACTUATOR_CONTROLS in. pymavlink's encode + pack builds a message object and a header
 object and its parse_buffer runs its byte-stream state machine for each: 2-3x the time of the
 bytes themselves. Here the payload is packed and unpacked by the message class's own struct
-(its `unpacker`, wire order, arrays flattened) and checked by pymavlink's x25crc with the
-class's CRC extra; the frame around it is MAVLink 2 exactly as MAVLink_message._pack writes
-it (trailing zeros dropped down to one byte, no signing). The same bytes as pymavlink's pack
-and the same values as its decode (tests/test_px4_frames.py); every other message, and
-anything unusual (MAVLink 1, signed, a bad CRC, a frame cut by a read), is left to pymavlink.
+(its `unpacker`, wire order, arrays flattened) and checked by pymavlink's CRC (x25crc, or the
+fastcrc function behind it) with the class's CRC extra; the frame around it is MAVLink 2
+exactly as MAVLink_message._pack writes it (trailing zeros dropped down to one byte, no
+signing). The same bytes as pymavlink's pack and the same values as its decode
+(tests/test_px4_frames.py); every other message, and anything unusual (MAVLink 1, signed, a
+bad CRC, a frame cut by a read), is left to pymavlink.
 """
 
 from __future__ import annotations
 
 import struct
+from functools import partial
 
 from pymavlink.dialects.v20 import common as mavlink
 
@@ -22,7 +24,16 @@ MAGIC_V2 = mavlink.PROTOCOL_MARKER_V2  # 253
 HEADER_LEN = 10  # MAVLink 2, unsigned
 _HEADER = struct.Struct("<BBBBBBBHB")  # as MAVLink_header.pack: magic, len, incompat, compat, seq, sys, comp, id
 _CRC = struct.Struct("<H")
-_x25crc = mavlink.x25crc
+
+
+def _x25crc_of(data: bytes) -> int:
+    """pymavlink's X.25 CRC (CRC-16/MCRF4XX) of data, as its x25crc class computes it."""
+    return mavlink.x25crc(data).crc
+
+
+# pymavlink's x25crc is fastcrc's mcrf4xx from 0xFFFF when fastcrc is installed (its dependency on
+# every platform with wheels): called directly, without the class's two Python calls (3.5 -> 0.7 us)
+_crc16 = partial(mavlink.mcrf4xx, initial=0xFFFF) if getattr(mavlink, "mcrf4xx", None) else _x25crc_of
 
 
 class FrameWriter:
@@ -48,7 +59,7 @@ class FrameWriter:
             )
             + payload
         )
-        return body + _CRC.pack(_x25crc(body[1:] + self._extra).crc)
+        return body + _CRC.pack(_crc16(body[1:] + self._extra))
 
 
 class HilActuatorControls:
@@ -100,7 +111,7 @@ def split_actuator_frames(data: bytes) -> tuple[list[HilActuatorControls], int]:
         end = pos + HEADER_LEN + plen + 2
         if end > n or plen > _ACT_SIZE:
             break
-        if _x25crc(data[pos + 1 : end - 2] + _ACT_EXTRA).crc != data[end - 2] | data[end - 1] << 8:
+        if _crc16(data[pos + 1 : end - 2] + _ACT_EXTRA) != data[end - 2] | data[end - 1] << 8:
             break  # pymavlink tells it as bad data
         t = _ACT_UNPACK(data[pos + HEADER_LEN : end - 2] + _ACT_PAD[plen:])
         out.append(HilActuatorControls(t[0], t[2:18], t[18], t[1], data[pos:end]))
