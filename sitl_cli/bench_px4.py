@@ -49,6 +49,8 @@ class Px4Flight:
     wall_s: float = 0.0
     lockstep_sim_s: float = 0.0  # simulated, PX4's first actuator message to its disarm
     lockstep_wall_s: float = 0.0
+    flight_sim_s: float = 0.0  # simulated, the first takeoff command to the disarm (PX4 booted)
+    flight_wall_s: float = 0.0
     armed_at_s: float | None = None
     climbed_at_s: float | None = None
     landed: bool = False
@@ -64,6 +66,10 @@ class Px4Flight:
     def rtf(self) -> float:
         return self.lockstep_sim_s / self.lockstep_wall_s if self.lockstep_wall_s > 0 else 0.0
 
+    @property
+    def flight_rtf(self) -> float:
+        return self.flight_sim_s / self.flight_wall_s if self.flight_wall_s > 0 else 0.0
+
 
 class Pilot:
     """PX4's shell commands at simulated times; called by run_loop as its stop check (every pass,
@@ -75,6 +81,7 @@ class Pilot:
         self.next_try_us = round(TAKEOFF_FROM_S * 1e6)
         self.child: subprocess.Popen | None = None
         self.lockstep_at: tuple[float, float, int, float] | None = None  # wall, cpu, sim us, PX4's cpu
+        self.takeoff_at: tuple[float, int] | None = None  # wall, sim us of the first takeoff command
         self.landing_sent = False
         self.done = False
         self.deadline = time.monotonic() + WALL_LIMIT_S
@@ -109,6 +116,8 @@ class Pilot:
             if b.armed:
                 f.armed_at_s = t * 1e-6
             elif t >= self.next_try_us:
+                if self.takeoff_at is None:
+                    self.takeoff_at = (time.monotonic(), t)
                 self._command("takeoff")  # switches to takeoff and arms
                 self.next_try_us = t + round(RETRY_S * 1e6)
         elif b.armed:
@@ -218,6 +227,9 @@ def fly_px4(binary: Path, airframe: str = "x500", instance: int = 0, hover_s: fl
                 flight.lockstep_wall_s, flight.cpu_ours_s = end_wall - w, end_cpu - c
                 flight.lockstep_sim_s = (bridge.sim.t_us - s) * 1e-6
                 flight.cpu_px4_lockstep_s = flight.cpu_px4_s - p
+            if pilot.takeoff_at is not None:
+                w, s = pilot.takeoff_at
+                flight.flight_wall_s, flight.flight_sim_s = end_wall - w, (bridge.sim.t_us - s) * 1e-6
             flight.steps, flight.lockstep_timeouts = bridge.steps, bridge.lockstep_timeouts
             if not flight.landed:
                 flight.commands.append("PX4's log ends:\n" + px4.tail())
@@ -242,6 +254,10 @@ def print_px4(binary_option: str | None, airframe: str = "x500", instance: int =
     print(
         f"  lockstep: {f.lockstep_sim_s:.1f} s simulated in {f.lockstep_wall_s:.2f} s wall = {f.rtf:.1f}x real time"
         f"  ({'landed and disarmed' if f.landed else 'DID NOT FINISH'}, max altitude {f.max_alt_m:.1f} m)"
+    )
+    print(
+        f"  from the takeoff command on (PX4 booted): {f.flight_sim_s:.1f} s simulated in {f.flight_wall_s:.2f} s "
+        f"wall = {f.flight_rtf:.1f}x"
     )
     print(f"  whole run from PX4's start: {f.sim_s:.1f} s simulated in {f.wall_s:.2f} s wall")
     per_step = 1e6 / (f.lockstep_sim_s / 0.004) if f.lockstep_sim_s else 0.0
