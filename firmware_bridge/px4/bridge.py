@@ -30,6 +30,7 @@ sample has a nonzero time and dt. After vehicle.duration_s the part is finished 
 
 from __future__ import annotations
 
+import gc
 import logging
 import math
 import select
@@ -49,6 +50,7 @@ from sitl.sensors import GpsReading, Reading
 from sitl.truth_csv import TruthCsv, log_paths
 
 from .actuators import ActuatorMapper, px4_motor_map
+from .frames import FrameWriter
 from .link import PeerGone, Px4Connection, Px4Listener
 from .messages import (
     FULL_RESET_BIT,
@@ -71,6 +73,17 @@ MAV_CMD_SET_MESSAGE_INTERVAL = 511
 HIL_STATE_QUATERNION_ID = 115
 
 
+def settle_heap() -> None:
+    """Collect, then move every object alive now (the modules, numba's and the world's: about
+    110,000) out of the cyclic collector's reach (gc.freeze, process-wide). The steps allocate
+    little that lives, but each full collection still walked all of them: 100-170 ms, once
+    every few thousand steps, in the middle of the lockstep (docs/speed.md §7). unfreeze first,
+    so a world dropped at a reconnect can still be collected."""
+    gc.unfreeze()
+    gc.collect()
+    gc.freeze()
+
+
 class Px4Bridge:
     """Vehicle `vehicle.index`, a sitl.loop.Part: listens on TCP vehicle.bind:vehicle.port and
     serves one PX4 at a time."""
@@ -84,6 +97,9 @@ class Px4Bridge:
         self.listener = Px4Listener(vehicle.bind, vehicle.port)
         self.port = self.listener.address[1]
         self.mav = mavlink.MAVLink(None, srcSystem=1 + vehicle.index, srcComponent=SIM_COMPONENT_ID)
+        # the two messages of every step, packed without a message object (frames.py)
+        self._sensor_frames = FrameWriter(mavlink.MAVLink_hil_sensor_message, self.mav)
+        self._truth_frames = FrameWriter(mavlink.MAVLink_hil_state_quaternion_message, self.mav)
         self.conn: Px4Connection | None = None
         self.sim = world
         self.pacer = Pacer(vehicle.speed)
@@ -276,6 +292,7 @@ class Px4Bridge:
     def _start(self) -> None:
         """The heartbeat wait is over: the sensor steps run (and, at speed None, read PX4 themselves)."""
         self._started = True
+        settle_heap()
         if self._reads_itself and self.conn is not None:
             self._sockets = ()
 
@@ -291,15 +308,18 @@ class Px4Bridge:
         assert conn is not None
         t = sim.t_us
         self.schedule.apply_due(sim)
-        truth = sim.truth()  # the state at t: the sensors' and HIL_STATE_QUATERNION's
-        sampled = sim.sensors.sample(t, lambda: truth) if t >= sim.sensors.next_due_us else []
+        if t >= sim.sensors.next_due_us:  # from the packed state: no Truth record built (docs/speed.md §5)
+            vehicle = sim.vehicle
+            sampled = sim.sensors.sample_state(t, vehicle.packed_state, vehicle.specific_force_frd)
+        else:
+            sampled = []
         readings = self._carry + sampled if self._carry else sampled
         self._carry = []
         bits = self.sensor_state.update(readings) | self._reset_bits
         self._reset_bits = 0
         self._sent_us = t
         self._sent = True
-        conn.queue(hil_sensor(self.mav, t, self.sensor_state, bits))
+        conn.queue_frame(hil_sensor(self._sensor_frames, t, self.sensor_state, bits))
         for r in readings:
             if isinstance(r, GpsReading):
                 conn.queue(hil_gps(self.mav, r))
@@ -307,7 +327,11 @@ class Px4Bridge:
             conn.flush(wait_s=0.05)  # PX4 reads slower than we write: let it catch up (or PeerGone)
         if self._state_interval_us and t >= self._next_state_us:
             env = sim.environment
-            conn.queue(hil_state_quaternion(self.mav, truth, env.home, sim.vehicle.wind_ned_m_s, env.gravity_m_s2))
+            truth = sim.truth()  # the state at t, as the sensors read it
+            frame = hil_state_quaternion(
+                self._truth_frames, truth, env.home, sim.vehicle.wind_ned_m_s, env.gravity_m_s2
+            )
+            conn.queue_frame(frame)
             self._next_state_us = max(self._next_state_us + self._state_interval_us, t + 1)
         if t >= self._next_heartbeat_us:
             conn.queue(heartbeat(self.mav))
