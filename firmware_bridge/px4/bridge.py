@@ -50,7 +50,6 @@ from sitl.sensors import GpsReading, Reading
 from sitl.truth_csv import TruthCsv, log_paths
 
 from .actuators import ActuatorMapper, px4_motor_map
-from .frames import FrameWriter
 from .link import PeerGone, Px4Connection, Px4Listener
 from .messages import (
     FULL_RESET_BIT,
@@ -97,9 +96,6 @@ class Px4Bridge:
         self.listener = Px4Listener(vehicle.bind, vehicle.port)
         self.port = self.listener.address[1]
         self.mav = mavlink.MAVLink(None, srcSystem=1 + vehicle.index, srcComponent=SIM_COMPONENT_ID)
-        # the two messages of every step, packed without a message object (frames.py)
-        self._sensor_frames = FrameWriter(mavlink.MAVLink_hil_sensor_message, self.mav)
-        self._truth_frames = FrameWriter(mavlink.MAVLink_hil_state_quaternion_message, self.mav)
         self.conn: Px4Connection | None = None
         self.sim = world
         self.pacer = Pacer(vehicle.speed)
@@ -319,7 +315,7 @@ class Px4Bridge:
         self._reset_bits = 0
         self._sent_us = t
         self._sent = True
-        conn.queue_frame(hil_sensor(self._sensor_frames, t, self.sensor_state, bits))
+        conn.queue(hil_sensor(self.mav, t, self.sensor_state, bits))
         for r in readings:
             if isinstance(r, GpsReading):
                 conn.queue(hil_gps(self.mav, r))
@@ -328,10 +324,7 @@ class Px4Bridge:
         if self._state_interval_us and t >= self._next_state_us:
             env = sim.environment
             truth = sim.truth()  # the state at t, as the sensors read it
-            frame = hil_state_quaternion(
-                self._truth_frames, truth, env.home, sim.vehicle.wind_ned_m_s, env.gravity_m_s2
-            )
-            conn.queue_frame(frame)
+            conn.queue(hil_state_quaternion(self.mav, truth, env.home, sim.vehicle.wind_ned_m_s, env.gravity_m_s2))
             self._next_state_us = max(self._next_state_us + self._state_interval_us, t + 1)
         if t >= self._next_heartbeat_us:
             conn.queue(heartbeat(self.mav))

@@ -2,10 +2,9 @@
 
 As gazebo-classic's mavlink_interface: a non-blocking listening socket with SO_REUSEADDR,
 TCP_NODELAY on the connection, MAVLink 2 both ways. A Px4Connection is a byte stream
-decoded by pymavlink (frames may span reads; PX4's answers, HIL_ACTUATOR_CONTROLS, with
-pymavlink's struct and CRC in frames.py); everything it reads or writes can go to a .tlog.
-Nothing from the network raises out of here except PeerGone: garbage is counted, logged and
-dropped. Sends never block for long: a peer that stops reading for
+decoded by pymavlink (frames may span reads); everything it reads or writes can go to a
+.tlog. Nothing from the network raises out of here except PeerGone: garbage is counted,
+logged and dropped. Sends never block for long: a peer that stops reading for
 SEND_STALL_S is dropped (PeerGone) rather than hanging the simulation.
 """
 
@@ -21,8 +20,6 @@ from typing import Any
 from pymavlink.dialects.v20 import common as mavlink
 
 from firmware_bridge.mavlink.tlog import Tlog
-
-from .frames import split_actuator_frames
 
 log = logging.getLogger(__name__)
 RECV_BYTES = 65536
@@ -118,23 +115,13 @@ class Px4Connection:
                 return out
 
     def _decode(self, data: bytes) -> list[Any]:
-        fast: list[Any] = []
-        if not self._decoder.buf_len():  # the parser holds no partial frame: data starts one
-            fast, used = split_actuator_frames(data)  # PX4's answers, 250 a second (frames.py)
-            if fast and self.tlog is not None:
-                for m in fast:
-                    self.tlog.write(m.get_msgbuf())
-            self.rx_messages += len(fast)
-            if used == len(data):
-                return fast
-            data = data[used:]
         try:
             msgs = self._decoder.parse_buffer(data) or []
         except Exception as e:  # pymavlink raises on some malformed frames: drop its buffer
             self._bad(f"{len(data)} bytes that pymavlink refused ({e})")
             self._decoder = self._new_decoder()
-            return fast
-        good = fast
+            return []
+        good = []
         for m in msgs:
             if m.get_type() == "BAD_DATA":
                 self._bad(getattr(m, "reason", "bad data"))
@@ -156,10 +143,7 @@ class Px4Connection:
     def queue(self, msg: Any) -> None:
         """Pack one message behind those queued; nothing is written until flush(). A step's
         messages go out in one write: each write to a waiting PX4 wakes it (docs/speed.md §7)."""
-        self.queue_frame(msg.pack(self.mav))
-
-    def queue_frame(self, frame: bytes) -> None:
-        """queue() of a frame already packed (frames.FrameWriter)."""
+        frame = msg.pack(self.mav)
         if self.tlog is not None:
             self.tlog.write(frame)
         self._out += frame

@@ -1,5 +1,4 @@
-"""What we send PX4's simulator_mavlink, built with pymavlink from our readings and truth
-(HIL_SENSOR and HIL_STATE_QUATERNION, sent every step, as frames.py packs them).
+"""What we send PX4's simulator_mavlink, built with pymavlink from our readings and truth.
 
 HIL_SENSOR (specific force and rates in body FRD, field in gauss, pressure in hPa) with
 fields_updated naming what is fresh, HIL_GPS (degE7, mm, cm/s, eph/epv in cm, as PX4
@@ -18,8 +17,6 @@ from firmware_bridge.mavlink import units
 from sitl.geodesy import Home, ned_to_geodetic
 from sitl.rotation import quat_rotate
 from sitl.sensors import BaroReading, GpsReading, ImuReading, MagReading, Reading, Truth
-
-from .frames import FrameWriter
 
 # fields_updated groups as PX4 tests them (SimulatorMavlink.hpp SensorSource): whole masks
 ACCEL_BITS = 0b111
@@ -65,11 +62,10 @@ class HilSensorState:
         return bits
 
 
-def hil_sensor(writer: FrameWriter, t_us: int, s: HilSensorState, fields_updated: int) -> bytes:
-    """HIL_SENSOR of sensor id 0 (the one whose time_usec is PX4's clock); no airspeed sensor.
-    writer: the bridge's FrameWriter of MAVLink_hil_sensor_message (frames.py)."""
+def hil_sensor(mav: mavlink.MAVLink, t_us: int, s: HilSensorState, fields_updated: int):
+    """HIL_SENSOR of sensor id 0 (the one whose time_usec is PX4's clock); no airspeed sensor."""
     a, g, m = s.accel_frd_m_s2, s.gyro_frd_rad_s, s.mag_frd_gauss
-    return writer.frame(
+    return mav.hil_sensor_encode(
         t_us,
         a[0],
         a[1],
@@ -118,14 +114,13 @@ def _milli(x: float) -> int:
     return units.scaled(x, 1000.0, units.INT16)
 
 
-def hil_state_quaternion(writer: FrameWriter, truth: Truth, home: Home, wind_ned_m_s, gravity_m_s2: float) -> bytes:
+def hil_state_quaternion(mav: mavlink.MAVLink, truth: Truth, home: Home, wind_ned_m_s, gravity_m_s2: float):
     """HIL_STATE_QUATERNION: the true state, for PX4's *_groundtruth topics.
 
     xacc..zacc: the NED acceleration times 1000, as PX4 reads it (it divides by 1000 into
     vehicle_local_position.ax) and gazebo-classic sends it; the MAVLink spec calls it mG.
     Sent at up to 250 Hz: written out flat (the same operations in the same order as the
-    generator it replaced, so the same bytes). writer: a FrameWriter of
-    MAVLink_hil_state_quaternion_message (frames.py).
+    generator it replaced, so the same bytes).
     """
     n, e, d = truth.position_ned
     lat, lon, alt = ned_to_geodetic(home, n, e, d)
@@ -135,12 +130,9 @@ def hil_state_quaternion(writer: FrameWriter, truth: Truth, home: Home, wind_ned
     fn, fe, fd = quat_rotate(q, truth.specific_force_frd)  # FRD -> NED
     w = truth.rate_frd
     air_cm_s = units.cm_s_u16(air)
-    return writer.frame(
+    return mav.hil_state_quaternion_encode(
         truth.t_us,
-        float(q[0]),
-        float(q[1]),
-        float(q[2]),
-        float(q[3]),
+        [float(q[0]), float(q[1]), float(q[2]), float(q[3])],
         w[0],
         w[1],
         w[2],
