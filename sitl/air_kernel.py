@@ -33,21 +33,33 @@ from .atmosphere import (
 from .dynamics import SEA_LEVEL_DENSITY_KG_M3
 from .jit import jit
 from .physics_kernel import I_RHO, I_WIND, N_INPUTS, N_STATUS, S_FIXED
+from .stretch_layout import (
+    GUST_FIELDS,
+    W_COS,
+    W_COUNT,
+    W_GUSTS,
+    W_HOME_ALT,
+    W_INDEX,
+    W_NEXT_US,
+    W_NGUSTS,
+    W_OUT,
+    W_PERIOD_US,
+    W_SIGMA,
+    W_SIN,
+    W_STEADY,
+    W_TWO,
+    W_Z,
+)
+from .wind import FT_PER_M, MAX_ALTITUDE_FT, MIN_AIRSPEED_M_S, MIN_ALTITUDE_FT
 
 Arr = npt.NDArray[np.float64]
 
-# WindModel's array: what its owner schedules (the next update, its period, the home altitude
-# for the density, whether flight_kernel.run may update the air itself), then the model
-W_NEXT_US, W_PERIOD_US, W_HOME_ALT, W_IN_KERNEL = 0, 1, 2, 3
-W_STEADY, W_SIGMA, W_COS, W_SIN, W_Z = 4, 7, 8, 9, 10  # steady NED (3), sigma_w, mean-wind direction, z (3)
-W_INDEX, W_COUNT, W_TWO, W_OUT, W_NGUSTS = 13, 14, 15, 16, 19  # next normal, normals held, 2.0, a sample (3)
-W_GUSTS = 20  # 6 per gust: start, end, omega, half peak NED; then the normals
-GUST_FIELDS = 6
-
-FT_PER_M = 1.0 / 0.3048  # wind.py's
-MIN_ALTITUDE_FT = 10.0
-MAX_ALTITUDE_FT = 1000.0
-MIN_AIRSPEED_M_S = 1.0
+# numba caches these functions by this file's text (sitl.jit), not stretch_layout.py's or wind.py's:
+# the layout and constants they are compiled for are pinned here too (see flight_kernel.py).
+_LAYOUT = (W_NEXT_US, W_PERIOD_US, W_HOME_ALT, W_STEADY, W_SIGMA, W_COS, W_SIN, W_Z, W_INDEX, W_COUNT, W_TWO)
+_MORE = (W_OUT, W_NGUSTS, W_GUSTS, GUST_FIELDS, FT_PER_M, MIN_ALTITUDE_FT, MAX_ALTITUDE_FT, MIN_AIRSPEED_M_S)
+if _LAYOUT != (0, 1, 2, 4, 7, 8, 9, 10, 13, 14, 15) or _MORE != (16, 19, 20, 6, 1.0 / 0.3048, 10.0, 1000.0, 1.0):
+    raise ImportError("sitl/stretch_layout.py or wind.py changed: update what air_kernel.py pins")
 
 AIR_OK, AIR_REFILL, AIR_INVALID = 0, 1, 2  # air_update: done; the normals ran out; Python must raise
 

@@ -27,7 +27,7 @@ from __future__ import annotations
 import numpy as np
 import numpy.typing as npt
 
-from .air_kernel import AIR_OK, W_IN_KERNEL, W_NEXT_US, air_update
+from .air_kernel import AIR_OK, air_update
 from .atmosphere import (
     _EXPONENT,
     KELVIN_AT_0_C,
@@ -40,37 +40,41 @@ from .atmosphere import (
 )
 from .jit import jit
 from .physics_kernel import I_DT, N_INPUTS, N_STATUS, P_G, S_SUPPORTED, S_TOUCHDOWN, advance
+from .stretch_layout import (
+    C_EXTRA,
+    C_HELD,
+    C_HELD_T,
+    C_INDEX,
+    C_NEXT,
+    C_NOISE,
+    C_PERIOD,
+    C_WIDTH,
+    K_BLOCK,
+    K_CAP,
+    K_COUNT,
+    K_HOME_ALT,
+    K_LEFT,
+    ROW,
+    ROWS,
+    S_BARO,
+    S_IMU,
+    S_MAG,
+    SECTION,
+    W_IN_KERNEL,
+    W_NEXT_US,
+)
 
 Arr = npt.NDArray[np.float64]
 
-# The suite's kernel array. Header: rows written since Python took them, room for rows, a sensor
-# tick left to Python (1.0), the home altitude (m AMSL), the rows of each noise block.
-K_COUNT, K_CAP, K_LEFT, K_HOME_ALT, K_BLOCK = 0, 1, 2, 3, 4
-# Then a section per sensor, in the order a tick samples them: the next tick (us), the period (us),
-# the next noise row, the held sample's tick (-1: none), its values (HELD_N), where its noise
-# block starts, its row width; the magnetometer's field NED (T), the barometer's drift (Pa/s).
-S_IMU, S_MAG, S_BARO = 5, 21, 37
-SECTION = 16
-C_NEXT, C_PERIOD, C_INDEX, C_HELD_T, C_HELD, C_NOISE, C_WIDTH, C_EXTRA = 0, 1, 2, 3, 4, 11, 12, 13
-HELD_N = 7
-ROWS = S_BARO + SECTION
-# Each row: its sensor's section offset, the tick (us), then the values: accel FRD (m/s^2), gyro
-# FRD (rad/s), temperature (deg C); field FRD (T); pressure (Pa), temperature (deg C), altitude (m).
-ROW = 2 + HELD_N
-WIDTH = (12, 6, 2)  # noise per sample: bias, then white noise (sensor_errors.py)
+# numba caches these functions by this file's text (sitl.jit), not stretch_layout.py's: the layout
+# they are compiled for is pinned here too, so an edit of one without the other fails at import
+# instead of running stale machine code.
+_LAYOUT = (K_COUNT, K_CAP, K_LEFT, K_HOME_ALT, K_BLOCK, S_IMU, S_MAG, S_BARO, SECTION, ROWS, ROW)
+_FIELDS = (C_NEXT, C_PERIOD, C_INDEX, C_HELD_T, C_HELD, C_NOISE, C_WIDTH, C_EXTRA, W_IN_KERNEL, W_NEXT_US)
+if _LAYOUT != (0, 1, 2, 3, 4, 5, 21, 37, 16, 53, 9) or _FIELDS != (0, 1, 2, 3, 4, 11, 12, 13, 3, 0):
+    raise ImportError("sitl/stretch_layout.py changed: update the layout pinned in flight_kernel.py")
 _MIN_PRESSURE_PA = isa(MAX_ALT_M)[0]  # atmosphere.pressure_altitude_m's range
 _MAX_PRESSURE_PA = isa(MIN_ALT_M)[0]
-
-
-def layout(capacity: int, block: int) -> tuple[tuple[int, int, int], int]:
-    """(where the IMU's, magnetometer's and barometer's noise blocks start, the array's length) for
-    room for capacity rows and noise blocks of `block` samples."""
-    at = ROWS + ROW * capacity
-    starts = []
-    for w in WIDTH:
-        starts.append(at)
-        at += w * block
-    return (starts[0], starts[1], starts[2]), at
 
 
 @jit("void(float64[::1], float64, float64, float64, float64[::1], int64)")

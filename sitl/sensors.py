@@ -36,7 +36,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from . import flight_kernel as fk
+from . import stretch_layout as sl
 from .atmosphere import (
     KELVIN_AT_0_C,
     LAPSE_RATE_K_M,
@@ -175,24 +175,24 @@ class SensorSuite:
         # the magnetometer's white noise, then its walk (6); the barometer's noise, then its walk (2)
         sa, sg, sm = imu.accel_noise_m_s2, imu.gyro_noise_rad_s, mag.noise_tesla
         self._blocks = {
-            fk.S_IMU: bias_and_white_blocks(
+            sl.S_IMU: bias_and_white_blocks(
                 rng.normal_stream("imu"), (sa, sa, sa, sg, sg, sg), (accel_rw,) * 3 + (gyro_rw,) * 3
             ),
-            fk.S_MAG: bias_and_white_blocks(rng.normal_stream("mag"), (sm, sm, sm), (mag_rw,) * 3),
-            fk.S_BARO: bias_and_white_blocks(rng.normal_stream("baro"), (baro.noise_pa,), (baro_rw,)),
+            sl.S_MAG: bias_and_white_blocks(rng.normal_stream("mag"), (sm, sm, sm), (mag_rw,) * 3),
+            sl.S_BARO: bias_and_white_blocks(rng.normal_stream("baro"), (baro.noise_pa,), (baro_rw,)),
         }
         # What the compiled stretch reads and writes (flight_kernel.py's K_* layout): each sensor's
         # next tick, its noise block and row, the rows measured, the samples held.
-        noise_at, size = fk.layout(KERNEL_ROWS, BLOCK_SAMPLES)
+        noise_at, size = sl.layout(KERNEL_ROWS, BLOCK_SAMPLES)
         self.kernel = k = np.zeros(size, dtype=np.float64)
-        k[fk.K_CAP], k[fk.K_HOME_ALT], k[fk.K_BLOCK] = KERNEL_ROWS, self._home_alt_m, BLOCK_SAMPLES
+        k[sl.K_CAP], k[sl.K_HOME_ALT], k[sl.K_BLOCK] = KERNEL_ROWS, self._home_alt_m, BLOCK_SAMPLES
         periods = (self._imu_period, self._mag_period, self._baro_period)
-        for sec, period, at, width in zip((fk.S_IMU, fk.S_MAG, fk.S_BARO), periods, noise_at, fk.WIDTH):
-            k[sec + fk.C_PERIOD], k[sec + fk.C_NOISE], k[sec + fk.C_WIDTH] = period, at, width
-            k[sec + fk.C_INDEX] = BLOCK_SAMPLES  # no block drawn yet
-            k[sec + fk.C_HELD_T] = -1.0
-        k[fk.S_MAG + fk.C_EXTRA : fk.S_MAG + fk.C_EXTRA + 3] = self._field_ned
-        k[fk.S_BARO + fk.C_EXTRA] = baro.drift_pa_s
+        for sec, period, at, width in zip((sl.S_IMU, sl.S_MAG, sl.S_BARO), periods, noise_at, sl.WIDTH):
+            k[sec + sl.C_PERIOD], k[sec + sl.C_NOISE], k[sec + sl.C_WIDTH] = period, at, width
+            k[sec + sl.C_INDEX] = BLOCK_SAMPLES  # no block drawn yet
+            k[sec + sl.C_HELD_T] = -1.0
+        k[sl.S_MAG + sl.C_EXTRA : sl.S_MAG + sl.C_EXTRA + 3] = self._field_ned
+        k[sl.S_BARO + sl.C_EXTRA] = baro.drift_pa_s
         self._gps_n = rng.normal_stream("gps")
         self._baro_drift_pa_s = baro.drift_pa_s
 
@@ -290,7 +290,7 @@ class SensorSuite:
         if t_us < self.next_due_us:
             return []
         x = state if type(state) is tuple else _floats(state)
-        if t_us < self._imu_next or self.kernel[fk.S_IMU + fk.C_HELD_T] == t_us:
+        if t_us < self._imu_next or self.kernel[sl.S_IMU + sl.C_HELD_T] == t_us:
             return self._due(t_us, x, _ORIGIN, True)
         sf = specific_force_fn()
         return self._due(t_us, x, sf if type(sf) is tuple else _floats(sf), True)
@@ -300,7 +300,7 @@ class SensorSuite:
         of its ticks before t_us, in order, and the suite's schedule brought up to date (what it
         measured at t_us itself is held for sample_vehicle)."""
         k = self.kernel
-        imu, mag, baro = map(int, k[fk.S_IMU : fk.ROWS : fk.SECTION].tolist())
+        imu, mag, baro = map(int, k[sl.S_IMU : sl.ROWS : sl.SECTION].tolist())
         self._imu_next, self._mag_next, self._baro_next = imu, mag, baro
         gps = self._gps_next
         measure = mag if mag < baro else baro
@@ -311,14 +311,14 @@ class SensorSuite:
         self.next_due_us = imu if imu < slow else slow
         self._measure_next = imu if imu < measure else measure
         out: list[Reading] = []
-        count = int(k[fk.K_COUNT])
+        count = int(k[sl.K_COUNT])
         if not count:
             return out
-        k[fk.K_COUNT] = 0.0
-        s_imu, s_mag = fk.S_IMU, fk.S_MAG
+        k[sl.K_COUNT] = 0.0
+        s_imu, s_mag = sl.S_IMU, sl.S_MAG
         fault = self._fault
         if self._imu_faulty or fault["mag"] is not None or fault["baro"] is not None:  # row by row
-            rows = iter(k[fk.ROWS : fk.ROWS + fk.ROW * count].tolist())
+            rows = iter(k[sl.ROWS : sl.ROWS + sl.ROW * count].tolist())
             for sec, t, a, b, c, d, e, f, g in zip(rows, rows, rows, rows, rows, rows, rows, rows, rows):
                 if sec == s_imu:
                     accel, gyro = self._imu_faults((a, b, c), (d, e, f))
@@ -330,7 +330,7 @@ class SensorSuite:
                     self._baro_out(int(t), (a, b, c), out)
             return out
         # no fault: each value is the reading's and the last healthy one (_imu_faults, _mag_out, _baro_out)
-        rows = iter(k[fk.ROWS : fk.ROWS + fk.ROW * count].tolist())
+        rows = iter(k[sl.ROWS : sl.ROWS + sl.ROW * count].tolist())
         append, make_imu = out.append, imu_reading
         accel = gyro = mag_value = baro_value = None
         for sec, t, a, b, c, d, e, f, g in zip(rows, rows, rows, rows, rows, rows, rows, rows, rows):
@@ -356,25 +356,25 @@ class SensorSuite:
         """Sensor sec's (flight_kernel.S_*) next noise row (biases, then white noise), taken; a
         value it held for the kernel is dropped (the sample is made afresh)."""
         k = self.kernel
-        row = int(k[sec + fk.C_INDEX])
-        at = int(k[sec + fk.C_NOISE])
-        width = int(k[sec + fk.C_WIDTH])
+        row = int(k[sec + sl.C_INDEX])
+        at = int(k[sec + sl.C_NOISE])
+        width = int(k[sec + sl.C_WIDTH])
         if row >= BLOCK_SAMPLES:
             k[at : at + width * BLOCK_SAMPLES] = next(self._blocks[sec]).ravel()
             row = 0
-        k[sec + fk.C_INDEX] = row + 1
-        k[sec + fk.C_HELD_T] = -1.0
+        k[sec + sl.C_INDEX] = row + 1
+        k[sec + sl.C_HELD_T] = -1.0
         values: list[float] = k[at + width * row : at + width * row + width].tolist()
         return values
 
     def _held(self, sec: int, t_us: int) -> list[float] | None:
         """What sensor sec measured at t_us in the compiled stretch, its noise row taken; or None."""
         k = self.kernel
-        if k[sec + fk.C_HELD_T] != t_us:
+        if k[sec + sl.C_HELD_T] != t_us:
             return None
-        k[sec + fk.C_HELD_T] = -1.0
-        k[sec + fk.C_INDEX] += 1.0
-        values: list[float] = k[sec + fk.C_HELD : sec + fk.C_HELD + fk.HELD_N].tolist()
+        k[sec + sl.C_HELD_T] = -1.0
+        k[sec + sl.C_INDEX] += 1.0
+        values: list[float] = k[sec + sl.C_HELD : sec + sl.C_HELD + sl.HELD_N].tolist()
         return values
 
     def _due(self, t_us: int, x: Sequence[float], sf: Sequence[float], kernel: bool = False) -> list[Reading]:
@@ -384,13 +384,13 @@ class SensorSuite:
         if t_us >= self._imu_next:
             accel: Vec3 | None
             gyro: Vec3 | None
-            held = self._held(fk.S_IMU, t_us) if kernel else None
+            held = self._held(sl.S_IMU, t_us) if kernel else None
             if held is not None:
                 ax, ay, az, gx, gy, gz, temperature_c = held
                 accel, gyro = (ax, ay, az), (gx, gy, gz)
             else:
                 # truth + bias + white noise; the biases have taken their walk step (sensor_errors.py)
-                bax, bay, baz, bgx, bgy, bgz, wax, way, waz, wgx, wgy, wgz = self._noise_row(fk.S_IMU)
+                bax, bay, baz, bgx, bgy, bgz, wax, way, waz, wgx, wgy, wgz = self._noise_row(sl.S_IMU)
                 fx, fy, fz = sf
                 accel = (fx + bax + wax, fy + bay + way, fz + baz + waz)
                 gyro = (x[10] + bgx + wgx, x[11] + bgy + wgy, x[12] + bgz + wgz)
@@ -407,7 +407,7 @@ class SensorSuite:
                 out.append(imu_reading(t_us, accel, gyro, temperature_c))
             nxt = self._imu_next + self._imu_period
             self._imu_next = nxt if nxt > t_us else self._advance(t_us, self._imu_next, self._imu_period, "imu")
-            self.kernel[fk.S_IMU + fk.C_NEXT] = self._imu_next
+            self.kernel[sl.S_IMU + sl.C_NEXT] = self._imu_next
         if t_us >= self._slow_next:
             self._due_slow(t_us, x, out, kernel)
         imu_next, slow, measure = self._imu_next, self._slow_next, self._measure_slow_next
@@ -418,23 +418,23 @@ class SensorSuite:
     def _due_slow(self, t_us: int, x: Sequence[float], out: list[Reading], kernel: bool = False) -> None:
         """Magnetometer, barometer, GPS (measure and deliver) and ESC telemetry, when due."""
         if t_us >= self._mag_next:
-            held = self._held(fk.S_MAG, t_us) if kernel else None
+            held = self._held(sl.S_MAG, t_us) if kernel else None
             if held is not None:
                 self._mag_out(t_us, (held[0], held[1], held[2]), out)
             else:
                 self._sample_mag(t_us, x[6:10], out)
             nxt = self._mag_next + self._mag_period
             self._mag_next = nxt if nxt > t_us else self._advance(t_us, self._mag_next, self._mag_period, "mag")
-            self.kernel[fk.S_MAG + fk.C_NEXT] = self._mag_next
+            self.kernel[sl.S_MAG + sl.C_NEXT] = self._mag_next
         if t_us >= self._baro_next:
-            held = self._held(fk.S_BARO, t_us) if kernel else None
+            held = self._held(sl.S_BARO, t_us) if kernel else None
             if held is not None:
                 self._baro_out(t_us, (held[0], held[1], held[2]), out)
             else:
                 self._sample_baro(t_us, x[2], out)
             nxt = self._baro_next + self._baro_period
             self._baro_next = nxt if nxt > t_us else self._advance(t_us, self._baro_next, self._baro_period, "baro")
-            self.kernel[fk.S_BARO + fk.C_NEXT] = self._baro_next
+            self.kernel[sl.S_BARO + sl.C_NEXT] = self._baro_next
         if t_us >= self._gps_next:
             self._measure_gps(t_us, x)
             nxt = self._gps_next + self._gps_period
@@ -486,7 +486,7 @@ class SensorSuite:
         return out_a, out_g
 
     def _sample_mag(self, t_us: int, q: Sequence[float], out: list[Reading]) -> None:
-        b0, b1, b2, w0, w1, w2 = self._noise_row(fk.S_MAG)  # bias, then white noise (sensor_errors.py)
+        b0, b1, b2, w0, w1, w2 = self._noise_row(sl.S_MAG)  # bias, then white noise (sensor_errors.py)
         f0, f1, f2 = ned_to_frd(q, self._field_ned)
         self._mag_out(t_us, (f0 + b0 + w0, f1 + b1 + w1, f2 + b2 + w2), out)
 
@@ -504,7 +504,7 @@ class SensorSuite:
         out.append(mag_reading(t_us, value))
 
     def _sample_baro(self, t_us: int, down_m: float, out: list[Reading]) -> None:
-        bias, white = self._noise_row(fk.S_BARO)  # bias, then white noise (sensor_errors.py)
+        bias, white = self._noise_row(sl.S_BARO)  # bias, then white noise (sensor_errors.py)
         p, temp_k, _ = isa(self._home_alt_m - down_m)
         p_meas = p + bias + self._baro_drift_pa_s * (t_us * 1e-6) + white
         if self._fault["baro"] == "off":

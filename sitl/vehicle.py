@@ -16,6 +16,7 @@ import numpy as np
 from . import air_kernel as ak
 from . import flight_kernel as fk
 from . import physics_kernel as pk
+from . import stretch_layout as sl
 from .airframe import Airframe
 from .atmosphere import isa
 from .battery import Battery, BatteryConfig, rotor_power_coefficient
@@ -132,7 +133,7 @@ class Vehicle:
         # them there, air_kernel.air_update); until the first update, the steady wind at sea level
         self._inp[pk.I_WIND : pk.I_WIND + 3] = self.environment.wind.steady_ned_m_s
         self._inp[pk.I_RHO] = 1.0
-        self._no_sensors = np.full(fk.ROWS, float(1 << 62))  # step_many's sensor array when it samples none
+        self._no_sensors = np.full(sl.ROWS, float(1 << 62))  # step_many's sensor array when it samples none
         # the commands last mapped to speed targets, and what the mapping depended on
         self._cmd_in: tuple[float, ...] | None = None
         self._cmd_failed: list[bool] = []
@@ -194,7 +195,7 @@ class Vehicle:
         while count > 0:
             self._hold_inputs(held)
             steps = fk.run(buf, n, count, self.t_us, dt_us, wind, sensed)
-            self._next_air_us = int(wind[ak.W_NEXT_US])
+            self._next_air_us = int(wind[sl.W_NEXT_US])
             if steps:
                 self._x = None
                 self._stepped = True
@@ -203,7 +204,7 @@ class Vehicle:
             if st[pk.S_TOUCHDOWN] != 0.0:
                 self._touchdown()
             if count:
-                if sensors is not None and sensors[fk.K_LEFT] != 0.0:
+                if sensors is not None and sensors[sl.K_LEFT] != 0.0:
                     return  # a sample the kernel left to the caller
                 if self.t_us >= self._next_air_us:
                     self._update_air()  # an air update the kernel left to Python
@@ -303,7 +304,7 @@ class Vehicle:
             check_sample(WIND_UPDATE_US * 1e-6, -x[2], airspeed)
             isa(self.environment.home.alt_m - x[2])
             raise AssertionError(f"the air update failed at {x}")  # unreachable: one of them raised
-        self._next_air_us = int(model.state[ak.W_NEXT_US])
+        self._next_air_us = int(model.state[sl.W_NEXT_US])
         if self.battery is not None:
             self._update_battery()
 
@@ -336,8 +337,8 @@ class Vehicle:
         first_update_us, made inside the compiled stretches unless a battery drains at each."""
         model = WindModel(config, self._random.generator("wind"))
         w = model.state
-        w[ak.W_NEXT_US], w[ak.W_PERIOD_US] = first_update_us, WIND_UPDATE_US
-        w[ak.W_HOME_ALT], w[ak.W_IN_KERNEL] = self.environment.home.alt_m, self.battery is None
+        w[sl.W_NEXT_US], w[sl.W_PERIOD_US] = first_update_us, WIND_UPDATE_US
+        w[sl.W_HOME_ALT], w[sl.W_IN_KERNEL] = self.environment.home.alt_m, self.battery is None
         self._next_air_us = first_update_us  # W_NEXT_US as an int, for step()'s check
         return model
 

@@ -33,20 +33,18 @@ from typing import Any
 
 import numpy as np
 
-from . import air_kernel as ak
-from .air_kernel import FT_PER_M as FT_PER_M
-from .air_kernel import MAX_ALTITUDE_FT as MAX_ALTITUDE_FT
-from .air_kernel import MIN_AIRSPEED_M_S as MIN_AIRSPEED_M_S
-from .air_kernel import MIN_ALTITUDE_FT as MIN_ALTITUDE_FT
+from . import stretch_layout as sl
 
 log = logging.getLogger(__name__)
 
 Vec3 = tuple[float, float, float]
 
 KNOT_M_S = 1852.0 / 3600.0
+FT_PER_M = 1.0 / 0.3048
 TURBULENCE_W20_KNOTS = {"none": 0.0, "light": 15.0, "moderate": 30.0, "severe": 45.0}
-# FT_PER_M; MIN_ALTITUDE_FT, MAX_ALTITUDE_FT (h's clamp); MIN_AIRSPEED_M_S: turbulence advances as
-# if moving at least this fast (the compiled step's constants, air_kernel.py)
+MIN_ALTITUDE_FT = 10.0
+MAX_ALTITUDE_FT = 1000.0
+MIN_AIRSPEED_M_S = 1.0  # turbulence advances as if moving at least this fast
 NORMAL_BLOCK = 1024  # normals are drawn 3 x this at a time
 
 
@@ -191,30 +189,30 @@ class WindModel:
             )
             for g in config.gusts
         ]
-        self._normals_at = ak.W_GUSTS + ak.GUST_FIELDS * len(gusts)
+        self._normals_at = sl.W_GUSTS + sl.GUST_FIELDS * len(gusts)
         w = self.state = np.zeros(self._normals_at + 3 * NORMAL_BLOCK, dtype=np.float64)
-        w[ak.W_STEADY : ak.W_STEADY + 3] = self._steady
-        w[ak.W_SIGMA], w[ak.W_COS], w[ak.W_SIN], w[ak.W_TWO] = self._sigma_w_m_s, cos, sin, 2.0
-        w[ak.W_NGUSTS] = len(gusts)
-        w[ak.W_GUSTS : self._normals_at] = [v for g in gusts for v in g]
-        w[ak.W_COUNT] = 3 * NORMAL_BLOCK
-        w[ak.W_INDEX] = 3 * NORMAL_BLOCK  # none drawn yet
+        w[sl.W_STEADY : sl.W_STEADY + 3] = self._steady
+        w[sl.W_SIGMA], w[sl.W_COS], w[sl.W_SIN], w[sl.W_TWO] = self._sigma_w_m_s, cos, sin, 2.0
+        w[sl.W_NGUSTS] = len(gusts)
+        w[sl.W_GUSTS : self._normals_at] = [v for g in gusts for v in g]
+        w[sl.W_COUNT] = 3 * NORMAL_BLOCK
+        w[sl.W_INDEX] = 3 * NORMAL_BLOCK  # none drawn yet
         if self._sigma_w_m_s > 0.0:
             self.refill()
-            w[ak.W_Z : ak.W_Z + 3] = w[self._normals_at : self._normals_at + 3]  # start stationary: no warm-up
-            w[ak.W_INDEX] = 3
+            w[sl.W_Z : sl.W_Z + 3] = w[self._normals_at : self._normals_at + 3]  # start stationary: no warm-up
+            w[sl.W_INDEX] = 3
         log.debug("wind model: steady %s m/s NED, W20 %.3f m/s, %d gusts", self._steady, config.w20_m_s, len(gusts))
 
     def refill(self) -> None:
         """The next 3 x NORMAL_BLOCK normals of the generator, from the first."""
         w = self.state
         w[self._normals_at :] = self._generator.standard_normal(3 * NORMAL_BLOCK)
-        w[ak.W_INDEX] = 0
+        w[sl.W_INDEX] = 0
 
     @property
     def turbulence_state(self) -> Vec3:
         """The normalised (unit-variance) turbulence state (u, v, w); dimensionless."""
-        u, v, w = self.state[ak.W_Z : ak.W_Z + 3].tolist()
+        u, v, w = self.state[sl.W_Z : sl.W_Z + 3].tolist()
         return (u, v, w)
 
     def sample(self, t_s: float, dt_s: float, altitude_agl_m: float, airspeed_m_s: float) -> Vec3:
@@ -226,10 +224,12 @@ class WindModel:
         """
         check_sample(dt_s, altitude_agl_m, airspeed_m_s)
         w = self.state
-        if dt_s > 0.0 and self._sigma_w_m_s > 0.0 and w[ak.W_INDEX] >= w[ak.W_COUNT]:
+        if dt_s > 0.0 and self._sigma_w_m_s > 0.0 and w[sl.W_INDEX] >= w[sl.W_COUNT]:
             self.refill()
-        ak.turbulent_wind(w, t_s, dt_s, altitude_agl_m, airspeed_m_s)
-        n, e, d = w[ak.W_OUT : ak.W_OUT + 3].tolist()
+        from .air_kernel import turbulent_wind  # compiled: imported when first sampled (docs/speed.md §1)
+
+        turbulent_wind(w, t_s, dt_s, altitude_agl_m, airspeed_m_s)
+        n, e, d = w[sl.W_OUT : sl.W_OUT + 3].tolist()
         return (n, e, d)
 
 

@@ -130,3 +130,16 @@ def test_advance_hands_the_firmware_the_readings_of_tick_by_tick_steps(imu_hz):
         runs.append((fw.readings, states))
     assert runs[0][1][-1][2].touchdowns >= 1  # it came back down
     assert len(runs[0][0]) > 500 and runs[0] == runs[1]
+
+
+def test_the_configuration_api_imports_no_compiler():
+    """`from sitl import Airframe, SensorConfig, WindConfig` and the sensor and wind modules stay
+    light (docs/speed.md §1): the compiled stretch's array layouts are plain constants, and numba is
+    imported only with the vehicle or the first wind sample."""
+    import subprocess
+    import sys
+
+    code = "import sys, sitl, sitl.sensors, sitl.wind, sitl.stretch_layout; print('numba' in sys.modules)"
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.strip() == "False"
