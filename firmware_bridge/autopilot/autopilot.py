@@ -52,9 +52,7 @@ __all__ = ["Ack", "Autopilot", "FENCE", "MISSION", "OK", "RALLY", "Result"]
 log = logging.getLogger(__name__)
 FORCE_MAGIC = 21196  # PX4: arm/disarm with this param2 skips the checks (and kills in the air)
 MONITOR_PERIOD_US = 20_000
-# the setpoint of a disarmed vehicle with no task, "stay where the estimate is", until asked for:
-# all NaN, so the land detector reads no descent from it, as from the real one (Autopilot.setpoint)
-HOLD_HERE = TrajectorySetpoint()
+HOLD_HERE = TrajectorySetpoint()  # disarmed, no task: "stay here", built when asked (Autopilot.setpoint)
 R = TypeVar("R")
 
 
@@ -404,13 +402,8 @@ class Autopilot:
         if landed:  # on the ground: idle through the spool-up, and unless this mode takes off
             mode = c.mode
             spooling = (self.t_us - c.armed_us) * 1e-6 < self.param("COM_SPOOLUP_TIME")
-            taking_off = (
-                mode is Mode.AUTO_TAKEOFF
-                or isinstance(self._task, MissionTask)
-                or mode is Mode.OFFBOARD
-                or mode.is_manual
-            )
-            if spooling or not taking_off:
+            takes_off = mode is Mode.AUTO_TAKEOFF or mode is Mode.OFFBOARD or mode.is_manual
+            if spooling or not (takes_off or isinstance(self._task, MissionTask)):
                 if mode is Mode.AUTO_TAKEOFF and isinstance(self._task, TakeoffTask) and spooling:
                     self._task = TakeoffTask(self.nav, est, self._task.target[2])  # start the climb after spool-up
                 self.control.reset()

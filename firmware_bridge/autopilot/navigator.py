@@ -430,9 +430,9 @@ class MissionTask(Task):
             wp = self._waypoint
             if wp is None or wp[0] != self.seq or wp[1] is not home:
                 wp = self._waypoint = self._waypoint_of(item, home)
-            target = wp[2]
-            if target is None:  # no position: here, at the item's altitude
-                target = (self.ref.position[0], self.ref.position[1], wp[3])
+            fixed = wp[2]
+            # no position: here, at the item's altitude
+            target = fixed if fixed is not None else (self.ref.position[0], self.ref.position[1], wp[3])
             yaw_item = wp[4]
             goal = yaw_item if yaw_item == yaw_item else self.yaw_goal
             if goal != goal:
