@@ -83,40 +83,7 @@ def _load_numba() -> Any:
             _timer.on_end(e)
 
     event.register("numba:compile", _Listener())  # type: ignore[no-untyped-call]
-    _remember_call_types()
     return numba
-
-
-def _remember_call_types() -> None:
-    """Type each (function, argument types) call once per process rather than at every use.
-
-    numba types a call such as `a * b` (operator.mul) by trying the function's typing templates
-    in turn (dozens for an operator: numpy's, lists', strings', ...) each time it meets it: in
-    every round of type inference and again when lowering, in every compiled function. The answer
-    depends only on the function type, the argument types and the typing context, all hashable
-    and immutable, so it is kept: about a fifth of a cold compile's CPU (docs/speed.md §1). The
-    same signature comes back, so the machine code is the same. A failure raises as before and
-    is not kept. numba without this method (a future version) is left as it is."""
-    from numba.core.types import functions
-
-    cls: Any = functions.BaseFunction
-    typer = getattr(cls, "get_call_type", None)
-    if typer is None or getattr(typer, "remembers", False):
-        return
-    known: dict[Any, Any] = {}
-
-    def get_call_type(self: Any, context: Any, args: Any, kws: Any) -> Any:
-        try:
-            key = (self, context, tuple(args), tuple(sorted(kws.items())))
-            sig = known.get(key)
-        except TypeError:  # an unhashable type somewhere: ask numba every time
-            return typer(self, context, args, kws)
-        if sig is None:
-            sig = known[key] = typer(self, context, args, kws)
-        return sig
-
-    get_call_type.remembers = True  # type: ignore[attr-defined]
-    cls.get_call_type = get_call_type
 
 
 def jit(signature: str) -> Callable[[F], F]:
